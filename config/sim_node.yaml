@@ -51,6 +51,13 @@ sim_node:
     # (CAP_SYS_NICE or an rtprio limit) the node warns and runs with normal scheduling.
     thread_priority: 50
 
+    # Sim seconds: when the state thread gets the CPU late, the ticks it missed are still
+    # published, oldest first, each stamped at its exact measurement instant (a real sensor
+    # samples on time; only its transport is late), as long as they are at most this old.
+    # Older ones are skipped and counted in /diagnostics ticks_skipped. 0 = always jump to the
+    # latest tick.
+    late_tick_window: 0.1
+
     # Physical parameters of the arm (SI units; DESIGN.md section 4). Keep the URDF in step.
     arm:
       l1: 0.4     # length of link 1, m

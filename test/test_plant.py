@@ -314,6 +314,43 @@ def test_tick_schedule_state_only_and_skips_when_late():
     assert s.next_tick().t_ns == 1000 + 5 * H_NS
 
 
+def test_tick_schedule_catch_up_publishes_missed_ticks_oldest_first():
+    s = TickSchedule(0, H_NS, catch_up_ns=3 * H_NS)
+    assert s.consume(0).t_ns == 0
+    now = 2 * H_NS + 7  # woke up late: ticks 1 and 2 are due
+    assert [s.consume(now).t_ns for _ in range(2)] == [H_NS, 2 * H_NS]
+    assert s.skipped == 0 and s.next_tick().t_ns == 3 * H_NS
+    now = 10 * H_NS + 1  # a long stall: only ticks within 3 h of now are still sent
+    sent = []
+    while s.next_tick().t_ns <= now:
+        sent.append(s.consume(now).t_ns // H_NS)
+    assert sent == [8, 9, 10] and s.skipped == 5  # ticks 3..7 skipped
+
+
+def _random_late_wakeups(catch_up_ns: int) -> tuple[list[int], int]:
+    rng = np.random.default_rng(1)
+    s = TickSchedule(0, 50, 7, catch_up_ns=catch_up_ns)
+    last, states, now = -1, [], 0
+    for _ in range(3000):
+        tick = s.next_tick()
+        now = max(now, tick.t_ns) + int(rng.integers(0, 2) * rng.integers(0, 200))
+        got = s.consume(now)
+        assert tick.t_ns <= got.t_ns <= now and got.t_ns > last
+        last = got.t_ns
+        if got.state:
+            assert got.t_ns % 50 == 0 and got.clock
+            assert now - got.t_ns <= max(catch_up_ns, 49)
+            states.append(got.t_ns)
+    assert len(states) + s.skipped == states[-1] // 50 + 1  # every state tick: sent or skipped
+    return states, s.skipped
+
+
+def test_tick_schedule_catch_up_with_clock_ticks_stays_monotonic():
+    caught_up, skipped = _random_late_wakeups(120)
+    jumped, jumped_skipped = _random_late_wakeups(0)
+    assert skipped < 0.6 * jumped_skipped and len(caught_up) > len(jumped)
+
+
 def test_tick_schedule_merges_clock_ticks():
     s = TickSchedule(0, 50, 20)
     seen = []
@@ -400,7 +437,7 @@ def test_default_config_is_valid():
     ("start_state", (0.1, 0.2)), ("start_state", (0.0, 0.0, 7.0, 0.0)),
     ("start_state", (0.0, float("nan"), 0.0, 0.0)), ("seed", -2), ("seed", 1.5),
     ("max_substep", 0.0), ("diagnostics_period", -1.0), ("spin_margin", -0.001),
-    ("spin_margin", 1.0), ("drop_warn_period", -1.0),
+    ("spin_margin", 1.0), ("drop_warn_period", -1.0), ("late_tick_window", -0.01),
     ("joint_names", ("a",)), ("joint_names", ("a", "a")), ("joint_names", ("a", "")),
 ])
 def test_config_rejects_bad_values_naming_the_parameter(field, value):

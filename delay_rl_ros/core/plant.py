@@ -334,6 +334,7 @@ class SimConfig:
     spin_margin: float = 0.0003
     drop_warn_period: float = 2.0
     thread_priority: int = 50
+    late_tick_window: float = 0.1
     arm: ArmParameters = field(default_factory=ArmParameters)
 
     def __post_init__(self) -> None:
@@ -383,6 +384,9 @@ class SimConfig:
                 or not 0 <= self.thread_priority <= 99):
             raise ValueError(f"parameter 'thread_priority' must be an integer in [0, 99], "
                              f"got {self.thread_priority!r}")
+        if finite_number("late_tick_window", self.late_tick_window) < 0:
+            raise ValueError(f"parameter 'late_tick_window' must be >= 0 s, "
+                             f"got {self.late_tick_window!r}")
         if not isinstance(self.arm, ArmParameters):
             raise ValueError("parameter 'arm' must be an ArmParameters")
 
@@ -411,6 +415,10 @@ class SimConfig:
     @property
     def period_ns(self) -> int:
         return seconds_to_ns(self.publish_period)
+
+    @property
+    def late_tick_window_ns(self) -> int:
+        return seconds_to_ns(self.late_tick_window)
 
     @property
     def clock_period_ns(self) -> int:

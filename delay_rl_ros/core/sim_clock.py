@@ -126,17 +126,27 @@ class TickSchedule:
 
     ``next_tick()`` gives the next instant without consuming it; ``consume(now)`` returns the
     tick to act on and moves past it. A state tick always carries a ``/clock`` update too (when
-    clock ticks are enabled), so the clock never lags a published state. A late wake-up skips
-    to the latest due state tick (counted in ``skipped``) rather than bursting the missed ones
-    out, and drops clock ticks that a state tick made obsolete; the returned instants never
-    decrease. Integer arithmetic: the k-th state tick is exactly ``origin + k·period``.
+    clock ticks are enabled), so the clock never lags a published state.
+
+    A late wake-up (the tick thread did not get the CPU in time) still returns the missed state
+    ticks one by one, oldest first, as long as they are at most ``catch_up_ns`` old: a real
+    sensor samples at exact instants and only its transport is late, so the learner sees every
+    measurement, stamped when it was taken (the plant integrates lazily, so the state at a past
+    tick is still exact). Older ticks are skipped (counted in ``skipped``), which bounds the
+    burst after a long stall; ``catch_up_ns`` = 0 always jumps to the latest due tick. Clock
+    ticks that a state tick made obsolete are dropped; the returned instants never decrease.
+    Integer arithmetic: the k-th state tick is exactly ``origin + k·period``.
     """
 
-    def __init__(self, origin_ns: int, period_ns: int, clock_period_ns: int | None = None) -> None:
+    def __init__(self, origin_ns: int, period_ns: int, clock_period_ns: int | None = None,
+                 catch_up_ns: int = 0) -> None:
         if period_ns <= 0:
             raise ValueError(f"period_ns must be > 0, got {period_ns}")
         if clock_period_ns is not None and clock_period_ns <= 0:
             raise ValueError(f"clock_period_ns must be > 0, got {clock_period_ns}")
+        if catch_up_ns < 0:
+            raise ValueError(f"catch_up_ns must be >= 0, got {catch_up_ns}")
+        self.catch_up_ns = int(catch_up_ns)
         self.origin_ns = int(origin_ns)
         self.period_ns = int(period_ns)
         self.clock_period_ns = None if clock_period_ns is None else int(clock_period_ns)
@@ -166,9 +176,12 @@ class TickSchedule:
         ts, tc = self._state_t(), self._clock_t()
         if tc is None or ts <= tc or ts <= now_ns:
             k_due = max(self._k, (now_ns - self.origin_ns) // self.period_ns)
-            self.skipped += k_due - self._k
-            self._k = k_due + 1
-            t = self.origin_ns + k_due * self.period_ns
+            # The oldest tick still within catch_up_ns of now: ceil((now − window − origin)/h).
+            k_oldest = -((self.origin_ns + self.catch_up_ns - now_ns) // self.period_ns)
+            k = min(k_due, max(self._k, k_oldest))
+            self.skipped += k - self._k
+            self._k = k + 1
+            t = self.origin_ns + k * self.period_ns
             if tc is not None:
                 # Clock ticks up to this state tick are covered by the clock update it carries.
                 self._j = max(self._j, (t - self.origin_ns) // self.clock_period_ns + 1)

@@ -36,7 +36,10 @@ clamped to ±1.5/±1 Nm. Watchdog: no valid command for ``command_timeout`` (sim
 torque from exactly that instant, logged; the next valid command resumes (logged). The states
 are produced by a dedicated thread that sleeps to absolute deadlines and busy-waits the last
 ``spin_margin`` (rclpy timers drift and jitter by a few 100 µs up to ms); it publishes directly
-(rclpy publishers are thread-safe) and shares the plant with the callbacks under a lock.
+(rclpy publishers are thread-safe) and shares the plant with the callbacks under a lock. When
+the thread gets the CPU late, the ticks it missed are published late but stamped at their own
+instants (the plant integrates lazily, so their states are exact) if at most
+``late_tick_window`` old; older ones are skipped and counted (``ticks_skipped``).
 
 At ``real_time_factor`` 1 sim time is the system clock; otherwise it starts at the system time
 of the node's start and runs ``real_time_factor`` times as fast as the steady clock.
@@ -115,6 +118,9 @@ _DESCRIPTIONS: dict[str, str] = {
     "drop_warn_period": "Seconds between warnings about dropped commands (throttle).",
     "thread_priority": "SCHED_FIFO priority (1-99) of the tick thread, for a regular period on "
                        "a loaded machine; 0 = normal scheduling. Falls back with a warning.",
+    "late_tick_window": "Sim seconds: a tick the thread reaches late (no CPU in time) is still "
+                        "published, stamped at its instant, if at most this old; older ones "
+                        "are skipped and counted (0 = always jump to the latest tick).",
 }
 
 
@@ -160,7 +166,8 @@ class SimNode(Node):
         period_ns = cfg.period_ns
         self._schedule = TickSchedule(
             (now // period_ns + 1) * period_ns, period_ns,
-            cfg.clock_period_ns if self._clock.publishes_clock else None)
+            cfg.clock_period_ns if self._clock.publishes_clock else None,
+            catch_up_ns=cfg.late_tick_window_ns)
         self._jitter = JitterStats(seconds_to_ns(cfg.publish_period / cfg.real_time_factor))
         self._drops = DropCounter(self, throttle_s=cfg.drop_warn_period)
         self._clamped = 0
