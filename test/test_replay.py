@@ -269,10 +269,13 @@ def test_replay_publishes_the_recorded_bytes_with_their_timing_and_qos(ros, tmp_
 def test_rate_offset_duration_loop_and_clock(ros, tmp_path):
     written = make_bag(tmp_path / "bag")
     probe = Probe(ros, {"/r/a": JointState})
-    clocks: list[tuple[int, int]] = []
+    # (arrival, DDS source timestamp, /clock value): the speed is fitted on the replay's own
+    # publish instants, so a stall of this test process does not bend it.
+    clocks: list[tuple[int, int, int]] = []
     ros.node.create_subscription(
-        Clock, "/clock", lambda m: clocks.append((time.monotonic_ns(), m.clock.sec * NS
-                                                  + m.clock.nanosec)), QoSProfile(depth=1000))
+        Clock, "/clock", lambda m, info: clocks.append(
+            (time.monotonic_ns(), info["source_timestamp"], m.clock.sec * NS + m.clock.nanosec)),
+        QoSProfile(depth=1000))
     proc = ros.start(CLI, args=["replay", str(tmp_path / "bag"), "--rate", "2",
                                 "--start-offset", "1", "--duration", "1", "--loop",
                                 "--topics", "/a", "--remap", "/a:=/r/a", "--clock", "0.02",
@@ -284,11 +287,12 @@ def test_rate_offset_duration_loop_and_clock(ros, tmp_path):
     assert got[:len(window)] == window and got[len(window):2 * len(window)] == window
     pass_s = (probe.got["/r/a"][len(window)][0] - probe.got["/r/a"][0][0]) / NS
     assert pass_s == pytest.approx((1.0 + 0.02) / 2, abs=0.02)  # 1 s at rate 2 + one interval
-    values = np.array([c for _, c in clocks])
+    values = np.array([c for _, _, c in clocks])
     assert values.min() >= T0 + NS and values.max() <= T0 + 2 * NS + 20_000_000
-    first_pass = [(w, c) for w, c in clocks if w < probe.got["/r/a"][len(window)][0]]
+    first_pass = [(w, c) for a, w, c in clocks if a < probe.got["/r/a"][len(window)][0]]
     w, c = np.array(first_pass).T
-    speed = np.polyfit((w - w[0]) / NS, (c - c[0]) / NS, 1)[0]
+    half = len(w) // 2  # median of slopes over half a pass: robust to a few late publishes
+    speed = np.median((c[half:2 * half] - c[:half]) / (w[half:2 * half] - w[:half]))
     assert speed == pytest.approx(2.0, rel=0.05)
     assert np.all(np.diff(c) >= 0)
 
