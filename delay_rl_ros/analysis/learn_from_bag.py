@@ -44,7 +44,6 @@ the node is read as such); :func:`build_learner` builds the learner exactly like
 from __future__ import annotations
 
 import copy
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -62,27 +61,14 @@ from delay_rl_ros.analysis import (
     stamp_seconds,
 )
 from delay_rl_ros.bag import open_bag
-from delay_rl_ros.core.agents import Method, TDAgent
 from delay_rl_ros.core.checkpoint import load_checkpoint, save_checkpoint
 from delay_rl_ros.core.envs.two_link_arm import arm_in_region
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
-from delay_rl_ros.core.runs.arm import paper_arm_q
+from delay_rl_ros.core.learner_parameters import (
+    LEARNER_DEFAULTS,
+    build_learner,
+)
+from delay_rl_ros.core.live_learner import LiveLearner
 
-STATE_WIDTHS = {"pi": (np.pi / 10, np.pi / 10, np.pi, np.pi),
-                "paper": (1 / 12, 1 / 12, 1 / 6, 1 / 6)}
-
-#: The learner_node's parameters and defaults (``delay_rl_ros/nodes/learner_node.py``; a test
-#: checks that both agree).
-LEARNER_DEFAULTS: dict[str, Any] = {
-    "algorithm": "dSARSA(0.92)", "alpha": 0.4, "gamma": 0.98, "epsilon": 0.05, "seed": -1,
-    "control_period": 0.05, "delay_source": "echo", "fixed_delay_steps": 0.74,
-    "actuation_latency": 0.0, "echo_timeout": 0.5, "delay_window": 21, "episode_duration": 3.0,
-    "goal_angle": 0.17, "goal_velocity": 0.2, "end_on_goal": False, "train": True,
-    "augment_steps": 1, "state_widths": "pi", "table_size": 2**22,
-    "joint_names": ["joint1", "joint2"], "torque_limits": [1.5, 1.0], "torque_steps": 5,
-    "publish_ros2_control": False, "reset_service": "/sim_node/reset", "checkpoint": "",
-    "checkpoint_period": 30.0,
-}
 EVENT_ORDERS = ("stamp", "log")
 
 
@@ -172,52 +158,6 @@ def load_learner_parameters(params_file: str | Path | None = None,
             raise ValueError(f"learner parameter '{name}' does not exist")
         params[name] = _coerce(name, value)
     return params, warnings
-
-
-def torque_grid(params: dict[str, Any]) -> np.ndarray:
-    """The learner's action grid from ``torque_limits`` and ``torque_steps`` (as the node)."""
-    limits = [float(v) for v in params["torque_limits"]]
-    if len(limits) != 2 or not all(v > 0 for v in limits):
-        raise ValueError(f"torque_limits must be 2 positive numbers, got {limits}")
-    if params["torque_steps"] < 2:
-        raise ValueError(f"torque_steps must be >= 2, got {params['torque_steps']}")
-    axes = [np.linspace(-v, v, params["torque_steps"]) for v in limits]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
-
-
-def learner_config(params: dict[str, Any]) -> LearnerConfig:
-    """The LearnerConfig the node builds from its parameters."""
-    h = params["control_period"]
-    if not (math.isfinite(h) and h > 0):
-        raise ValueError(f"control_period must be > 0, got {h}")
-    return LearnerConfig(
-        h=h, delay_source=params["delay_source"],
-        fixed_delay_steps=params["fixed_delay_steps"],
-        actuation_latency=params["actuation_latency"], echo_timeout=params["echo_timeout"],
-        delay_window=params["delay_window"],
-        episode_steps=max(1, round(params["episode_duration"] / h)),
-        end_on_goal=params["end_on_goal"], train=params["train"],
-        augment_steps=params["augment_steps"], goal_angle=params["goal_angle"],
-        goal_velocity=params["goal_velocity"])
-
-
-def build_learner(params: dict[str, Any]) -> LiveLearner:
-    """LiveLearner + TDAgent exactly as ``learner_node`` builds them from its parameters."""
-    if len(params["joint_names"]) != 2:
-        raise ValueError(f"joint_names must name 2 joints, got {params['joint_names']}")
-    method = Method.parse(params["algorithm"])
-    if params["state_widths"] not in STATE_WIDTHS:
-        raise ValueError(f"state_widths must be 'pi' or 'paper', got "
-                         f"{params['state_widths']!r}")
-    config = learner_config(params)
-    aug_m = config.augment_steps if method.augmented else 0
-    grid = torque_grid(params)
-    q = paper_arm_q(aug_m, STATE_WIDTHS[params["state_widths"]],
-                    table_size=int(params["table_size"]), action_grid=grid)
-    agent = TDAgent(q, method, alpha=params["alpha"], gamma=params["gamma"],
-                    epsilon=params["epsilon"],
-                    seed=None if params["seed"] < 0 else params["seed"])
-    return LiveLearner(agent, config)
 
 
 def resume_learner(learner: LiveLearner, path: str | Path) -> None:
@@ -789,4 +729,4 @@ def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | No
 
 __all__ = ["EVENT_ORDERS", "Experience", "LEARNER_DEFAULTS", "LearnReport", "build_experience",
            "build_learner", "checkpoint_state", "feed", "learn_from_bag", "learn_from_run",
-           "load_learner_parameters", "parse_override", "resume_learner", "torque_grid", "NS"]
+           "load_learner_parameters", "parse_override", "resume_learner", "NS"]

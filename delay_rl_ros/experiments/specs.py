@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from delay_rl_ros.core.agents import Method
+from delay_rl_ros.core.runs.arm import STATE_WIDTHS
 
 WMAZE_FIGURES = ("3", "4")
 ARM_FIGURES = ("6", "7", "jitter", "delay1.5")
@@ -28,9 +29,6 @@ FIG4_ALPHAS = {"dQ(0)": 1.0, "dQ(0.8)": 0.2, "dSARSA(0.8)": 0.02, "Q(0.8)": 0.02
 FIG3_ALPHAS = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 WMAZE_METHODS = ("dQ(0)", "dQ(0.8)", "dSARSA(0.8)", "Q(0.8)", "SARSA(0.8)")
 
-# State tile widths (φ1, φ2, φ̇1, φ̇2): the group's later code vs the paper's text.
-STATE_WIDTHS = {"pi": (math.pi / 10, math.pi / 10, math.pi, math.pi),
-                "paper": (1 / 12, 1 / 12, 1 / 6, 1 / 6)}
 STEPS_PER_EPISODE = 60  # 3 s episodes at h = 0.05 s (core.runs.arm defaults)
 
 # Paper defaults, then the quick preset, per figure. Keys are ExperimentConfig fields.

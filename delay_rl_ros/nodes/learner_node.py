@@ -13,7 +13,9 @@ All timing and learning logic is in ``delay_rl_ros.core.live_learner``; this nod
 
 from __future__ import annotations
 
+import math
 import time
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +26,9 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from delay_rl_ros.core.agents import Method, TDAgent
 from delay_rl_ros.core.checkpoint import load_checkpoint, save_checkpoint
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
-from delay_rl_ros.core.runs.arm import paper_arm_q
+from delay_rl_ros.core.learner_parameters import LEARNER_PARAMETERS, build_learner
 from delay_rl_ros.nodes.common import DropCounter, run_node, sensor_qos, stamp_to_seconds
-
-STATE_WIDTHS = {"pi": (np.pi / 10, np.pi / 10, np.pi, np.pi),
-                "paper": (1 / 12, 1 / 12, 1 / 6, 1 / 6)}
 
 
 class LearnerNode(Node):
@@ -40,32 +37,9 @@ class LearnerNode(Node):
     def __init__(self, **node_kwargs) -> None:
         super().__init__("learner_node", **node_kwargs)  # kwargs: context, overrides (bench)
         p = self._declare_parameters()
+        self.learner = build_learner(p)  # the same construction as learn-from-bag
         self.joint_names = list(p["joint_names"])
-        if len(self.joint_names) != 2:
-            raise ValueError(f"joint_names must name 2 joints, got {self.joint_names}")
-        method = Method.parse(p["algorithm"])
-        if p["state_widths"] not in STATE_WIDTHS:
-            raise ValueError(f"state_widths must be 'pi' or 'paper', got {p['state_widths']!r}")
-        config = LearnerConfig(
-            h=p["control_period"], delay_source=p["delay_source"],
-            fixed_delay_steps=p["fixed_delay_steps"], actuation_latency=p["actuation_latency"],
-            echo_timeout=p["echo_timeout"], delay_window=p["delay_window"],
-            episode_steps=max(1, round(p["episode_duration"] / p["control_period"])),
-            end_on_goal=p["end_on_goal"], train=p["train"], augment_steps=p["augment_steps"],
-            goal_angle=p["goal_angle"], goal_velocity=p["goal_velocity"])
-        aug_m = config.augment_steps if method.augmented else 0
-        limits = [float(v) for v in p["torque_limits"]]
-        if len(limits) != 2 or not all(v > 0 for v in limits):
-            raise ValueError(f"torque_limits must be 2 positive numbers, got {limits}")
-        if p["torque_steps"] < 2:
-            raise ValueError(f"torque_steps must be >= 2, got {p['torque_steps']}")
-        axes = [np.linspace(-v, v, p["torque_steps"]) for v in limits]
-        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
-        q = paper_arm_q(aug_m, STATE_WIDTHS[p["state_widths"]],
-                        table_size=int(p["table_size"]), action_grid=grid)
-        agent = TDAgent(q, method, alpha=p["alpha"], gamma=p["gamma"], epsilon=p["epsilon"],
-                        seed=None if p["seed"] < 0 else p["seed"])
-        self.learner = LiveLearner(agent, config)
+        agent, config = self.learner.agent, self.learner.config
         self.period = config.h
         self.checkpoint = Path(p["checkpoint"]).expanduser() if p["checkpoint"] else None
         if self.checkpoint is not None and self.checkpoint.exists():
@@ -77,6 +51,12 @@ class LearnerNode(Node):
         self._last_stamp: float | None = None
         self.compute_times: list[float] = []
         self.waiting_reset = False
+        self._clock = self.get_clock()
+        self._seen_names: list[str] = []
+        self._seen_order = (0, 1)
+        self._grid_efforts = [array("d", row) for row in self.learner.grid.tolist()]
+        self._command_msg = JointState(name=self.joint_names)
+        self._ros2_control_msg = Float64MultiArray()
 
         self.command_pub = self.create_publisher(JointState, "command", 10)
         self.ros2_control_pub = (self.create_publisher(Float64MultiArray,
@@ -95,53 +75,23 @@ class LearnerNode(Node):
         if self.checkpoint is not None and p["checkpoint_period"] > 0:
             self.create_timer(p["checkpoint_period"], self.save_checkpoint)
         self.get_logger().info(
-            f"{method.name} alpha={agent.alpha} gamma={agent.gamma} epsilon={agent.epsilon} "
+            f"{agent.method.name} alpha={agent.alpha} gamma={agent.gamma} epsilon={agent.epsilon} "
             f"h={config.h}s delay_source={config.delay_source} "
             f"episode={config.episode_steps} steps train={config.train}")
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> dict:
-        spec = {
-            "algorithm": ("dSARSA(0.92)", "paper name: dSARSA(λ), SARSA(λ), dQ(λ), dQ(0), "
-                                          "Q(λ), SARSA(λ)+aug"),
-            "alpha": (0.4, "learning rate α (per tiling: α/16)"),
-            "gamma": (0.98, "discount γ"),
-            "epsilon": (0.05, "ε of the ε-greedy policy"),
-            "seed": (-1, "agent RNG seed; -1 = random"),
-            "control_period": (0.05, "h: the sampling period of joint_states (s)"),
-            "delay_source": ("echo", "echo | estimate (no echo: receipt−stamp+compute+"
-                                     "actuation_latency) | fixed"),
-            "fixed_delay_steps": (0.74, "τ used when delay_source is fixed"),
-            "actuation_latency": (0.0, "added to the estimated delay without echo (s)"),
-            "echo_timeout": (0.5, "a command not echoed within this is counted as lost (s)"),
-            "delay_window": (21, "samples in the running median of the control delay"),
-            "episode_duration": (3.0, "episode length (s)"),
-            "goal_angle": (0.17, "eq. (14) goal region: |φ1|, |φ2| below this (rad)"),
-            "goal_velocity": (0.2, "eq. (14) goal region: |φ̇1|, |φ̇2| below this (rad/s)"),
-            "end_on_goal": (False, "also end an episode on entering the goal region"),
-            "train": (True, "false: greedy policy only, no updates"),
-            "augment_steps": (1, "previous actions in the augmented state (+aug methods)"),
-            "state_widths": ("pi", "tile widths: pi (π/10 rad, π rad/s) or paper "
-                                   "(1/12 rad, 1/6 rad/s)"),
-            "table_size": (2**22, "weights in the tile-coding hash table"),
-            "joint_names": (["joint1", "joint2"], "joint order of states and commands"),
-            "torque_limits": ([1.5, 1.0], "torque grid range per joint: ±limit (Nm)"),
-            "torque_steps": (5, "equidistant torques per joint in the grid (5: 5×5 actions)"),
-            "publish_ros2_control": (False, "also publish effort_controller/commands"),
-            "reset_service": ("/sim_node/reset", "std_srvs/Trigger called between episodes; "
-                                                 "empty: none"),
-            "checkpoint": ("", "checkpoint file: resumed from on start, written periodically"),
-            "checkpoint_period": (30.0, "seconds between checkpoints (0: only at shutdown)"),
-        }
         values = {}
-        for name, (default, doc) in spec.items():
+        for name, (default, doc) in LEARNER_PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(description=doc))
             values[name] = self.get_parameter(name).value
         return values
 
     # ------------------------------------------------------------------ callbacks
     def _on_joint_state(self, msg: JointState) -> None:
-        receipt = self.get_clock().now().nanoseconds * 1e-9
+        # The observation→command path: as little distinct code as possible, because on a
+        # machine whose caches go cold between observations every extra library call costs
+        # tens of µs (README "Benchmarks"). The clock is read after the command is out.
         wall0 = time.perf_counter()
         self.received += 1
         stamp = stamp_to_seconds(msg.header.stamp)
@@ -159,12 +109,13 @@ class LearnerNode(Node):
             self.drops.drop(str(exc))
             return
         if decision.episode_over:  # s_T only bootstraps the last update: nothing is sent
-            self._end_episode(receipt)
+            self._end_episode(self._clock.now().nanoseconds * 1e-9)
             return
-        self._publish_command(msg.header.stamp, decision.torque)
-        sent = receipt + (time.perf_counter() - wall0)
-        self.learner.command_sent(stamp, receipt, sent)
-        self.compute_times.append(time.perf_counter() - wall0)
+        self._publish_command(msg.header.stamp, decision.action_index)
+        compute = time.perf_counter() - wall0
+        sent = self._clock.now().nanoseconds * 1e-9
+        self.learner.command_sent(stamp, sent - compute, sent)
+        self.compute_times.append(compute)
         if len(self.compute_times) > 1000:
             del self.compute_times[:500]
         self.observations += 1
@@ -173,34 +124,39 @@ class LearnerNode(Node):
     def _on_echo(self, msg: TimeReference) -> None:
         self.learner.echo(stamp_to_seconds(msg.time_ref), stamp_to_seconds(msg.header.stamp))
 
-    def _state_of(self, msg: JointState) -> np.ndarray | None:
-        if len(msg.position) != 2 or len(msg.velocity) != 2:
+    def _state_of(self, msg: JointState) -> tuple[float, float, float, float] | None:
+        """(φ1, φ2, φ̇1, φ̇2) in ``joint_names`` order, or None (dropped, counted, warned)."""
+        position, velocity = msg.position, msg.velocity
+        if len(position) != 2 or len(velocity) != 2:
             self.drops.drop(f"joint_states needs 2 positions and 2 velocities, got "
-                            f"{len(msg.position)} and {len(msg.velocity)}")
+                            f"{len(position)} and {len(velocity)}")
             return None
-        order = [0, 1]
+        i, j = 0, 1
         if msg.name:
-            try:
-                order = [list(msg.name).index(n) for n in self.joint_names]
-            except ValueError:
-                self.drops.drop(f"joint_states names {list(msg.name)} do not contain "
-                                f"{self.joint_names}")
-                return None
-        x = np.array([msg.position[order[0]], msg.position[order[1]],
-                      msg.velocity[order[0]], msg.velocity[order[1]]])
-        if not np.all(np.isfinite(x)):
+            if msg.name != self._seen_names:  # the order is looked up once per name list
+                try:
+                    order = [list(msg.name).index(n) for n in self.joint_names]
+                except ValueError:
+                    self.drops.drop(f"joint_states names {list(msg.name)} do not contain "
+                                    f"{self.joint_names}")
+                    return None
+                self._seen_names, self._seen_order = list(msg.name), tuple(order)
+            i, j = self._seen_order
+        x = (position[i], position[j], velocity[i], velocity[j])
+        if not all(map(math.isfinite, x)):
             self.drops.drop("joint_states contains NaN or inf")
             return None
         return x
 
-    def _publish_command(self, stamp, torque: np.ndarray) -> None:
-        cmd = JointState()
-        cmd.header.stamp = stamp
-        cmd.name = self.joint_names
-        cmd.effort = [float(t) for t in torque]
-        self.command_pub.publish(cmd)
+    def _publish_command(self, stamp, action_index: int) -> None:
+        """Send grid action ``action_index``; the messages and effort arrays are built once."""
+        effort = self._grid_efforts[action_index]
+        self._command_msg.header.stamp = stamp
+        self._command_msg.effort = effort
+        self.command_pub.publish(self._command_msg)
         if self.ros2_control_pub is not None:
-            self.ros2_control_pub.publish(Float64MultiArray(data=cmd.effort))
+            self._ros2_control_msg.data = effort
+            self.ros2_control_pub.publish(self._ros2_control_msg)
 
     def _after_updates(self, steps) -> None:
         for s in steps:

@@ -321,12 +321,14 @@ def arm_kinetic_energy(x: np.ndarray, p: np.ndarray) -> float:
                   + P2 * v2 * v2)
 
 
-def torque_grid(steps: int = TORQUE_STEPS) -> np.ndarray:
-    """(steps², 2) torques, ``steps`` equidistant per joint over the limits, row-major τ1 major."""
+def torque_grid(steps: int = TORQUE_STEPS,
+                limits: tuple[float, float] = TORQUE_LIMITS) -> np.ndarray:
+    """(steps², 2) torques, ``steps`` equidistant per joint over ±``limits``, row-major τ1
+    major (another arm's torque range through ``limits``)."""
     if steps < 2:
         raise ValueError(f"steps must be >= 2, got {steps}")
-    t1 = np.linspace(-TORQUE_LIMITS[0], TORQUE_LIMITS[0], steps)
-    t2 = np.linspace(-TORQUE_LIMITS[1], TORQUE_LIMITS[1], steps)
+    t1 = np.linspace(-limits[0], limits[0], steps)
+    t2 = np.linspace(-limits[1], limits[1], steps)
     grid = np.stack(np.meshgrid(t1, t2, indexing="ij"), axis=-1).reshape(-1, 2)
     grid.setflags(write=False)
     return grid

@@ -234,6 +234,12 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     return returns, delay_sum / max(delay_count, 1)
 
 
+#: State tile widths (φ1, φ2, φ̇1, φ̇2): ``pi`` is the group's later code (the default, it
+#: reproduces Fig. 6), ``paper`` the paper's text (docs/RESULTS.md compares both).
+STATE_WIDTHS = {"pi": (math.pi / 10, math.pi / 10, math.pi, math.pi),
+                "paper": (1 / 12, 1 / 12, 1 / 6, 1 / 6)}
+
+
 def paper_arm_q(aug_m: int = 0, state_widths=(math.pi / 10, math.pi / 10, math.pi, math.pi),
                 n_tilings: int = 16, table_size: int = 2**22,
                 action_grid: np.ndarray | None = None) -> TileCodedQ:

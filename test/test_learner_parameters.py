@@ -1,0 +1,49 @@
+"""The learner's parameters → LiveLearner (one construction for the node, bags and benchmarks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from delay_rl_ros.core.envs.two_link_arm import torque_grid
+from delay_rl_ros.core.learner_parameters import (
+    LEARNER_DEFAULTS,
+    LEARNER_PARAMETERS,
+    build_learner,
+)
+
+
+def params(**overrides):
+    return dict(LEARNER_DEFAULTS, table_size=2**16, seed=0) | overrides
+
+
+def test_defaults_build_the_papers_learner():
+    learner = build_learner(params())
+    assert learner.agent.method.name == "dSARSA(0.92)"
+    assert learner.config.episode_steps == 60 and learner.config.h == 0.05
+    np.testing.assert_array_equal(learner.grid, torque_grid())
+    assert all(doc for _, doc in LEARNER_PARAMETERS.values())
+
+
+def test_torque_grid_follows_limits_and_steps():
+    learner = build_learner(params(torque_limits=[3.0, 2.0], torque_steps=3))
+    assert learner.grid.shape == (9, 2)
+    np.testing.assert_array_equal(learner.grid[0], [-3.0, -2.0])
+    np.testing.assert_array_equal(learner.grid[-1], [3.0, 2.0])
+    np.testing.assert_array_equal(learner.grid[4], [0.0, 0.0])
+
+
+@pytest.mark.parametrize("name, value, message", [
+    ("torque_limits", [1.0], "torque_limits must be 2 positive numbers"),
+    ("torque_limits", [1.0, -1.0], "torque_limits must be 2 positive numbers"),
+    ("torque_steps", 1, "torque_steps must be >= 2"),
+    ("state_widths", "wide", "state_widths must be 'pi' or 'paper'"),
+    ("joint_names", ["a"], "joint_names must name 2 joints"),
+    ("algorithm", "TD(7)", "TD(7)"),
+    ("control_period", 0.0, "control_period must be > 0"),
+    ("control_period", float("nan"), "control_period must be > 0"),
+    ("delay_source", "guess", "delay_source must be one of"),
+])
+def test_bad_parameter_is_one_clear_error(name, value, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        build_learner(params(**{name: value}))
