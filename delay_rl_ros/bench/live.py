@@ -68,8 +68,8 @@ class _Probe:
         rclpy.try_shutdown(context=self.context)
 
 
-def _learner_diag(probe: _Probe) -> dict[str, str]:
-    return next((v for k, v in probe.diag.items() if k.endswith("learner_node")), {})
+def _diag_of(probe: _Probe, node_name: str) -> dict[str, str]:
+    return next((v for k, v in probe.diag.items() if k.endswith(node_name)), {})
 
 
 def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
@@ -97,7 +97,8 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
             probe.spin(0.1)
         probe.spin(warmup)
         probe.loop.clear()
-        start_diag = dict(_learner_diag(probe))
+        start_diag = dict(_diag_of(probe, "learner_node"))
+        start_sim = dict(_diag_of(probe, "sim_node"))
         states0 = probe.states
         end = time.monotonic() + seconds
         while time.monotonic() < end:
@@ -105,7 +106,7 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
             for spec, proc, _ in procs.procs:
                 rss[spec.name].append(psutil.Process(proc.pid).memory_info().rss)
         probe.spin(1.5)  # one more diagnostics period
-        diag = _learner_diag(probe)
+        diag, sim = _diag_of(probe, "learner_node"), _diag_of(probe, "sim_node")
         states = probe.states - states0
     finally:
         procs.stop()
@@ -128,6 +129,9 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
         "learner_missed_observations": num(diag, "missed_observations")
         - num(start_diag, "missed_observations"),
         "dropped_inputs": num(diag, "dropped_inputs"),
+        # Ticks the sim could not publish even late (beyond late_tick_window): not the
+        # learner's misses, but they would show up as gaps in its stamps.
+        "sim_ticks_skipped": num(sim, "ticks_skipped") - num(start_sim, "ticks_skipped"),
         "memory": memory,
     }
 
@@ -141,10 +145,17 @@ def relay_baseline(seconds: float, rate_hz: float = 50.0) -> dict:
     procs = Processes(env, Path(tempfile.mkdtemp(prefix="bench_relay_")))
     probe = _Probe(int(env["ROS_DOMAIN_ID"]))
     rtt: list[float] = []
+    transport: list[float] = []  # relay publish → DDS reception at the probe (one hop)
+    dispatch: list[float] = []  # DDS reception → the probe's callback (rclpy executor)
     clock = probe.node.get_clock()
 
-    def on_pong(m) -> None:
-        rtt.append(clock.now().nanoseconds * 1e-9 - stamp_to_seconds(m.header.stamp))
+    def on_pong(m, info) -> None:
+        now_ns = clock.now().nanoseconds  # system time, like the DDS stamps
+        rtt.append(now_ns * 1e-9 - stamp_to_seconds(m.header.stamp))
+        source, received = info.get("source_timestamp", 0), info.get("received_timestamp", 0)
+        if 0 < source <= received <= now_ns:
+            transport.append((received - source) * 1e-9)
+            dispatch.append((now_ns - received) * 1e-9)
 
     probe.node.create_subscription(JointState, "pong", on_pong, 100)
     pub = probe.node.create_publisher(JointState, "ping", 10)
@@ -167,7 +178,31 @@ def relay_baseline(seconds: float, rate_hz: float = 50.0) -> dict:
     finally:
         procs.stop()
         probe.close()
-    return summarize(rtt[10:], "ms")
+    return summarize(rtt[10:], "ms") | {
+        "one_hop_dds_transport": summarize(transport[10:], "ms"),
+        "executor_dispatch": summarize(dispatch[10:], "ms")}
+
+
+def cold_call_baseline(n: int = 200) -> dict:
+    """What an idle gap costs on this machine, with no ROS: a 4-element numpy check, called
+    back to back and 50 ms apart (the learner's 20 Hz spacing). On a VM whose caches and TLB
+    are evicted by other tenants between calls, the second is many times the first; the
+    learner's observation→command path pays the same factor on every library it touches."""
+    def tiny(values: tuple[float, ...]) -> bool:
+        return bool(np.all(np.isfinite(np.array(values))))
+
+    out = {}
+    for name, gap in (("back_to_back", 0.0), ("50ms_apart", 0.05)):
+        times = []
+        for k in range(n if gap == 0 else n // 2):
+            t0 = time.perf_counter()
+            tiny((0.1 * k, 0.2, 0.3, 0.4))
+            times.append(time.perf_counter() - t0)
+            if gap:
+                time.sleep(gap)
+        out[name] = summarize(times[5:], "us")
+    out["ratio_p50"] = out["50ms_apart"]["median"] / out["back_to_back"]["median"]
+    return out
 
 
 def learner_in_process(period: float, n: int) -> dict:
@@ -205,6 +240,7 @@ def run(quick: bool = False) -> dict:
     out = {"targets": {"learner_p50_us": 200, "learner_p99_us": 1000,
                        "loop_p50_ms": 1.5, "loop_p99_ms": 4.0,
                        "missed_at_500hz": 0, "rss_change_pct": 5}}
+    out["machine_cold_call"] = cold_call_baseline(100 if quick else 400)
     n = 300 if quick else 1200
     out["learner_in_process"] = {
         "back_to_back": learner_in_process(0.0, n),
