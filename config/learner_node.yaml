@@ -23,6 +23,7 @@ learner_node:
     joint_names: ["joint1", "joint2"]
     torque_limits: [1.5, 1.0]   # torque grid range per joint, ±Nm (the paper's arm)
     torque_steps: 5             # torques per joint: 5 × 5 = 25 actions
+    qos_depth: 500              # joint_states/echo queue: waits while the learner is busy
     publish_ros2_control: false # also publish std_msgs/Float64MultiArray effort commands
     reset_service: "/sim_node/reset"  # called between episodes; "" for none (real arm)
     checkpoint: ""              # resume from / save to this file ("" = no checkpoints)

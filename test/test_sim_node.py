@@ -434,3 +434,43 @@ def test_real_time_factor_5_publishes_clock(ros):
     finally:
         ros.executor.remove_node(other)
         other.destroy_node()
+
+
+def test_ticks_missed_while_stalled_are_published_late_up_to_the_window(ros):
+    """A stalled sim (SIGSTOP, as a starved CPU) still publishes the ticks it missed, stamped at
+    their own instants, if at most late_tick_window old; older ones are skipped and counted."""
+    import os
+    import signal
+
+    h = 0.01
+    proc = ros.start(SIM, ["-p", f"publish_period:={h}", "-p", "late_tick_window:=0.1",
+                           "-p", "diagnostics_period:=0.2"])
+    col = Collector(ros, {"joint_states": JointState, "/diagnostics": DiagnosticArray})
+    ros.wait_for(lambda: col["joint_states"], 15, "first joint state")
+    ros.spin_for(SETTLE_S)
+
+    def stall(seconds: float) -> list[int]:
+        """Stop the sim for ``seconds``; the stamps it sends from just before to 0.3 s after."""
+        first = len(col["joint_states"])
+        os.kill(proc.proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(seconds)
+        finally:
+            os.kill(proc.proc.pid, signal.SIGCONT)
+        ros.spin_for(0.3)
+        return [ns(m.header.stamp) for _, m in col["joint_states"][max(0, first - 1):]]
+
+    def skipped() -> int:
+        ros.spin_for(0.3)
+        return int(diag_values(col["/diagnostics"][-1][1])["ticks_skipped"])
+
+    before = skipped()
+    short = np.diff(stall(0.06))  # 6 ticks late: all within the window
+    assert np.all(short == h * 1e9), short
+    assert skipped() == before
+    long = np.diff(stall(0.5))  # ~50 ticks late: only the last 0.1 s of them are sent
+    gaps = long // int(h * 1e9) - 1
+    assert np.all(long % int(h * 1e9) == 0) and gaps.sum() >= 30, long
+    assert np.count_nonzero(gaps) == 1  # one jump over the ticks older than the window ...
+    assert np.count_nonzero(long == h * 1e9) >= 10  # ... then the late ones back to back
+    assert skipped() - before == gaps.sum()

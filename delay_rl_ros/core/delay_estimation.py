@@ -12,9 +12,8 @@ within half a window. Both clocks (plant and learner) must be the same or synchr
 from __future__ import annotations
 
 import math
+import statistics
 from collections import deque
-
-import numpy as np
 
 
 class DelayEstimator:
@@ -24,12 +23,14 @@ class DelayEstimator:
         if window < 1:
             raise ValueError(f"delay_window must be >= 1, got {window}")
         self._samples: deque[float] = deque(maxlen=int(window))
+        self._median = math.nan  # cached: read once per observation, changed once per sample
         self.count = 0
 
     def add(self, delay_s: float) -> None:
         if not math.isfinite(delay_s) or delay_s < 0:
             raise ValueError(f"delay sample must be finite and >= 0, got {delay_s}")
         self._samples.append(float(delay_s))
+        self._median = statistics.median(self._samples)
         self.count += 1
 
     @property
@@ -39,7 +40,7 @@ class DelayEstimator:
     @property
     def estimate(self) -> float:
         """Median of the window; NaN before the first sample."""
-        return float(np.median(self._samples)) if self._samples else math.nan
+        return self._median
 
 
 def estimated_delay(stamp: float, receipt: float, compute_s: float,

@@ -40,6 +40,8 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "joint_names": (["joint1", "joint2"], "joint order of states and commands"),
     "torque_limits": ([1.5, 1.0], "torque grid range per joint: ±limit (Nm)"),
     "torque_steps": (5, "equidistant torques per joint in the grid (5: 5×5 actions)"),
+    "qos_depth": (500, "queue depth of joint_states and actuation_echo: what arrives while the "
+                       "learner is busy waits here (keep >= the sim's late_tick_window / h)"),
     "publish_ros2_control": (False, "also publish effort_controller/commands"),
     "reset_service": ("/sim_node/reset", "std_srvs/Trigger called between episodes; "
                                          "empty: none"),

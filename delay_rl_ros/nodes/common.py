@@ -13,6 +13,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
 
 
@@ -122,6 +123,26 @@ class DropCounter:
         self._node.get_logger().warning(
             f"dropped input: {reason} (dropped so far: {self.total})",
             throttle_duration_sec=self._throttle)
+
+
+def drain(subscription: Subscription, callback: Callable, limit: int = 100) -> int:
+    """Hand ``callback`` the messages already queued on ``subscription``; how many there were.
+
+    rclpy's executor takes one message per wait-set rebuild, which costs ~0.3-0.5 ms of Python
+    on a small VM: at 500 Hz a node that fell behind once never catches up. A callback that
+    ends with ``drain`` empties its queue in one go (oldest first, as the executor would), so a
+    backlog costs one executor round instead of one per message. ``take_message`` is what
+    rclpy's own ``wait_for_message`` uses.
+    """
+    taken = 0
+    while taken < limit:
+        with subscription.handle:
+            message = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if message is None:
+            break
+        callback(message[0])
+        taken += 1
+    return taken
 
 
 def sensor_qos(depth: int = 10) -> QoSProfile:

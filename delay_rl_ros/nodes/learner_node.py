@@ -28,7 +28,13 @@ from std_srvs.srv import Trigger
 
 from delay_rl_ros.core.checkpoint import load_checkpoint, save_checkpoint
 from delay_rl_ros.core.learner_parameters import LEARNER_PARAMETERS, build_learner
-from delay_rl_ros.nodes.common import DropCounter, run_node, sensor_qos, stamp_to_seconds
+from delay_rl_ros.nodes.common import (
+    DropCounter,
+    drain,
+    run_node,
+    sensor_qos,
+    stamp_to_seconds,
+)
 
 
 class LearnerNode(Node):
@@ -38,6 +44,8 @@ class LearnerNode(Node):
         super().__init__("learner_node", **node_kwargs)  # kwargs: context, overrides (bench)
         p = self._declare_parameters()
         self.learner = build_learner(p)  # the same construction as learn-from-bag
+        if p["qos_depth"] < 1:
+            raise ValueError(f"qos_depth must be >= 1, got {p['qos_depth']}")
         self.joint_names = list(p["joint_names"])
         agent, config = self.learner.agent, self.learner.config
         self.period = config.h
@@ -66,9 +74,11 @@ class LearnerNode(Node):
         self.return_pub = self.create_publisher(Float64, "learner/episode_return", 10)
         self.effective_pub = self.create_publisher(JointState, "learner/effective_action", 50)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "joint_states", self._on_joint_state,
-                                 sensor_qos(50))
-        self.create_subscription(TimeReference, "actuation_echo", self._on_echo, 50)
+        self._state_sub = self.create_subscription(JointState, "joint_states",
+                                                   self._on_joint_states,
+                                                   sensor_qos(p["qos_depth"]))
+        self._echo_sub = self.create_subscription(TimeReference, "actuation_echo",
+                                                  self._on_echoes, p["qos_depth"])
         self.reset_client = (self.create_client(Trigger, p["reset_service"])
                              if p["reset_service"] else None)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -88,6 +98,15 @@ class LearnerNode(Node):
         return values
 
     # ------------------------------------------------------------------ callbacks
+    def _on_joint_states(self, msg: JointState) -> None:
+        """Subscription callback: this observation, then any already queued behind it."""
+        self._on_joint_state(msg)
+        drain(self._state_sub, self._on_joint_state)
+
+    def _on_echoes(self, msg: TimeReference) -> None:
+        self._on_echo(msg)
+        drain(self._echo_sub, self._on_echo)
+
     def _on_joint_state(self, msg: JointState) -> None:
         # The observation→command path: as little distinct code as possible, because on a
         # machine whose caches go cold between observations every extra library call costs

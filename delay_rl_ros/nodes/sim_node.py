@@ -87,7 +87,7 @@ from delay_rl_ros.core.sim_clock import (
     seconds_to_ns,
     sleep_until,
 )
-from delay_rl_ros.nodes.common import DropCounter, run_node, sensor_qos
+from delay_rl_ros.nodes.common import DropCounter, drain, run_node, sensor_qos
 
 UNSTAMPED_SOURCE = "unstamped"
 """``source`` of the echo of a ``Float64MultiArray`` command (which carries no stamp)."""
@@ -180,9 +180,11 @@ class SimNode(Node):
                            if self._clock.publishes_clock else None)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics",
                                                QoSProfile(depth=10))
-        self.create_subscription(JointState, "command", self._on_command, sensor_qos(10))
-        self.create_subscription(Float64MultiArray, "effort_controller/commands",
-                                 self._on_array_command, sensor_qos(10))
+        self._command_sub = self.create_subscription(JointState, "command", self._on_commands,
+                                                     sensor_qos(10))
+        self._array_sub = self.create_subscription(Float64MultiArray,
+                                                   "effort_controller/commands",
+                                                   self._on_array_commands, sensor_qos(10))
         self.create_service(Trigger, "~/reset", self._on_reset)
         self._diag_timer = self.create_timer(cfg.diagnostics_period, self._publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -229,6 +231,16 @@ class SimNode(Node):
         return SimConfig(**values)
 
     # -- commands and reset (executor thread) -------------------------------------------------
+
+    def _on_commands(self, msg: JointState) -> None:
+        """Subscription callback: this command, then any already queued (each applied at the
+        instant it is taken, as the executor would)."""
+        self._on_command(msg)
+        drain(self._command_sub, self._on_command)
+
+    def _on_array_commands(self, msg: Float64MultiArray) -> None:
+        self._on_array_command(msg)
+        drain(self._array_sub, self._on_array_command)
 
     def _on_command(self, msg: JointState) -> None:
         try:

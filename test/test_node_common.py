@@ -1,0 +1,48 @@
+"""nodes/common.drain: one executor round hands a callback everything already queued."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Int32
+
+from delay_rl_ros.nodes.common import drain
+from delay_rl_ros.ros_env import isolated_ros_env
+
+pytestmark = pytest.mark.dds
+
+
+def test_drain_takes_the_queued_messages_in_order_in_one_round():
+    context = Context()
+    rclpy.init(context=context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
+    node = Node("drain_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    rounds: list[list[int]] = []
+
+    def on_message(msg: Int32) -> None:
+        rounds.append([msg.data])
+        drain(sub, lambda m: rounds[-1].append(m.data), limit=3)
+
+    try:
+        sub = node.create_subscription(Int32, "numbers", on_message, 100)
+        pub = node.create_publisher(Int32, "numbers", 100)
+        deadline = time.monotonic() + 10
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        for i in range(6):
+            pub.publish(Int32(data=i))
+        time.sleep(0.2)  # all six are in the reader's queue before the executor looks
+        executor.spin_once(timeout_sec=1.0)
+        executor.spin_once(timeout_sec=1.0)
+        assert rounds == [[0, 1, 2, 3], [4, 5]]  # at most `limit` more per round, in order
+        assert drain(sub, lambda m: None) == 0  # nothing left
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
