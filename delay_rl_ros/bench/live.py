@@ -14,6 +14,7 @@ sim → learner → sim).
 
 from __future__ import annotations
 
+import struct
 import time
 
 import numpy as np
@@ -32,6 +33,21 @@ from delay_rl_ros.nodes.common import sensor_qos, stamp_to_seconds
 from delay_rl_ros.ros_env import isolated_ros_env
 
 
+def echo_stamps(cdr: bytes) -> tuple[float, float]:
+    """(header.stamp, time_ref) in seconds from a serialized sensor_msgs/TimeReference.
+
+    CDR: a 4-byte encapsulation header (byte 1: 1 = little endian), then header.stamp
+    (int32 sec, uint32 nanosec), header.frame_id (uint32 length incl. NUL, bytes), padding to
+    4 bytes, time_ref (int32 sec, uint32 nanosec).
+    """
+    order = "<" if cdr[1] & 1 else ">"
+    sec, nanosec, length = struct.unpack_from(order + "iII", cdr, 4)
+    offset = 12 + length  # relative to the end of the encapsulation header
+    offset += -offset % 4
+    ref_sec, ref_nanosec = struct.unpack_from(order + "iI", cdr, 4 + offset)
+    return sec + nanosec * 1e-9, ref_sec + ref_nanosec * 1e-9
+
+
 class _Probe:
     def __init__(self, domain_id: int) -> None:
         self.context = Context()
@@ -42,13 +58,17 @@ class _Probe:
         self.loop: list[float] = []
         self.diag: dict[str, dict[str, str]] = {}
         self.states = 0
-        self.node.create_subscription(TimeReference, "actuation_echo", self._on_echo, 1000)
+        # Raw subscriptions: at 500 Hz a deserialising Python probe takes a good part of a core
+        # from the two the measured nodes share; the echo's two stamps are read from the CDR.
+        self.node.create_subscription(TimeReference, "actuation_echo", self._on_echo, 1000,
+                                      raw=True)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
         self.node.create_subscription(JointState, "joint_states", self._on_state,
-                                      sensor_qos(1000))
+                                      sensor_qos(1000), raw=True)
 
-    def _on_echo(self, m) -> None:
-        self.loop.append(stamp_to_seconds(m.header.stamp) - stamp_to_seconds(m.time_ref))
+    def _on_echo(self, data: bytes) -> None:
+        effect, command = echo_stamps(data)
+        self.loop.append(effect - command)
 
     def _on_diag(self, m) -> None:
         for status in m.status:
@@ -69,17 +89,20 @@ class _Probe:
 
 
 def _diag_of(probe: _Probe, node_name: str) -> dict[str, str]:
-    return next((v for k, v in probe.diag.items() if k.endswith(node_name)), {})
+    """The last diagnostics of ``node_name`` (status names: "/learner_node", "sim_node: …")."""
+    return next((v for k, v in probe.diag.items()
+                 if k.split(":")[0].strip().endswith(node_name)), {})
 
 
-def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
-    """sim + learner (no delay node) at ``period``; latency, misses, memory."""
+def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,
+                    sim_parameters: dict | None = None) -> dict:
+    """sim + learner (no delay node) at ``period``; latency, misses, memory, CPU."""
     env = isolated_ros_env()
     cfg = config_dir()
     episode = 3.0
     specs = [
         NodeSpec("sim_node", "sim_node", cfg / "sim_node.yaml",
-                 {"publish_period": period, "seed": 1}),
+                 {"publish_period": period, "seed": 1} | (sim_parameters or {})),
         NodeSpec("learner_node", "learner_node", cfg / "learner_node.yaml",
                  {"control_period": period, "episode_duration": episode, "seed": 1}),
     ]
@@ -89,6 +112,7 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
     procs = Processes(env, Path(tempfile.mkdtemp(prefix="bench_live_")))
     probe = _Probe(int(env["ROS_DOMAIN_ID"]))
     rss: dict[str, list[int]] = {s.name: [] for s in specs}
+    cpu: dict[str, list[tuple[float, float]]] = {s.name: [] for s in specs}  # (t, user+sys)
     try:
         for spec in specs:
             procs.start(spec)
@@ -100,11 +124,16 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
         start_diag = dict(_diag_of(probe, "learner_node"))
         start_sim = dict(_diag_of(probe, "sim_node"))
         states0 = probe.states
+        me = psutil.Process()
+        cpu0, wall0 = sum(me.cpu_times()[:2]), time.monotonic()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             probe.spin(min(5.0, max(0.0, end - time.monotonic())))
             for spec, proc, _ in procs.procs:
                 rss[spec.name].append(psutil.Process(proc.pid).memory_info().rss)
+                cpu[spec.name].append((time.monotonic(),
+                                       sum(psutil.Process(proc.pid).cpu_times()[:2])))
+        probe_cpu, probe_wall = sum(me.cpu_times()[:2]) - cpu0, time.monotonic() - wall0
         probe.spin(1.5)  # one more diagnostics period
         diag, sim = _diag_of(probe, "learner_node"), _diag_of(probe, "sim_node")
         states = probe.states - states0
@@ -133,6 +162,10 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0) -> dict:
         # learner's misses, but they would show up as gaps in its stamps.
         "sim_ticks_skipped": num(sim, "ticks_skipped") - num(start_sim, "ticks_skipped"),
         "memory": memory,
+        # Share of one core each node used between the first and the last sample.
+        "cpu_percent_of_one_core": {name: 100 * (v[-1][1] - v[0][1]) / (v[-1][0] - v[0][0])
+                                    for name, v in cpu.items() if len(v) > 1},
+        "probe_cpu_percent_of_one_core": 100 * probe_cpu / probe_wall,
     }
 
 
