@@ -37,8 +37,8 @@ queue at the end of the bag stays pending, as in the live learner at shutdown, s
 checkpoint equals the live learner's. Recorded episode ends are followed also when data is
 missing (a recorder that started late), so every later episode lines up.
 
-The learner parameters are the ``learner_node``'s (``LEARNER_DEFAULTS``; a ``--params-file`` of
-the node is read as such); :func:`build_learner` builds the learner exactly like the node.
+The learner parameters are the ``learner_node``'s (``core.learner_parameters``; a
+``--params-file`` of the node is read as such), and the node's own ``build_learner`` builds it.
 """
 
 from __future__ import annotations
