@@ -137,14 +137,17 @@ def test_accelerated_run_shows_learning(ros):
     """120 s at real-time factor 5 with 0.037 s delay: 200 episodes of 3 s.
 
     The paper's goal region needs ~2000 episodes before the first goal visits (docs/RESULTS.md),
-    so this run uses a wider region (0.5 rad, 1 rad/s) and a fixed start at rest at
-    φ = (2, 1) rad. Offline, with τ = 0.8 (≈ the live delay including transport), dSARSA(λ)
-    shows "mean return of the last 20 % above the first 20 %" in 24 of 24 seeds with these
-    settings (random starts: 15 of 16 — a lucky early start can inflate the first 20 %).
+    so this run uses a wider region (0.6 rad, 1.5 rad/s) and a fixed start at rest at
+    φ = (2, 1) rad (random starts: a lucky early start can inflate the first 20 %). The live
+    delay includes the transport, counted 5× in sim time: ~47 ms (τ ≈ 0.9) on a quiet day of
+    this VM, 65–80 ms (τ ≈ 1.3–1.6) on a slow one. Offline, 190 episodes, dSARSA(λ) shows "mean
+    return of the last 20 % above the first 20 %" in 24/24 seeds at τ = 0.8 and 1.6, 23/24 at
+    τ = 2, 24/24 at τ = 1.4 with ±20 ms jitter (median 64–135 goal episodes). The region
+    (0.5, 1.0) used before had 17/24 at τ = 2 and failed once live on a slow day.
     """
     rec = Recorder(ros)
     _start_loop(ros, delay=0.037, real_time_factor=5.0,
-                learner_parameters={"goal_angle": 0.5, "goal_velocity": 1.0},
+                learner_parameters={"goal_angle": 0.6, "goal_velocity": 1.5},
                 sim_parameters={"start_state": [2.0, 1.0, 0.0, 0.0]})
     ros.wait_for(lambda: rec.returns, 60, "the first finished episode")
     ros.spin_for(118.0)

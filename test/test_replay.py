@@ -18,7 +18,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -222,13 +221,16 @@ def test_node_stops_with_exit_2_at_a_corrupt_chunk(ros, tmp_path):
 # over DDS
 # ------------------------------------------------------------------------------------------------
 class Probe:
-    """Raw subscriptions: arrival time (monotonic ns) and bytes of every message."""
+    """Raw subscriptions: the replay's publish instant (DDS source timestamp, system ns) and
+    the bytes of every message. The publish instant is what the replay controls; this test
+    process's own reception can lag under load."""
 
     def __init__(self, ros, topics: dict[str, type], qos: QoSProfile | None = None) -> None:
         self.got: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
         for topic, cls in topics.items():
             ros.node.create_subscription(
-                cls, topic, lambda d, t=topic: self.got[t].append((time.monotonic_ns(), d)),
+                cls, topic,
+                lambda d, info, t=topic: self.got[t].append((info["source_timestamp"], d)),
                 qos or QoSProfile(depth=1000), raw=True)
 
     def count(self, topic: str) -> int:
@@ -269,12 +271,12 @@ def test_replay_publishes_the_recorded_bytes_with_their_timing_and_qos(ros, tmp_
 def test_rate_offset_duration_loop_and_clock(ros, tmp_path):
     written = make_bag(tmp_path / "bag")
     probe = Probe(ros, {"/r/a": JointState})
-    # (arrival, DDS source timestamp, /clock value): the speed is fitted on the replay's own
-    # publish instants, so a stall of this test process does not bend it.
-    clocks: list[tuple[int, int, int]] = []
+    # (DDS source timestamp, /clock value): the speed is fitted on the replay's own publish
+    # instants, so a stall of this test process does not bend it.
+    clocks: list[tuple[int, int]] = []
     ros.node.create_subscription(
         Clock, "/clock", lambda m, info: clocks.append(
-            (time.monotonic_ns(), info["source_timestamp"], m.clock.sec * NS + m.clock.nanosec)),
+            (info["source_timestamp"], m.clock.sec * NS + m.clock.nanosec)),
         QoSProfile(depth=1000))
     proc = ros.start(CLI, args=["replay", str(tmp_path / "bag"), "--rate", "2",
                                 "--start-offset", "1", "--duration", "1", "--loop",
@@ -287,14 +289,15 @@ def test_rate_offset_duration_loop_and_clock(ros, tmp_path):
     assert got[:len(window)] == window and got[len(window):2 * len(window)] == window
     pass_s = (probe.got["/r/a"][len(window)][0] - probe.got["/r/a"][0][0]) / NS
     assert pass_s == pytest.approx((1.0 + 0.02) / 2, abs=0.02)  # 1 s at rate 2 + one interval
-    values = np.array([c for _, _, c in clocks])
+    values = np.array([c for _, c in clocks])
     assert values.min() >= T0 + NS and values.max() <= T0 + 2 * NS + 20_000_000
-    first_pass = [(w, c) for a, w, c in clocks if a < probe.got["/r/a"][len(window)][0]]
-    w, c = np.array(first_pass).T
+    # /clock only runs back where the loop restarts, and then to the start of the window.
+    back = np.flatnonzero(np.diff(values) < 0)
+    assert len(back) >= 1 and np.all(values[back + 1] <= T0 + NS + 20_000_000), values[back + 1]
+    w, c = np.array(clocks[:back[0] + 1]).T  # the first pass
     half = len(w) // 2  # median of slopes over half a pass: robust to a few late publishes
     speed = np.median((c[half:2 * half] - c[:half]) / (w[half:2 * half] - w[:half]))
     assert speed == pytest.approx(2.0, rel=0.05)
-    assert np.all(np.diff(c) >= 0)
 
 
 def _layouts(tmp_path: Path, kind: str) -> tuple[Path, int]:
