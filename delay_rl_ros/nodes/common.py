@@ -125,24 +125,31 @@ class DropCounter:
             throttle_duration_sec=self._throttle)
 
 
-def drain(subscription: Subscription, callback: Callable, limit: int = 100) -> int:
-    """Hand ``callback`` the messages already queued on ``subscription``; how many there were.
+def drain(*queues: tuple[Subscription, Callable], limit: int = 100) -> int:
+    """Hand each ``(subscription, callback)`` pair the messages already queued on it, all of
+    them in the order DDS received them (across the subscriptions); how many there were.
 
     rclpy's executor takes one message per wait-set rebuild, which costs ~0.3-0.5 ms of Python
     on a small VM: at 500 Hz a node that fell behind once never catches up. A callback that
-    ends with ``drain`` empties its queue in one go (oldest first, as the executor would), so a
-    backlog costs one executor round instead of one per message. ``take_message`` is what
-    rclpy's own ``wait_for_message`` uses.
+    ends with ``drain`` empties the queues in one go, so a backlog costs one executor round
+    instead of one per message, and events still reach the node in the order they happened
+    (a state and an echo queued together are not reordered). At most ``limit`` per
+    subscription. ``take_message`` is what rclpy's own ``wait_for_message`` uses.
     """
-    taken = 0
-    while taken < limit:
-        with subscription.handle:
-            message = subscription.handle.take_message(subscription.msg_type, subscription.raw)
-        if message is None:
-            break
-        callback(message[0])
-        taken += 1
-    return taken
+    pending: list[tuple[int, int, Callable, object]] = []
+    for subscription, callback in queues:
+        for _ in range(limit):
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type,
+                                                         subscription.raw)
+            if taken is None:
+                break
+            message, info = taken
+            pending.append((info.get("received_timestamp", 0), len(pending), callback, message))
+    pending.sort(key=lambda item: item[:2])  # reception order; ties keep the take order
+    for _, _, callback, message in pending:
+        callback(message)
+    return len(pending)
 
 
 def sensor_qos(depth: int = 10) -> QoSProfile:

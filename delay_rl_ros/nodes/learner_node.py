@@ -99,13 +99,16 @@ class LearnerNode(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_joint_states(self, msg: JointState) -> None:
-        """Subscription callback: this observation, then any already queued behind it."""
+        """Subscription callback: this observation, then what is already queued behind it."""
         self._on_joint_state(msg)
-        drain(self._state_sub, self._on_joint_state)
+        self._drain()
 
     def _on_echoes(self, msg: TimeReference) -> None:
         self._on_echo(msg)
-        drain(self._echo_sub, self._on_echo)
+        self._drain()
+
+    def _drain(self) -> None:
+        drain((self._state_sub, self._on_joint_state), (self._echo_sub, self._on_echo))
 
     def _on_joint_state(self, msg: JointState) -> None:
         # The observation→command path: as little distinct code as possible, because on a

@@ -236,11 +236,14 @@ class SimNode(Node):
         """Subscription callback: this command, then any already queued (each applied at the
         instant it is taken, as the executor would)."""
         self._on_command(msg)
-        drain(self._command_sub, self._on_command)
+        self._drain()
 
     def _on_array_commands(self, msg: Float64MultiArray) -> None:
         self._on_array_command(msg)
-        drain(self._array_sub, self._on_array_command)
+        self._drain()
+
+    def _drain(self) -> None:
+        drain((self._command_sub, self._on_command), (self._array_sub, self._on_array_command))
 
     def _on_command(self, msg: JointState) -> None:
         try:
