@@ -139,11 +139,11 @@ def test_accelerated_run_shows_learning(ros):
     The paper's goal region needs ~2000 episodes before the first goal visits (docs/RESULTS.md),
     so this run uses a wider region (0.6 rad, 1.5 rad/s) and a fixed start at rest at
     φ = (2, 1) rad (random starts: a lucky early start can inflate the first 20 %). The live
-    delay includes the transport, counted 5× in sim time: ~47 ms (τ ≈ 0.9) on a quiet day of
-    this VM, 65–80 ms (τ ≈ 1.3–1.6) on a slow one. Offline, 190 episodes, dSARSA(λ) shows "mean
+    delay includes the transport, counted 5× in sim time: ~47 ms (τ ≈ 0.9) on an idle VM,
+    65–80 ms (τ ≈ 1.3–1.6) beside other load. Offline, 190 episodes, dSARSA(λ) shows "mean
     return of the last 20 % above the first 20 %" in 24/24 seeds at τ = 0.8 and 1.6, 23/24 at
     τ = 2, 24/24 at τ = 1.4 with ±20 ms jitter (median 64–135 goal episodes). The region
-    (0.5, 1.0) used before had 17/24 at τ = 2 and failed once live on a slow day.
+    (0.5, 1.0) used before had 17/24 at τ = 2 and failed once live beside other load.
     """
     rec = Recorder(ros)
     _start_loop(ros, delay=0.037, real_time_factor=5.0,
