@@ -17,43 +17,46 @@ from delay_rl_ros.ros_env import isolated_ros_env
 pytestmark = pytest.mark.dds
 
 
-def test_drain_takes_the_queued_messages_in_order_in_one_round():
+@pytest.fixture
+def local():
+    """(node, executor) in their own context on an isolated domain; shut down afterwards."""
     context = Context()
     rclpy.init(context=context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
     node = Node("drain_probe", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    rounds: list[list[int]] = []
-
-    def on_message(msg: Int32) -> None:
-        rounds.append([msg.data])
-        drain((sub, lambda m: rounds[-1].append(m.data)), limit=3)
-
     try:
-        sub = node.create_subscription(Int32, "numbers", on_message, 100)
-        pub = node.create_publisher(Int32, "numbers", 100)
-        deadline = time.monotonic() + 10
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        for i in range(6):
-            pub.publish(Int32(data=i))
-        time.sleep(0.2)  # all six are in the reader's queue before the executor looks
-        executor.spin_once(timeout_sec=1.0)
-        executor.spin_once(timeout_sec=1.0)
-        assert rounds == [[0, 1, 2, 3], [4, 5]]  # at most `limit` more per round, in order
-        assert drain((sub, lambda m: None)) == 0  # nothing left
+        yield node, executor
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
 
 
-def test_drain_keeps_the_reception_order_across_subscriptions():
-    context = Context()
-    rclpy.init(context=context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
-    node = Node("drain_order_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+def test_drain_takes_the_queued_messages_in_order_in_one_round(local):
+    node, executor = local
+    rounds: list[list[int]] = []
+
+    def on_message(msg: Int32) -> None:
+        rounds.append([msg.data])
+        drain((sub, lambda m: rounds[-1].append(m.data)), limit=3)
+
+    sub = node.create_subscription(Int32, "numbers", on_message, 100)
+    pub = node.create_publisher(Int32, "numbers", 100)
+    deadline = time.monotonic() + 10
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    for i in range(6):
+        pub.publish(Int32(data=i))
+    time.sleep(0.2)  # all six are in the reader's queue before the executor looks
+    executor.spin_once(timeout_sec=1.0)
+    executor.spin_once(timeout_sec=1.0)
+    assert rounds == [[0, 1, 2, 3], [4, 5]]  # at most `limit` more per round, in order
+    assert drain((sub, lambda m: None)) == 0  # nothing left
+
+
+def test_drain_keeps_the_reception_order_across_subscriptions(local):
+    node, executor = local
     seen: list[str] = []
 
     def handler(name):
@@ -63,24 +66,19 @@ def test_drain_keeps_the_reception_order_across_subscriptions():
         seen.append(f"first:{msg.data}")
         drain((sub_a, handler("a")), (sub_b, handler("b")))
 
-    try:
-        sub_a = node.create_subscription(Int32, "a", on_first, 100)
-        sub_b = node.create_subscription(Int32, "b", on_first, 100)
-        pub_a = node.create_publisher(Int32, "a", 100)
-        pub_b = node.create_publisher(Int32, "b", 100)
-        deadline = time.monotonic() + 10
-        while (pub_a.get_subscription_count() == 0 or pub_b.get_subscription_count() == 0) \
-                and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        for i in range(1, 4):  # a1 b1 a2 b2 a3 b3, 2 ms apart
-            pub_a.publish(Int32(data=i))
-            time.sleep(0.002)
-            pub_b.publish(Int32(data=i))
-            time.sleep(0.002)
-        time.sleep(0.2)
-        executor.spin_once(timeout_sec=1.0)
-        assert seen == ["first:1", "b1", "a2", "b2", "a3", "b3"]
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    sub_a = node.create_subscription(Int32, "a", on_first, 100)
+    sub_b = node.create_subscription(Int32, "b", on_first, 100)
+    pub_a = node.create_publisher(Int32, "a", 100)
+    pub_b = node.create_publisher(Int32, "b", 100)
+    deadline = time.monotonic() + 10
+    while (pub_a.get_subscription_count() == 0 or pub_b.get_subscription_count() == 0) \
+            and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    for i in range(1, 4):  # a1 b1 a2 b2 a3 b3, 2 ms apart
+        pub_a.publish(Int32(data=i))
+        time.sleep(0.002)
+        pub_b.publish(Int32(data=i))
+        time.sleep(0.002)
+    time.sleep(0.2)
+    executor.spin_once(timeout_sec=1.0)
+    assert seen == ["first:1", "b1", "a2", "b2", "a3", "b3"]

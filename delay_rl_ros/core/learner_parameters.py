@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from delay_rl_ros.core.agents import Method, TDAgent
 from delay_rl_ros.core.envs.two_link_arm import torque_grid
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
@@ -53,7 +55,7 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
 LEARNER_DEFAULTS: dict[str, Any] = {k: v[0] for k, v in LEARNER_PARAMETERS.items()}
 
 
-def learner_torque_grid(params: dict[str, Any]) -> object:
+def learner_torque_grid(params: dict[str, Any]) -> np.ndarray:
     """The action grid from ``torque_limits`` and ``torque_steps``."""
     limits = [float(v) for v in params["torque_limits"]]
     if len(limits) != 2 or not all(v > 0 for v in limits):
