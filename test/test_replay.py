@@ -246,7 +246,8 @@ def test_replay_publishes_the_recorded_bytes_with_their_timing_and_qos(ros, tmp_
     probe_c = Probe(ros, {"/c": Float64}, QoSProfile(
         depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     proc = ros.start(CLI, args=["replay", str(tmp_path / "bag"), "--wait-for-subscribers", "1"])
-    ros.wait_for(lambda: ros.node.get_publishers_info_by_topic("/b"), 30, "the replay's publishers")
+    ros.wait_for(lambda: all(ros.node.get_publishers_info_by_topic(t) for t in ("/a", "/b", "/c")),
+                 30, "the replay's publishers")  # discovered one by one: wait for all three
     qos = {t: ros.node.get_publishers_info_by_topic(t)[0].qos_profile for t in ("/a", "/b", "/c")}
     assert qos["/a"].reliability == ReliabilityPolicy.RELIABLE
     assert qos["/b"].reliability == ReliabilityPolicy.BEST_EFFORT
