@@ -75,7 +75,12 @@ def test_learner_measures_the_injected_delay_within_2ms(ros):
 def test_effective_action_weights_match_the_sim_echoes_under_jitter(ros):
     rec = Recorder(ros)
     _start_loop(ros, delay=0.037, jitter=0.005)
-    ros.wait_for(lambda: len(rec.effective) >= 50, 40, "50 learner effective actions")
+    # The probe matches each publisher at its own time (discovery); on a loaded machine the
+    # echoes came seconds after the commands. Count steps only once all three topics flow.
+    ros.wait_for(lambda: rec.commands and rec.echoes and rec.effective, 40,
+                 "commands, echoes and effective actions at the probe")
+    heard = len(rec.effective)
+    ros.wait_for(lambda: len(rec.effective) >= heard + 50, 40, "50 more effective actions")
     ros.spin_for(0.3)
     stamps = sorted(rec.commands)
     echoed = {s: e for s, e in rec.echoes}
