@@ -21,6 +21,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from delay_rl_ros.processes import spawn
 from delay_rl_ros.ros_env import isolated_ros_env
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,8 +40,7 @@ class NodeProcess:
         cmd = [sys.executable, "-m", module, *(args or [])]
         if ros_args:
             cmd += ["--ros-args", *ros_args]
-        self.proc = subprocess.Popen(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                     cwd=REPO, start_new_session=True)
+        self.proc = spawn(cmd, env=env, stdout=self._log, stderr=subprocess.STDOUT, cwd=REPO)
 
     def alive(self) -> bool:
         return self.proc.poll() is None

@@ -30,6 +30,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from delay_rl_ros.bench.stats import summarize
+from delay_rl_ros.processes import spawn
 from delay_rl_ros.ros_env import isolated_ros_env
 
 IN, OUT = "/bench_delay_in", "/bench_delay_out"
@@ -51,10 +52,10 @@ def run_case(delay: float, rate_hz: float, seconds: float, params: list[str]) ->
     """One delay_node process, one probe; latency summary, node diagnostics and node CPU."""
     env = isolated_ros_env()
     args = [a for p in [f"delay:={delay}", "diagnostics_period:=0.5", *params] for a in ("-p", p)]
-    proc = subprocess.Popen(
+    proc = spawn(
         [sys.executable, "-m", "delay_rl_ros.nodes.delay_node", "--ros-args", *args,
          "-r", f"input:={IN}", "-r", f"output:={OUT}"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     context = Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = Node("delay_bench_probe", context=context)

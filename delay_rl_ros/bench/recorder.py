@@ -176,23 +176,22 @@ def live_run(rate: float, duration: float, commands: bool, rss_every: float | No
 
     import psutil
 
+    from delay_rl_ros.processes import spawn
     from delay_rl_ros.ros_env import isolated_ros_env
 
     env = isolated_ros_env()
     topics = (JS_TOPIC, CMD_TOPIC) if commands else (JS_TOPIC,)
     with tempfile.TemporaryDirectory(prefix="bench_rec_live_") as tmp:
         out = Path(tmp) / "bag"
-        rec = subprocess.Popen(
+        rec = spawn(
             [sys.executable, "-m", "delay_rl_ros.nodes.recorder_node", "--ros-args",
              "-p", f"output:={out}", "-p", "topic_regex:=^/bench/",
              *[x for kv in recorder_params for x in ("-p", kv)]],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            start_new_session=True)
-        pub = subprocess.Popen(
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        pub = spawn(
             [sys.executable, "-m", "delay_rl_ros.bench.recorder", "publish", "--rate",
              str(rate), "--duration", str(duration)] + (["--commands"] if commands else []),
-            env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-            start_new_session=True)
+            env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         subscribed, done = threading.Event(), threading.Event()
         report_line: list[str] = []
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from delay_rl_ros.processes import spawn
 from delay_rl_ros.ros_env import isolated_ros_env
 
 H_PAPER = 0.05
@@ -57,8 +58,7 @@ def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> 
 
     env = isolated_ros_env()
     log = tempfile.TemporaryFile()
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+    proc = spawn(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     context = Context()
     rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
     node = Node("bench_probe", context=context)

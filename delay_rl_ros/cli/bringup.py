@@ -19,6 +19,7 @@ from pathlib import Path
 
 from delay_rl_ros.cli.main import UsageError
 from delay_rl_ros.graph import PACKAGE, NodeSpec, closed_loop_graph
+from delay_rl_ros.processes import Interrupted, ignore_signals, raise_interrupted_on, spawn
 from delay_rl_ros.ros_env import isolated_ros_env
 
 
@@ -68,8 +69,8 @@ class Processes:
     def start(self, spec: NodeSpec) -> None:
         log = open(self.log_dir / f"{spec.name}.log", "w")  # noqa: SIM115 - closed in stop()
         cmd = [*executable_command(spec.executable), "--ros-args", *spec.ros_args()]
-        proc = subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+        proc = spawn(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                     stdin=subprocess.DEVNULL)
         self.procs.append((spec, proc, log))
 
     def dead(self) -> list[str]:
@@ -152,6 +153,10 @@ class Monitor:
         rclpy.try_shutdown(context=self.context)
 
 
+# Ctrl-C, ``kill`` and a closed terminal all stop the nodes in order and keep the results.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
 def run(args) -> int:
     if args.duration <= 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
@@ -167,9 +172,11 @@ def run(args) -> int:
     env = isolated_ros_env(args.domain_id)
     procs = Processes(env, args.out / "logs")
     monitor = Monitor(int(env["ROS_DOMAIN_ID"]))
-    interrupted = False
+    stopped_by: int | None = None
     tty = sys.stdout.isatty()
     try:
+        # after rclpy.init, which installs handlers of its own
+        raise_interrupted_on(*STOP_SIGNALS)
         for spec in graph:
             procs.start(spec)
         print(f"started {', '.join(s.name for s in graph)} on ROS_DOMAIN_ID="
@@ -197,15 +204,16 @@ def run(args) -> int:
                 next_print = time.monotonic() + 10.0
         if tty:
             print()
-    except KeyboardInterrupt:
-        interrupted = True
-        print("\ninterrupted: stopping the nodes")
+    except (Interrupted, KeyboardInterrupt) as stop:
+        stopped_by = getattr(stop, "signum", signal.SIGINT)
+        print(f"\n{signal.Signals(stopped_by).name}: stopping the nodes")
     finally:
+        ignore_signals(*STOP_SIGNALS)
         procs.stop()
         monitor.close()
     summary = write_results(args.out, monitor)
     print(summary)
-    return 130 if interrupted else 0
+    return 0 if stopped_by is None else 128 + stopped_by
 
 
 def write_results(out: Path, monitor: Monitor) -> str:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from delay_rl_ros.experiments.specs import ExperimentConfig, Job, build_jobs
+from delay_rl_ros.processes import Interrupted, ignore_signals, raise_interrupted_on
 
 WMAZE_CURVE_COLUMNS = ("method", "lambda", "alpha", "delay", "run", "step", "performance",
                        "diverged")
@@ -114,18 +115,6 @@ def format_rows(figure: str, job: Job, res: JobResult) -> str:
     head = (f"{job.method},{_num(job.lam)},{_num(job.alpha)},{_num(job.delay)},"
             f"{_num(job.jitter)},{job.effective},{job.run},")
     return "".join(f"{head}{e},{_num(r)}\n" for e, r in enumerate(res.returns, start=1))
-
-
-class Interrupted(Exception):  # noqa: N818 - a signal, not an error
-    """Raised in the main process by SIGINT/SIGTERM while the pool runs."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-def _raise_interrupted(signum, frame) -> None:
-    raise Interrupted(signum)
 
 
 def _worker_init(kind: str) -> None:
@@ -221,8 +210,7 @@ def run_experiment(cfg: ExperimentConfig, *, progress: bool | None = None,
         try:
             pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init,
                                                 initargs=(cfg.kind,))
-            signal.signal(signal.SIGINT, _raise_interrupted)
-            signal.signal(signal.SIGTERM, _raise_interrupted)
+            raise_interrupted_on(signal.SIGINT, signal.SIGTERM)
             if progress:
                 from tqdm import tqdm
 
@@ -248,8 +236,7 @@ def run_experiment(cfg: ExperimentConfig, *, progress: bool | None = None,
             signum = getattr(exc, "signum", signal.SIGINT)
         finally:
             # no second interrupt may leave a half-written file or a running pool
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            ignore_signals(signal.SIGINT, signal.SIGTERM)
             if bar is not None:
                 bar.close()
             if pool is not None:
