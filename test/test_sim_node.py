@@ -34,7 +34,10 @@ def ns_to_time(t: int) -> Time:
 
 
 class Collector:
-    """Records (system receive time ns, message) per topic on the probe node."""
+    """Records (publish instant, message) per topic on the probe node.
+
+    The publish instant is the DDS source timestamp (system clock, ns): when the sim sent it,
+    which a stall of this test process does not shift (its own reception time would)."""
 
     def __init__(self, ros, topics):
         self.ros = ros
@@ -45,8 +48,8 @@ class Collector:
         ]
 
     def _cb(self, name):
-        def cb(msg):
-            self.msgs[name].append((time.time_ns(), msg))
+        def cb(msg, info):
+            self.msgs[name].append((info["source_timestamp"], msg))
         return cb
 
     def __getitem__(self, name):
@@ -62,7 +65,7 @@ SETTLE_S = 0.5
 
 
 def steady(entries, settle_s=SETTLE_S):
-    """The (receive time, msg) entries received ``settle_s`` or more after the first one."""
+    """The (publish instant, msg) entries sent ``settle_s`` or more after the first one."""
     return [e for e in entries if e[0] >= entries[0][0] + settle_s * 1e9] if entries else []
 
 
@@ -144,7 +147,7 @@ def test_params_file_joint_states_rate_and_fields(sim_a):
             # At rest with zero torque the arm stays exactly at the configured start state.
             np.testing.assert_array_equal(list(m.position) + list(m.velocity), START)
             assert list(m.effort) == [0.0, 0.0]
-        # Stamped at the measurement instant: received shortly after it (same host clock).
+        # Stamped at the measurement instant: sent shortly after it (same host clock).
         lag = [(rx - ns(m.header.stamp)) / 1e9 for rx, m in col["joint_states"]]
         assert 0 <= min(lag) and np.median(lag) < 0.02
     finally:
