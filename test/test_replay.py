@@ -257,12 +257,19 @@ def test_replay_publishes_the_recorded_bytes_with_their_timing_and_qos(ros, tmp_
     for topic in ("/a", "/b"):
         want = [(log, data) for t, log, data in written if t == topic]
         got = (probe if topic == "/a" else probe_b).got[topic]
-        assert [d for _, d in got] == [d for _, d in want]  # the recorded CDR, unchanged
+        index = {data: i for i, (_, data) in enumerate(want)}
+        assert all(d in index for _, d in got)  # the recorded CDR, unchanged
+        sent = [index[d] for _, d in got]
+        assert sent == sorted(set(sent))  # in the recorded order, none twice
+        if topic == "/a":
+            assert len(got) == len(want)  # reliable: every message
+        else:  # best effort: DDS may drop one or two (of 40) when both cores are saturated
+            assert len(got) >= 0.95 * len(want), (len(got), len(want))
         arrival = np.diff([a for a, _ in got]) / 1e6
-        recorded = np.diff([log for log, _ in want]) / 1e6
+        recorded = np.diff([want[i][0] for i in sent]) / 1e6
         err = np.abs(arrival - recorded)
         assert np.median(err) < 2.0, np.percentile(err, [50, 90, 99])
-        span = (got[-1][0] - got[0][0]) / 1e6 - (want[-1][0] - want[0][0]) / 1e6
+        span = (got[-1][0] - got[0][0]) / 1e6 - (want[sent[-1]][0] - want[sent[0]][0]) / 1e6
         assert abs(span) < 20.0
     assert [d for _, d in probe_c.got["/c"]] == [d for t, _, d in written if t == "/c"]
     assert "lateness p50" in proc.log()
