@@ -12,6 +12,7 @@ learner_node:
     actuation_latency: 0.0      # added to the estimate without echo (s)
     echo_timeout: 0.5           # a command not echoed within this counts as lost (s)
     delay_window: 21            # samples in the running median of the control delay
+    effective_action: "measured" # measured (when each command really acted) | median (eq. 9, τ = median/h)
     episode_duration: 3.0       # s (60 steps of 0.05 s)
     goal_angle: 0.17            # eq. (14) goal region |φ| < goal_angle (rad) ...
     goal_velocity: 0.2          # ... and |φ̇| < goal_velocity (rad/s)

@@ -7,6 +7,7 @@ import pytest
 
 from delay_rl_ros.core.agents import TDAgent
 from delay_rl_ros.core.delay_estimation import DelayEstimator
+from delay_rl_ros.core.effective_action import effective_action
 from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q
@@ -61,6 +62,45 @@ def test_effective_actions_match_the_plant_under_jitter():
         np.testing.assert_allclose(eff, truth[key], atol=1e-9)
     assert learner.delay.estimate == pytest.approx(0.037, abs=0.004)
     assert learner.lost_commands == 0
+
+
+def _effective_with_echo_delays(delays, **cfg) -> tuple[dict[int, np.ndarray], list]:
+    """One episode, each command echoed ``delays[k]`` after its stamp; â_k and a_k per step."""
+    learner = _learner(episode_steps=len(delays), **cfg)
+    env = DelayedTwoLinkArmEnv(delay_steps=0.74, episode_seconds=len(delays) * H, seed=2)
+    x, _ = env.reset(seed=0)
+    seen, actions = {}, []
+    for k, delay in enumerate(delays):
+        d = learner.observe(k * H, x)
+        actions.append(d.torque)
+        learner.command_sent(d.stamp, k * H, k * H)
+        x, _, _, _, _ = env.step(d.torque)
+        learner.echo(d.stamp, d.stamp + delay)
+        seen.update({s.k: s.effective for s in learner.process(now=(k + 1) * H)})
+    return seen, actions
+
+
+def test_median_effective_action_is_eq9_with_the_median_delay():
+    # Jitter around 37 ms whose running median is exactly 37 ms from the third echo on.
+    delays = [0.037, 0.029, 0.045] * 10
+    seen, actions = _effective_with_echo_delays(delays, effective_action="median")
+    tau = 0.037 / H
+    for k in range(3, len(delays) - 2):
+        np.testing.assert_allclose(seen[k], effective_action(actions, k, tau), atol=1e-12)
+    measured, _ = _effective_with_echo_delays(delays, effective_action="measured")
+    differs = [k for k in range(3, len(delays) - 2)
+               if not np.allclose(measured[k], seen[k])
+               and not np.allclose(actions[k], actions[k - 1])]
+    assert differs  # the exact weights follow each command's own delay instead
+
+
+def test_constant_delay_gives_the_same_effective_action_either_way():
+    delays = [0.037] * 30
+    median, _ = _effective_with_echo_delays(delays, effective_action="median")
+    measured, _ = _effective_with_echo_delays(delays, effective_action="measured")
+    assert median.keys() == measured.keys() and len(median) == 28
+    for k in median:
+        np.testing.assert_allclose(median[k], measured[k], atol=1e-12)
 
 
 def test_queue_stays_shallow_and_updates_follow_two_observations_later():
@@ -130,7 +170,8 @@ def test_delay_estimator_is_a_robust_median():
 
 @pytest.mark.parametrize(("kwargs", "name"), [
     ({"delay_source": "magic"}, "delay_source"), ({"fixed_delay_steps": -1.0}, "delay"),
-    ({"h": 0.0}, "control_period"), ({"episode_steps": 0}, "episode_steps")])
+    ({"h": 0.0}, "control_period"), ({"episode_steps": 0}, "episode_steps"),
+    ({"effective_action": "exact"}, "effective_action")])
 def test_invalid_learner_settings_name_the_parameter(kwargs, name):
     with pytest.raises(ValueError, match=name):
         LearnerConfig(**kwargs)

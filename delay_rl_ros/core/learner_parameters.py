@@ -31,6 +31,8 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "actuation_latency": (0.0, "added to the estimated delay without echo (s)"),
     "echo_timeout": (0.5, "a command not echoed within this is counted as lost (s)"),
     "delay_window": (21, "samples in the running median of the control delay"),
+    "effective_action": ("measured", "measured (each command weighted by when it really "
+                                     "acted) | median (eq. 9 with τ = median delay / h)"),
     "episode_duration": (3.0, "episode length (s)"),
     "goal_angle": (0.17, "eq. (14) goal region: |φ1|, |φ2| below this (rad)"),
     "goal_velocity": (0.2, "eq. (14) goal region: |φ̇1|, |φ̇2| below this (rad/s)"),
@@ -74,7 +76,7 @@ def learner_config(params: dict[str, Any]) -> LearnerConfig:
         h=h, delay_source=params["delay_source"],
         fixed_delay_steps=params["fixed_delay_steps"],
         actuation_latency=params["actuation_latency"], echo_timeout=params["echo_timeout"],
-        delay_window=params["delay_window"],
+        delay_window=params["delay_window"], effective_action=params["effective_action"],
         episode_steps=max(1, round(params["episode_duration"] / h)),
         end_on_goal=params["end_on_goal"], train=params["train"],
         augment_steps=params["augment_steps"], goal_angle=params["goal_angle"],

@@ -13,6 +13,13 @@ Delay sources:
 * ``estimate``: no echo (a real arm); ``e = t + (receipt − t) + compute + actuation_latency``;
 * ``fixed``: a pinned relative delay τ: ``e = t + τ·h``.
 
+Effective action (``effective_action``): ``measured`` weights each command by the time it
+really acted (its own ``e``: the exact ``â_k`` under jitter); ``median`` places every command at
+``t + d̃`` with ``d̃`` the running median delay, which is eq. (9) with the nominal
+``τ = d̃ / h``: the pair updated no longer carries the jitter. Offline under ±10 ms jitter the
+nominal variant learned better (docs/RESULTS.md, "Jittered delay"); with a constant delay the
+two agree.
+
 The same ``TDAgent.learn`` serves this live learner, the offline runs' logic and learning from a
 bag (``replay``: the recorded command replaces the agent's selection).
 """
@@ -36,6 +43,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
 )
 
 DELAY_SOURCES = ("echo", "estimate", "fixed")
+EFFECTIVE_ACTIONS = ("measured", "median")
 
 
 def to_ns(t: float) -> int:
@@ -52,6 +60,7 @@ class LearnerConfig:
     actuation_latency: float = 0.0
     echo_timeout: float = 0.5
     delay_window: int = 21
+    effective_action: str = "measured"
     episode_steps: int = 60
     end_on_goal: bool = False
     train: bool = True
@@ -65,6 +74,9 @@ class LearnerConfig:
         if self.delay_source not in DELAY_SOURCES:
             raise ValueError(f"delay_source must be one of {', '.join(DELAY_SOURCES)}, "
                              f"got {self.delay_source!r}")
+        if self.effective_action not in EFFECTIVE_ACTIONS:
+            raise ValueError(f"effective_action must be one of {', '.join(EFFECTIVE_ACTIONS)}, "
+                             f"got {self.effective_action!r}")
         split_delay(self.fixed_delay_steps)  # raises naming the delay
         if not (math.isfinite(self.actuation_latency) and self.actuation_latency >= 0):
             raise ValueError(f"actuation_latency must be >= 0, got {self.actuation_latency}")
@@ -205,7 +217,7 @@ class LiveLearner:
         else:
             d = estimated_delay(stamp, receipt, sent - receipt, self.config.actuation_latency)
             self.delay.add(d)
-            effect = stamp + d
+            effect = self._effect_time(stamp, stamp + d)
         self.timeline.record(effect, self._command_of(stamp), to_ns(stamp))
 
     def echo(self, command_stamp: float, effect_time: float) -> bool:
@@ -219,8 +231,15 @@ class LiveLearner:
         if self._sent.pop(key, None) is None:
             return False
         self.delay.add(max(0.0, effect_time - command_stamp))
-        self.timeline.record(effect_time, self._command_of(command_stamp), key)
+        self.timeline.record(self._effect_time(command_stamp, effect_time),
+                             self._command_of(command_stamp), key)
         return True
+
+    def _effect_time(self, stamp: float, measured: float) -> float:
+        """Where the timeline places a command: its own effect time, or stamp + median delay."""
+        if self.config.effective_action == "median":
+            return stamp + self.delay.estimate
+        return measured
 
     def _command_of(self, stamp: float) -> np.ndarray:
         key = to_ns(stamp)
