@@ -28,4 +28,4 @@ learner_node:
     publish_ros2_control: false # also publish std_msgs/Float64MultiArray effort commands
     reset_service: "/sim_node/reset"  # called between episodes; "" for none (real arm)
     checkpoint: ""              # resume from / save to this file ("" = no checkpoints)
-    checkpoint_period: 30.0     # s between checkpoints
+    checkpoint_period: 30.0     # wall s between checkpoints (written in the background)

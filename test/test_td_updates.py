@@ -151,6 +151,59 @@ def test_checkpoint_round_trip_restores_weights_and_rng():
         _chain_agent("SARSA(0.8)").load_state_dict(saved)
 
 
+def test_state_dict_can_copy_the_weights_into_a_given_buffer():
+    a = _chain_agent("dSARSA(0.8)")
+    a.learn(0, 1, -1.0, 1, 0)
+    buffer = np.full_like(a.q.weights, np.nan)
+    saved = a.state_dict(weights_out=buffer)
+    assert saved["weights"] is buffer
+    np.testing.assert_array_equal(buffer, a.q.weights)
+    a.learn(1, 0, -1.0, 0, 1)
+    assert not np.array_equal(buffer, a.q.weights)  # a snapshot, not a view
+
+
+def test_background_saver_writes_one_checkpoint_at_a_time(tmp_path):
+    from delay_rl_ros.core.checkpoint import BackgroundSaver, load_checkpoint
+
+    a = _chain_agent("dSARSA(0.8)")
+    saver = BackgroundSaver()
+    assert saver.submit(tmp_path / "a.ckpt", a.state_dict())
+    saver.wait()
+    assert saver.written == 1 and saver.error is None and not saver.busy
+    np.testing.assert_array_equal(load_checkpoint(tmp_path / "a.ckpt")["weights"],
+                                  a.q.weights)
+    # a write that fails is kept for the caller to report; the saver stays usable
+    (tmp_path / "dir.ckpt.tmp").mkdir()
+    assert saver.submit(tmp_path / "dir.ckpt", a.state_dict())
+    saver.wait()
+    assert isinstance(saver.error, OSError) and saver.written == 1
+    assert saver.submit(tmp_path / "b.ckpt", a.state_dict())
+    saver.wait()
+    assert saver.error is None and saver.written == 2
+
+
+def test_background_saver_refuses_a_second_write_while_busy(tmp_path, monkeypatch):
+    import threading
+
+    from delay_rl_ros.core import checkpoint
+
+    release = threading.Event()
+    real_save = checkpoint.save_checkpoint
+
+    def slow_save(path, state):
+        release.wait(10)
+        real_save(path, state)
+
+    monkeypatch.setattr(checkpoint, "save_checkpoint", slow_save)
+    saver = checkpoint.BackgroundSaver()
+    state = _chain_agent("dSARSA(0.8)").state_dict()
+    assert saver.submit(tmp_path / "a.ckpt", state)
+    assert saver.busy and not saver.submit(tmp_path / "b.ckpt", state)
+    release.set()
+    saver.wait()
+    assert (tmp_path / "a.ckpt").exists() and not (tmp_path / "b.ckpt").exists()
+
+
 def test_sparse_traces_equal_dense_replacing_traces():
     """The ring of sparse traces gives the same weights as dense eq. (3) traces."""
     from delay_rl_ros.core.td import EligibilityTraces, td_lambda_update, trace_capacity

@@ -151,10 +151,18 @@ class TDAgent:
         """Traces are reset to 0 at the start of a new episode (Sec. II-B)."""
         self.traces.clear()
 
-    def state_dict(self) -> dict:
-        """Everything needed to resume: weights, counters, RNG state (for checkpoints)."""
+    def state_dict(self, weights_out: np.ndarray | None = None) -> dict:
+        """Everything needed to resume: weights, counters, RNG state (for checkpoints).
+
+        ``weights_out``: copy the weights into this array (allocated once, so a periodic
+        checkpoint does not page in 32 MB of fresh memory each time) instead of a new one."""
+        if weights_out is None:
+            weights = self.q.weights.copy()
+        else:
+            np.copyto(weights_out, self.q.weights)
+            weights = weights_out
         return {"method": self.method.name, "alpha": self.alpha, "gamma": self.gamma,
-                "epsilon": self.epsilon, "weights": self.q.weights.copy(),
+                "epsilon": self.epsilon, "weights": weights,
                 "updates": self.updates, "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:

@@ -50,7 +50,8 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "reset_service": ("/sim_node/reset", "std_srvs/Trigger called between episodes; "
                                          "empty: none"),
     "checkpoint": ("", "checkpoint file: resumed from on start, written periodically"),
-    "checkpoint_period": (30.0, "seconds between checkpoints (0: only at shutdown)"),
+    "checkpoint_period": (30.0, "wall seconds between checkpoints, written in the background "
+                                "(0: only at shutdown)"),
 }
 
 #: name → default of every learner parameter.

@@ -21,12 +21,13 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from delay_rl_ros.core.checkpoint import load_checkpoint, save_checkpoint
+from delay_rl_ros.core.checkpoint import BackgroundSaver, load_checkpoint, save_checkpoint
 from delay_rl_ros.core.learner_parameters import LEARNER_PARAMETERS, build_learner
 from delay_rl_ros.nodes.common import (
     DropCounter,
@@ -82,8 +83,14 @@ class LearnerNode(Node):
         self.reset_client = (self.create_client(Trigger, p["reset_service"])
                              if p["reset_service"] else None)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._saver = BackgroundSaver()
+        self._snapshot_weights: np.ndarray | None = None
         if self.checkpoint is not None and p["checkpoint_period"] > 0:
-            self.create_timer(p["checkpoint_period"], self.save_checkpoint)
+            # touched once here, while idle: a later snapshot is a plain copy (~10 ms)
+            self._snapshot_weights = agent.q.weights.copy()
+            # wall time: a sim-time timer made before /clock starts would fire at its first jump
+            self.create_timer(p["checkpoint_period"], self._save_checkpoint_in_background,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"{agent.method.name} alpha={agent.alpha} gamma={agent.gamma} epsilon={agent.epsilon} "
             f"h={config.h}s delay_source={config.delay_source} "
@@ -236,11 +243,23 @@ class LearnerNode(Node):
         self.diag_pub.publish(arr)
 
     # ------------------------------------------------------------------ checkpoints
+    def _state(self, weights_out: np.ndarray | None = None) -> dict:
+        return (self.learner.agent.state_dict(weights_out)
+                | {"episode": self.learner.episode})
+
     def save_checkpoint(self) -> None:
-        """Weights, counters and RNG state, written atomically (temp file + rename)."""
+        """Weights, counters and RNG state, written atomically (temp file + rename), now."""
         if self.checkpoint is not None:
-            save_checkpoint(self.checkpoint,
-                            self.learner.agent.state_dict() | {"episode": self.learner.episode})
+            self._saver.wait()
+            save_checkpoint(self.checkpoint, self._state())
+
+    def _save_checkpoint_in_background(self) -> None:
+        """Periodic checkpoint: a snapshot here, the write on the saver's thread."""
+        if self._saver.error is not None:
+            self.get_logger().warning(f"checkpoint {self.checkpoint} not written: "
+                                      f"{self._saver.error}", throttle_duration_sec=60.0)
+        if not self._saver.busy:  # else the snapshot buffer is still being written
+            self._saver.submit(self.checkpoint, self._state(self._snapshot_weights))
 
     def _load_checkpoint(self, path: Path) -> None:
         state = load_checkpoint(path)
