@@ -58,6 +58,12 @@ sim_node:
     # latest tick.
     late_tick_window: 0.1
 
+    # Start the run (sim time, the first state) only once joint_states and actuation_echo each
+    # have this many subscribers: DDS sends a reader that matches late none of the states published before,
+    # so a recorder started with the stack would miss the first ones. 0 = start at once.
+    # `delay-rl bringup --record` sets it to its readers of joint_states.
+    wait_for_subscribers: 0
+
     # Physical parameters of the arm (SI units; DESIGN.md section 4). Keep the URDF in step.
     arm:
       l1: 0.4     # length of link 1, m

@@ -65,8 +65,13 @@ def config_dir() -> Path:
 def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_factor: float = 1.0,
                       algorithm: str = "dSARSA(0.92)", record: str | None = None,
                       seed: int = -1, learner_parameters: dict | None = None,
-                      sim_parameters: dict | None = None) -> list[NodeSpec]:
-    """The nodes of the closed loop with ``delay`` (± ``jitter``) s on the command path."""
+                      sim_parameters: dict | None = None, monitors: int = 0) -> list[NodeSpec]:
+    """The nodes of the closed loop with ``delay`` (± ``jitter``) s on the command path.
+
+    The sim begins the run once the learner, the recorder (when recording) and ``monitors``
+    further readers (bringup's status node) read its states and echoes: DDS gives a reader
+    that matches late none of what was sent before, so none of them misses the first ones.
+    """
     if not delay >= 0:
         raise ValueError(f"--delay must be >= 0, got {delay}")
     if not jitter >= 0:
@@ -77,7 +82,8 @@ def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_facto
     sim_time = {"use_sim_time": True} if real_time_factor != 1.0 else {}
     nodes = [
         NodeSpec("sim_node", "sim_node", cfg / "sim_node.yaml",
-                 {"real_time_factor": float(real_time_factor), "seed": seed}
+                 {"real_time_factor": float(real_time_factor), "seed": seed,
+                  "wait_for_subscribers": 1 + bool(record) + monitors}
                  | (sim_parameters or {})),
         NodeSpec("delay_node", "cmd_delay", None,
                  {"input_topic": "command_undelayed", "output_topic": "command",

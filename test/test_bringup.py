@@ -16,7 +16,7 @@ from delay_rl_ros.processes import spawn
 
 pytestmark = pytest.mark.dds
 
-NODES = 3  # sim_node, cmd_delay, learner_node
+NODES = 3  # sim_node, cmd_delay, learner_node (+ recorder_node with --record)
 
 
 class Bringup:
@@ -30,6 +30,7 @@ class Bringup:
                            "--real-time-factor", "5", "--seed", "3", "--out", str(out), *args],
                           stdout=self._log, stderr=subprocess.STDOUT)
         self.nodes: list[psutil.Process] = []
+        self.expected_nodes = NODES + ("--record" in args)
 
     def output(self) -> str:
         self._log.flush()
@@ -43,7 +44,7 @@ class Bringup:
                                      f"{self.output()[-3000:]}")
             time.sleep(0.05)
         self.nodes = psutil.Process(self.proc.pid).children()
-        assert len(self.nodes) == NODES, self.nodes
+        assert len(self.nodes) == self.expected_nodes, self.nodes
 
     def nodes_alive(self, timeout: float) -> list[str]:
         """The node command lines still running after ``timeout`` s."""
@@ -121,3 +122,47 @@ def test_nodes_end_when_bringup_is_killed_outright(bringup):
     b.proc.kill()  # SIGKILL: bringup's own clean-up cannot run
     b.proc.wait(10)
     assert b.nodes_alive(10) == []  # each got SIGTERM from the kernel (PR_SET_PDEATHSIG)
+
+
+def _stamps(reader, topic: str, field: str = "header.stamp") -> list[int]:
+    out = []
+    for conn, _, raw in reader.messages([c for c in reader.connections if c.topic == topic]):
+        value = reader.deserialize(raw, conn.msgtype)
+        for part in field.split("."):
+            value = getattr(value, part)
+        out.append(value.sec * 1_000_000_000 + value.nanosec)
+    return out
+
+
+def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
+    """DDS gives a late reader nothing sent before it matched: bringup starts the recorder
+    first, the sim last and only once every reader is there, and stops in reverse."""
+    from rosbags.highlevel import AnyReader
+
+    from delay_rl_ros.analysis.learn_from_bag import learn_from_bag, load_learner_parameters
+    from delay_rl_ros.core.checkpoint import load_checkpoint
+
+    bag, ckpt = tmp_path / "bag", tmp_path / "learner.ckpt"
+    b = bringup("--duration", "4", "--record", str(bag), "--checkpoint", str(ckpt))
+    b.wait_for_output("loop closed", 60)
+    assert b.proc.wait(60) == 0, b.output()[-3000:]
+    with AnyReader([bag]) as reader:  # an independent reader
+        states = _stamps(reader, "/joint_states")
+        commands = _stamps(reader, "/command_undelayed")
+        delayed = _stamps(reader, "/command")
+        echoed = _stamps(reader, "/actuation_echo", "time_ref")
+        effective = _stamps(reader, "/learner/effective_action")
+    first = min(states)
+    # the learner answered the run's first state, and the bag has it all from there
+    assert min(commands) == min(delayed) == min(echoed) == first
+    assert abs(min(effective) - first) < 1000  # the learner's float seconds: < 1 µs off
+    assert set(commands) <= set(states) and len(commands) > 50
+    # the delay node holds the last command when the sim (and with it /clock) stops first
+    assert set(delayed) <= set(commands)
+    assert all(c > max(delayed) for c in set(commands) - set(delayed))
+    # the bag, the learner's parameters and its checkpoint are what learn-from-bag needs
+    params, _ = load_learner_parameters(b.out / "learner_parameters.yaml", {})
+    _, report = learn_from_bag(bag, params)
+    assert report.commands_without_state == 0 and report.commands == len(commands)
+    assert report.episodes_recorded == report.episodes > 0
+    assert load_checkpoint(ckpt)["updates"] > 0

@@ -477,3 +477,31 @@ def test_ticks_missed_while_stalled_are_published_late_up_to_the_window(ros):
     assert np.count_nonzero(gaps) == 1  # one jump over the ticks older than the window ...
     assert np.count_nonzero(long == h * 1e9) >= 10  # ... then the late ones back to back
     assert skipped() - before == gaps.sum()
+
+
+def test_run_waits_for_its_subscribers_then_begins_at_the_start_state(ros):
+    """wait_for_subscribers: nothing before the readers are there, then every reader gets the
+    first state (at the start state, sim time beginning then)."""
+    proc = ros.start(SIM, ["-p", "wait_for_subscribers:=2", "-p", "real_time_factor:=5.0",
+                           "-p", f"start_state:={START}"])
+    first = Collector(ros, {"joint_states": JointState, "/clock": Clock,
+                            "actuation_echo": TimeReference})
+    ros.wait_for(lambda: "waiting for 2 subscribers on joint_states" in proc.log(), 15,
+                 "the sim's waiting line")
+    ros.wait_for(lambda: ros.node.count_publishers("joint_states") > 0, 15, "the sim")
+    ros.spin_for(0.5)  # matched with one reader: the run must not have begun
+    assert first["joint_states"] == [] and first["/clock"] == []
+    second = Collector(ros, {"joint_states": JointState})
+    ros.spin_for(0.5)  # two readers of joint_states, one of actuation_echo: still waiting
+    assert first["joint_states"] == []
+    opened = time.time_ns()
+    third = Collector(ros, {"actuation_echo": TimeReference})
+    ros.wait_for(lambda: len(first["joint_states"]) >= 5 and len(second["joint_states"]) >= 5,
+                 15, "joint states at both readers")
+    assert "run begins" in proc.log() and third is not None
+    a, b = ([ns(m.header.stamp) for _, m in c["joint_states"]] for c in (first, second))
+    assert a[:5] == b[:5]  # both have the run from its first state
+    state = first["joint_states"][0][1]
+    np.testing.assert_array_equal(list(state.position) + list(state.velocity), START)
+    # sim time starts at the system time of the run's start: one period after it at most
+    assert opened - 50 * MS <= a[0] <= time.time_ns()

@@ -32,7 +32,10 @@ def register(subparsers) -> None:
     p.add_argument("--real-time-factor", type=float, default=1.0,
                    help="> 1 runs the simulator faster than real time (sim time, /clock)")
     p.add_argument("--algorithm", default="dSARSA(0.92)", help="learner algorithm")
-    p.add_argument("--record", metavar="BAG", help="record every topic to this bag folder")
+    p.add_argument("--record", metavar="BAG", help="record every topic to this bag folder, "
+                   "complete from the first state (learn-from-bag can reproduce the run)")
+    p.add_argument("--checkpoint", metavar="CKPT", type=Path,
+                   help="the learner resumes from this file if it exists and saves to it")
     p.add_argument("--seed", type=int, default=-1, help="seed of every node (-1: random)")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one)")
     p.add_argument("--out", type=Path, default=Path("out/bringup"), help="output folder")
@@ -81,16 +84,16 @@ class Processes:
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
 
     def stop(self, timeout: float = 5.0) -> None:
-        for _, proc, _ in self.procs:
+        """Last started first (bringup starts the sim last and the recorder first): the sim
+        stops sending, the learner stops while idle and saves, the recorder gets everything."""
+        for _, proc, log in reversed(self.procs):
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGINT)
-        end = time.monotonic() + timeout
-        for _, proc, log in self.procs:
-            try:
-                proc.wait(max(0.1, end - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(5)
+                try:
+                    proc.wait(timeout)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait(5)
             log.close()
 
 
@@ -131,6 +134,18 @@ class Monitor:
     def _t(self) -> float:
         return time.monotonic() - self.t0
 
+    def recorder_reads(self, topics) -> bool:
+        """Whether the recorder has subscribed to each of ``topics``."""
+        return all(any(i.node_name == "recorder_node"
+                       for i in self.node.get_subscriptions_info_by_topic(t)) for t in topics)
+
+    def wait_for(self, condition, deadline: float, what: str, procs: Processes) -> None:
+        while not condition():
+            if procs.dead() or time.monotonic() > deadline:
+                raise UsageError(f"timed out waiting for {what} (dead: "
+                                 f"{procs.dead() or 'none'})")
+            self.spin(0.05)
+
     def _on_joint_state(self, _msg) -> None:
         self.joint_states += 1
 
@@ -153,6 +168,12 @@ class Monitor:
         rclpy.try_shutdown(context=self.context)
 
 
+# Readers before writers; stopped in reverse (``Processes.stop``).
+START_ORDER = ("recorder_node", "cmd_delay", "learner_node", "sim_node")
+# What the learner and the delay node publish, all in a complete bag from the first command.
+RECORDED_FROM_THE_START = ("/command_undelayed", "/command", "/learner/control_delay",
+                           "/learner/episode_return", "/learner/effective_action")
+
 # Ctrl-C, ``kill`` and a closed terminal all stop the nodes in order and keep the results.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -160,8 +181,10 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 def run(args) -> int:
     if args.duration <= 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
+    learner = {"checkpoint": str(args.checkpoint.resolve())} if args.checkpoint else {}
     graph = closed_loop_graph(args.delay, args.jitter, args.real_time_factor, args.algorithm,
-                              args.record, args.seed)
+                              args.record, args.seed, learner_parameters=learner,
+                              monitors=1)  # the Monitor below reads states and echoes
     from delay_rl_ros.core.agents import Method
 
     Method.parse(args.algorithm)  # one-line error for a bad name before anything starts
@@ -177,11 +200,20 @@ def run(args) -> int:
     try:
         # after rclpy.init, which installs handlers of its own
         raise_interrupted_on(*STOP_SIGNALS)
-        for spec in graph:
-            procs.start(spec)
-        print(f"started {', '.join(s.name for s in graph)} on ROS_DOMAIN_ID="
-              f"{env['ROS_DOMAIN_ID']} (logs: {args.out / 'logs'})")
+        write_learner_parameters(args.out / "learner_parameters.yaml",
+                                 next(s for s in graph if s.name == "learner_node"))
         deadline = time.monotonic() + args.discovery_timeout
+        start_order = sorted(graph, key=lambda s: START_ORDER.index(s.name))
+        for spec in start_order:
+            if spec.name == "sim_node" and args.record:
+                # the recorder must read the learner's and the delay's outputs before the
+                # first command: DDS gives a late reader none of what was sent before
+                monitor.wait_for(lambda: monitor.recorder_reads(RECORDED_FROM_THE_START),
+                                 deadline, "the recorder subscribing to the learner's topics",
+                                 procs)
+            procs.start(spec)
+        print(f"started {', '.join(s.name for s in start_order)} on ROS_DOMAIN_ID="
+              f"{env['ROS_DOMAIN_ID']} (logs: {args.out / 'logs'})")
         while not (monitor.joint_states and monitor.estimates):
             if procs.dead() or time.monotonic() > deadline:
                 names = procs.dead() or [s.name for s in graph]
@@ -214,6 +246,20 @@ def run(args) -> int:
     summary = write_results(args.out, monitor)
     print(summary)
     return 0 if stopped_by is None else 128 + stopped_by
+
+
+def write_learner_parameters(path: Path, spec: NodeSpec) -> None:
+    """The learner's parameters as a learner_node YAML: ``learn-from-bag --params-file`` then
+    rebuilds exactly this run's learner from its bag."""
+    import yaml
+
+    params: dict = {}
+    if spec.params_file is not None:
+        params = yaml.safe_load(spec.params_file.read_text())["learner_node"]["ros__parameters"]
+    params |= {k: v for k, v in spec.parameters.items() if k != "use_sim_time"}
+    with open(path, "w") as f:
+        f.write("# the learner of this bringup run (learn-from-bag --params-file this)\n")
+        yaml.safe_dump({"learner_node": {"ros__parameters": params}}, f, sort_keys=False)
 
 
 def write_results(out: Path, monitor: Monitor) -> str:

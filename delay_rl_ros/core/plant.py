@@ -335,6 +335,7 @@ class SimConfig:
     drop_warn_period: float = 2.0
     thread_priority: int = 50
     late_tick_window: float = 0.1
+    wait_for_subscribers: int = 0
     arm: ArmParameters = field(default_factory=ArmParameters)
 
     def __post_init__(self) -> None:
@@ -387,6 +388,10 @@ class SimConfig:
         if finite_number("late_tick_window", self.late_tick_window) < 0:
             raise ValueError(f"parameter 'late_tick_window' must be >= 0 s, "
                              f"got {self.late_tick_window!r}")
+        if (isinstance(self.wait_for_subscribers, bool)
+                or not isinstance(self.wait_for_subscribers, int) or self.wait_for_subscribers < 0):
+            raise ValueError(f"parameter 'wait_for_subscribers' must be an integer >= 0, "
+                             f"got {self.wait_for_subscribers!r}")
         if not isinstance(self.arm, ArmParameters):
             raise ValueError("parameter 'arm' must be an ArmParameters")
 

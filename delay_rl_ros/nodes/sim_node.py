@@ -42,7 +42,10 @@ instants (the plant integrates lazily, so their states are exact) if at most
 ``late_tick_window`` old; older ones are skipped and counted (``ticks_skipped``).
 
 At ``real_time_factor`` 1 sim time is the system clock; otherwise it starts at the system time
-of the node's start and runs ``real_time_factor`` times as fast as the steady clock.
+of the run's start and runs ``real_time_factor`` times as fast as the steady clock. The run
+starts with the node, or with ``wait_for_subscribers`` > 0 once ``joint_states`` and
+``actuation_echo`` each have that many subscribers (a recorder then gets the first state too;
+no state is published before).
 """
 
 from __future__ import annotations
@@ -121,6 +124,9 @@ _DESCRIPTIONS: dict[str, str] = {
     "late_tick_window": "Sim seconds: a tick the thread reaches late (no CPU in time) is still "
                         "published, stamped at its instant, if at most this old; older ones "
                         "are skipped and counted (0 = always jump to the latest tick).",
+    "wait_for_subscribers": "Start the run (sim time, first state) only once joint_states and "
+                            "actuation_echo each have this many subscribers, so a recorder and "
+                            "the learner both get the first state; 0 = at once.",
 }
 
 
@@ -157,17 +163,10 @@ class SimNode(Node):
         self._arm.integrate(np.zeros(4), np.zeros(2), cfg.publish_period)
         clamp(np.zeros(2))
         self._rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed)
-        self._clock = SimClock(cfg.real_time_factor)
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        now = self._clock.now_ns()
-        self._plant = EventDrivenPlant(self._arm, cfg.start(self._rng), now,
-                                       cfg.command_timeout_ns)
-        period_ns = cfg.period_ns
-        self._schedule = TickSchedule(
-            (now // period_ns + 1) * period_ns, period_ns,
-            cfg.clock_period_ns if self._clock.publishes_clock else None,
-            catch_up_ns=cfg.late_tick_window_ns)
+        self._start_state = cfg.start(self._rng)
+        self._begin_run()
         self._jitter = JitterStats(seconds_to_ns(cfg.publish_period / cfg.real_time_factor))
         self._drops = DropCounter(self, throttle_s=cfg.drop_warn_period)
         self._clamped = 0
@@ -198,6 +197,41 @@ class SimNode(Node):
             f"real_time_factor={cfg.real_time_factor}"
             f"{' (publishing /clock)' if self._clock_pub else ''}, start state "
             f"{'random' if not cfg.start_state else list(cfg.start_state)}")
+
+    def _begin_run(self) -> None:
+        """Sim time, plant (at the start state) and tick schedule, starting now."""
+        cfg = self.config
+        clock = SimClock(cfg.real_time_factor)
+        now = clock.now_ns()
+        plant = EventDrivenPlant(self._arm, self._start_state.copy(), now,
+                                 cfg.command_timeout_ns)
+        period_ns = cfg.period_ns
+        schedule = TickSchedule((now // period_ns + 1) * period_ns, period_ns,
+                                cfg.clock_period_ns if clock.publishes_clock else None,
+                                catch_up_ns=cfg.late_tick_window_ns)
+        with self._lock:
+            self._clock, self._plant, self._schedule = clock, plant, schedule
+
+    def _wait_for_subscribers(self) -> bool:
+        """Hold the run until joint_states and actuation_echo each have ``wait_for_subscribers``
+        subscribers, then begin it: DDS gives a reader that matches late none of what was sent
+        before. False: the node stopped while waiting."""
+        wanted = self.config.wait_for_subscribers
+        outputs = (self._state_pub, self._echo_pub)
+
+        def ready() -> bool:
+            return all(pub.get_subscription_count() >= wanted for pub in outputs)
+
+        if not ready():
+            self.get_logger().info(f"waiting for {wanted} subscribers on joint_states and "
+                                   "actuation_echo")
+            while not ready():
+                if self._stop.wait(0.005):
+                    return False
+            self._begin_run()  # the start state at the instant the run begins
+            self.get_logger().info(f"{wanted} subscribers on joint_states and actuation_echo: "
+                                   "run begins")
+        return True
 
     # -- parameters ------------------------------------------------------------------------
 
@@ -290,6 +324,8 @@ class SimNode(Node):
         # Signals belong to the main thread (rclpy's shutdown handling runs there).
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         self._set_thread_priority(self.config.thread_priority)
+        if not self._wait_for_subscribers():
+            return
         margin_ns = self.config.spin_margin_ns
         clock, schedule = self._clock, self._schedule
         msg = self._msg
