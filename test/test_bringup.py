@@ -154,8 +154,7 @@ def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
         effective = _stamps(reader, "/learner/effective_action")
     first = min(states)
     # the learner answered the run's first state, and the bag has it all from there
-    assert min(commands) == min(delayed) == min(echoed) == first
-    assert abs(min(effective) - first) < 1000  # the learner's float seconds: < 1 µs off
+    assert min(commands) == min(delayed) == min(echoed) == min(effective) == first
     assert set(commands) <= set(states) and len(commands) > 50
     # the delay node holds the last command when the sim (and with it /clock) stops first
     assert set(delayed) <= set(commands)

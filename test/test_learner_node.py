@@ -91,3 +91,27 @@ def test_out_of_order_stamp_is_dropped_not_fatal(learner):
     assert learner.drops.total == 1 and "not after the previous one" in next(
         iter(learner.drops.by_reason))
     assert len([s for s in learner.sent if s[2] == "command"]) == 1
+
+
+def test_effective_action_carries_the_exact_observation_stamp(learner):
+    """Stamps of ~1.8e9 s are not exact as float seconds (~0.24 µs apart): the effective action
+    of a step must still carry its observation's stamp to the nanosecond."""
+    from sensor_msgs.msg import TimeReference
+
+    published: list[tuple[int, int]] = []
+    learner.effective_pub.publish = lambda m: published.append(
+        (m.header.stamp.sec, m.header.stamp.nanosec))
+    t0_ns = 1_797_303_732_400_000_000 + 7  # a system-clock stamp float64 cannot hold exactly
+    assert int(round((t0_ns / 1e9 % 1) * 1e9)) != t0_ns % 1_000_000_000
+    stamps = [t0_ns + k * 50_000_000 for k in range(8)]
+    for t_ns in stamps:
+        m = joint_state(0.0)
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+        learner._on_joint_state(m)
+        echo = TimeReference()
+        echo.time_ref = m.header.stamp
+        echo.header.stamp.sec, echo.header.stamp.nanosec = divmod(t_ns + 37_000_000,
+                                                                 1_000_000_000)
+        learner._on_echo(echo)
+    assert len(published) >= 4
+    assert published == [divmod(t, 1_000_000_000) for t in stamps[:len(published)]]

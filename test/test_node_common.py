@@ -82,3 +82,41 @@ def test_drain_keeps_the_reception_order_across_subscriptions(local):
     time.sleep(0.2)
     executor.spin_once(timeout_sec=1.0)
     assert seen == ["first:1", "b1", "a2", "b2", "a3", "b3"]
+
+
+class _ExecutorThatFails:
+    """Stands in for rclpy's executor: spin() raises as rclpy does when a signal shuts the
+    context down while a message is being taken (seen in a sim_node log at SIGINT)."""
+
+    shut_down_first = True
+
+    def add_node(self, node) -> None:
+        pass
+
+    def spin(self) -> None:
+        if self.shut_down_first:
+            rclpy.shutdown()
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+@pytest.mark.parametrize("after_shutdown", [True, False])
+def test_run_node_ends_quietly_on_the_shutdown_race_only(monkeypatch, after_shutdown):
+    from delay_rl_ros.nodes import common
+
+    monkeypatch.setattr(_ExecutorThatFails, "shut_down_first", after_shutdown)
+    monkeypatch.setattr(common, "SingleThreadedExecutor", _ExecutorThatFails)
+    closed = []
+
+    def make_node() -> Node:
+        node = Node("run_node_race")
+        node.close = lambda: closed.append(True)
+        return node
+
+    argv = ["node", "--ros-args", "-r", "__ns:=/run_node_race"]
+    if after_shutdown:
+        assert common.run_node(make_node, argv) == 0
+    else:
+        with pytest.raises(RuntimeError, match="Unable to convert"):
+            common.run_node(make_node, argv)
+    assert closed == [True]  # the node's clean-up ran either way
+    assert not rclpy.ok()

@@ -89,6 +89,12 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         # node is being built or the executor builds one more wait set: a normal shutdown.
         if "context is not valid" not in str(exc) and "context is invalid" not in str(exc):
             raise
+    except RuntimeError:
+        # The same race one step later: the signal handler shut the context down while the
+        # executor was taking a message ("Unable to convert call argument"); after a shutdown
+        # that is the end of the run, while rclpy is still ok it is a real error.
+        if rclpy.ok():
+            raise
     except (ValueError, ParameterException) as exc:
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2

@@ -16,9 +16,11 @@ from __future__ import annotations
 import math
 import time
 from array import array
+from collections import deque
 from pathlib import Path
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -29,6 +31,7 @@ from std_srvs.srv import Trigger
 
 from delay_rl_ros.core.checkpoint import BackgroundSaver, load_checkpoint, save_checkpoint
 from delay_rl_ros.core.learner_parameters import LEARNER_PARAMETERS, build_learner
+from delay_rl_ros.core.live_learner import to_ns
 from delay_rl_ros.nodes.common import (
     DropCounter,
     drain,
@@ -61,6 +64,7 @@ class LearnerNode(Node):
         self.compute_times: list[float] = []
         self.waiting_reset = False
         self._clock = self.get_clock()
+        self._step_stamps: deque[tuple[int, Time]] = deque(maxlen=4096)  # bounded: train=false
         self._seen_names: list[str] = []
         self._seen_order = (0, 1)
         self._grid_efforts = [array("d", row) for row in self.learner.grid.tolist()]
@@ -137,6 +141,9 @@ class LearnerNode(Node):
         except ValueError as exc:
             self.drops.drop(str(exc))
             return
+        # the exact stamp (float seconds of ~1.8e9 s resolve only ~0.24 µs) for the step's
+        # effective action, so it joins joint_states on equal stamps
+        self._step_stamps.append((to_ns(stamp), msg.header.stamp))
         if decision.episode_over:  # s_T only bootstraps the last update: nothing is sent
             self._end_episode(self._clock.now().nanoseconds * 1e-9)
             return
@@ -187,12 +194,22 @@ class LearnerNode(Node):
             self._ros2_control_msg.data = effort
             self.ros2_control_pub.publish(self._ros2_control_msg)
 
+    def _exact_stamp(self, stamp: float) -> Time:
+        """The header stamp of the observation at ``stamp``; older entries are dropped."""
+        key, queue = to_ns(stamp), self._step_stamps
+        while queue and queue[0][0] < key:
+            queue.popleft()
+        if queue and queue[0][0] == key:
+            return queue.popleft()[1]
+        sec, nanosec = divmod(key, 1_000_000_000)
+        return Time(sec=sec, nanosec=nanosec)
+
     def _after_updates(self, steps) -> None:
         for s in steps:
+            stamp = self._exact_stamp(s.stamp)
             if s.effective is not None:
                 msg = JointState()
-                msg.header.stamp.sec = int(s.stamp // 1)
-                msg.header.stamp.nanosec = int(round((s.stamp % 1) * 1e9)) % 1_000_000_000
+                msg.header.stamp = stamp
                 msg.name = self.joint_names
                 msg.effort = [float(v) for v in s.effective]
                 self.effective_pub.publish(msg)
