@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 
@@ -161,7 +162,11 @@ def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
     assert all(c > max(delayed) for c in set(commands) - set(delayed))
     # the bag, the learner's parameters and its checkpoint are what learn-from-bag needs
     params, _ = load_learner_parameters(b.out / "learner_parameters.yaml", {})
-    _, report = learn_from_bag(bag, params)
+    learner, report = learn_from_bag(bag, params)
     assert report.commands_without_state == 0 and report.commands == len(commands)
     assert report.episodes_recorded == report.episodes > 0
-    assert load_checkpoint(ckpt)["updates"] > 0
+    assert report.episode_end_mismatches == 0
+    # ... and rebuild the live learner: the same updates, the same weights
+    live = load_checkpoint(ckpt)
+    assert learner.agent.updates == live["updates"] > 50
+    np.testing.assert_array_equal(learner.agent.q.weights, live["weights"])

@@ -449,3 +449,26 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and str(path) in lines[0], r.stderr
     assert not (tmp_path / "x.ckpt").exists()
+
+
+@pytest.mark.parametrize("log, has_command, returns, want", [
+    # plain: the final state (no command) is the last before the return
+    ([0, 50, 100, 150], [1, 1, 0, 1], [110], [2]),
+    # the reset took a while: two more unanswered states came before the (late) return
+    ([0, 50, 100, 150, 200, 250], [1, 1, 0, 0, 0, 1], [210], [2]),
+    # sim time: the next episode's first state logged at the return's /clock instant
+    ([0, 50, 100, 150], [1, 0, 1, 1], [100], [1]),
+    # two episodes, the second end right after the first episode's reset states
+    ([0, 50, 100, 150, 200, 250, 300], [1, 0, 0, 1, 1, 0, 1], [110, 260], [1, 5]),
+    # the final state is missing from the bag: the last state before the return
+    ([0, 50, 100], [1, 1, 1], [120], [2]),
+    # log order, not row order, decides
+    ([50, 0, 100], [0, 1, 1], [60], [0]),
+])
+def test_final_states_are_the_first_unanswered_before_each_return(log, has_command, returns,
+                                                                  want):
+    from delay_rl_ros.analysis.learn_from_bag import final_states
+
+    got = final_states(np.array(log, np.int64), np.array(has_command, bool),
+                       np.array(returns, np.int64))
+    assert np.flatnonzero(got).tolist() == want

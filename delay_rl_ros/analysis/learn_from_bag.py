@@ -182,7 +182,8 @@ class Experience:
     Observations are every valid joint state (first one per stamp); ``step_has_command`` tells
     which have a recorded command (``step_action`` is then its grid index, else -1);
     ``step_final`` marks where the recorded ``learner/episode_return`` says the live learner
-    ended an episode (the last state it received before publishing the return).
+    ended an episode: the first of the unanswered states the recorder got before the return (a
+    state the learner answered is no final one; see the loop below for ties and late returns).
     """
 
     kinds: np.ndarray          # 0 = observation, 1 = echo
@@ -230,6 +231,38 @@ def _action_indices(grid: np.ndarray, effort: np.ndarray, stamps: np.ndarray) ->
     return out
 
 
+def final_states(log_ns: np.ndarray, has_command: np.ndarray,
+                 return_log_ns: np.ndarray) -> np.ndarray:
+    """Which states were an episode's final one, from the recorded episode returns.
+
+    The final state is one the learner received before it published the return and did not
+    answer: it answers nothing from its final state until the reset is done. So it is the
+    first of the unanswered states that the recorder got before the return — a return
+    published late comes after states received while the reset ran — and log times that tie
+    with the return's (under sim time they have the /clock's resolution) may belong to the
+    next episode's first, answered state. Without an unanswered state there (data missing),
+    the last state before the return is taken.
+    """
+    final = np.zeros(len(log_ns), bool)
+    if not len(return_log_ns) or not len(log_ns):
+        return final
+    by_log = np.argsort(log_ns, kind="stable")
+    log_sorted, answered = log_ns[by_log], np.asarray(has_command, bool)[by_log]
+    last = np.searchsorted(log_sorted, return_log_ns, side="right") - 1
+    for j, ret_log in zip(last.tolist(), np.asarray(return_log_ns).tolist(), strict=True):
+        if j < 0:
+            continue
+        k = j
+        while k > 0 and answered[k] and log_sorted[k] == ret_log:
+            k -= 1
+        if not answered[k]:
+            while k > 0 and not answered[k - 1] and not final[by_log[k - 1]]:
+                k -= 1
+            j = k
+        final[by_log[j]] = True
+    return final
+
+
 def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
                      align_episodes: bool = True) -> Experience:
     """Match states with commands by stamp and merge them with the echoes (module docstring)."""
@@ -261,13 +294,9 @@ def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
     sent = receipt.copy()
     if has_cmd.any():
         sent[has_cmd] = stamp_seconds(run.cmd_log[cmd_rows[has_cmd]])
-    final = np.zeros(n, bool)
     recorded = align_episodes and run.topics.episode_return in run.present
-    if recorded and len(run.return_log) and n:
-        # the last state the learner got before it published each return
-        by_log = np.argsort(log, kind="stable")
-        last = np.searchsorted(log[by_log], run.return_log, side="right") - 1
-        final[by_log[last[last >= 0]]] = True
+    final = (final_states(log, has_cmd, run.return_log) if recorded and n
+             else np.zeros(n, bool))
     ne = len(run.echo_ref)
     if order == "stamp":
         step_key = stamps
