@@ -472,3 +472,24 @@ def test_final_states_are_the_first_unanswered_before_each_return(log, has_comma
     got = final_states(np.array(log, np.int64), np.array(has_command, bool),
                        np.array(returns, np.int64))
     assert np.flatnonzero(got).tolist() == want
+
+
+def test_delay_estimates_pair_in_order_when_log_times_tie():
+    """One estimate per handled state: with /clock-resolution log times two states can share
+    one, and pairing by log time would compare an estimate with the next state's."""
+    from types import SimpleNamespace
+
+    from delay_rl_ros.analysis.learn_from_bag import LearnReport, _compare_outputs
+
+    outputs = {"effective": {}, "delays": {100: 0.04, 200: 0.05, 300: 0.06},
+               "fed_log": [10, 20, 20], "fed_stamp": [100, 200, 300]}
+    run = SimpleNamespace(eff_stamp=np.zeros(0), eff_value=np.zeros((0, 2)),
+                          delay_value=np.array([0.04, 0.05, 0.06]),
+                          delay_log=np.array([15, 20, 25], np.int64))
+    report = LearnReport()
+    _compare_outputs(run, outputs, report)
+    assert report.delay_compared == 3 and report.delay_max_abs_diff == 0.0
+    run.delay_value = run.delay_value[:2]  # counts differ: paired by log time, as before
+    run.delay_log = run.delay_log[:2]
+    _compare_outputs(run, outputs, report)
+    assert report.delay_compared == 2 and report.delay_max_abs_diff == pytest.approx(0.01)

@@ -646,7 +646,14 @@ def _compare_outputs(run: RunStreams, outputs: dict, report: LearnReport) -> Non
             report.effective_max_abs_diff = float(d.max())
     mine = outputs["delays"]
     fed_log = np.array(outputs["fed_log"], np.int64)
-    if len(run.delay_value) and mine and fed_log.size:
+    in_order = [mine[s] for s in outputs["fed_stamp"] if s in mine]
+    if len(run.delay_value) and len(in_order) == len(run.delay_value):
+        # one estimate per handled state, as the node publishes them: pair them in order (log
+        # times under sim time have the /clock's resolution and tie across states)
+        diffs = np.abs(np.array(in_order) - run.delay_value)
+        report.delay_compared = len(diffs)
+        report.delay_max_abs_diff = float(diffs.max())
+    elif len(run.delay_value) and mine and fed_log.size:
         # the node publishes the estimate right after handling a state: pair each recorded
         # estimate with the last state the rebuilt learner used that was received before it
         order = np.argsort(fed_log, kind="stable")
