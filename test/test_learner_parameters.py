@@ -47,3 +47,20 @@ def test_torque_grid_follows_limits_and_steps():
 def test_bad_parameter_is_one_clear_error(name, value, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         build_learner(params(**{name: value}))
+
+
+@pytest.mark.parametrize("overrides", [
+    {}, {"algorithm": "SARSA(0.92)+aug", "augment_steps": 2}, {"algorithm": "dQ(0)"},
+    {"delay_source": "estimate"}, {"delay_source": "fixed"}, {"train": False},
+    {"effective_action": "median"}, {"torque_steps": 3, "state_widths": "paper"},
+])
+def test_warm_up_runs_for_every_kind_of_learner_and_leaves_it_alone(overrides):
+    """learner_node calls warm_up at start: it must work for any valid parameter set."""
+    from delay_rl_ros.core.learner_parameters import warm_up
+
+    params = dict(LEARNER_DEFAULTS) | {"table_size": 2**12, "seed": 1} | overrides
+    learner = build_learner(params)
+    before = learner.agent.q.weights.copy()
+    warm_up(params)
+    np.testing.assert_array_equal(learner.agent.q.weights, before)
+    assert learner.agent.updates == 0

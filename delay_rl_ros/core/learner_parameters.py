@@ -100,3 +100,19 @@ def build_learner(params: dict[str, Any]) -> LiveLearner:
                     epsilon=params["epsilon"],
                     seed=None if params["seed"] < 0 else params["seed"])
     return LiveLearner(agent, config)
+
+
+def warm_up(params: dict[str, Any], steps: int = 4) -> None:
+    """Drive a scratch learner of the same kind (small table) through a few steps and an
+    episode end, so that the jitted kernels are loaded before the first real observation: a
+    node that skips this answers its first states ~10–15 ms late. The real learner is not
+    touched."""
+    scratch = build_learner(dict(params) | {"table_size": 2**10, "seed": 0})
+    h = scratch.config.h
+    x = np.zeros(4)
+    for k in range(steps):
+        d = scratch.observe(k * h, x)
+        scratch.command_sent(d.stamp, k * h, k * h)
+        scratch.echo(d.stamp, d.stamp + 0.5 * h)
+        scratch.process((k + 1) * h)
+    scratch.finish_episode(steps * h)

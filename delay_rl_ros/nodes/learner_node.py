@@ -30,7 +30,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from delay_rl_ros.core.checkpoint import BackgroundSaver, load_checkpoint, save_checkpoint
-from delay_rl_ros.core.learner_parameters import LEARNER_PARAMETERS, build_learner
+from delay_rl_ros.core.learner_parameters import LEARNER_PARAMETERS, build_learner, warm_up
 from delay_rl_ros.core.live_learner import to_ns
 from delay_rl_ros.nodes.common import (
     DropCounter,
@@ -48,6 +48,7 @@ class LearnerNode(Node):
         super().__init__("learner_node", **node_kwargs)  # kwargs: context, overrides (bench)
         p = self._declare_parameters()
         self.learner = build_learner(p)  # the same construction as learn-from-bag
+        warm_up(p)  # load the jitted kernels now, not at the first observation
         if p["qos_depth"] < 1:
             raise ValueError(f"qos_depth must be >= 1, got {p['qos_depth']}")
         self.joint_names = list(p["joint_names"])
