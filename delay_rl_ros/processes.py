@@ -13,9 +13,10 @@ the command (same pid), not in a ``preexec_fn``, which is unsafe in a process wi
 Linux sends the signal when the *thread* that started the child ends: call :func:`spawn` from the
 main thread. Elsewhere than Linux, :func:`spawn` only starts the new session.
 
-A long run (``delay-rl bringup``, ``delay-rl experiment``) turns SIGINT, SIGTERM and SIGHUP into
-:class:`Interrupted` (:func:`raise_interrupted_on`), so ``kill`` or a closed terminal stops it as
-Ctrl-C does: children stopped in order, finished results kept, exit code 128 + the signal.
+A long run turns termination signals into :class:`Interrupted` (:func:`raise_interrupted_on`)
+so that they stop it as Ctrl-C does: children stopped in order, finished results kept, exit
+code 128 + the signal (``delay-rl bringup``: SIGINT, SIGTERM, SIGHUP; ``delay-rl experiment``:
+SIGINT, SIGTERM).
 """
 
 from __future__ import annotations

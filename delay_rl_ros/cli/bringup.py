@@ -139,11 +139,14 @@ class Monitor:
         return all(any(i.node_name == "recorder_node"
                        for i in self.node.get_subscriptions_info_by_topic(t)) for t in topics)
 
-    def wait_for(self, condition, deadline: float, what: str, procs: Processes) -> None:
+    def wait_for(self, condition, deadline: float, failure: str, procs: Processes) -> None:
+        """Spin until ``condition()``; a node dying or the deadline passing is a UsageError
+        saying ``failure``, with the last lines of the dead nodes' logs (else all of them)."""
         while not condition():
             if procs.dead() or time.monotonic() > deadline:
-                raise UsageError(f"timed out waiting for {what} (dead: "
-                                 f"{procs.dead() or 'none'})")
+                names = procs.dead() or [spec.name for spec, _, _ in procs.procs]
+                logs = "\n".join(f"--- {n} ---\n{procs.tail(n)}" for n in names)
+                raise UsageError(f"{failure} (dead: {procs.dead() or 'none'}):\n{logs}")
             self.spin(0.05)
 
     def _on_joint_state(self, _msg) -> None:
@@ -209,18 +212,13 @@ def run(args) -> int:
                 # the recorder must read the learner's and the delay's outputs before the
                 # first command: DDS gives a late reader none of what was sent before
                 monitor.wait_for(lambda: monitor.recorder_reads(RECORDED_FROM_THE_START),
-                                 deadline, "the recorder subscribing to the learner's topics",
-                                 procs)
+                                 deadline, "the recorder did not subscribe to the learner's "
+                                 "topics", procs)
             procs.start(spec)
         print(f"started {', '.join(s.name for s in start_order)} on ROS_DOMAIN_ID="
               f"{env['ROS_DOMAIN_ID']} (logs: {args.out / 'logs'})")
-        while not (monitor.joint_states and monitor.estimates):
-            if procs.dead() or time.monotonic() > deadline:
-                names = procs.dead() or [s.name for s in graph]
-                logs = "\n".join(f"--- {n} ---\n{procs.tail(n)}" for n in names)
-                raise UsageError(f"the loop did not close (dead: {procs.dead() or 'none'}):\n"
-                                 f"{logs}")
-            monitor.spin(0.1)
+        monitor.wait_for(lambda: monitor.joint_states and monitor.estimates, deadline,
+                         "the loop did not close", procs)
         print(f"loop closed after {monitor._t():.1f} s")
         end = time.monotonic() + args.duration
         next_print = 0.0
