@@ -15,9 +15,12 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
-        (f"share/{PACKAGE}/sim_node", glob("sim_node/*.*")),
+        (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
     ],
-    install_requires=["setuptools", "numpy", "numba"],
+    # What the package's modules import at import time (test/test_dependencies.py checks it);
+    # the ROS packages come from ROS, the pinned versions from requirements.txt.
+    install_requires=["setuptools", "numpy", "numba", "gymnasium", "mcap", "PyYAML", "psutil",
+                      "scipy", "zstandard"],
     zip_safe=False,
     maintainer="delay_rl_ros maintainers",
     maintainer_email="maintainers@delay-rl-ros.org",

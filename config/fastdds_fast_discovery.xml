@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- Faster participant discovery on one host: 10 initial announcements 50 ms apart and a
-     0.5 s lease announcement (DESIGN.md §5: worst-case discovery ≈2.8 s → ≈0.5 s).
+     0.5 s lease announcement (docs/DESIGN.md §5: worst-case discovery ≈2.8 s → ≈0.5 s).
      Used by the tests and `delay-rl bringup` through FASTRTPS_DEFAULT_PROFILES_FILE. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="delay_rl_fast_discovery" is_default_profile="true">

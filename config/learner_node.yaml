@@ -6,18 +6,22 @@ learner_node:
     gamma: 0.98                 # discount γ
     epsilon: 0.05               # ε-greedy exploration
     seed: -1                    # agent RNG seed; -1 = random
-    control_period: 0.05        # h, the period of /joint_states (s)
-    delay_source: "echo"        # echo | estimate (real arm without echo) | fixed
+    control_period: 0.05        # h, the learner's control period (s); joint_states may be faster
+    delay_source: "echo"        # echo | estimate (receipt − stamp: misses the command path) | fixed | identify (real arm)
     fixed_delay_steps: 0.74     # τ when delay_source is fixed
     actuation_latency: 0.0      # added to the estimate without echo (s)
+    identify_max_delay: 0.15    # identify: longest control delay searched for (s)
+    identify_half_window: 0.025 # identify: half-width of the fit (s; < h − 2·jitter)
+    identify_max_cost_ratio: 0.5 # identify: accept a fit if the torque step cuts the residual variance to this
+    identify_arm: [0.4, 1.25, 0.8, 0.066, 0.043, 0.2, 0.2, 0.08, 0.02]  # l1 m1 m2 I1 I2 c1 c2 b1 b2: the arm model
     echo_timeout: 0.5           # a command not echoed within this counts as lost (s)
     delay_window: 21            # samples in the running median of the control delay
     effective_action: "measured" # measured (when each command really acted) | median (eq. 9, τ = median/h)
     episode_duration: 3.0       # s (60 steps of 0.05 s)
     goal_angle: 0.17            # eq. (14) goal region |φ| < goal_angle (rad) ...
     goal_velocity: 0.2          # ... and |φ̇| < goal_velocity (rad/s)
-    end_on_goal: false          # also end an episode on entering the goal region
-    train: true                 # false: greedy policy, no updates
+    end_on_goal: false          # true: absorbing goal (terminal, no bootstrap); false: hold
+    train: true                 # false: greedy policy (ε = 0), no updates, checkpoint only read
     augment_steps: 1            # previous actions in the state of SARSA(λ)+aug
     state_widths: "pi"          # pi: π/10 rad, π rad/s | paper: 1/12 rad, 1/6 rad/s
     table_size: 4194304         # tile-coding hash table (2^22 weights)
@@ -29,3 +33,11 @@ learner_node:
     reset_service: "/sim_node/reset"  # called between episodes; "" for none (real arm)
     checkpoint: ""              # resume from / save to this file ("" = no checkpoints)
     checkpoint_period: 30.0     # wall s between checkpoints (written in the background)
+    # Real-time settings (docs/RELIABILITY.md), each optional; refused ones are a warning.
+    thread_priority: 0          # SCHED_FIFO 1-99 for the observation thread; 0 = normal
+    cpu_affinity: ""            # CPUs for that thread, e.g. "1" or "0,2-3"; "" = no change
+    lock_memory: false          # mlockall after start-up (the weights are never paged out)
+    gap_tolerance: 5.0          # > this many periods between states: episode interrupted, no update across
+    stamp_tolerance: 2.0        # a stamp further ahead of the node clock than this is dropped (s)
+    state_timeout: 1.0          # wall s without joint_states: watchdog warning, /diagnostics ERROR
+    reset_timeout: 2.0          # wall s a reset call may take before a new episode starts without it

@@ -27,3 +27,6 @@ recorder_node:
     max_take_per_callback: 2000
     # fsync the file at every commit (survives power loss, costs disk I/O).
     fsync: false
+    # Seconds between /diagnostics messages (written, committed, dropped inputs; WARN once an
+    # input was dropped). 0 disables.
+    diagnostics_period: 1.0

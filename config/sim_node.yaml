@@ -5,8 +5,14 @@
 # /clock (out, only when real_time_factor != 1), /diagnostics (out); service ~/reset.
 sim_node:
   ros__parameters:
+    # sim: stamped JointState commands on `command`, an echo per applied command on
+    # actuation_echo. ros2_control: what a real arm behind ros2_control offers --
+    # joint_states (default every 2 ms), Float64MultiArray on effort_controller/commands only,
+    # no echo; the true effect instants go to sim/actuation_truth (tests and bags only).
+    hardware_profile: "sim"
+
     # Names of the two joints in joint_states; a JointState command may name them in any order
-    # (or leave `name` empty to mean this order). Must match the URDF (sim_node/two_link_arm.urdf).
+    # (or leave `name` empty to mean this order). Must match the URDF (urdf/two_link_arm.urdf).
     joint_names: ["joint1", "joint2"]
 
     # Control step h in sim seconds: one joint_states message per period, stamped at the
@@ -51,6 +57,14 @@ sim_node:
     # (CAP_SYS_NICE or an rtprio limit) the node warns and runs with normal scheduling.
     thread_priority: 50
 
+    # CPUs the state thread may run on, as taskset lists them ("1", "0,2-3"); "" = no change.
+    # Isolate one (isolcpus=...) for the most regular period. Falls back with a warning.
+    cpu_affinity: ""
+
+    # mlockall the process (current and future pages) when the state thread starts, so a
+    # tick never waits for a page-in. Needs RLIMIT_MEMLOCK or CAP_IPC_LOCK; else a warning.
+    lock_memory: false
+
     # Sim seconds: when the state thread gets the CPU late, the ticks it missed are still
     # published, oldest first, each stamped at its exact measurement instant (a real sensor
     # samples on time; only its transport is late), as long as they are at most this old.
@@ -58,13 +72,22 @@ sim_node:
     # latest tick.
     late_tick_window: 0.1
 
+    # Sim seconds from a command's arrival to its effect inside the drive (a serial bus, a
+    # motor driver), +- actuation_jitter (uniform, clipped at 0; the order is kept). Nobody
+    # tells the learner.
+    actuation_latency: 0.0
+    actuation_jitter: 0.0
+
+    # Standard deviation (rad) of Gaussian noise on the published joint positions.
+    position_noise: 0.0
+
     # Start the run (sim time, the first state) only once joint_states and actuation_echo each
     # have this many subscribers: DDS sends a reader that matches late none of the states published before,
     # so a recorder started with the stack would miss the first ones. 0 = start at once.
     # `delay-rl bringup --record` sets it to its readers of joint_states.
     wait_for_subscribers: 0
 
-    # Physical parameters of the arm (SI units; DESIGN.md section 4). Keep the URDF in step.
+    # Physical parameters of the arm (SI units; docs/DESIGN.md §4). Keep the URDF in step.
     arm:
       l1: 0.4     # length of link 1, m
       m1: 1.25    # mass of link 1, kg

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 PARENT_DEATH_SIGNAL = signal.SIGTERM
+RUN_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # what stops an experiment, sweep or train
 
 
 def spawn(cmd: Sequence[str], **popen_kwargs) -> subprocess.Popen:
@@ -38,6 +39,20 @@ def spawn(cmd: Sequence[str], **popen_kwargs) -> subprocess.Popen:
     if sys.platform.startswith("linux"):
         cmd = [sys.executable, "-m", __name__, str(os.getpid()), "--", *cmd]
     return subprocess.Popen(cmd, start_new_session=True, **popen_kwargs)
+
+
+def stop_process_group(proc: subprocess.Popen, timeout: float = 5.0) -> int | None:
+    """SIGINT to ``proc``'s process group (a clean rclpy shutdown), wait ``timeout``; SIGKILL
+    what is left. Returns the exit code, or None if it had to be killed."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(5)
+            return None
+    return proc.returncode
 
 
 def exec_bound_to_parent(parent_pid: int, cmd: Sequence[str]) -> None:
@@ -59,14 +74,24 @@ class Interrupted(Exception):  # noqa: N818 - a signal, not an error
         self.signum = int(signum)
 
 
+_received: list[int] = []  # the stop signals raised since raise_interrupted_on
 def _raise_interrupted(signum: int, _frame) -> None:
+    _received.append(int(signum))
     raise Interrupted(signum)
 
 
 def raise_interrupted_on(*signums: int) -> None:
     """From now on each of ``signums`` raises :class:`Interrupted` in the main thread."""
+    _received.clear()
     for signum in signums:
         signal.signal(signum, _raise_interrupted)
+
+
+def interrupted_by() -> int | None:
+    """The last stop signal raised since :func:`raise_interrupted_on` (None: none). A signal
+    that lands inside a C extension's call (rclpy's ``take_message``) comes back wrapped as a
+    ``RuntimeError`` by pybind11, not as :class:`Interrupted`: this tells the two apart."""
+    return _received[-1] if _received else None
 
 
 def ignore_signals(*signums: int) -> None:

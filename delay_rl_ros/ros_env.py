@@ -1,7 +1,13 @@
 """Environment for running the product's nodes as processes on an isolated DDS domain.
 
-Used by ``delay-rl bringup`` and by the tests: a random ``ROS_DOMAIN_ID``, discovery limited to
+Used by ``delay-rl bringup`` and by the tests: a fresh ``ROS_DOMAIN_ID``, discovery limited to
 localhost, the fast-discovery Fast DDS profile, and ``AMENT_PREFIX_PATH`` for the ROS wheels.
+
+The domains one process hands out go round 1..232 from a random start, so no two of its
+environments share a domain until it has handed out all 232. Drawn independently, two of the
+~300 DDS tests of one CI run share a domain about once per run, and a node of the earlier one
+that is still going (or another process's loop) mixes its messages into the later one's:
+CI saw a sim's /joint_states interleaved with a 20 ms stream six seconds ahead.
 """
 
 from __future__ import annotations
@@ -12,6 +18,17 @@ import sys
 from pathlib import Path
 
 PACKAGE_ROOT = Path(__file__).resolve().parent
+DOMAIN_IDS = 232  # Fast DDS's default port mapping allows domains 0..232; 0 is ROS's default
+
+_next_domain = random.randint(1, DOMAIN_IDS)
+
+
+def fresh_domain_id() -> int:
+    """The next domain of this process's round over 1..232 (from a random start)."""
+    global _next_domain
+    domain = _next_domain
+    _next_domain = domain % DOMAIN_IDS + 1
+    return domain
 
 
 def fast_discovery_profile() -> Path | None:
@@ -30,7 +47,7 @@ def fast_discovery_profile() -> Path | None:
 def isolated_ros_env(domain_id: int | None = None, base: dict | None = None) -> dict[str, str]:
     """A copy of ``base`` (default ``os.environ``) set up for an isolated local DDS domain."""
     env = dict(os.environ if base is None else base)
-    env["ROS_DOMAIN_ID"] = str(random.randint(1, 232) if domain_id is None else domain_id)
+    env["ROS_DOMAIN_ID"] = str(fresh_domain_id() if domain_id is None else domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     prefix = str(Path(sys.prefix))

@@ -9,4 +9,4 @@ ruff check delay_rl_ros test launch setup.py
 # Each test run gets its own DDS domain; tests that start nodes pick their own on top of this.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
-exec python -m pytest "$@"
+exec python -m pytest -q "$@"

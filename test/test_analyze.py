@@ -126,7 +126,8 @@ def test_summary_counts_the_known_defects(defective):
     assert s["episodes"]["count"] == sim.learner.episode
     assert s["learner_estimate"]["abs_error_ms"]["p50"] < 0.5
     assert s["settings"]["control_period"] == pytest.approx(0.05)
-    assert s["diagnostics"]["/learner_node"]["lost_commands"] == str(sim.learner.lost_commands)
+    learner_diagnostics = s["diagnostics"]["/learner_node: learner"]
+    assert learner_diagnostics["lost_commands"] == str(sim.learner.lost_commands)
 
 
 def test_summary_json_and_figures_are_written(defective):
@@ -178,3 +179,22 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and str(path) in lines[0], r.stderr
     assert not Path(tmp_path / "out" / "summary.json").exists()
+
+
+def test_the_learners_goal_steps_per_episode_are_summarised(tmp_path):
+    from delay_rl_ros.analysis import encode_float64, encode_joint_state
+    from delay_rl_ros.bag import BagWriter
+
+    with BagWriter(tmp_path / "g") as w:
+        js = w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        ret = w.add_topic("/learner/episode_return", "std_msgs/msg/Float64")
+        goal = w.add_topic("/learner/episode_goal_steps", "std_msgs/msg/Float64")
+        for i, g in enumerate([0, 3, 0, 12]):
+            t = 10**9 * (i + 1)
+            w.write(js, encode_joint_state(t, ("joint1", "joint2"), (0, 0), (0, 0)), t)
+            w.write(ret, encode_float64(101.0 * g - 60), t + 1)
+            w.write(goal, encode_float64(float(g)), t + 2)
+    s = analyze_bag(tmp_path / "g", tmp_path / "out", figures=False)
+    assert s["episodes"]["goal_steps"] | {"topic": None} == {
+        "topic": None, "count": 4, "reached": 2, "reached_pct": 50.0, "mean": 3.75}
+    assert "2/4 episodes (50 %)" in format_summary(s)

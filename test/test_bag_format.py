@@ -350,7 +350,7 @@ def test_truncated_file_is_read_as_far_as_valid_and_repaired(tmp_path):
         assert r.indexed and not r.truncated and r.message_count == 120
 
 
-def test_file_cut_inside_its_first_chunk_is_an_empty_bag_not_an_error(tmp_path):
+def test_file_cut_inside_its_first_chunk_is_an_empty_bag_repaired_only_by_force(tmp_path):
     bag = tmp_path / "torn"
     write_sample_bag(bag, per_type=40, compression="none", max_cache_messages=1000)
     path = mcap_file(bag)
@@ -360,7 +360,9 @@ def test_file_cut_inside_its_first_chunk_is_an_empty_bag_not_an_error(tmp_path):
     (bag / "metadata.yaml").unlink()
     with open_bag(bag) as r:
         assert r.truncated and r.message_count == 0 and list(r.messages()) == []
-    assert repair_bag(bag).message_count == 0
+    with pytest.raises(BagError, match="would keep 0 messages"):
+        repair_bag(bag)  # it would keep nothing and drop the torn chunk
+    assert repair_bag(bag, force=True).message_count == 0
     with open_bag(bag) as r:
         assert r.indexed and r.message_count == 0
 

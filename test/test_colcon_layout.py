@@ -36,7 +36,7 @@ def workspace(tmp_path_factory) -> Path:
 def _sourced(ws: Path, command: str, timeout: float = 120) -> subprocess.CompletedProcess:
     """Run ``command`` in bash after ``source install/setup.bash`` (as a ROS user would)."""
     env = dict(os.environ)
-    env["AMENT_PREFIX_PATH"] = sys.prefix  # the ROS wheels' prefix (DESIGN.md §5)
+    env["AMENT_PREFIX_PATH"] = sys.prefix  # the ROS wheels' prefix (docs/DESIGN.md §5)
     return subprocess.run(["bash", "-c", f"source install/setup.bash && {command}"], cwd=ws,
                           env=env, capture_output=True, text=True, timeout=timeout)
 
@@ -57,7 +57,7 @@ def test_package_is_in_the_ament_index_with_its_share_files(workspace):
                  "fastdds_fast_discovery.xml"]:
         assert (share / "config" / name).is_file(), name
     assert (share / "launch" / "closed_loop.launch.py").is_file()
-    assert (share / "sim_node" / "two_link_arm.urdf").is_file()
+    assert (share / "urdf" / "two_link_arm.urdf").is_file()
 
 
 @pytest.mark.parametrize("exe", EXECUTABLES)

@@ -9,14 +9,12 @@ from __future__ import annotations
 
 import statistics
 import time
-from types import SimpleNamespace
 
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from ros_harness import NodeProcess
 from rosgraph_msgs.msg import Clock
@@ -24,7 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from delay_rl_ros.nodes.common import check_params_files
-from delay_rl_ros.nodes.delay_node import DelayNode, import_message_type, qos_from_publishers
+from delay_rl_ros.nodes.delay_node import DelayNode
 from delay_rl_ros.ros_env import isolated_ros_env
 
 NODE = "delay_rl_ros.nodes.delay_node"
@@ -295,24 +293,4 @@ def test_config_yaml_holds_the_node_defaults():
     path = REPO / "config" / "delay_node.yaml"
     check_params_files(["--params-file", str(path)])
     params = yaml.safe_load(path.read_text())["delay_node"]["ros__parameters"]
-    assert params == {name: default for name, (default, _, _) in PARAMETERS.items()}
-
-
-def test_import_message_type():
-    assert import_message_type("sensor_msgs/msg/JointState") is JointState
-    assert import_message_type("std_msgs/String") is String
-    for bad in ("JointState", "sensor_msgs/msg/NoSuchType", "nopkg/msg/X", "a//b"):
-        with pytest.raises(ValueError):
-            import_message_type(bad)
-
-
-def test_qos_is_reliable_or_latched_only_if_every_publisher_is():
-    def info(rel, dur):
-        return SimpleNamespace(qos_profile=SimpleNamespace(reliability=rel, durability=dur))
-
-    r, b = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
-    t, v = DurabilityPolicy.TRANSIENT_LOCAL, DurabilityPolicy.VOLATILE
-    q = qos_from_publishers([info(r, t), info(r, t)], depth=7)
-    assert (q.reliability, q.durability, q.depth) == (r, t, 7)
-    q = qos_from_publishers([info(r, t), info(b, v)], depth=7)
-    assert (q.reliability, q.durability) == (b, v)
+    assert params == {name: default for name, (default, _) in PARAMETERS.items()}

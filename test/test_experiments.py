@@ -52,11 +52,14 @@ def read_csv(path: Path) -> tuple[list[str], list[dict]]:
         return list(reader.fieldnames), list(reader)
 
 
-# --- statistics (no scipy here: the t distribution is our own) ---------------------------------
+# --- statistics (scipy.stats behind the summaries' names) ---------------------------------------
 
 
 def test_t_distribution_matches_tabulated_values():
-    # Reference values from standard t tables / R's pt and qt.
+    # Textbook table (e.g. Montgomery & Runger, Table V; NIST/SEMATECH e-Handbook 1.3.6.7.2):
+    # two-sided 95 % critical value t_{0.025, 10} = 2.228.
+    assert t_ppf(0.975, 10) == pytest.approx(2.228, abs=5e-4)
+    # More digits from R's pt and qt.
     assert t_cdf(2.0, 10) == pytest.approx(0.9633059826, abs=1e-9)
     assert t_cdf(-1.0, 1) == pytest.approx(0.25, abs=1e-12)  # Cauchy
     assert t_cdf(0.0, 7.3) == pytest.approx(0.5, abs=1e-12)

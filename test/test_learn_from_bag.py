@@ -100,14 +100,14 @@ def test_ambiguous_echo_orders_are_settled_by_the_recorded_effective_actions(tmp
     the echo first. At episode ends and at the bag's end that changes the learning; the
     recorded effective actions tell which order the live learner saw — without them the
     rebuilt weights differ."""
-    from delay_rl_ros.analysis import learn_from_bag as lfb
+    from delay_rl_ros.analysis import feeding
 
     sim = simulate_stack(tmp_path / "run", 60.0, seed=1, delay=0.046, jitter=0.003,
                          executor_window=0.003)
     learner, report = learn_from_bag(tmp_path / "run", _params(seed=1))
     _same_learning(learner, sim.learner)
     assert report.orders_settled >= 2 and report.orders_unsettled == 0
-    monkeypatch.setattr(lfb, "AMBIGUITY_S", 0.0)
+    monkeypatch.setattr(feeding, "AMBIGUITY_S", 0.0)
     plain, _ = learn_from_bag(tmp_path / "run", _params(seed=1))
     assert not np.array_equal(plain.agent.q.weights, sim.learner.agent.q.weights)
 
@@ -176,14 +176,13 @@ def test_defaults_are_the_learner_nodes(monkeypatch):
 
     Builds a LearnerNode in this process (no spinning, an isolated local domain).
     """
-    import random
-
     import rclpy
 
     from delay_rl_ros.nodes.learner_node import LearnerNode
+    from delay_rl_ros.ros_env import fresh_domain_id
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(domain_id=random.randint(1, 232))
+    rclpy.init(domain_id=fresh_domain_id())
     try:
         node = LearnerNode()
         try:

@@ -64,3 +64,26 @@ def test_warm_up_runs_for_every_kind_of_learner_and_leaves_it_alone(overrides):
     warm_up(params)
     np.testing.assert_array_equal(learner.agent.q.weights, before)
     assert learner.agent.updates == 0
+
+
+def test_every_default_has_one_source():
+    """The learner's, the arm's and analyze's defaults are the same numbers (defined in
+    two_link_arm.py and delay_estimation.py, named by LearnerConfig and the parameter table)."""
+    import argparse
+
+    from delay_rl_ros.cli import analyze as analyze_cli
+    from delay_rl_ros.core.envs import two_link_arm as arm
+    from delay_rl_ros.core.live_learner import LearnerConfig
+
+    config = LearnerConfig()
+    assert LEARNER_DEFAULTS["goal_angle"] == arm.GOAL_ANGLE == config.goal_angle
+    assert LEARNER_DEFAULTS["goal_velocity"] == arm.GOAL_VELOCITY == config.goal_velocity
+    assert tuple(LEARNER_DEFAULTS["torque_limits"]) == arm.TORQUE_LIMITS
+    assert LEARNER_DEFAULTS["torque_steps"] == arm.TORQUE_STEPS
+    assert LEARNER_DEFAULTS["control_period"] == arm.DEFAULT_H == config.h
+    assert config.episode_steps * config.h == pytest.approx(LEARNER_DEFAULTS["episode_duration"])
+    parser = argparse.ArgumentParser()
+    analyze_cli.register(parser.add_subparsers())
+    args = parser.parse_args(["analyze", "bag", "--out", "x"])
+    assert args.echo_timeout == LEARNER_DEFAULTS["echo_timeout"] == config.echo_timeout
+    assert args.delay_window == LEARNER_DEFAULTS["delay_window"] == config.delay_window

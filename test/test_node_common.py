@@ -120,3 +120,16 @@ def test_run_node_ends_quietly_on_the_shutdown_race_only(monkeypatch, after_shut
             common.run_node(make_node, argv)
     assert closed == [True]  # the node's clean-up ran either way
     assert not rclpy.ok()
+
+
+def test_the_domains_of_one_process_do_not_repeat_until_all_are_used():
+    """Drawn independently, two of a CI run's ~300 DDS tests would share a domain about once
+    per run (CI saw a lingering sim's states mixed into a later test's); handed out in a round
+    over 1..232, none repeats within 232 environments."""
+    from delay_rl_ros.ros_env import DOMAIN_IDS, fresh_domain_id, isolated_ros_env
+
+    first = [int(isolated_ros_env()["ROS_DOMAIN_ID"]) for _ in range(3)]
+    rest = [fresh_domain_id() for _ in range(DOMAIN_IDS - 3)]
+    assert sorted(first + rest) == list(range(1, DOMAIN_IDS + 1))
+    assert isolated_ros_env()["ROS_DOMAIN_ID"] == str(first[0])  # the round starts again
+    assert isolated_ros_env(7)["ROS_DOMAIN_ID"] == "7"

@@ -106,3 +106,23 @@ def test_a_termination_signal_raises_interrupted_naming_it():
         assert caught.value.signum == signal.SIGHUP and str(caught.value) == "SIGHUP"
     finally:
         signal.signal(signal.SIGHUP, previous)
+
+
+def test_the_last_stop_signal_is_known_even_when_a_c_call_wrapped_it():
+    """rclpy's take_message turns an exception raised in the signal handler into a
+    RuntimeError (pybind11): bringup asks ``interrupted_by`` which signal it was."""
+    from delay_rl_ros.processes import interrupted_by
+
+    previous = signal.getsignal(signal.SIGHUP)
+    try:
+        raise_interrupted_on(signal.SIGHUP)
+        assert interrupted_by() is None
+        with pytest.raises(Interrupted):
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(1)
+        assert interrupted_by() == signal.SIGHUP
+        raise_interrupted_on(signal.SIGHUP)  # a new run starts with none
+        assert interrupted_by() is None
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+

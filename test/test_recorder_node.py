@@ -7,6 +7,7 @@
 * SIGKILL during a ~200 Hz JointState stream: every message published more than 1 s before the
   kill is in the file, which streaming readers read as is; ``delay-rl bag repair`` indexes it.
 * SIGTERM finishes the bag too; an unwritable ``output`` / bad parameter exits 2 with one line.
+* Bad input is dropped and counted; ``/diagnostics`` turns WARN naming the dropped count.
 """
 
 from __future__ import annotations
@@ -340,3 +341,43 @@ def test_bad_input_is_dropped_and_counted_never_fatal(ros, tmp_path):
     assert (msgs[1].log_time_ns, msgs[1].publish_time_ns, msgs[1].sequence) == \
         (2 * 10**18, 10**18, 7)
     assert abs(msgs[0].log_time_ns - time.time_ns()) < 60 * 10**9  # fell back to the wall clock
+
+
+def test_diagnostics_warn_with_the_dropped_count(ros, tmp_path):
+    """The recorder's /diagnostics over DDS: OK while nothing was dropped, then WARN naming the
+    two dropped inputs (``nodes.common.Diagnostics``: one name pattern, one hardware_id)."""
+    from rclpy.parameter import Parameter
+
+    from delay_rl_ros.nodes.common import HARDWARE_ID, level_name
+    from delay_rl_ros.nodes.recorder_node import RecorderNode, _Recording
+
+    name = f"recorder_{uuid.uuid4().hex[:8]}"  # the domain may be shared with another run
+    seen: list = []
+    ros.node.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda m: seen.extend(s for s in m.status if s.name == f"/{name}: recorder"), 100)
+    node = RecorderNode(name, context=ros.context, parameter_overrides=[
+        Parameter("output", value=str(tmp_path / "diag")),
+        Parameter("topic_regex", value="^/nothing$"), Parameter("diagnostics_period", value=0.2)])
+    ros.executor.add_node(node)
+    try:
+        ros.wait_for(lambda: seen, 15, "the recorder's first /diagnostics")
+        first = seen[-1]
+        assert (level_name(first.level), first.message, first.hardware_id) == (
+            "OK", "recording", HARDWARE_ID)
+        channel = node._writer.add_topic(f"{NS}/chatter", "std_msgs/msg/String")
+        rec = _Recording(f"{NS}/chatter", "std_msgs/msg/String", String, channel)
+        node._recordings[rec.name] = rec  # as discovery would have registered it
+        node._record(rec, b"\x00\x01", {"received_timestamp": 5})  # shorter than a CDR header
+        node._record(rec, "not bytes", None)
+        node._record(rec, b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00", None)  # kept
+        ros.wait_for(lambda: level_name(seen[-1].level) == "WARN", 15,
+                     "a WARN after two dropped inputs")
+        last = seen[-1]
+        values = {kv.key: kv.value for kv in last.values}
+        assert "2 inputs dropped" in last.message, last.message
+        assert values["dropped_inputs"] == "2" and values["written"] == "1", values
+    finally:
+        ros.executor.remove_node(node)
+        node.close()
+        node.destroy_node()

@@ -285,13 +285,15 @@ def test_rate_offset_duration_loop_and_clock(ros, tmp_path):
     ros.node.create_subscription(
         Clock, "/clock", lambda m, info: clocks.append(
             (info["source_timestamp"], m.clock.sec * NS + m.clock.nanosec)),
-        QoSProfile(depth=1000))
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))  # the clock QoS
     proc = ros.start(CLI, args=["replay", str(tmp_path / "bag"), "--rate", "2",
                                 "--start-offset", "1", "--duration", "1", "--loop",
                                 "--topics", "/a", "--remap", "/a:=/r/a", "--clock", "0.02",
                                 "--wait-for-subscribers", "1"])
     window = [d for t, log, d in written if t == "/a" and T0 + NS <= log <= T0 + 2 * NS]
     ros.wait_for(lambda: probe.count("/r/a") >= 2 * len(window) + 5, 30, "two passes")
+    (offer,) = [i.qos_profile for i in ros.node.get_publishers_info_by_topic("/clock")]
+    assert offer.reliability == ReliabilityPolicy.BEST_EFFORT  # the ROS clock QoS
     assert proc.stop() == 0
     got = [d for _, d in probe.got["/r/a"]]
     assert got[:len(window)] == window and got[len(window):2 * len(window)] == window
@@ -408,7 +410,7 @@ def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ro
 
     def on_diag(msg) -> None:
         for st in msg.status:
-            if st.name == "/replayed/learner_node":
+            if st.name == "/replayed/learner_node: learner":
                 diagnostics.append({kv.key: kv.value for kv in st.values})
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QoSProfile(depth=100))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray
@@ -33,6 +34,10 @@ def ns_to_time(t: int) -> Time:
     return Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)
 
 
+# The ROS clock QoS (best effort) as rclpy's TimeSource reads /clock; depth to keep them all.
+CLOCK_READER = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
 class Collector:
     """Records (publish instant, message) per topic on the probe node.
 
@@ -43,7 +48,8 @@ class Collector:
         self.ros = ros
         self.msgs = {name: [] for name in topics}
         self._subs = [
-            ros.node.create_subscription(msg_type, name, self._cb(name), 200)
+            ros.node.create_subscription(msg_type, name, self._cb(name),
+                                         CLOCK_READER if name == "/clock" else 200)
             for name, msg_type in topics.items()
         ]
 
@@ -389,6 +395,9 @@ def test_real_time_factor_5_publishes_clock(ros):
     col = Collector(ros, {"/clock": Clock, "joint_states": JointState,
                           "/diagnostics": DiagnosticArray})
     ros.wait_for(lambda: len(col["/clock"]) > 5 and col["joint_states"], 15, "/clock")
+    (offer,) = [i.qos_profile for i in ros.node.get_publishers_info_by_topic("/clock")]
+    assert (offer.reliability, offer.durability) == (ReliabilityPolicy.BEST_EFFORT,
+                                                     DurabilityPolicy.VOLATILE)  # clock QoS
     n0 = len(col["/clock"])
     ros.spin_for(1.5)
     clocks = col["/clock"][n0:]

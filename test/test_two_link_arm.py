@@ -30,7 +30,7 @@ H = 0.05
 P = ArmParameters().as_array()
 P_UNDAMPED = ArmParameters(b1=0.0, b2=0.0).as_array()
 X0 = np.array([0.3, -1.2, 1.5, -2.0])
-URDF = Path(__file__).resolve().parents[1] / "sim_node" / "two_link_arm.urdf"
+URDF = Path(__file__).resolve().parents[1] / "urdf" / "two_link_arm.urdf"
 
 
 def _commands(n, seed=0):

@@ -1,5 +1,9 @@
 """``analyze``: what happened in a recorded run — counts, rates, gaps, losses, delays, learning.
 
+Near 480 lines: one report read top to bottom. The definitions below, the numbers (``summarize``),
+the figures and the printed table all render the same summary dict and are checked together by
+``test/test_analyze.py``; reading the bag is ``analysis.run``'s.
+
 ROS-free. One pass over the bag (:func:`delay_rl_ros.analysis.read_run` with every topic), then
 numpy. Writes ``DIR/summary.json`` and four figures, and returns the summary (the CLI prints it
 as a table):
@@ -40,8 +44,38 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.analysis import NS, RunStreams, RunTopics, read_run, running_median
+from delay_rl_ros.analysis import (
+    NS,
+    CdrError,
+    RunStreams,
+    RunTopics,
+    decode_float64,
+    read_run,
+    running_median,
+)
+from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
+from delay_rl_ros.core.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
+
+#: the learner's steps in the goal region per episode (std_msgs/Float64)
+GOAL_STEPS_TOPIC = "/learner/episode_goal_steps"
+
+
+def _goal_steps(episodes: dict, msgs: list) -> None:
+    """Episodes reaching the eq. (14) goal region, from the learner's goal-steps topic."""
+    values = []
+    for m in msgs:
+        try:
+            values.append(decode_float64(m.data))
+        except CdrError:
+            continue
+    if values:
+        g = np.array(values)
+        episodes["goal_steps"] = {"topic": GOAL_STEPS_TOPIC, "count": int(g.size),
+                                  "reached": int((g > 0).sum()),
+                                  "reached_pct": float(100 * (g > 0).mean()),
+                                  "mean": float(g.mean())}
+
 
 FIGURES = ("control_delay.png", "tau_estimate.png", "episode_returns.png",
            "joint_trajectories.png")
@@ -106,8 +140,8 @@ def _topic_rows(reader, run: RunStreams) -> list[dict]:
 
 
 def summarize(reader, run: RunStreams, *, control_period: float | None = None,
-              echo_timeout: float = 0.5, late_after: float | None = None,
-              delay_window: int = 21) -> dict:
+              echo_timeout: float = DEFAULT_ECHO_TIMEOUT, late_after: float | None = None,
+              delay_window: int = DEFAULT_DELAY_WINDOW) -> dict:
     """The summary dict (see the module docstring for the definitions)."""
     summary: dict[str, Any] = {
         "bag": str(reader.path), "storage": reader.storage_identifier,
@@ -218,6 +252,16 @@ def _diagnostics(reader, msgs: list) -> dict[str, dict[str, str]]:
 # ------------------------------------------------------------------------------------------------
 # figures
 # ------------------------------------------------------------------------------------------------
+def _save(fig, path: Path, dpi: int) -> Path:
+    """Lay out, write and close one figure; its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _no_data(ax, text: str) -> None:
     ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes)
 
@@ -258,10 +302,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     a2.set_xlabel("control delay (ms)")
     a2.set_ylabel("commands")
     a2.set_title("Histogram")
-    fig.tight_layout()
-    paths.append(out / FIGURES[0])
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
+    paths.append(_save(fig, out / FIGURES[0], dpi=90))
     # tau estimate vs truth
     fig, ax = plt.subplots(figsize=(10, 4))
     truth = summary.get("_truth", np.zeros(0))
@@ -281,10 +322,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     ax.set_xlabel("time since bag start (s)")
     ax.set_ylabel(f"τ = T_d / h  (h = {h * 1e3:.1f} ms)")
     ax.set_title("The learner's delay estimate against the sim's echoed truth")
-    fig.tight_layout()
-    paths.append(out / FIGURES[1])
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
+    paths.append(_save(fig, out / FIGURES[1], dpi=90))
     # episode returns
     fig, ax = plt.subplots(figsize=(8, 4))
     r = run.return_value
@@ -300,10 +338,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     ax.set_xlabel("episode")
     ax.set_ylabel("return")
     ax.set_title("Per-episode return")
-    fig.tight_layout()
-    paths.append(out / FIGURES[2])
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
+    paths.append(_save(fig, out / FIGURES[2], dpi=90))
     # joint trajectories
     fig, axes = plt.subplots(5, 1, figsize=(12, 9), sharex=True)
     if run.js_stamp.size:
@@ -328,10 +363,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     axes[4].set_ylabel("torque (Nm)")
     axes[4].set_xlabel("stamp − bag start (s)")
     axes[0].set_title("Joint trajectories (joint_states)")
-    fig.tight_layout()
-    paths.append(out / FIGURES[3])
-    fig.savefig(paths[-1], dpi=80)
-    plt.close(fig)
+    paths.append(_save(fig, out / FIGURES[3], dpi=80))
     return paths
 
 
@@ -340,8 +372,8 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
 # ------------------------------------------------------------------------------------------------
 def analyze_bag(bag: str | Path, out: str | Path, *, topics: RunTopics | None = None,
                 joint_names=("joint1", "joint2"), control_period: float | None = None,
-                echo_timeout: float = 0.5, late_after: float | None = None,
-                delay_window: int = 21, figures: bool = True) -> dict:
+                echo_timeout: float = DEFAULT_ECHO_TIMEOUT, late_after: float | None = None,
+                delay_window: int = DEFAULT_DELAY_WINDOW, figures: bool = True) -> dict:
     """Analyse ``bag``; write ``out/summary.json`` (+ figures); return the summary."""
     for name, v in (("echo_timeout", echo_timeout), ("control_period", control_period),
                     ("late_after", late_after)):
@@ -352,16 +384,15 @@ def analyze_bag(bag: str | Path, out: str | Path, *, topics: RunTopics | None = 
     out = Path(out)
     t0 = time.perf_counter()
     with open_bag(bag) as reader:
-        if reader.message_count == 0:
-            raise ValueError(f"{reader.path}: the bag holds no messages"
-                             + (" (it is cut off before the first one)" if reader.truncated
-                                else ""))
-        run = read_run(reader, topics, joint_names, every_topic=True, keep=("/diagnostics",))
+        require_messages(reader)
+        run = read_run(reader, topics, joint_names, every_topic=True,
+                       keep=("/diagnostics", GOAL_STEPS_TOPIC))
         t1 = time.perf_counter()
         summary = summarize(reader, run, control_period=control_period,
                             echo_timeout=echo_timeout, late_after=late_after,
                             delay_window=delay_window)
         summary["diagnostics"] = _diagnostics(reader, run.extra.get("/diagnostics", []))
+        _goal_steps(summary["episodes"], run.extra.get(GOAL_STEPS_TOPIC, []))
     t2 = time.perf_counter()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -433,6 +464,10 @@ def format_summary(s: dict) -> str:
             f"{ep['first_20pct_mean']:.1f}, last 20 % {ep['last_20pct_mean']:.1f})"
             if ep.get("return") else "")),
     ]
+    if ep.get("goal_steps"):
+        g = ep["goal_steps"]
+        rows.append(("  reaching the goal", f"{g['reached']}/{g['count']} episodes "
+                      f"({g['reached_pct']:.0f} %), mean steps in it {g['mean']:.1f}"))
     lines.append("")
     lines += [f"{k:<26} {v}" for k, v in rows]
     for name, values in s.get("diagnostics", {}).items():

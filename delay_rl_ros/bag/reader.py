@@ -1,5 +1,9 @@
 """The one place that opens bags: rosbag2 folders (MCAP or sqlite3), bare ``.mcap``/``.db3``.
 
+About 400 lines, after the format and recovery code moved out (``bag.mcap_records``,
+``bag.mcap_file``, ``bag.recovery``): what is left is the one façade every caller uses — the three
+kinds of input, merging their files in log-time order, the sqlite3 path and decoding.
+
 :func:`open_bag` (or :class:`BagReader`) accepts
 
 * a rosbag2 bag folder with ``metadata.yaml`` (``storage_identifier`` ``mcap`` or ``sqlite3``;
@@ -13,12 +17,13 @@ written by this package's :class:`~delay_rl_ros.bag.writer.BagWriter`, by rosbag
 publish time = source time, raw CDR bytes, sequence) in log-time order; :attr:`BagReader.topics`
 gives names, types, counts, QoS and definitions.
 
-MCAP is read by this module directly (record framing per the MCAP spec, chunks decompressed with
-``zstandard``/``lz4``): with a valid summary the index is used; without one (a crashed or cut
-file) the data section is scanned and read **as far as it is valid** — a torn last record ends
-the scan (:attr:`BagReader.truncated`), a chunk that fails its CRC or decompression is skipped and
-reported in :attr:`BagReader.warnings`. sqlite3 storage is read with ``rosbags`` (it stores no
-publish time: publish time = log time there).
+MCAP records and chunks are decoded by the ``mcap`` package (``bag.mcap_records``); each storage
+file is a :class:`~delay_rl_ros.bag.mcap_file.McapFile`: with a valid summary the index is used;
+without one (a crashed or cut file) the data section is scanned (``bag.recovery``) and read **as
+far as it is valid** — a torn last record ends the scan (:attr:`BagReader.truncated`), a chunk
+that fails its CRC or decompression is skipped and reported in :attr:`BagReader.warnings`. This
+module merges the files' messages in log-time order. sqlite3 storage is read with ``rosbags``
+(it stores no publish time: publish time = log time there).
 
 Deserialization (:meth:`BagReader.decode`) uses a ``rosbags`` typestore built from the bag's
 **own** message definitions (the schemas). Chosen over ``rclpy.serialization`` because it needs no
@@ -34,34 +39,24 @@ from __future__ import annotations
 
 import heapq
 import re
-import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mcap.records import Channel, Schema
+
 from delay_rl_ros.bag.errors import BagError
+from delay_rl_ros.bag.mcap_file import McapFile
+from delay_rl_ros.bag.mcap_records import MAX_RECORD, MCAP_MAGIC, schema_text
 from delay_rl_ros.bag.metadata import METADATA_FILE, load_metadata_file
 from delay_rl_ros.bag.schema import parse_qos_profiles
 
 __all__ = ["BagError", "BagMessage", "BagReader", "TopicInfo", "open_bag"]
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, \
-    0x06
-OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_ATTACHMENT_INDEX = 0x07, 0x08, 0x09, 0x0A
-OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0B, 0x0C, 0x0D, \
-    0x0E, 0x0F
-_VALID_OPS = frozenset(range(0x01, 0x10)) | frozenset(range(0x80, 0x100))
-#: Largest record this reader accepts (a corrupt length must not allocate gigabytes).
-MAX_RECORD = 1 << 31
-
-_REC = struct.Struct("<BQ")
-_MSG = struct.Struct("<HIQQ")
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
-_U64 = struct.Struct("<Q")
+# Names from before the MCAP parsing moved to bag/mcap_file.py and bag/mcap_records.py.
+_McapFile = McapFile
+__all__ += ["MAX_RECORD", "MCAP_MAGIC"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,519 +86,6 @@ class TopicInfo:
 
 
 # ------------------------------------------------------------------------------------------------
-# MCAP parsing helpers
-# ------------------------------------------------------------------------------------------------
-class _CorruptError(Exception):
-    """Internal: a record's contents are inconsistent (message says which)."""
-
-
-class _Buf:
-    """Cursor over one record body; raises _CorruptError instead of struct errors."""
-
-    __slots__ = ("b", "o")
-
-    def __init__(self, data: bytes | memoryview, offset: int = 0) -> None:
-        self.b = data
-        self.o = offset
-
-    def _take(self, st: struct.Struct) -> int:
-        try:
-            (v,) = st.unpack_from(self.b, self.o)
-        except struct.error:
-            raise _CorruptError("record too short") from None
-        self.o += st.size
-        return v
-
-    def u16(self) -> int:
-        return self._take(_U16)
-
-    def u32(self) -> int:
-        return self._take(_U32)
-
-    def u64(self) -> int:
-        return self._take(_U64)
-
-    def raw(self, n: int) -> bytes:
-        if n < 0 or self.o + n > len(self.b):
-            raise _CorruptError("field runs past the end of its record")
-        v = bytes(self.b[self.o:self.o + n])
-        self.o += n
-        return v
-
-    def string(self) -> str:
-        try:
-            return self.raw(self.u32()).decode("utf-8")
-        except UnicodeDecodeError:
-            raise _CorruptError("string is not UTF-8") from None
-
-    def str_map(self) -> dict[str, str]:
-        end = self.u32() + self.o
-        if end > len(self.b):
-            raise _CorruptError("map runs past the end of its record")
-        out = {}
-        while self.o < end:
-            k = self.string()
-            out[k] = self.string()
-        return out
-
-
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        import zstandard
-
-        try:
-            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-        except zstandard.ZstdError as exc:
-            raise _CorruptError(f"zstd: {exc}") from None
-    if compression == "lz4":
-        import lz4.frame
-
-        try:
-            return lz4.frame.decompress(data)
-        except RuntimeError as exc:
-            raise _CorruptError(f"lz4: {exc}") from None
-    raise _CorruptError(f"unsupported chunk compression {compression!r}")
-
-
-@dataclass
-class _Chunk:
-    offset: int          # of the chunk record (opcode byte)
-    length: int          # whole record incl. 9-byte opcode+length
-    start: int
-    end: int
-    # Channels in the chunk (scan: message counts; summary: presence), None if unknown.
-    counts: dict[int, int] | None = None
-    compression: str = ""
-
-
-@dataclass
-class _Schema:
-    id: int
-    name: str
-    encoding: str
-    data: str
-
-
-@dataclass
-class _Channel:
-    id: int
-    schema_id: int
-    topic: str
-    message_encoding: str
-    metadata: dict[str, str]
-
-
-def _parse_schema(body: bytes) -> _Schema:
-    b = _Buf(body)
-    sid = b.u16()
-    name = b.string()
-    enc = b.string()
-    data = b.raw(b.u32())
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise _CorruptError(f"schema {name} is not UTF-8 text") from None
-    return _Schema(sid, name, enc, text)
-
-
-def _parse_channel(body: bytes) -> _Channel:
-    b = _Buf(body)
-    cid = b.u16()
-    sid = b.u16()
-    topic = b.string()
-    enc = b.string()
-    return _Channel(cid, sid, topic, enc, b.str_map())
-
-
-def _chunk_records(body: bytes) -> tuple[int, int, bytes, str]:
-    """(message_start, message_end, decompressed records, compression) of a chunk body."""
-    b = _Buf(body)
-    start, end, usize = b.u64(), b.u64(), b.u64()
-    crc = b.u32()
-    compression = b.string()
-    records = b.raw(b.u64())
-    data = _decompress(compression, records, usize)
-    if len(data) != usize:
-        raise _CorruptError(f"decompressed size {len(data)} != {usize}")
-    if crc and zlib.crc32(data) != crc:
-        raise _CorruptError("CRC mismatch")
-    return start, end, data, compression
-
-
-def _iter_inner(data: bytes) -> Iterator[tuple[int, int, int]]:
-    """(opcode, body offset, body length) of each record inside decompressed chunk data."""
-    pos, n = 0, len(data)
-    while pos < n:
-        if pos + 9 > n:
-            raise _CorruptError("torn record inside chunk")
-        op, length = _REC.unpack_from(data, pos)
-        body = pos + 9
-        if body + length > n:
-            raise _CorruptError("record inside chunk runs past the chunk")
-        yield op, body, length
-        pos = body + length
-
-
-class _McapFile:
-    """One MCAP storage file: its schemas, channels, chunk list and counts."""
-
-    def __init__(self, path: Path, force_scan: bool = False) -> None:
-        self.path = path
-        self.schemas: dict[int, _Schema] = {}
-        self.channels: dict[int, _Channel] = {}
-        self.chunks: list[_Chunk] = []
-        self.loose: list[tuple[int, int]] = []  # (log_time, offset) of messages outside chunks
-        self.counts: dict[int, int] = {}
-        self.start_ns: int | None = None
-        self.end_ns: int | None = None
-        self.metadata: dict[str, dict[str, str]] = {}
-        self.indexed = False       # a valid summary was used
-        self.complete = False      # the file ends with a footer and magic
-        self.truncated = False     # the scan ended at a torn or invalid record
-        self.tail_error = ""
-        self.valid_end = 0         # offset after the last valid data-section record
-        self.warnings: list[str] = []
-        self.skipped_chunks: list[str] = []  # corrupt chunks the scan left out
-        self.profile = ""
-        self.library = ""
-        try:
-            self._fh = open(path, "rb")  # noqa: SIM115 - closed in close()
-        except OSError as exc:
-            raise BagError(f"{path}: cannot open ({exc.strerror or exc})") from None
-        try:
-            self._open(force_scan)
-        except BaseException:
-            self.close()
-            raise
-
-    # -- helpers ---------------------------------------------------------------------------------
-    def _err(self, text: str) -> BagError:
-        return BagError(f"{self.path}: {text}")
-
-    def _read_at(self, offset: int, n: int) -> bytes:
-        self._fh.seek(offset)
-        return self._fh.read(n)
-
-    def close(self) -> None:
-        fh, self._fh = getattr(self, "_fh", None), None
-        if fh is not None:
-            fh.close()
-
-    # -- opening ---------------------------------------------------------------------------------
-    def _open(self, force_scan: bool) -> None:
-        self._fh.seek(0, 2)
-        self.size = size = self._fh.tell()
-        if size == 0:
-            raise self._err("empty file (0 bytes), not an MCAP bag")
-        head = self._read_at(0, 8)
-        if len(head) < 8 and MCAP_MAGIC.startswith(head):
-            raise self._err(f"truncated inside the MCAP magic ({size} bytes)")
-        if head != MCAP_MAGIC:
-            if head.startswith(b"SQLite f"):
-                raise self._err("not an MCAP file but a SQLite database (open a sqlite3 bag "
-                                "by its .db3 file or its folder)")
-            raise self._err(f"not an MCAP file (starts with {head!r})")
-        hdr = self._read_at(8, 9)
-        if len(hdr) < 9:
-            raise self._err(f"truncated before the first record ({size} bytes)")
-        op, length = _REC.unpack(hdr)
-        if op != OP_HEADER:
-            raise self._err(f"corrupt: first record has opcode 0x{op:02x}, not a Header")
-        if 17 + length > size:
-            raise self._err(f"truncated inside the MCAP header ({size} bytes)")
-        try:
-            b = _Buf(self._read_at(17, length))
-            self.profile, self.library = b.string(), b.string()
-        except _CorruptError as exc:
-            raise self._err(f"corrupt MCAP header ({exc})") from None
-        if self.profile not in ("ros2", ""):
-            raise self._err(f"MCAP profile is '{self.profile}', not a ROS 2 bag (profile ros2)")
-        self.data_start = 17 + length
-        if not force_scan and self._try_summary():
-            return
-        self._scan()
-
-    def _try_summary(self) -> bool:
-        """Use the summary section if the footer points to a consistent one."""
-        size = self.size
-        if size < self.data_start + 37:
-            return False
-        tail = self._read_at(size - 37, 37)
-        if tail[-8:] != MCAP_MAGIC:
-            return False
-        op, length = _REC.unpack_from(tail, 0)
-        if op != OP_FOOTER or length != 20:
-            return False
-        summary_start, _summary_offsets, summary_crc = struct.unpack_from("<QQI", tail, 9)
-        footer_pos = size - 37
-        self.complete = True
-        if summary_start == 0 or not self.data_start <= summary_start <= footer_pos:
-            return False
-        summary = self._read_at(summary_start, footer_pos - summary_start)
-        if summary_crc and zlib.crc32(tail[:9 + 16], zlib.crc32(summary)) != summary_crc:
-            self.warnings.append(f"{self.path}: summary CRC mismatch, scanned the data instead")
-            return False
-        schemas, channels, chunks = {}, {}, []
-        stats = None
-        try:
-            for op, body in self._iter_buffer(summary):
-                if op == OP_SCHEMA:
-                    s = _parse_schema(body)
-                    schemas[s.id] = s
-                elif op == OP_CHANNEL:
-                    c = _parse_channel(body)
-                    channels[c.id] = c
-                elif op == OP_CHUNK_INDEX:
-                    b = _Buf(body)
-                    start, end, off, length = b.u64(), b.u64(), b.u64(), b.u64()
-                    if off + length > summary_start:
-                        raise _CorruptError("chunk index points past the data section")
-                    present: dict[int, int] = {}
-                    map_end = b.u32() + b.o
-                    while b.o < map_end:
-                        present[b.u16()] = 1
-                        b.u64()
-                    b.u64()  # message index length
-                    chunks.append(_Chunk(off, length, start, end, present or None, b.string()))
-                elif op == OP_STATISTICS:
-                    b = _Buf(body)
-                    msg_count = b.u64()
-                    b.u16()  # schema count
-                    for _ in range(4):
-                        b.u32()  # channel, attachment, metadata and chunk counts
-                    s_start, s_end = b.u64(), b.u64()
-                    counts = {}
-                    end = b.u32() + b.o
-                    while b.o < end:
-                        cid = b.u16()
-                        counts[cid] = b.u64()
-                    stats = (msg_count, s_start, s_end, counts)
-                elif op == OP_METADATA_INDEX:
-                    b = _Buf(body)
-                    off, length = b.u64(), b.u64()
-                    name = b.string()
-                    if off + length <= summary_start:
-                        try:
-                            rec = self._read_at(off, length)
-                            if rec[:1] == bytes([OP_METADATA]):
-                                mb = _Buf(rec, 9)
-                                key = mb.string()
-                                self.metadata[key] = mb.str_map()
-                        except _CorruptError:
-                            self.warnings.append(f"{self.path}: unreadable metadata {name}")
-        except _CorruptError as exc:
-            self.warnings.append(f"{self.path}: summary unusable ({exc}), scanned the data")
-            self.metadata.clear()
-            return False
-        if stats is None or (stats[0] and (not chunks or not channels)):
-            self.metadata.clear()
-            return False  # no statistics, messages outside chunks, no channels: scan instead
-        self.schemas, self.channels = schemas, channels
-        self.chunks = sorted(chunks, key=lambda c: c.offset)
-        self.counts = {cid: n for cid, n in stats[3].items() if n}
-        if stats[0]:
-            self.start_ns, self.end_ns = stats[1], stats[2]
-        self.indexed = True
-        self.valid_end = summary_start
-        return True
-
-    def _iter_buffer(self, buf: bytes) -> Iterator[tuple[int, bytes]]:
-        pos, n = 0, len(buf)
-        while pos < n:
-            if pos + 9 > n:
-                raise _CorruptError("torn record in summary")
-            op, length = _REC.unpack_from(buf, pos)
-            if pos + 9 + length > n:
-                raise _CorruptError("summary record runs past the footer")
-            yield op, buf[pos + 9:pos + 9 + length]
-            pos += 9 + length
-
-    def _note_time(self, t: int) -> None:
-        if self.start_ns is None or t < self.start_ns:
-            self.start_ns = t
-        if self.end_ns is None or t > self.end_ns:
-            self.end_ns = t
-
-    def _scan(self) -> None:
-        """Walk the data section record by record, as far as it is valid."""
-        fh, size = self._fh, self.size
-        pos = self.data_start
-        records = 0
-        corrupt = False  # the scan stopped at garbage rather than at a cut-off record
-        fh.seek(pos)
-        while True:
-            self.valid_end = pos
-            hdr = fh.read(9)
-            if len(hdr) < 9:
-                self.truncated = True
-                self.tail_error = ("file ends without a footer" if not hdr else
-                                   f"torn record header at offset {pos}")
-                break
-            op, length = _REC.unpack(hdr)
-            if op not in _VALID_OPS or length > MAX_RECORD:
-                self.truncated = corrupt = True
-                self.tail_error = (f"invalid record at offset {pos} (opcode 0x{op:02x}, "
-                                   f"length {length})")
-                break
-            end = pos + 9 + length
-            if end > size:
-                self.truncated = True
-                self.tail_error = (f"record at offset {pos} (opcode 0x{op:02x}) is cut off "
-                                   f"({size - pos - 9} of {length} bytes present)")
-                break
-            if op in (OP_DATA_END, OP_FOOTER):
-                self.complete = op == OP_FOOTER or self._footer_follows(end)
-                break
-            body = fh.read(length) if op in (OP_SCHEMA, OP_CHANNEL, OP_CHUNK, OP_MESSAGE,
-                                              OP_METADATA) else None
-            if body is None:
-                fh.seek(end)
-            try:
-                self._scan_record(op, pos, length, body)
-            except _CorruptError as exc:
-                if op == OP_CHUNK:
-                    text = f"{self.path}: skipped corrupt chunk at offset {pos} ({exc})"
-                    self.skipped_chunks.append(text)
-                    self.warnings.append(text)
-                else:
-                    self.truncated = corrupt = True
-                    self.tail_error = f"corrupt record at offset {pos} ({exc})"
-                    break
-            records += 1
-            pos = end
-        if corrupt and records == 0:
-            raise self._err(f"corrupt: no valid MCAP record after the header ({self.tail_error})")
-
-    def _footer_follows(self, pos: int) -> bool:
-        return self.size >= pos + 37 and self._read_at(self.size - 8, 8) == MCAP_MAGIC
-
-    def _scan_record(self, op: int, pos: int, length: int, body: bytes | None) -> None:
-        if op == OP_SCHEMA:
-            s = _parse_schema(body)
-            self.schemas[s.id] = s
-        elif op == OP_CHANNEL:
-            c = _parse_channel(body)
-            self.channels[c.id] = c
-        elif op == OP_MESSAGE:
-            if len(body) < _MSG.size:
-                raise _CorruptError("message record too short")
-            cid, _seq, log_time, _pub = _MSG.unpack_from(body, 0)
-            self.loose.append((log_time, pos))
-            self.counts[cid] = self.counts.get(cid, 0) + 1
-            self._note_time(log_time)
-        elif op == OP_CHUNK:
-            start, end, data, compression = _chunk_records(body)
-            counts: dict[int, int] = {}
-            for iop, off, ilen in _iter_inner(data):
-                if iop == OP_MESSAGE:
-                    if ilen < _MSG.size:
-                        raise _CorruptError("message record too short")
-                    cid, _seq, log_time, _pub = _MSG.unpack_from(data, off)
-                    counts[cid] = counts.get(cid, 0) + 1
-                elif iop == OP_SCHEMA:
-                    s = _parse_schema(data[off:off + ilen])
-                    self.schemas.setdefault(s.id, s)
-                elif iop == OP_CHANNEL:
-                    c = _parse_channel(data[off:off + ilen])
-                    self.channels.setdefault(c.id, c)
-            for cid, n in counts.items():
-                self.counts[cid] = self.counts.get(cid, 0) + n
-            if counts:
-                self._note_time(start)
-                self._note_time(end)
-            self.chunks.append(_Chunk(pos, 9 + length, start, end, counts, compression))
-        elif op == OP_METADATA:
-            b = _Buf(body)
-            name = b.string()
-            self.metadata[name] = b.str_map()
-
-    # -- messages --------------------------------------------------------------------------------
-    @property
-    def message_count(self) -> int:
-        return sum(self.counts.values())
-
-    def _chunk_messages(self, chunk: _Chunk, order: int, fidx: int, cids: set[int],
-                        start: int | None, stop: int | None):
-        """Sentinel at the chunk's start time, then its selected messages sorted by log time."""
-        yield (chunk.start, order, -1, fidx, 0, 0, 0, b"")
-        body = self._read_at(chunk.offset + 9, chunk.length - 9)
-        if len(body) != chunk.length - 9:
-            raise self._err(f"chunk at offset {chunk.offset} is cut off")
-        try:
-            data = _chunk_records(body)[2]
-            msgs = []
-            for iop, off, ilen in _iter_inner(data):
-                if iop != OP_MESSAGE:
-                    continue
-                if ilen < _MSG.size:
-                    raise _CorruptError("message record too short")
-                cid, seq, log_time, pub = _MSG.unpack_from(data, off)
-                if cid in cids and (start is None or log_time >= start) and \
-                        (stop is None or log_time < stop):
-                    msgs.append((log_time, order, off, fidx, cid, pub, seq,
-                                 data[off + _MSG.size:off + ilen]))
-        except _CorruptError as exc:
-            raise self._err(f"chunk at offset {chunk.offset} is corrupt ({exc})") from None
-        msgs.sort(key=lambda m: (m[0], m[2]))
-        yield from msgs
-
-    def _loose_messages(self, order: int, fidx: int, cids: set[int], start: int | None,
-                        stop: int | None):
-        for log_time, off in sorted(self.loose):
-            if (start is not None and log_time < start) or (stop is not None and log_time >= stop):
-                continue
-            hdr = self._read_at(off, 9)
-            _op, length = _REC.unpack(hdr)
-            body = self._fh.read(length)
-            cid, seq, lt, pub = _MSG.unpack_from(body, 0)
-            if cid in cids:
-                yield (lt, order, off, fidx, cid, pub, seq, body[_MSG.size:])
-
-    def file_order(self) -> Iterator[tuple[int, int, int, int, bytes]]:
-        """Every message as (channel_id, sequence, log_time, publish_time, data) in file order."""
-        items = [(c.offset, c) for c in self.chunks] + [(off, None) for _t, off in self.loose]
-        for off, chunk in sorted(items, key=lambda x: x[0]):
-            if chunk is None:
-                hdr = self._read_at(off, 9)
-                body = self._fh.read(_REC.unpack(hdr)[1])
-                cid, seq, lt, pub = _MSG.unpack_from(body, 0)
-                yield cid, seq, lt, pub, body[_MSG.size:]
-                continue
-            try:
-                data = _chunk_records(self._read_at(chunk.offset + 9, chunk.length - 9))[2]
-                for iop, boff, ilen in _iter_inner(data):
-                    if iop == OP_MESSAGE and ilen >= _MSG.size:
-                        cid, seq, lt, pub = _MSG.unpack_from(data, boff)
-                        yield cid, seq, lt, pub, data[boff + _MSG.size:boff + ilen]
-            except _CorruptError as exc:
-                raise self._err(f"chunk at offset {chunk.offset} is corrupt ({exc})") from None
-
-    def sources(self, fidx: int, cids: set[int], start: int | None, stop: int | None,
-                order0: int):
-        """Lazy, individually time-sorted message streams (one per chunk, plus loose ones)."""
-        out = []
-        order = order0
-        for chunk in self.chunks:
-            if chunk.counts is not None and not any(chunk.counts.get(c) for c in cids):
-                continue
-            if (stop is not None and chunk.start >= stop) or (start is not None and
-                                                               chunk.end < start):
-                continue
-            out.append(self._chunk_messages(chunk, order, fidx, cids, start, stop))
-            order += 1
-        if self.loose:
-            out.append(self._loose_messages(order, fidx, cids, start, stop))
-            order += 1
-        return out, order
-
-
-def _type_hash_of(channel: _Channel) -> str:
-    return channel.metadata.get("topic_type_hash", "")
-
-
-# ------------------------------------------------------------------------------------------------
 # The reader
 # ------------------------------------------------------------------------------------------------
 def _split_index(path: Path) -> tuple[int, str]:
@@ -623,7 +105,7 @@ class BagReader:
         self.metadata: dict | None = None       # inner metadata.yaml mapping, if one was read
         self.storage_identifier = "mcap"
         self.files: list[Path] = []
-        self._mcaps: list[_McapFile] = []
+        self._mcaps: list[McapFile] = []
         self._rosbags = None                     # rosbags.rosbag2.Reader for sqlite3 storage
         self._typestore = None
         self._open(force_scan)
@@ -644,7 +126,7 @@ class BagReader:
             return
         try:
             for f in files:
-                self._mcaps.append(_McapFile(f, force_scan=force_scan))
+                self._mcaps.append(McapFile(f, force_scan=force_scan))
         except BaseException:
             self.close()
             raise
@@ -728,7 +210,7 @@ class BagReader:
             return str(self._rosbags.ros_distro or "")
         return ""
 
-    def _connections(self) -> list[tuple[int, _Channel, _Schema | None, _McapFile]]:
+    def _connections(self) -> list[tuple[int, Channel, Schema | None, McapFile]]:
         out = []
         for i, m in enumerate(self._mcaps):
             for c in m.channels.values():
@@ -745,8 +227,8 @@ class BagReader:
             entry = acc.setdefault(c.topic, {
                 "type": s.name if s else "", "count": 0, "fmt": c.message_encoding,
                 "qos": parse_qos_profiles(c.metadata.get("offered_qos_profiles")),
-                "hash": _type_hash_of(c), "enc": s.encoding if s else "",
-                "def": s.data if s else ""})
+                "hash": c.metadata.get("topic_type_hash", ""), "enc": s.encoding if s else "",
+                "def": schema_text(s) if s else ""})
             entry["count"] += m.counts.get(c.id, 0)
         return {name: TopicInfo(name, e["type"], e["count"], e["fmt"], e["qos"], e["hash"],
                                 e["enc"], e["def"]) for name, e in sorted(acc.items())}
@@ -887,7 +369,7 @@ class BagReader:
                            f"{msg.log_time_ns} ns ({text})") from None
 
     # -- lifecycle -------------------------------------------------------------------------------
-    def mcap_files(self) -> list[_McapFile]:
+    def mcap_files(self) -> list[McapFile]:
         """The opened MCAP storage files (internal structures, for repair)."""
         return list(self._mcaps)
 

@@ -5,16 +5,26 @@ perhaps with a torn last record, and no ``metadata.yaml``. :func:`repair_bag` sc
 file of the bag as far as it is valid (:class:`~delay_rl_ros.bag.reader.BagReader` with
 ``force_scan``), rewrites it with every valid message — same channels, schemas, timestamps,
 sequence numbers and bytes, in file order — plus summary, indexes and the ``rosbag2`` metadata
-record, into a temporary file that atomically replaces the original, and then writes the bag
-folder's ``metadata.yaml`` from what the repaired files contain. Files that already have a valid
-summary and end cleanly are left alone. Chunks that fail their CRC or decompression are dropped
-and reported; nothing else is lost.
+record, and then writes the bag folder's ``metadata.yaml`` from what the repaired files contain.
+Files that already have a valid summary and end cleanly are left alone. Chunks that fail their
+CRC or decompression, messages of channels whose definition was lost and a torn or corrupt tail
+are dropped and reported.
+
+Repair never destroys the only copy: the original of every rewritten file (and a replaced
+``metadata.yaml``) is kept beside it as ``<name>.orig`` (``.orig.1``, ... if that exists; the
+bag reader ignores these names), and the repaired file takes the original's name atomically.
+Before anything is written, what each file would keep and drop is worked out; when a file would
+keep fewer messages than it drops (compared in messages where the damaged file's own statistics
+say how many it held, else in bytes of message data), ``repair_bag`` refuses with one line
+unless ``force``.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import shutil
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +32,8 @@ from mcap import __version__ as _mcap_version
 from mcap.writer import CompressionType, IndexType, Writer
 
 from delay_rl_ros.bag.errors import BagError
+from delay_rl_ros.bag.mcap_file import McapFile
+from delay_rl_ros.bag.mcap_records import MCAP_MAGIC
 from delay_rl_ros.bag.metadata import (
     METADATA_FILE,
     ROS_DISTRO,
@@ -31,7 +43,7 @@ from delay_rl_ros.bag.metadata import (
     dump_yaml,
     write_metadata_file,
 )
-from delay_rl_ros.bag.reader import BagReader, _McapFile
+from delay_rl_ros.bag.reader import BagReader
 from delay_rl_ros.bag.schema import parse_qos_profiles
 
 LIBRARY = f"delay_rl_ros bag repair (mcap-python {_mcap_version})"
@@ -43,10 +55,13 @@ class FileRepair:
 
     path: Path
     action: str                 # "rewritten" or "already indexed"
-    messages: int
+    messages: int               # kept
     dropped_tail_bytes: int = 0
     skipped_chunks: list[str] = field(default_factory=list)
     reason: str = ""
+    dropped_messages: int | None = 0    # None: not known (the damaged file held no count)
+    dropped_bytes: int = 0      # corrupt chunks + torn/corrupt tail
+    backup: Path | None = None  # the original, kept
 
 
 @dataclass
@@ -57,6 +72,18 @@ class RepairReport:
     files: list[FileRepair]
     metadata_path: Path | None
     message_count: int
+    metadata_backup: Path | None = None
+
+    @property
+    def kept(self) -> int:
+        """Messages in the repaired files (rewritten and untouched)."""
+        return sum(f.messages for f in self.files)
+
+    @property
+    def dropped(self) -> int | None:
+        """Messages dropped, if every rewritten file knows; None otherwise."""
+        counts = [f.dropped_messages for f in self.files]
+        return None if any(c is None for c in counts) else sum(counts)
 
     def lines(self) -> list[str]:
         """Human-readable summary, one line per fact."""
@@ -64,15 +91,21 @@ class RepairReport:
         for f in self.files:
             if f.action == "rewritten":
                 extra = f" ({f.reason})" if f.reason else ""
+                dropped = ("an unknown number of" if f.dropped_messages is None
+                           else str(f.dropped_messages))
                 out.append(f"{f.path}: rewritten with summary and index, {f.messages} messages "
-                           f"kept{extra}")
+                           f"kept, {dropped} dropped ({f.dropped_bytes} bytes){extra}")
                 if f.dropped_tail_bytes:
                     out.append(f"{f.path}: dropped {f.dropped_tail_bytes} bytes of torn tail")
                 out.extend(f"warning: {w}" for w in f.skipped_chunks)
+                if f.backup is not None:
+                    out.append(f"{f.path}: original kept as {f.backup}")
             else:
                 out.append(f"{f.path}: already indexed, {f.messages} messages, left unchanged")
         if self.metadata_path is not None:
             out.append(f"{self.metadata_path}: written ({self.message_count} messages)")
+            if self.metadata_backup is not None:
+                out.append(f"{self.metadata_path}: previous one kept as {self.metadata_backup}")
         else:
             out.append(f"{self.bag}: no bag folder around the file, metadata.yaml not written")
         return out
@@ -87,7 +120,98 @@ def _bag_folder_of(path: Path) -> Path | None:
     return None
 
 
-def _rewrite(src: _McapFile) -> FileRepair:
+_REC = struct.Struct("<BQ")
+_OP_CHUNK, _OP_MESSAGE, _OP_FOOTER, _OP_STATISTICS = 0x06, 0x05, 0x02, 0x0B
+
+
+def backup_path(path: Path) -> Path:
+    """``<name>.orig``, or ``.orig.1``, ``.orig.2``, ... : a name that is not taken."""
+    candidate = path.with_name(path.name + ".orig")
+    n = 0
+    while candidate.exists():
+        n += 1
+        candidate = path.with_name(f"{path.name}.orig.{n}")
+    return candidate
+
+
+def _keep_original(path: Path) -> Path:
+    """A second name (hard link, else a copy) for ``path``'s current contents."""
+    backup = backup_path(path)
+    try:
+        os.link(path, backup)
+    except OSError:
+        shutil.copy2(path, backup)
+    return backup
+
+
+def _stated_message_count(src: McapFile) -> int | None:
+    """The message count the file's own Statistics record states, even when the summary
+    is damaged elsewhere (read record by record as far as lengths are sane); None if none."""
+    size = src.size
+    if size < src.data_start + 37:
+        return None
+    tail = src._read_at(size - 37, 37)
+    if tail[-8:] != MCAP_MAGIC or tail[0] != _OP_FOOTER:
+        return None
+    start = struct.unpack_from("<Q", tail, 9)[0]
+    if not src.data_start <= start <= size - 37:
+        return None
+    summary = src._read_at(start, size - 37 - start)
+    pos = 0
+    while pos + 9 <= len(summary):
+        op, length = _REC.unpack_from(summary, pos)
+        if pos + 9 + length > len(summary):
+            return None
+        if op == _OP_STATISTICS and length >= 8:
+            return struct.unpack_from("<Q", summary, pos + 9)[0]
+        pos += 9 + length
+    return None
+
+
+@dataclass
+class _Plan:
+    kept: int            # messages of known channels in the valid records
+    orphans: int         # messages whose channel record was lost
+    kept_bytes: int      # chunk and message records kept
+    dropped_bytes: int   # corrupt chunks + tail
+    stated: int | None   # what the damaged file said it held
+
+    @property
+    def dropped_messages(self) -> int | None:
+        if self.stated is not None:
+            return max(self.stated - self.kept, self.orphans)
+        return self.orphans if not self.dropped_bytes else None
+
+    @property
+    def loses_more_than_it_keeps(self) -> bool:
+        dropped = self.dropped_messages
+        if dropped is not None:
+            return self.kept < dropped
+        return self.kept == 0 or self.kept_bytes < self.dropped_bytes
+
+
+def _plan(src: McapFile) -> _Plan:
+    kept = sum(n for cid, n in src.counts.items() if cid in src.channels)
+    orphans = src.message_count - kept
+    valid = {c.offset for c in src.chunks}
+    kept_bytes = dropped_bytes = 0
+    pos = src.data_start
+    while pos + 9 <= src.valid_end:  # record headers only: cheap
+        op, length = _REC.unpack(src._read_at(pos, 9))
+        if op == _OP_CHUNK:
+            if pos in valid:
+                kept_bytes += 9 + length
+            else:
+                dropped_bytes += 9 + length
+        elif op == _OP_MESSAGE:
+            kept_bytes += 9 + length
+        pos += 9 + length
+    if src.truncated:
+        dropped_bytes += src.size - src.valid_end
+    return _Plan(kept, orphans, kept_bytes, dropped_bytes, _stated_message_count(src))
+
+
+def _rewrite(src: McapFile, plan: _Plan) -> FileRepair:
     tmp = src.path.with_name(src.path.name + ".repair-tmp")
     compressions = [c.compression for c in src.chunks]
     compression = (CompressionType.ZSTD if "zstd" in compressions or not compressions
@@ -101,7 +225,7 @@ def _rewrite(src: _McapFile) -> FileRepair:
             schema_ids = {}
             for sid in sorted(src.schemas):
                 s = src.schemas[sid]
-                schema_ids[sid] = w.register_schema(s.name, s.encoding, s.data.encode("utf-8"))
+                schema_ids[sid] = w.register_schema(s.name, s.encoding, s.data)
             channel_ids = {}
             for cid in sorted(src.channels):
                 c = src.channels[cid]
@@ -127,6 +251,7 @@ def _rewrite(src: _McapFile) -> FileRepair:
             w.finish()
             fh.flush()
             os.fsync(fh.fileno())
+        backup = _keep_original(src.path)  # never the only copy: the original stays
         os.replace(tmp, src.path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -137,10 +262,12 @@ def _rewrite(src: _McapFile) -> FileRepair:
         raise
     return FileRepair(src.path, "rewritten", count,
                       dropped_tail_bytes=(src.size - src.valid_end) if src.truncated else 0,
-                      skipped_chunks=list(src.skipped_chunks), reason=reason)
+                      skipped_chunks=list(src.skipped_chunks), reason=reason,
+                      dropped_messages=plan.dropped_messages, dropped_bytes=plan.dropped_bytes,
+                      backup=backup)
 
 
-def _file_metadata(src: _McapFile, times: list[int],
+def _file_metadata(src: McapFile, times: list[int],
                    count: int) -> dict:
     counts = dict(src.counts)
     topics = []
@@ -178,11 +305,12 @@ def folder_metadata(folder: Path, files: list[Path]) -> dict:
     return build_metadata(file_summaries, list(topics.values()), ros_distro=distro)
 
 
-def repair_bag(path: str | Path) -> RepairReport:
+def repair_bag(path: str | Path, force: bool = False) -> RepairReport:
     """Repair the MCAP bag at ``path`` (folder or ``.mcap`` file); see the module docstring.
 
     Raises :class:`BagError` (one line, naming the file) for input that is not a readable MCAP
-    bag: missing, empty, not MCAP, corrupt before the first record, sqlite3 storage.
+    bag: missing, empty, not MCAP, corrupt before the first record, sqlite3 storage; and,
+    unless ``force``, when a file would keep fewer messages than it drops (nothing written).
     """
     path = Path(path)
     probe = BagReader(path)  # validates the input; cheap when the summary is there
@@ -195,18 +323,30 @@ def repair_bag(path: str | Path) -> RepairReport:
         clean = {m.path: m.message_count for m in probe.mcap_files() if m.path not in needs}
     finally:
         probe.close()
-    results: list[FileRepair] = []
-    for f in files:
-        if f not in needs:
-            results.append(FileRepair(f, "already indexed", clean.get(f, 0)))
-            continue
-        scanned = _McapFile(f, force_scan=True)
-        try:
-            results.append(_rewrite(scanned))
-        finally:
+    scans: dict[Path, tuple[McapFile, _Plan]] = {}
+    try:
+        for f in needs:  # every file is judged before any is written
+            scanned = McapFile(f, force_scan=True)
+            scans[f] = (scanned, _plan(scanned))
+        for f, (_scanned, plan) in scans.items():
+            if plan.loses_more_than_it_keeps and not force:
+                dropped = (f"{plan.dropped_messages} messages" if plan.dropped_messages
+                           is not None else "an unknown number of messages")
+                raise BagError(
+                    f"{f}: repair would keep {plan.kept} messages ({plan.kept_bytes} bytes) and "
+                    f"drop {dropped} ({plan.dropped_bytes} bytes); nothing written (--force "
+                    "repairs anyway and keeps the original as .orig)")
+        results: list[FileRepair] = []
+        for f in files:
+            if f not in scans:
+                results.append(FileRepair(f, "already indexed", clean.get(f, 0)))
+            else:
+                results.append(_rewrite(*scans[f]))
+    finally:
+        for scanned, _ in scans.values():
             scanned.close()
     folder = path if path.is_dir() else _bag_folder_of(path)
-    metadata_path = None
+    metadata_path = metadata_backup = None
     total = sum(r.messages for r in results)
     if folder is not None:
         storage = sorted(folder.glob("*.mcap"), key=lambda p: p.name) if path.is_file() \
@@ -214,9 +354,13 @@ def repair_bag(path: str | Path) -> RepairReport:
         storage = [p for p in storage if not p.name.endswith(".repair-tmp")]
         info = folder_metadata(folder, storage)
         total = info["message_count"]
+        old = folder / METADATA_FILE
         try:
+            if old.is_file() and old.read_text(errors="replace") != dump_yaml(
+                    {"rosbag2_bagfile_information": info}):
+                metadata_backup = _keep_original(old)
             metadata_path = write_metadata_file(folder, info)
         except OSError as exc:
             raise BagError(f"{folder / METADATA_FILE}: cannot write "
                            f"({exc.strerror or exc})") from None
-    return RepairReport(path, results, metadata_path, total)
+    return RepairReport(path, results, metadata_path, total, metadata_backup)

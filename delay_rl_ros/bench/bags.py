@@ -75,7 +75,7 @@ def _diagnostics(stamp_ns: int, values: dict) -> bytes:
     t = ts.types
     sec, nsec = divmod(stamp_ns, NS)
     status = t["diagnostic_msgs/msg/DiagnosticStatus"](
-        level=0, name="/learner_node", message="learning", hardware_id="delay_rl_ros",
+        level=0, name="/learner_node: learner", message="learning", hardware_id="delay_rl_ros",
         values=[t["diagnostic_msgs/msg/KeyValue"](key=k, value=str(v))
                 for k, v in values.items()])
     msg = t["diagnostic_msgs/msg/DiagnosticArray"](

@@ -17,13 +17,13 @@ core.
 
 from __future__ import annotations
 
-import os
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from delay_rl_ros.bench.stats import load_average
 from delay_rl_ros.core.warmup import warmup
 from delay_rl_ros.experiments.runner import default_workers, execute, run_experiment
 from delay_rl_ros.experiments.specs import FIG3_ALPHAS, WMAZE_METHODS, build_config, build_jobs
@@ -88,7 +88,7 @@ def run(quick: bool = False) -> dict:
     """JSON-able measurements; see the module docstring."""
     compile_s = warmup()
     workers = default_workers()
-    load_before = os.getloadavg()[0]  # other processes on the machine skew every rate
+    load_before = load_average()  # other processes on the machine skew every rate
     with tempfile.TemporaryDirectory(prefix="bench_experiments_") as tmp:
         tmp = Path(tmp)
         sub_runs, sub_steps = 1, 100_000
@@ -116,5 +116,5 @@ def run(quick: bool = False) -> dict:
             result["fig3_full_measured"] = full
         result["fig7"] = _fig7(tmp / "fig7", workers, 1000 if quick else 5000)
     result["load_average_1min_before"] = load_before
-    result["load_average_1min_after"] = os.getloadavg()[0]
+    result["load_average_1min_after"] = load_average()
     return result

@@ -22,12 +22,11 @@ import psutil
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from sensor_msgs.msg import JointState, TimeReference
 
 from delay_rl_ros.bench.stats import summarize
-from delay_rl_ros.cli.bringup import Processes
+from delay_rl_ros.bringup import Processes
+from delay_rl_ros.bringup.probe import ProbeNode
 from delay_rl_ros.graph import NodeSpec, config_dir
 from delay_rl_ros.nodes.common import sensor_qos, stamp_to_seconds
 from delay_rl_ros.ros_env import isolated_ros_env
@@ -48,13 +47,13 @@ def echo_stamps(cdr: bytes) -> tuple[float, float]:
     return sec + nanosec * 1e-9, ref_sec + ref_nanosec * 1e-9
 
 
-class _Probe:
+class _Probe(ProbeNode):
+    """Loop latencies from the echoes, every node's last diagnostics, states received."""
+
+    spin_step = 0.01
+
     def __init__(self, domain_id: int) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("bench_probe", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__("bench_probe", domain_id)
         self.loop: list[float] = []
         self.diag: dict[str, dict[str, str]] = {}
         self.states = 0
@@ -77,19 +76,10 @@ class _Probe:
     def _on_state(self, _m) -> None:
         self.states += 1
 
-    def spin(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
 
 def _diag_of(probe: _Probe, node_name: str) -> dict[str, str]:
-    """The last diagnostics of ``node_name`` (status names: "/learner_node", "sim_node: …")."""
+    """The last diagnostics of ``node_name`` (status names "<node>: <what>", e.g.
+    "/learner_node: learner")."""
     return next((v for k, v in probe.diag.items()
                  if k.split(":")[0].strip().endswith(node_name)), {})
 

@@ -98,9 +98,12 @@ def writer_throughput(n: int) -> dict:
 def _publish_main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="recorder-bench-publisher")
     p.add_argument("--rate", type=float, required=True, help="Hz per topic")
-    p.add_argument("--duration", type=float, required=True)
+    p.add_argument("--duration", type=float, required=True,
+                   help="seconds to publish for (required; rate x duration messages per topic)")
     p.add_argument("--commands", action="store_true", help="also publish commands at --rate")
-    p.add_argument("--subscribers", type=int, default=1)
+    p.add_argument("--subscribers", type=int, default=1,
+                   help="matched subscriptions every topic must have before publishing starts "
+                        "(at most 30 s; default %(default)s)")
     a = p.parse_args(argv)
 
     import rclpy

@@ -205,7 +205,9 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timer-baseline", type=float, metavar="H",
                         help="run the rclpy-timer baseline publisher at period H")
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--quick", action="store_true",
+                        help="fewer periods: 120 at h = 0.05 s and 1000 at h = 0.002 s (default "
+                             "600 and 5000)")
     args = parser.parse_args()
     if args.timer_baseline:
         sys.exit(_timer_baseline(args.timer_baseline))

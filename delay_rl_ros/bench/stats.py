@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+
+
+def load_average() -> float:
+    """The 1-minute load average now: other processes on the machine skew every figure, so a
+    benchmark records it before and after instead of a note about the machine."""
+    return round(os.getloadavg()[0], 2)
 
 
 def summarize(samples_s, unit: str = "us") -> dict:

@@ -14,6 +14,8 @@ import argparse
 import json
 from pathlib import Path
 
+from delay_rl_ros.core.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("analyze", help="summarize a recorded run (table, JSON, PNGs)",
@@ -24,17 +26,22 @@ def register(subparsers) -> None:
                    help="folder for summary.json and the figures")
     p.add_argument("--control-period", type=float, metavar="H",
                    help="h in s (default: the median joint_states stamp interval)")
-    p.add_argument("--echo-timeout", type=float, default=0.5, metavar="S",
-                   help="an echo later than this counts as late (the learner's echo_timeout)")
+    p.add_argument("--echo-timeout", type=float, default=DEFAULT_ECHO_TIMEOUT, metavar="S",
+                   help="an echo later than this counts as late (the learner's echo_timeout; "
+                        "default %(default)s)")
     p.add_argument("--late-after", type=float, metavar="S",
                    help="a joint state received later than this after its stamp is late "
                         "(default h/2)")
-    p.add_argument("--delay-window", type=int, default=21, metavar="N",
-                   help="the learner's delay_window (for the estimate's truth)")
-    p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
+    p.add_argument("--delay-window", type=int, default=DEFAULT_DELAY_WINDOW, metavar="N",
+                   help="the learner's delay_window (for the estimate's truth; default "
+                        "%(default)s)")
+    p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC",
+                   help="the recorded sensor_msgs/JointState topic (default %(default)s)")
     p.add_argument("--command-topic", default=None, metavar="TOPIC",
                    help="default: /command_undelayed if recorded, else /command")
-    p.add_argument("--echo-topic", default="/actuation_echo", metavar="TOPIC")
+    p.add_argument("--echo-topic", default="/actuation_echo", metavar="TOPIC",
+                   help="the recorded sensor_msgs/TimeReference actuation echoes (default "
+                        "%(default)s)")
     p.add_argument("--no-figures", action="store_true", help="summary only")
     p.add_argument("--json", action="store_true", help="print summary.json instead of the table")
     p.set_defaults(func=run)

@@ -4,8 +4,10 @@
 start/end, message count, topics with type, count and serialization) plus whether the MCAP index
 is present; ``--json`` prints the same as JSON, ``--verify`` also reads every message (checks
 each chunk's CRC and decompression). ``delay-rl bag repair BAG`` rewrites a crashed or cut MCAP
-bag with its index and (re)writes ``metadata.yaml``. BAG is a bag folder or a ``.mcap``/``.db3``
-file. Bad input (missing, empty, not MCAP, corrupt) ends in one line and exit code 2.
+bag with its index and (re)writes ``metadata.yaml``, keeping the originals as ``.orig``; it
+refuses (exit 2) when it would keep fewer messages than it drops, unless ``--force``. BAG is a
+bag folder or a ``.mcap``/``.db3`` file. Bad input (missing, empty, not MCAP, corrupt, no
+readable message) ends in one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ def register(subparsers) -> None:
                     "  info BAG    what `ros2 bag info` shows, plus whether the MCAP index is\n"
                     "              present (--json, --verify reads every message)\n"
                     "  repair BAG  rewrite a crashed/cut MCAP bag with its index and\n"
-                    "              (re)write metadata.yaml\n\n"
+                    "              (re)write metadata.yaml; the originals are kept as\n"
+                    "              .orig; refuses (exit 2) to keep less than it drops\n"
+                    "              unless --force\n\n"
                     "Bad input (missing, empty, not MCAP, corrupt) ends in one line, exit 2.")
     sub = p.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
     info = sub.add_parser("info", help="summary of a bag (like `ros2 bag info`)",
@@ -41,6 +45,9 @@ def register(subparsers) -> None:
                                      "and index (all valid messages kept) and (re)write "
                                      "metadata.yaml.")
     rep.add_argument("bag", metavar="BAG", help="bag folder or .mcap file")
+    rep.add_argument("--force", action="store_true",
+                     help="repair even when a file would keep fewer messages than it drops "
+                          "(the original is kept as .orig either way)")
     rep.set_defaults(func=run)
 
 
@@ -113,11 +120,17 @@ def _print_info(d: dict) -> None:
 
 def run(args) -> int:
     if args.bag_command == "repair":
-        report = repair_bag(args.bag)
+        report = repair_bag(args.bag, force=args.force)
         for line in report.lines():
             print(line)
+        dropped = "an unknown number" if report.dropped is None else str(report.dropped)
+        print(f"{report.bag}: {report.kept} messages kept, {dropped} dropped")
         return 0
     with open_bag(args.bag) as reader:
+        readable = sum(t.message_count for t in reader.topics.values())
+        if readable == 0:  # none, or only messages whose channel/schema was lost
+            raise BagError(f"{reader.path}: no readable message in the bag"
+                           + (f" ({reader.warnings[-1]})" if reader.warnings else ""))
         verified = None
         if args.verify:
             if reader.corrupt_chunks:
@@ -125,6 +138,8 @@ def run(args) -> int:
             verified = 0
             for _msg in reader.messages():
                 verified += 1
+            if verified == 0:
+                raise BagError(f"{reader.path}: no readable message in the bag")
             if verified != reader.message_count:
                 raise BagError(f"{reader.path}: index says {reader.message_count} messages, "
                                f"{verified} could be read")

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from delay_rl_ros.cli.main import UsageError
 
-SUITES = ("core", "experiments", "delay_node", "sim_node", "live", "recorder", "bags")
+SUITES = ("core", "experiments", "backends", "train", "delay_node", "sim_node", "live", "recorder",
+          "bags", "soak", "reliability", "two_hosts", "fuzz", "faults", "identify", "hardware")
 
 
 def machine() -> dict:

@@ -3,10 +3,12 @@
   delay-rl experiment wmaze --figure 3|4 [options]          large W-maze (Sec. IV-A)
   delay-rl experiment arm --figure 6|7|jitter|delay1.5 ...  two-link arm (Sec. IV-B)
   delay-rl experiment plot out/fig7.csv                     re-plot / summarize a CSV
+  delay-rl experiment compare a/fig7.csv b/fig7.csv         block-wise Welch tests, panels
 
 Runs go in parallel over all cores; rows are appended to OUT/figN.csv as each run finishes, so
-Ctrl-C (exit 130) or SIGTERM (exit 143) keeps the finished runs. A complete experiment also
-writes OUT/figN.png and OUT/figN.json and prints a summary and a timing line.
+Ctrl-C (exit 130) or SIGTERM (exit 143) keeps the finished runs (--resume continues). A complete
+experiment also writes OUT/figN.png and OUT/figN.json and prints a summary and a timing line.
+--backend ray [--address HOST:PORT] runs every run as a Ray task (docs/CLUSTER.md).
 """
 
 from __future__ import annotations
@@ -60,12 +62,43 @@ def _common(p: argparse.ArgumentParser, figures: tuple[str, ...]) -> None:
     p.add_argument("--seed", type=int, default=0, help="base seed; each run's seed is derived "
                    "from it and the run's identity (default 0)")
     p.add_argument("--workers", type=int, metavar="N",
-                   help="worker processes (default: all cores)")
+                   help="worker processes (default: all cores); --backend ray: CPUs of the "
+                        "local Ray instance, or at most N tasks at once on a cluster "
+                        "(--address; default: all the cluster schedules)")
     p.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
                    help="output folder for figN.csv/png/json (default out/)")
     p.add_argument("--quick", action="store_true",
                    help="small preset (seconds): for tests and the README")
+    add_backend_options(p)
     p.set_defaults(func=run)
+
+
+def add_backend_options(p: argparse.ArgumentParser, resume: bool = True) -> None:
+    """--backend, --address and (``resume``) --resume: also used by ``delay-rl sweep`` and,
+    without --resume (it writes no CSV to continue), by ``delay-rl train``."""
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="where runs execute: 'local' process pool (default) or 'ray' (one Ray "
+                        "task per run; see docs/CLUSTER.md)")
+    p.add_argument("--address", metavar="ADDR",
+                   help="--backend ray: join the Ray cluster at HOST:PORT (what 'ray start "
+                        "--head' prints) or 'auto'; without it a local Ray instance with "
+                        "--workers CPUs is started")
+    if not resume:
+        return
+    p.add_argument("--resume", action="store_true",
+                   help="keep the runs already in OUT's CSV (an interrupted call with the "
+                        "same options) and run only the missing ones")
+
+
+def backend_spec(args, workers: int):
+    """The BackendSpec of the parsed options (``--workers`` caps tasks on a cluster)."""
+    from delay_rl_ros.experiments.backends import BackendSpec
+
+    if args.address and args.backend != "ray":
+        raise ValueError("--address needs --backend ray")
+    if args.backend == "ray" and args.address:
+        workers = args.workers or 0
+    return BackendSpec(args.backend, workers, args.address)
 
 
 def register(subparsers) -> None:
@@ -100,6 +133,13 @@ def register(subparsers) -> None:
     a.add_argument("--state-widths", choices=("pi", "paper"), default="pi",
                    help="state tile widths: pi = π/10 rad, π rad/s (the group's later code); "
                         "paper = 1/12 rad, 1/6 rad/s (the text) (default pi)")
+    a.add_argument("--goal", choices=("hold", "absorbing"), default="hold",
+                   help="goal protocol: hold = +100 per step in the goal region, 3 s episodes; "
+                        "absorbing = +100 on reaching it, the episode ends there as terminal "
+                        "(default hold)")
+    a.add_argument("--table-size", type=int, default=2**22, metavar="N",
+                   help="weights in the tile-coding hash table, a power of two "
+                        "(default 4194304 = 2^22)")
     a.add_argument("--smooth", type=int, default=0, metavar="N",
                    help="moving-average window of the plotted curves in episodes "
                         "(default: episodes/20, at most 100)")
@@ -111,10 +151,26 @@ def register(subparsers) -> None:
     pl.add_argument("--smooth", type=int, default=0, metavar="N",
                     help="moving-average window for arm curves (default: episodes/20, ≤ 100)")
     pl.set_defaults(func=run_plot)
+    c = sub.add_parser("compare", help="arm curves over time: Welch tests per block of "
+                                       "episodes, where one method overtakes another, panels",
+                       description="Compare the curves of arm figure CSVs block by block "
+                                   "(one panel per CSV; 'a.csv,b.csv' joins runs split over "
+                                   "several files).")
+    c.add_argument("csv", nargs="+", help="figure CSV(s) of one panel, comma-separated")
+    c.add_argument("--label", nargs="+", metavar="L", help="panel titles (default: the paths)")
+    c.add_argument("--block", type=int, default=2000, metavar="N",
+                   help="episodes per Welch-test block (default 2000)")
+    c.add_argument("--smooth", type=int, default=500, metavar="N",
+                   help="moving-average window for the crossing episodes and the panels "
+                        "(default 500)")
+    c.add_argument("--png", type=Path, help="write the panels side by side to this image")
+    c.add_argument("--json", type=Path, help="write the tests to this JSON file")
+    c.set_defaults(func=run_compare)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 
 def run(args) -> int:
+    from delay_rl_ros.experiments.backends import BackendError
     from delay_rl_ros.experiments.report import finish
     from delay_rl_ros.experiments.runner import default_workers, run_experiment
 
@@ -125,12 +181,19 @@ def run(args) -> int:
     if kind == "wmaze":
         options["eval_every"] = args.eval_every
     else:
-        options |= {"state_widths": args.state_widths, "smooth": args.smooth}
+        options |= {"state_widths": args.state_widths, "smooth": args.smooth,
+                    "goal": args.goal, "table_size": args.table_size}
     if options["workers"] is None:
         options["workers"] = default_workers()
     cfg = build_config(kind, args.figure, quick=args.quick, seed=args.seed, out=args.out,
                        **options)
-    outcome = run_experiment(cfg)
+    try:
+        outcome = run_experiment(cfg, backend=backend_spec(args, cfg.workers),
+                                 resume=args.resume)
+    except BackendError as exc:
+        print(f"delay-rl experiment: error: {exc}; the finished runs are in "
+              f"{cfg.out / (cfg.stem + '.csv')}: run again with --resume", file=sys.stderr)
+        return 1
     text, meta = finish(outcome)
     if not outcome.complete:
         name = signal.Signals(outcome.signum).name
@@ -166,4 +229,36 @@ def run_plot(args) -> int:
     plot_figure(figure, groups, png, f"fig{figure} from {args.csv.name} ({runs} runs)", smooth)
     print(text)
     print(f"wrote {png}")
+    return 0
+
+
+def run_compare(args) -> int:
+    import json
+
+    from delay_rl_ros.experiments.compare import (
+        compare_groups,
+        format_comparison,
+        load_panel,
+        plot_panels,
+    )
+
+    if args.label is not None and len(args.label) != len(args.csv):
+        raise ValueError(f"--label: give one per CSV panel ({len(args.csv)}), "
+                         f"got {len(args.label)}")
+    if args.block < 1 or args.smooth < 1:
+        raise ValueError("--block and --smooth must be >= 1")
+    titles = args.label or args.csv
+    panels, report = [], {}
+    for title, spec in zip(titles, args.csv, strict=True):
+        groups = load_panel(spec)
+        comparisons = compare_groups(groups, args.block, args.smooth)
+        print(format_comparison(title, comparisons))
+        panels.append((title, groups))
+        report[title] = {"csv": spec, "comparisons": comparisons}
+    if args.png is not None:
+        plot_panels(panels, args.png, args.smooth)
+        print(f"wrote {args.png}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+        print(f"wrote {args.json}")
     return 0

@@ -32,11 +32,14 @@ def register(subparsers) -> None:
                    help="a learner_node parameter (repeatable), e.g. --param alpha=0.2")
     p.add_argument("--resume", type=Path, metavar="CKPT",
                    help="start from this checkpoint instead of zero weights")
-    p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
+    p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC",
+                   help="the recorded sensor_msgs/JointState topic (default %(default)s)")
     p.add_argument("--command-topic", default=None, metavar="TOPIC",
                    help="the learner's commands (default: /command_undelayed if recorded, "
                         "else /command)")
-    p.add_argument("--echo-topic", default="/actuation_echo", metavar="TOPIC")
+    p.add_argument("--echo-topic", default="/actuation_echo", metavar="TOPIC",
+                   help="the recorded sensor_msgs/TimeReference actuation echoes (default "
+                        "%(default)s)")
     p.add_argument("--event-order", choices=("stamp", "log"), default="stamp",
                    help="merge echoes and states on plant stamps (default) or on the "
                         "recorder's receive times")
@@ -49,18 +52,10 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from delay_rl_ros.analysis import RunTopics
-    from delay_rl_ros.analysis.learn_from_bag import (
-        learn_from_bag,
-        load_learner_parameters,
-        parse_override,
-    )
+    from delay_rl_ros.analysis.learn_from_bag import learn_from_bag, load_learner_parameters
+    from delay_rl_ros.core.learner_parameters import command_line_overrides
 
-    overrides = {}
-    if args.algorithm:
-        overrides["algorithm"] = args.algorithm
-    for item in args.param:
-        name, value = parse_override(item)
-        overrides[name] = value
+    overrides = command_line_overrides(args.algorithm, args.param)
     params, warnings = load_learner_parameters(args.params_file, overrides)
     if args.out.is_dir():
         raise ValueError(f"--out {args.out}: is a folder, give a checkpoint file name")

@@ -15,12 +15,16 @@ import sys
 SUBCOMMANDS: tuple[str, ...] = (
     "demo",
     "experiment",
+    "sweep",
     "bringup",
     "bag",
     "replay",
     "learn_from_bag",
+    "train",
+    "sim_to_live",
     "analyze",
     "bench",
+    "identify",
     "warmup",
 )
 

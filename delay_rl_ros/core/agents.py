@@ -76,13 +76,17 @@ class Method:
         return self.family == "Q"
 
 
-def _check_rate(name: str, value: float, low: float, high: float, low_open: bool = False) -> float:
+def check_rate(name: str, value: float, low: float, high: float, low_open: bool = False) -> float:
+    """``value`` as a float if finite and within the bounds, else a one-line ValueError."""
     value = float(value)
     ok = math.isfinite(value) and (value > low if low_open else value >= low) and value <= high
     if not ok:
         bound = "(" if low_open else "["
         raise ValueError(f"{name} must be in {bound}{low:g}, {high:g}], got {value}")
     return value
+
+
+_check_rate = check_rate  # the old private name, for code written against it
 
 
 class TDAgent:
@@ -101,10 +105,10 @@ class TDAgent:
     def __init__(self, q, method: Method | str, alpha: float, gamma: float, epsilon: float,
                  seed: int | None = None, trace_cutoff: float = 0.01) -> None:
         self.method = Method.parse(method) if isinstance(method, str) else method
-        self.alpha = _check_rate("alpha", alpha, 0.0, math.inf, low_open=True)
-        self.gamma = _check_rate("gamma", gamma, 0.0, 1.0)
-        self.epsilon = _check_rate("epsilon", epsilon, 0.0, 1.0)
-        self.trace_cutoff = _check_rate("trace_cutoff", trace_cutoff, 0.0, 1.0)
+        self.alpha = check_rate("alpha", alpha, 0.0, math.inf, low_open=True)
+        self.gamma = check_rate("gamma", gamma, 0.0, 1.0)
+        self.epsilon = check_rate("epsilon", epsilon, 0.0, 1.0)
+        self.trace_cutoff = check_rate("trace_cutoff", trace_cutoff, 0.0, 1.0)
         self.q = q
         self.step_size = self.alpha / q.n_active
         self.decay = self.gamma * self.method.lam
@@ -112,6 +116,16 @@ class TDAgent:
         self.traces = EligibilityTraces(q.weights.size, capacity)
         self.rng = np.random.default_rng(seed)
         self.updates = 0
+
+    def set_rates(self, alpha: float | None = None, epsilon: float | None = None) -> None:
+        """Change α and/or ε while learning (run-time parameters), with the checks of
+        ``__init__``; nothing changes if either is refused."""
+        new_alpha = self.alpha if alpha is None else check_rate("alpha", alpha, 0.0, math.inf,
+                                                                low_open=True)
+        new_epsilon = self.epsilon if epsilon is None else check_rate("epsilon", epsilon,
+                                                                      0.0, 1.0)
+        self.alpha, self.epsilon = new_alpha, new_epsilon
+        self.step_size = self.alpha / self.q.n_active
 
     def select_action(self, state) -> tuple[int, bool]:
         """ε-greedy grid action at ``state``: (action index, exploratory)."""
@@ -166,15 +180,33 @@ class TDAgent:
                 "updates": self.updates, "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:
-        weights = np.asarray(state["weights"], dtype=np.float64)
+        """Resume from ``state_dict()``'s output; a state that does not fit this agent (shape,
+        method, non-finite weights, counters, another RNG's state) raises a one-line
+        ValueError and leaves the agent unchanged."""
+        try:
+            weights = np.asarray(state["weights"], dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"weights are not an array of numbers ({exc})") from None
         if weights.shape != self.q.weights.shape:
-            raise ValueError(f"checkpoint weights have shape {weights.shape}, "
+            raise ValueError(f"weights have shape {weights.shape}, "
                              f"expected {self.q.weights.shape}")
         if state["method"] != self.method.name:
-            raise ValueError(f"checkpoint method is {state['method']}, agent is {self.method.name}")
+            raise ValueError(f"method is {state['method']}, agent is {self.method.name}")
+        bad = int(weights.size - np.count_nonzero(np.isfinite(weights)))
+        if bad:
+            raise ValueError(f"{bad} weights are NaN or inf")
+        updates = state.get("updates")
+        if isinstance(updates, bool) or not isinstance(updates, (int, np.integer)) or updates < 0:
+            raise ValueError(f"update count {updates!r} is not a count")
+        rng = type(self.rng.bit_generator)()
+        try:
+            rng.state = state["rng"]
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(f"RNG state is not a {type(rng).__name__} state "
+                             f"({' '.join(str(exc).split())})") from None
         self.q.weights[:] = weights
-        self.updates = int(state["updates"])
-        self.rng.bit_generator.state = state["rng"]
+        self.updates = int(updates)
+        self.rng.bit_generator.state = rng.state
         self.traces.clear()
 
 

@@ -11,6 +11,9 @@ import pickle
 import threading
 from pathlib import Path
 
+#: What every checkpoint holds (``TDAgent.state_dict``).
+CHECKPOINT_KEYS = ("method", "weights", "updates", "rng")
+
 
 def save_checkpoint(path: Path, state: dict) -> None:
     """Write ``state`` to ``path`` via a temporary file and a rename (never half-written)."""
@@ -32,8 +35,25 @@ def load_checkpoint(path: Path) -> dict:
             state = pickle.load(f)  # noqa: S301 - the package's own checkpoint format
     except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
         raise ValueError(f"checkpoint {path} cannot be read: {exc}") from exc
-    if not isinstance(state, dict) or "weights" not in state or "method" not in state:
-        raise ValueError(f"checkpoint {path} is not a delay_rl_ros checkpoint")
+    missing = [k for k in CHECKPOINT_KEYS if k not in state] if isinstance(state, dict) else []
+    if not isinstance(state, dict) or missing:
+        why = f" (no {', '.join(missing)})" if missing else ""
+        raise ValueError(f"checkpoint {path} is not a delay_rl_ros checkpoint{why}")
+    return state
+
+
+def load_agent_checkpoint(path: Path, agent) -> dict:
+    """Read a checkpoint and load it into ``agent`` (``TDAgent.load_state_dict``); a file that
+    does not fit (NaN weights, another shape or method, a foreign RNG state) raises one line
+    naming the file, and the agent is left as it was. Returns the state (for the counters)."""
+    state = load_checkpoint(path)
+    try:
+        agent.load_state_dict(state)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"checkpoint {path}: {' '.join(str(exc).split())}") from None
+    episode = state.get("episode", 0)
+    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
+        raise ValueError(f"checkpoint {path}: episode count {episode!r} is not a count")
     return state
 
 
@@ -73,3 +93,17 @@ class BackgroundSaver:
     def wait(self, timeout: float | None = None) -> None:
         if self._thread is not None:
             self._thread.join(timeout)
+
+
+def checkpoint_state(learner, weights_out=None) -> dict:
+    """What a learner's checkpoint holds: the agent's state (weights, counters, RNG; the
+    weights copied into ``weights_out`` if given) and the episode count. ``learner`` is a
+    ``LiveLearner``."""
+    return learner.agent.state_dict(weights_out) | {"episode": learner.episode}
+
+
+def resume_learner(learner, path: str | Path) -> dict:
+    """Start ``learner`` (a ``LiveLearner``) from the checkpoint at ``path``; the state read."""
+    state = load_agent_checkpoint(Path(path), learner.agent)
+    learner.episode = int(state.get("episode", 0))
+    return state

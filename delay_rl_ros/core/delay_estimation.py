@@ -1,4 +1,4 @@
-"""Control-delay estimation from timestamps (DESIGN.md §2).
+"""Control-delay estimation from timestamps (docs/DESIGN.md §2).
 
 Per command the control delay is ``T_d = e − t``: effect instant at the plant minus the stamp of
 the observation the command was computed from. With an actuation echo ``e`` is measured; without
@@ -15,11 +15,16 @@ import math
 import statistics
 from collections import deque
 
+#: Samples in the running median (the learner's ``delay_window``): ~1 s at h = 0.05 s.
+DEFAULT_DELAY_WINDOW = 21
+#: A command not echoed within this many seconds of its stamp is lost (``echo_timeout``) [s].
+DEFAULT_ECHO_TIMEOUT = 0.5
+
 
 class DelayEstimator:
     """Sliding-window median of control-delay samples (seconds)."""
 
-    def __init__(self, window: int = 21) -> None:
+    def __init__(self, window: int = DEFAULT_DELAY_WINDOW) -> None:
         if window < 1:
             raise ValueError(f"delay_window must be >= 1, got {window}")
         self._samples: deque[float] = deque(maxlen=int(window))

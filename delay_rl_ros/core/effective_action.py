@@ -1,4 +1,4 @@
-"""The effective action: what really acted on the plant during a step (DESIGN.md §2).
+"""The effective action: what really acted on the plant during a step (docs/DESIGN.md §2).
 
 Step k covers ``[t_k, t_k + h)``. With a constant delay ``T_d = τ·h``, ``τ = n + f``
 (``n`` whole steps, ``0 ≤ f < 1``), command ``a_{k−n−1}`` is active for the first ``f·h`` and

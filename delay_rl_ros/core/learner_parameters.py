@@ -3,19 +3,39 @@ learning from a bag and the benchmarks (so a bag replays into exactly the node's
 
 ``LEARNER_PARAMETERS`` maps each ``learner_node`` ROS parameter to (default, description);
 ``build_learner`` turns a complete parameter dict into the ``LiveLearner`` + ``TDAgent`` pair.
-Every check raises a one-line ``ValueError`` naming the parameter.
+Every check raises a one-line ``ValueError`` naming the parameter. ``load_learner_parameters``
+reads them as the node would from a ``--params-file`` (used by ``learn-from-bag``).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
-from delay_rl_ros.core.agents import Method, TDAgent
-from delay_rl_ros.core.envs.two_link_arm import torque_grid
+from delay_rl_ros.core.agents import Method, TDAgent, check_rate
+from delay_rl_ros.core.delay_identification import IdentifierConfig
+from delay_rl_ros.core.envs.two_link_arm import (
+    DEFAULT_EPISODE_SECONDS,
+    GOAL_ANGLE,
+    GOAL_VELOCITY,
+    TORQUE_LIMITS,
+    TORQUE_STEPS,
+    ArmParameters,
+    torque_grid,
+)
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q
+
+# The numbers are defined once: the arm's in core/envs/two_link_arm.py, the learner's timing in
+# LearnerConfig (core/live_learner.py); this table only names them as ROS parameters.
+_CONFIG = LearnerConfig
+ARM_FIELDS = ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")
+ARM_FIELDS_DEFAULT = tuple(float(getattr(ArmParameters(), f)) for f in ARM_FIELDS)
 
 LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "algorithm": ("dSARSA(0.92)", "paper name: dSARSA(λ), SARSA(λ), dQ(λ), dQ(0), Q(λ), "
@@ -24,26 +44,44 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "gamma": (0.98, "discount γ"),
     "epsilon": (0.05, "ε of the ε-greedy policy"),
     "seed": (-1, "agent RNG seed; -1 = random"),
-    "control_period": (0.05, "h: the sampling period of joint_states (s)"),
-    "delay_source": ("echo", "echo | estimate (no echo: receipt−stamp+compute+"
-                             "actuation_latency) | fixed"),
-    "fixed_delay_steps": (0.74, "τ used when delay_source is fixed"),
-    "actuation_latency": (0.0, "added to the estimated delay without echo (s)"),
-    "echo_timeout": (0.5, "a command not echoed within this is counted as lost (s)"),
-    "delay_window": (21, "samples in the running median of the control delay"),
-    "effective_action": ("measured", "measured (each command weighted by when it really "
-                                     "acted) | median (eq. 9 with τ = median delay / h)"),
-    "episode_duration": (3.0, "episode length (s)"),
-    "goal_angle": (0.17, "eq. (14) goal region: |φ1|, |φ2| below this (rad)"),
-    "goal_velocity": (0.2, "eq. (14) goal region: |φ̇1|, |φ̇2| below this (rad/s)"),
-    "end_on_goal": (False, "also end an episode on entering the goal region"),
-    "train": (True, "false: greedy policy only, no updates"),
-    "augment_steps": (1, "previous actions in the augmented state (+aug methods)"),
+    "control_period": (_CONFIG.h, "h: the learner's control period (s); joint_states may come "
+                                  "faster (it acts on the first state at or after each instant)"),
+    "delay_source": (_CONFIG.delay_source, "echo | estimate (no echo: receipt−stamp+compute+"
+                                           "actuation_latency) | fixed | identify (no echo: "
+                                           "from the kink each torque change leaves in the "
+                                           "joint positions)"),
+    "fixed_delay_steps": (_CONFIG.fixed_delay_steps, "τ used when delay_source is fixed"),
+    "actuation_latency": (_CONFIG.actuation_latency,
+                          "added to the estimated delay without echo (s)"),
+    "identify_max_delay": (0.15, "identify: longest control delay searched for (s)"),
+    "identify_half_window": (0.025, "identify: half-width of the fit around an effect instant "
+                                    "(s; keep below h − 2·jitter)"),
+    "identify_max_cost_ratio": (0.5, "identify: accept a fit only if the torque step cuts the "
+                                     "residual variance to this fraction"),
+    "identify_arm": (list(ARM_FIELDS_DEFAULT), "identify: the arm model [l1, m1, m2, I1, I2, c1, "
+                                               "c2, b1, b2] (SI) whose inertia scales the step"),
+    "echo_timeout": (_CONFIG.echo_timeout,
+                     "a command not echoed within this is counted as lost (s)"),
+    "delay_window": (_CONFIG.delay_window, "samples in the running median of the control delay"),
+    "effective_action": (_CONFIG.effective_action, "measured (each command weighted by when it "
+                                                   "really acted) | median (eq. 9 with τ = "
+                                                   "median delay / h)"),
+    "episode_duration": (DEFAULT_EPISODE_SECONDS, "episode length (s)"),
+    "goal_angle": (GOAL_ANGLE, "eq. (14) goal region: |φ1|, |φ2| below this (rad)"),
+    "goal_velocity": (GOAL_VELOCITY, "eq. (14) goal region: |φ̇1|, |φ̇2| below this (rad/s)"),
+    "end_on_goal": (_CONFIG.end_on_goal, "the absorbing goal protocol: +100 on reaching the goal "
+                                         "region ends the episode as terminal (no bootstrap); "
+                                         "false: hold (+100 per step in the region, episodes "
+                                         "end by time)"),
+    "train": (_CONFIG.train, "false: greedy policy (ε = 0), no updates; the checkpoint is "
+                              "only read"),
+    "augment_steps": (_CONFIG.augment_steps,
+                      "previous actions in the augmented state (+aug methods)"),
     "state_widths": ("pi", "tile widths: pi (π/10 rad, π rad/s) or paper (1/12 rad, 1/6 rad/s)"),
     "table_size": (2**22, "weights in the tile-coding hash table"),
     "joint_names": (["joint1", "joint2"], "joint order of states and commands"),
-    "torque_limits": ([1.5, 1.0], "torque grid range per joint: ±limit (Nm)"),
-    "torque_steps": (5, "equidistant torques per joint in the grid (5: 5×5 actions)"),
+    "torque_limits": (list(TORQUE_LIMITS), "torque grid range per joint: ±limit (Nm)"),
+    "torque_steps": (TORQUE_STEPS, "equidistant torques per joint in the grid (5: 5×5 actions)"),
     "qos_depth": (500, "queue depth of joint_states and actuation_echo: what arrives while the "
                        "learner is busy waits here (keep >= the sim's late_tick_window / h)"),
     "publish_ros2_control": (False, "also publish effort_controller/commands"),
@@ -52,10 +90,134 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "checkpoint": ("", "checkpoint file: resumed from on start, written periodically"),
     "checkpoint_period": (30.0, "wall seconds between checkpoints, written in the background "
                                 "(0: only at shutdown)"),
+    "thread_priority": (0, "SCHED_FIFO priority (1-99) of the thread that serves observations; "
+                           "0 = normal scheduling; falls back with a warning"),
+    "cpu_affinity": ("", "CPUs that thread may run on, as taskset lists them ('1', '0,2-3'); "
+                         "empty = no change"),
+    "lock_memory": (False, "mlockall the process after start-up (weights never paged out)"),
+    "gap_tolerance": (5.0, "a gap of more than this many periods between joint_states ends the "
+                           "episode as interrupted (no update spans it)"),
+    "stamp_tolerance": (2.0, "a joint_states/echo stamp more than this ahead of the node clock "
+                             "is dropped (s)"),
+    "state_timeout": (1.0, "wall seconds without joint_states before the watchdog warns and "
+                           "/diagnostics goes to ERROR"),
+    "reset_timeout": (2.0, "wall seconds a reset call may take; then a new episode begins "
+                           "without reset (counted)"),
 }
+
+#: The learner parameters that may change while the node runs → the check start-up applies too
+#: (``TDAgent``'s); ``apply_live_parameters`` applies them. All others are read-only at run
+#: time: the tile coding, grid, timing and delay model fix the weights' meaning.
+LIVE_LEARNER_PARAMETERS: dict[str, Callable[[Any], Any]] = {
+    "alpha": lambda v: check_rate("alpha", v, 0.0, math.inf, low_open=True),
+    "epsilon": lambda v: check_rate("epsilon", v, 0.0, 1.0),
+    "train": bool,  # typed bool: rclpy refuses anything else
+}
+
+
+def apply_live_parameters(learner: LiveLearner, changes: dict[str, Any]) -> None:
+    """Apply checked run-time changes of ``LIVE_LEARNER_PARAMETERS`` from the next step on."""
+    learner.agent.set_rates(alpha=changes.get("alpha"), epsilon=changes.get("epsilon"))
+    if "train" in changes:
+        learner.config.train = bool(changes["train"])
+
 
 #: name → default of every learner parameter.
 LEARNER_DEFAULTS: dict[str, Any] = {k: v[0] for k, v in LEARNER_PARAMETERS.items()}
+
+
+def coerce_parameter(name: str, value: Any) -> Any:
+    """``value`` as the type of the parameter's default (an int for a float is a float)."""
+    default = LEARNER_DEFAULTS[name]
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+    elif isinstance(default, float):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif isinstance(default, int):
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif isinstance(default, str):
+        if isinstance(value, str):
+            return value
+    elif isinstance(default, list):
+        if isinstance(value, (list, tuple)):
+            return list(value)
+    raise ValueError(f"learner parameter '{name}' must be like {default!r}, got {value!r}")
+
+
+def command_line_overrides(algorithm: str | None, params: list[str]) -> dict[str, Any]:
+    """The learner parameters a command line sets: ``--algorithm``/``--method`` and every
+    ``--param NAME=VALUE`` (later ones win), checked as ``parse_override`` checks them."""
+    overrides: dict[str, Any] = {"algorithm": algorithm} if algorithm else {}
+    overrides.update(parse_override(item) for item in params)
+    return overrides
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` (or ``NAME:=VALUE``; VALUE in YAML) → (name, value)."""
+    sep = ":=" if ":=" in text else "="
+    name, eq, value = text.partition(sep)
+    name = name.strip()
+    if not eq or not name:
+        raise ValueError(f"--param {text!r}: expected NAME=VALUE")
+    if name not in LEARNER_DEFAULTS:
+        raise ValueError(f"--param {name}: not a learner_node parameter "
+                         f"(known: {', '.join(LEARNER_DEFAULTS)})")
+    try:
+        parsed = yaml.safe_load(value)
+    except yaml.YAMLError:
+        parsed = value
+    return name, coerce_parameter(name, parsed)
+
+
+def load_learner_parameters(params_file: str | Path | None = None,
+                            overrides: dict[str, Any] | None = None,
+                            node_name: str = "learner_node") -> tuple[dict[str, Any], list[str]]:
+    """The learner's parameters: defaults < params file (``/**`` then ``node_name``) < overrides.
+
+    Returns (parameters, warnings); keys the node does not declare are ignored with a warning,
+    as the node ignores them. A file that is not a ROS parameters YAML is a one-line ValueError.
+    """
+    params = dict(LEARNER_DEFAULTS)
+    warnings: list[str] = []
+    if params_file is not None:
+        path = Path(params_file)
+        try:
+            data = yaml.safe_load(path.read_text())
+        except OSError as exc:
+            raise ValueError(f"--params-file {path}: {exc.strerror or exc}") from None
+        except yaml.YAMLError as exc:
+            raise ValueError(f"--params-file {path}: not valid YAML "
+                             f"({str(exc).splitlines()[0]})") from None
+        if not isinstance(data, dict):
+            raise ValueError(f"--params-file {path}: expected '<node name>: ros__parameters: "
+                             "{...}'")
+        sections = [data.get("/**"), data.get(node_name), data.get(f"/{node_name}")]
+        found = False
+        for sec in sections:
+            if not isinstance(sec, dict):
+                continue
+            values = sec.get("ros__parameters")
+            if not isinstance(values, dict):
+                continue
+            found = True
+            for name, value in values.items():
+                if name in ("use_sim_time",):
+                    continue
+                if name not in LEARNER_DEFAULTS:
+                    warnings.append(f"{path}: ignored '{name}' (not a learner_node parameter)")
+                    continue
+                params[name] = coerce_parameter(name, value)
+        if not found:
+            raise ValueError(f"--params-file {path}: no '{node_name}:' or '/**:' section with "
+                             "ros__parameters")
+    for name, value in (overrides or {}).items():
+        if name not in LEARNER_DEFAULTS:
+            raise ValueError(f"learner parameter '{name}' does not exist")
+        params[name] = coerce_parameter(name, value)
+    return params, warnings
 
 
 def learner_torque_grid(params: dict[str, Any]) -> np.ndarray:
@@ -68,12 +230,36 @@ def learner_torque_grid(params: dict[str, Any]) -> np.ndarray:
     return torque_grid(params["torque_steps"], tuple(limits))
 
 
+def _arm_model(values: list[float]) -> ArmParameters:
+    try:
+        return ArmParameters(**dict(zip(ARM_FIELDS, values, strict=True)))
+    except ValueError as exc:
+        raise ValueError(f"identify_arm: {exc}") from None
+
+
+def identifier_config(params: dict[str, Any]) -> IdentifierConfig:
+    """The delay identification's settings (``delay_source: identify``)."""
+    arm = [float(v) for v in params.get("identify_arm", ARM_FIELDS_DEFAULT)]
+    if len(arm) != len(ARM_FIELDS):
+        raise ValueError(f"identify_arm must be {len(ARM_FIELDS)} numbers "
+                         f"[{', '.join(ARM_FIELDS)}], got {arm}")
+    max_delay = float(params.get("identify_max_delay", 0.15))
+    half = float(params.get("identify_half_window", 0.025))
+    return IdentifierConfig(
+        max_delay=max_delay, half_window=half,
+        max_cost_ratio=float(params.get("identify_max_cost_ratio", 0.5)),
+        torque_limits=tuple(float(v) for v in params["torque_limits"]),
+        arm=_arm_model(arm),
+        buffer_seconds=max(1.0, max_delay + 4 * half))
+
+
 def learner_config(params: dict[str, Any]) -> LearnerConfig:
     """The timing and episode settings (``LearnerConfig`` validates them)."""
     h = params["control_period"]
     if not h > 0:  # also NaN; before the division below
         raise ValueError(f"control_period must be > 0, got {h}")
     return LearnerConfig(
+        identify=identifier_config(params),
         h=h, delay_source=params["delay_source"],
         fixed_delay_steps=params["fixed_delay_steps"],
         actuation_latency=params["actuation_latency"], echo_timeout=params["echo_timeout"],
@@ -81,7 +267,7 @@ def learner_config(params: dict[str, Any]) -> LearnerConfig:
         episode_steps=max(1, round(params["episode_duration"] / h)),
         end_on_goal=params["end_on_goal"], train=params["train"],
         augment_steps=params["augment_steps"], goal_angle=params["goal_angle"],
-        goal_velocity=params["goal_velocity"])
+        goal_velocity=params["goal_velocity"], gap_tolerance=params["gap_tolerance"])
 
 
 def build_learner(params: dict[str, Any]) -> LiveLearner:

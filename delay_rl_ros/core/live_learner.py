@@ -1,7 +1,12 @@
 """The learner of the live stack, ROS-free: observations and echoes in, commands and updates out.
 
-Timing (DESIGN.md §2): observation k is stamped ``t_k`` (plant clock); the command computed from
-it carries the same stamp; it takes effect at ``e_k``. Step k covers ``[t_k, t_{k+1})``; its
+About 415 lines: one class on purpose. The pending-update queue, the action timeline, the delay
+sources and the gap/interrupt handling all read and change the same step state; the pieces that
+stand alone are modules of their own (effective_action, delay_estimation, delay_identification,
+agents, td).
+
+Timing (docs/DESIGN.md §2): observation k is stamped ``t_k`` (plant clock); the command computed
+from it carries the same stamp; it takes effect at ``e_k``. Step k covers ``[t_k, t_{k+1})``; its
 effective action ``â_k`` is the time-weighted mean of the commands active at the plant during it
 (``ActionTimeline``). Step k's update (eq. 8) needs ``â_{k+1}``, so it waits in a small queue
 until observation k+2 has arrived and every command stamped before ``t_{k+2}`` is accounted for
@@ -11,7 +16,12 @@ first; updates run after, off the observation→command path.
 Delay sources:
 * ``echo``: effect instants from the plant's actuation echo (the simulator, or a hardware adapter);
 * ``estimate``: no echo (a real arm); ``e = t + (receipt − t) + compute + actuation_latency``;
-* ``fixed``: a pinned relative delay τ: ``e = t + τ·h``.
+* ``fixed``: a pinned relative delay τ: ``e = t + τ·h``;
+* ``identify``: no echo, the effect instants identified from the joint positions
+  (``core.delay_identification``: the kink each torque change leaves in them); every joint
+  state, at whatever rate, goes to ``measurement``; an identified effect instant is used exactly
+  as an echo; a command whose effect cannot be identified (no torque change, a rejected fit) is
+  placed at ``t`` + the running estimate.
 
 Effective action (``effective_action``): ``measured`` weights each command by the time it
 really acted (its own ``e``: the exact ``â_k`` under jitter); ``median`` places every command at
@@ -19,6 +29,13 @@ really acted (its own ``e``: the exact ``â_k`` under jitter); ``median`` places
 ``τ = d̃ / h``: the pair updated no longer carries the jitter. Offline under ±10 ms jitter the
 nominal variant learned better (docs/RESULTS.md, "Jittered delay"); with a constant delay the
 two agree.
+
+Gaps: when observation k+1 comes more than ``gap_tolerance`` periods after observation k (the
+source died, the link was cut, messages were lost), the plant ran meanwhile on commands the
+learner does not know (the simulator's watchdog zeroes the torque after ``command_timeout``):
+``observe`` ends the episode as *interrupted* first — the steps before the gap are updated as
+at a time limit, the last one bootstrapping, and no update spans the gap — and observation k+1
+begins a new episode. ``interrupt`` does the same on request (a clock that jumped back).
 
 The same ``TDAgent.learn`` serves this live learner, the offline runs' logic and learning from a
 bag (``replay``: the recorded command replaces the agent's selection).
@@ -33,16 +50,27 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from delay_rl_ros.core.agents import AugmentedState, TDAgent
-from delay_rl_ros.core.delay_estimation import DelayEstimator, estimated_delay
+from delay_rl_ros.core.delay_estimation import (
+    DEFAULT_DELAY_WINDOW,
+    DEFAULT_ECHO_TIMEOUT,
+    DelayEstimator,
+    estimated_delay,
+)
+from delay_rl_ros.core.delay_identification import (
+    DelayIdentifier,
+    Identification,
+    IdentifierConfig,
+)
 from delay_rl_ros.core.effective_action import ActionTimeline, split_delay
 from delay_rl_ros.core.envs.two_link_arm import (
+    DEFAULT_EPISODE_SECONDS,
+    DEFAULT_H,
     GOAL_ANGLE,
     GOAL_VELOCITY,
-    arm_in_region,
-    arm_region_reward,
+    arm_goal_step,
 )
 
-DELAY_SOURCES = ("echo", "estimate", "fixed")
+DELAY_SOURCES = ("echo", "estimate", "fixed", "identify")
 EFFECTIVE_ACTIONS = ("measured", "median")
 
 
@@ -54,19 +82,21 @@ def to_ns(t: float) -> int:
 class LearnerConfig:
     """Timing and episode settings of the live learner (the node's ROS parameters)."""
 
-    h: float = 0.05
+    h: float = DEFAULT_H  # [s]
     delay_source: str = "echo"
     fixed_delay_steps: float = 0.74
     actuation_latency: float = 0.0
-    echo_timeout: float = 0.5
-    delay_window: int = 21
+    echo_timeout: float = DEFAULT_ECHO_TIMEOUT  # [s]
+    delay_window: int = DEFAULT_DELAY_WINDOW
     effective_action: str = "measured"
-    episode_steps: int = 60
+    episode_steps: int = round(DEFAULT_EPISODE_SECONDS / DEFAULT_H)
     end_on_goal: bool = False
     train: bool = True
     augment_steps: int = 1
     goal_angle: float = GOAL_ANGLE
     goal_velocity: float = GOAL_VELOCITY
+    identify: IdentifierConfig = field(default_factory=IdentifierConfig)
+    gap_tolerance: float = 5.0  # periods between observations beyond which the episode ends
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.h) and self.h > 0):
@@ -90,6 +120,8 @@ class LearnerConfig:
             raise ValueError(f"goal_velocity must be > 0, got {self.goal_velocity}")
         if self.augment_steps < 0:
             raise ValueError(f"augment_steps must be >= 0, got {self.augment_steps}")
+        if not (math.isfinite(self.gap_tolerance) and self.gap_tolerance > 1):
+            raise ValueError(f"gap_tolerance must be > 1 (periods), got {self.gap_tolerance}")
 
 
 @dataclass
@@ -116,6 +148,7 @@ class Decision:
     torque: np.ndarray
     episode_over: bool
     episode_return: float
+    interrupted: tuple[Step, ...] | None = None  # the gap before it ended an episode: its updates
 
 
 class LiveLearner:
@@ -132,6 +165,8 @@ class LiveLearner:
         self.augment = (AugmentedState(self.config.augment_steps, zero)
                         if agent.method.augmented else None)
         self.delay = DelayEstimator(self.config.delay_window)
+        self.identifier = (DelayIdentifier(self.config.identify)
+                           if self.config.delay_source == "identify" else None)
         self.timeline = ActionTimeline(zero)
         self._sent: dict[int, float] = {}  # command stamp (ns) -> send time, awaiting echo
         self.steps: deque[Step] = deque()
@@ -140,6 +175,8 @@ class LiveLearner:
         self.episode_return = 0.0
         self.update_count = 0
         self.lost_commands = 0
+        self.interrupted_episodes = 0
+        self.unmatched_echoes = 0  # of no command awaiting its echo (late, or not ours)
         self.last_updates: deque[Step] = deque(maxlen=64)
         self.begin_episode()
 
@@ -153,6 +190,8 @@ class LiveLearner:
             self.augment.reset()
         self.k = 0
         self.episode_return = 0.0
+        self.episode_goal_steps = 0  # observations in the eq. (14) goal region this episode
+        self.goal_reached = False  # the episode ended in an absorbing goal (end_on_goal)
 
     @property
     def queue_depth(self) -> int:
@@ -178,14 +217,19 @@ class LiveLearner:
         if self.steps and stamp <= self.steps[-1].stamp:
             raise ValueError(f"observation stamp {stamp:.6f} is not after the previous one "
                              f"({self.steps[-1].stamp:.6f})")
+        interrupted = None
+        if self.steps and stamp - self.steps[-1].stamp > self.config.gap_tolerance * self.config.h:
+            interrupted = tuple(self.interrupt())
+        goal = False  # end_on_goal: the absorbing protocol (two_link_arm.GOAL_PROTOCOLS)
         if self.steps:
-            r = float(arm_region_reward(x, self.config.goal_angle, self.config.goal_velocity))
-            self.steps[-1].reward = r
-            self.episode_return += r
+            r, goal = arm_goal_step(x, self.config.end_on_goal, self.config.goal_angle,
+                                    self.config.goal_velocity)
+            self.steps[-1].reward = float(r)
+            self.episode_return += float(r)
+            self.episode_goal_steps += r > 0
         state = self.augment.state(x) if self.augment is not None else x
-        over = bool(self.k >= self.config.episode_steps
-                    or (self.config.end_on_goal and self.k > 0
-                        and arm_in_region(x, self.config.goal_angle, self.config.goal_velocity)))
+        self.goal_reached = bool(goal)
+        over = bool(self.k >= self.config.episode_steps or goal)
         if over:
             # s_T only bootstraps the last update and its action is never sent: take the greedy
             # action, first on ties, so that a recording (which has no command for s_T) rebuilds
@@ -204,13 +248,16 @@ class LiveLearner:
         if self.augment is not None:
             self.augment.push(torque)
         self.k += 1
-        return Decision(float(stamp), int(action_index), torque, over, self.episode_return)
+        return Decision(float(stamp), int(action_index), torque, over, self.episode_return,
+                        interrupted)
 
     def command_sent(self, stamp: float, receipt: float, sent: float) -> None:
         """The command of observation ``stamp`` left the learner at ``sent`` (learner clock)."""
         src = self.config.delay_source
-        if src == "echo":
+        if src in ("echo", "identify"):
             self._sent[to_ns(stamp)] = sent
+            if self.identifier is not None:
+                self.identifier.add_command(stamp, self._command_of(stamp))
             return
         if src == "fixed":
             effect = stamp + self.config.fixed_delay_steps * self.config.h
@@ -227,13 +274,42 @@ class LiveLearner:
         """
         if self.config.delay_source != "echo":
             return False
+        return self._effect_known(command_stamp, effect_time)
+
+    def _effect_known(self, command_stamp: float, effect_time: float | None,
+                      sample_unsent: bool = False) -> bool:
+        """Record a command's effect instant (None: unknown, placed at the running estimate).
+        ``sample_unsent``: a delay identified for a command of an earlier episode still counts
+        as a delay sample (an echo of one does not: learn-from-bag rebuilds the echo path)."""
         key = to_ns(command_stamp)
-        if self._sent.pop(key, None) is None:
+        if key not in self._sent and not (sample_unsent and effect_time is not None):
+            self.unmatched_echoes += 1
             return False
-        self.delay.add(max(0.0, effect_time - command_stamp))
+        if effect_time is not None:
+            self.delay.add(max(0.0, effect_time - command_stamp))
+        if key not in self._sent:
+            return False
+        if effect_time is None:
+            if not self.delay.ready:
+                return False  # nothing to place it by yet: given up after echo_timeout
+            effect_time = command_stamp + self.delay.estimate
+        del self._sent[key]
+        if not self.config.train:  # no updates: the step may be gone already (``process``)
+            return True
         self.timeline.record(self._effect_time(command_stamp, effect_time),
                              self._command_of(command_stamp), key)
         return True
+
+    def measurement(self, stamp: float, joint_state) -> list[Identification]:
+        """A joint state at any rate (``identify``): positions to the identifier; the commands
+        it resolved are placed as echoes would place them, and returned."""
+        if self.identifier is None:
+            return []
+        self.identifier.add_state(stamp, float(joint_state[0]), float(joint_state[1]))
+        results = self.identifier.poll()
+        for res in results:
+            self._effect_known(res.stamp, res.effect_time, sample_unsent=True)
+        return results
 
     def _effect_time(self, stamp: float, measured: float) -> float:
         """Where the timeline places a command: its own effect time, or stamp + median delay."""
@@ -294,14 +370,34 @@ class LiveLearner:
             self.timeline.prune(self.steps[0].stamp)
         return done
 
-    def finish_episode(self, now: float, terminal: bool = False) -> list[Step]:
+    def finish_episode(self, now: float, terminal: bool | None = None) -> list[Step]:
         """Flush the queue at the end of an episode, then reset traces and the timeline.
 
         The last steps' successors never act on the plant, so their effective action comes from
         the delay estimate (eq. 9 generalised) instead of echoes; a time limit bootstraps, a goal
-        ``terminal`` does not.
+        ``terminal`` does not. ``terminal`` None: the learner's own rule, i.e. terminal when the
+        last observation ended the episode in the goal under ``end_on_goal`` (absorbing goal).
         """
+        if terminal is None:
+            terminal = self.goal_reached
         done = self.process(now)
+        done += self._flush(terminal)
+        self.episode += 1
+        self.begin_episode()
+        return done
+
+    def interrupt(self) -> list[Step]:
+        """End the episode at a gap in the input: the steps before it are updated as at a time
+        limit (the last state only bootstraps), nothing spans it; the episode counter stays
+        (``interrupted_episodes`` counts these). Returns the steps updated."""
+        done = self._flush(terminal=False)
+        self.interrupted_episodes += 1
+        self.begin_episode()
+        return done
+
+    def _flush(self, terminal: bool) -> list[Step]:
+        """Update every queued step that has a successor, echoes or not (episode end)."""
+        done: list[Step] = []
         if self.config.train and len(self.steps) >= 2:
             self._sent.clear()
             tau = self.delay_estimate / self.config.h if self.delay.ready or \
@@ -321,6 +417,4 @@ class LiveLearner:
                 self.update_count += 1
                 self.last_updates.append(s0)
                 done.append(s0)
-        self.episode += 1
-        self.begin_episode()
         return done

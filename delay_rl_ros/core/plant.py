@@ -1,5 +1,9 @@
 """The simulator's plant: the two-link arm driven by commands at their arrival instants.
 
+Close to 500 lines: everything the simulator decides, ROS-free, in the one module a reader of
+sim_node opens next. Almost a third is ``SimConfig``, one check per node parameter, kept beside the
+plant and the watchdog whose numbers it checks.
+
 ROS-free (no rclpy): the simulator node only reads clocks and converts messages; everything it
 decides lives here and is unit-tested without DDS.
 
@@ -314,6 +318,13 @@ def _positive(name: str, value: Any, unit: str = " s") -> float:
     return v
 
 
+HARDWARE_PROFILES = ("sim", "ros2_control")
+"""``sim``: stamped commands and an actuation echo; ``ros2_control``: what a real arm behind
+ros2_control offers (joint_states, Float64MultiArray commands, no echo)."""
+
+ROS2_CONTROL_PUBLISH_PERIOD = 0.002
+"""The ros2_control profile's default joint_states period (a 500 Hz controller manager)."""
+
 MIN_WALL_PERIOD = 1e-4
 """Shortest wall-clock period (s) of the tick thread: 10 kHz is beyond what Python keeps up."""
 
@@ -334,8 +345,14 @@ class SimConfig:
     spin_margin: float = 0.0003
     drop_warn_period: float = 2.0
     thread_priority: int = 50
+    cpu_affinity: str = ""
+    lock_memory: bool = False
     late_tick_window: float = 0.1
     wait_for_subscribers: int = 0
+    hardware_profile: str = "sim"
+    actuation_latency: float = 0.0
+    actuation_jitter: float = 0.0
+    position_noise: float = 0.0
     arm: ArmParameters = field(default_factory=ArmParameters)
 
     def __post_init__(self) -> None:
@@ -392,6 +409,12 @@ class SimConfig:
                 or not isinstance(self.wait_for_subscribers, int) or self.wait_for_subscribers < 0):
             raise ValueError(f"parameter 'wait_for_subscribers' must be an integer >= 0, "
                              f"got {self.wait_for_subscribers!r}")
+        if self.hardware_profile not in HARDWARE_PROFILES:
+            raise ValueError(f"parameter 'hardware_profile' must be one of "
+                             f"{', '.join(HARDWARE_PROFILES)}, got {self.hardware_profile!r}")
+        for name in ("actuation_latency", "actuation_jitter", "position_noise"):
+            if finite_number(name, getattr(self, name)) < 0:
+                raise ValueError(f"parameter '{name}' must be >= 0, got {getattr(self, name)!r}")
         if not isinstance(self.arm, ArmParameters):
             raise ValueError("parameter 'arm' must be an ArmParameters")
 
@@ -416,6 +439,20 @@ class SimConfig:
         if self.real_time_factor != 1.0:
             wall_period = min(wall_period, self.clock_period / self.real_time_factor)
         return seconds_to_ns(min(self.spin_margin, wall_period / 2))
+
+    @property
+    def ros2_control(self) -> bool:
+        """The ros2_control-shaped profile: arrays in, no echo, the truth on its own topic."""
+        return self.hardware_profile == "ros2_control"
+
+    def drive_latency_ns(self, rng: np.random.Generator) -> int:
+        """Arrival → effect inside the drive: ``actuation_latency`` + U(±``actuation_jitter``),
+        clipped at 0 (a serial bus keeps the order: the plant never applies one before an
+        earlier one)."""
+        d = self.actuation_latency
+        if self.actuation_jitter > 0:
+            d += rng.uniform(-self.actuation_jitter, self.actuation_jitter)
+        return seconds_to_ns(max(0.0, d))
 
     @property
     def period_ns(self) -> int:
@@ -448,6 +485,8 @@ __all__ = [
     "TRIPPED",
     "InvalidCommandError",
     "EventDrivenPlant",
+    "HARDWARE_PROFILES",
+    "ROS2_CONTROL_PUBLISH_PERIOD",
     "PlantSample",
     "SimConfig",
     "Transition",

@@ -143,3 +143,72 @@ class TileCoder:
         out = np.empty(self.n_tilings, dtype=np.int64)
         tile_features(self.scale(point), self.wrap_tiles, self.n_tilings, self.mask, out)
         return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Tile census: which distinct tiles a run touched, to measure the hash table's collisions.
+# ---------------------------------------------------------------------------------------------
+
+#: Mask that keeps 63 bits of a tile's hash: passed as ``mask`` to ``tile_features`` it gives
+#: the tile's identity (two distinct tiles share it with probability ~2⁻⁶³); ``& table mask``
+#: of that identity is the tile's weight index.
+TILE_ID_MASK = (1 << 63) - 1
+
+
+@numba.njit(cache=True)
+def census_new(capacity: int) -> np.ndarray:
+    """An empty open-addressing set of tile identities (power-of-two capacity, −1 = empty)."""
+    cap = 1
+    while cap < capacity:
+        cap *= 2
+    return np.full(cap, -1, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _census_put(table: np.ndarray, key: np.int64) -> bool:
+    mask = table.shape[0] - 1
+    pos = np.int64(_mix(np.uint64(key)) & np.uint64(mask))
+    while True:
+        k = table[pos]
+        if k == key:
+            return False
+        if k < 0:
+            table[pos] = key
+            return True
+        pos = (pos + 1) & mask
+
+
+@numba.njit(cache=True)
+def census_add(table: np.ndarray, n: int, keys: np.ndarray) -> tuple[np.ndarray, int]:
+    """Add tile identities ``keys`` to the set holding ``n``; grows it (×2) beyond half full.
+
+    Returns the (possibly new) table and the new count.
+    """
+    for i in range(keys.shape[0]):
+        if 2 * (n + 1) > table.shape[0]:
+            bigger = census_new(2 * table.shape[0])
+            for j in range(table.shape[0]):
+                if table[j] >= 0:
+                    _census_put(bigger, table[j])
+            table = bigger
+        if _census_put(table, keys[i]):
+            n += 1
+    return table, n
+
+
+def census_stats(tile_ids: np.ndarray, table_size: int) -> dict:
+    """Collision figures of the distinct tiles ``tile_ids`` in a table of ``table_size`` weights.
+
+    ``distinct_tiles``: tiles touched; ``distinct_weights``: weights they map to;
+    ``table_fill``: distinct_weights / table_size; ``collision_rate``: fraction of the touched
+    tiles that share their weight with another touched tile.
+    """
+    ids = np.asarray(tile_ids, dtype=np.int64)
+    slots = ids & np.int64(table_size - 1)
+    _, counts = np.unique(slots, return_counts=True)
+    n = int(ids.size)
+    shared = int(counts[counts > 1].sum())
+    return {"table_size": int(table_size), "distinct_tiles": n,
+            "distinct_weights": int(counts.size),
+            "table_fill": counts.size / table_size,
+            "collision_rate": shared / n if n else 0.0}

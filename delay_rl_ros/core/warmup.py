@@ -17,6 +17,7 @@ def warmup() -> float:
     """Run each kernel once on representative inputs; returns the seconds it took."""
     t0 = time.perf_counter()
     from delay_rl_ros.core.agents import TDAgent
+    from delay_rl_ros.core.delay_identification import warm_up as warm_up_identification
     from delay_rl_ros.core.effective_action import effective_action
     from delay_rl_ros.core.envs.two_link_arm import torque_grid
     from delay_rl_ros.core.envs.wmaze import LARGE_WMAZE
@@ -35,6 +36,7 @@ def warmup() -> float:
     for method in ("dSARSA(0.92)", "SARSA(0.92)+aug", "dQ(0.92)"):
         run_arm(method, delay_steps=0.74, n_episodes=1, episode_seconds=0.1, table_size=2**12)
     run_wmaze(LARGE_WMAZE, "dSARSA(0.8)", 0.1, n_steps=100, eval_every=100)
+    warm_up_identification()
     return time.perf_counter() - t0
 
 

@@ -8,6 +8,8 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
+
 from delay_rl_ros.experiments.plots import plot_figure
 from delay_rl_ros.experiments.results import group_results
 from delay_rl_ros.experiments.runner import Outcome, csv_columns
@@ -19,18 +21,42 @@ def _finite(x: float) -> float | None:
 
 
 def run_records(outcome: Outcome) -> list[dict]:
-    """One record per finished run: identity, seed, time, steps."""
+    """One record per finished run: identity, seed, time, steps. A run taken from the CSV by
+    ``--resume`` was not timed in this invocation: ``resumed: true``, time and steps null."""
     out = []
     for job, res in outcome.pairs():
         rec = {"index": job.index, "method": job.method, "alpha": job.alpha,
                "delay_steps": job.delay, "run": job.run, "seed": job.seed,
                "elapsed_s": round(res.elapsed, 4), "agent_steps": res.agent_steps(job)}
+        if job.index in outcome.resumed:
+            rec |= {"resumed": True, "elapsed_s": None, "agent_steps": None}
         if job.kind == "wmaze":
             rec["diverged"] = res.diverged
         else:
             rec |= {"jitter": job.jitter, "effective": job.effective,
-                    "mean_command_delay_s": _finite(res.mean_delay_s)}
+                    "mean_command_delay_s": _finite(res.mean_delay_s),
+                    "goal": job.goal}
+            if res.tiles is not None:  # hash table: distinct tiles/weights, collision rate
+                rec["tiles"] = res.tiles
         out.append(rec)
+    return out
+
+
+def tile_summary(outcome: Outcome) -> list[dict]:
+    """Per method (and delay): mean ± sd over runs of the hash-table census of each run."""
+    by: dict[tuple, list[dict]] = {}
+    for job, res in outcome.pairs():
+        if job.kind == "arm" and res.tiles is not None:
+            by.setdefault((job.method, job.delay, job.effective), []).append(res.tiles)
+    out = []
+    for (method, delay, effective), recs in by.items():
+        row = {"method": method, "delay_steps": delay, "effective": effective,
+               "runs": len(recs), "table_size": recs[0]["table_size"]}
+        for name in ("distinct_tiles", "distinct_weights", "table_fill", "collision_rate"):
+            v = np.array([r[name] for r in recs], dtype=np.float64)
+            row[name + "_mean"] = float(v.mean())
+            row[name + "_sd"] = float(v.std(ddof=1)) if v.size > 1 else 0.0
+        out.append(row)
     return out
 
 
@@ -65,5 +91,8 @@ def finish(outcome: Outcome) -> tuple[str, dict]:
         plot_figure(cfg.figure, groups, png, cfg.title(), cfg.smooth_window)
         meta["png"] = png.name
     meta["runs"] = run_records(outcome)
+    tiles = tile_summary(outcome)
+    if tiles:
+        meta["tiles"] = tiles
     write_json(outcome.csv_path.with_suffix(".json"), meta)
     return text, meta

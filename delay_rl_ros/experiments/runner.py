@@ -1,20 +1,18 @@
 """Parallel experiment runs with crash-safe long-format CSV output.
 
-Each :class:`~delay_rl_ros.experiments.specs.Job` runs in a worker process of a ``spawn``
-multiprocessing pool (``execute`` calls the jitted core runs: ``run_wmaze`` / ``run_arm``).
-As each run finishes, the main process appends all its CSV rows in one write and flushes, with
-SIGINT/SIGTERM blocked for that moment, so the file never holds half a run. An interrupt
-(Ctrl-C or SIGTERM) terminates the pool and leaves the runs already finished; a complete
-experiment ends by rewriting the file with the runs in job order (atomic replace), so the final
-CSV is byte-identical for a given seed whatever the worker count or finishing order.
+Each :class:`~delay_rl_ros.experiments.specs.Job` runs on a backend (``backends``: a ``spawn``
+process pool, or Ray tasks) as ``execute(job)``, which calls the jitted core runs
+(``run_wmaze`` / ``run_arm``). ``streaming.run_jobs`` appends all CSV rows of a run in one write
+as it finishes, keeps the finished runs on an interrupt (Ctrl-C or SIGTERM), resumes a partial
+CSV, and rewrites a complete one with the runs in job order, so the final CSV is byte-identical
+for a given seed whatever the backend, worker count or finishing order.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import json
 import os
 import signal
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from delay_rl_ros.experiments.backends import BackendSpec
 from delay_rl_ros.experiments.specs import ExperimentConfig, Job, build_jobs
-from delay_rl_ros.processes import Interrupted, ignore_signals, raise_interrupted_on
+from delay_rl_ros.experiments.streaming import CsvFormat, rewrite_sorted, run_jobs
 
 WMAZE_CURVE_COLUMNS = ("method", "lambda", "alpha", "delay", "run", "step", "performance",
                        "diverged")
@@ -53,6 +52,8 @@ class JobResult:
     diverged: bool = False
     returns: np.ndarray | None = None  # arm: return of each episode
     mean_delay_s: float = float("nan")  # arm: mean command delay actually simulated
+    steps: int = -1  # arm: agent+environment steps done (absorbing episodes end early)
+    tiles: dict | None = None  # arm: hash-table census (core.tile_coding.census_stats)
 
     def tail_performance(self, steps: int) -> float:
         """Fig. 3's measure: mean of the evaluations in the last half of learning."""
@@ -63,7 +64,7 @@ class JobResult:
         """Learning steps done. A diverged W-maze run stops early; it counts up to its last
         evaluation before the Q-values blew up (a lower bound)."""
         if job.kind == "arm":
-            return job.agent_steps
+            return self.steps if self.steps >= 0 else job.agent_steps
         if not self.diverged:
             return job.steps
         worst = 60 * 300
@@ -87,13 +88,16 @@ def execute(job: Job) -> JobResult:
                          performance=np.asarray(perf), diverged=bool(diverged))
     from delay_rl_ros.core.runs.arm import run_arm
 
+    info: dict = {}
     returns, mean_delay, _ = run_arm(job.method, delay_steps=job.delay, jitter=job.jitter,
                                      effective="measured" if job.effective == "none"
                                      else job.effective,
                                      n_episodes=job.episodes, alpha=job.alpha,
-                                     state_widths=job.state_widths, seed=job.seed)
+                                     state_widths=job.state_widths, seed=job.seed,
+                                     goal_protocol=job.goal, table_size=job.table_size,
+                                     info=info, count_tiles=True)
     return JobResult(job.index, time.perf_counter() - t0, returns=np.asarray(returns),
-                     mean_delay_s=float(mean_delay))
+                     mean_delay_s=float(mean_delay), steps=info["steps"], tiles=info["tiles"])
 
 
 def _num(x: float) -> str:
@@ -133,9 +137,6 @@ def _worker_init(kind: str) -> None:
                 table_size=2**12)
 
 
-_BLOCK = {signal.SIGINT, signal.SIGTERM}
-
-
 @dataclass
 class Outcome:
     """The result of :func:`run_experiment`."""
@@ -148,14 +149,17 @@ class Outcome:
     signum: int | None
     wall_seconds: float
     workers: int
+    resumed: frozenset[int] = frozenset()  # runs kept from the CSV (--resume), not re-run
 
     @property
     def agent_steps(self) -> int:
-        return sum(r.agent_steps(self.jobs[i]) for i, r in self.results.items())
+        """Learning steps computed in this call (resumed runs not counted)."""
+        return sum(r.agent_steps(self.jobs[i]) for i, r in self.results.items()
+                   if i not in self.resumed)
 
     @property
     def busy_seconds(self) -> float:
-        return sum(r.elapsed for r in self.results.values())
+        return sum(r.elapsed for i, r in self.results.items() if i not in self.resumed)
 
     def pairs(self) -> list[tuple[Job, JobResult]]:
         """Finished runs in job order."""
@@ -165,7 +169,9 @@ class Outcome:
         steps = self.agent_steps
         wall = max(self.wall_seconds, 1e-9)
         busy = max(self.busy_seconds, 1e-9)
-        return (f"{len(self.results)} runs in {self.wall_seconds:.1f} s wall on {self.workers} "
+        kept = f" (+{len(self.resumed)} resumed)" if self.resumed else ""
+        return (f"{len(self.results) - len(self.resumed)} runs{kept} in "
+                f"{self.wall_seconds:.1f} s wall on {self.workers} "
                 f"worker(s): {steps:,} agent-steps, {steps / wall:,.0f} steps/s overall, "
                 f"{steps / wall / self.workers:,.0f} steps/s per worker "
                 f"({steps / busy:,.0f} while computing)")
@@ -183,88 +189,103 @@ def prepare_out(out: Path, stem: str) -> Path:
     return path
 
 
+def _parse_rows(figure: str):
+    """Rebuild a run's result from its CSV rows (``--resume``); the inverse of format_rows."""
+    cols = {c: i for i, c in enumerate(csv_columns(figure))}
+
+    def parse(job: Job, rows: list[list[str]]) -> JobResult:
+        if figure == "3":
+            r = rows[0]
+            return JobResult(job.index, 0.0, eval_steps=np.array([job.steps]),
+                             performance=np.array([float(r[cols["performance"]])]),
+                             diverged=r[cols["diverged"]] == "1")
+        if figure == "4":
+            return JobResult(job.index, 0.0,
+                             eval_steps=np.array([int(r[cols["step"]]) for r in rows]),
+                             performance=np.array([float(r[cols["performance"]])
+                                                   for r in rows]),
+                             diverged=rows[0][cols["diverged"]] == "1")
+        return JobResult(job.index, 0.0,
+                         returns=np.array([float(r[cols["return"]]) for r in rows]))
+
+    return parse
+
+
+def _expected_rows(figure: str):
+    def expected(job: Job) -> int:
+        if figure == "3":
+            return 1
+        if figure == "4":
+            return job.steps // job.eval_every
+        return job.episodes
+
+    return expected
+
+
+def figure_format(figure: str) -> CsvFormat:
+    """The CSV of a figure: columns, rows of a run, and how to read a run back."""
+    return CsvFormat(csv_columns(figure), lambda job, res: format_rows(figure, job, res),
+                     _expected_rows(figure), _parse_rows(figure))
+
+
+# Options that do not change any run's result (a resumed CSV may differ in these).
+NOT_RESULT_OPTIONS = ("workers", "out", "quick", "smooth")
+
+
+def check_resumable(json_path: Path, cfg_json: dict) -> None:
+    """``--resume``: refuse when ``json_path`` (the partial run's metadata) has other options."""
+    try:
+        old = json.loads(json_path.read_text()).get("config", {})
+    except (OSError, ValueError):
+        return  # no metadata (killed before it was written): the CSV's identities decide
+    cfg_json = json.loads(json.dumps(cfg_json))  # tuples as lists, as in the file
+    diff = sorted(k for k in cfg_json.keys() & old.keys()
+                  if k not in NOT_RESULT_OPTIONS and old[k] != cfg_json[k])
+    if diff:
+        raise ValueError(f"--resume: {json_path.with_suffix('.csv')} was written with other "
+                         f"options ({', '.join(f'{k}: {old[k]!r}' for k in diff)}); use the "
+                         "same options, or another --out")
+
+
+def write_start_metadata(json_path: Path, cfg_json: dict, jobs: int) -> None:
+    """``figN.json`` at the start (complete: false), so a killed run can be resumed safely."""
+    from delay_rl_ros.experiments.report import write_json
+
+    write_json(json_path, {"config": cfg_json, "complete": False, "runs_total": jobs})
+
+
 def run_experiment(cfg: ExperimentConfig, *, progress: bool | None = None,
-                   on_result: Callable[[Job, JobResult], None] | None = None) -> Outcome:
-    """Run every job of ``cfg`` on ``cfg.workers`` processes, appending rows to the CSV.
+                   on_result: Callable[[Job, JobResult], None] | None = None,
+                   backend: BackendSpec | None = None, resume: bool = False) -> Outcome:
+    """Run every job of ``cfg`` on ``backend`` (default: ``cfg.workers`` local processes),
+    appending rows to the CSV; ``resume`` keeps the runs already in it.
 
     ``progress``: tqdm bar on stderr (default: only when stderr is a terminal). Never raises on
     SIGINT/SIGTERM: returns an Outcome with ``complete=False`` and the signal number.
     """
     jobs = build_jobs(cfg)
-    csv_path = prepare_out(cfg.out, cfg.stem)
-    workers = max(1, min(cfg.workers, len(jobs)))
-    if progress is None:
-        progress = sys.stderr.isatty()
-    results: dict[int, JobResult] = {}
-    blocks: dict[int, tuple[int, int]] = {}  # job index -> (offset, length) in the CSV
-    header = (",".join(csv_columns(cfg.figure)) + "\n").encode()
-    complete, signum = False, None
-    t0 = time.perf_counter()
-    old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)  # spawned workers inherit "ignore"
-    old_term = signal.getsignal(signal.SIGTERM)
-    pool = None
-    bar = None
-    with open(csv_path, "wb") as f:
-        f.write(header)
-        f.flush()
-        try:
-            pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init,
-                                                initargs=(cfg.kind,))
-            raise_interrupted_on(signal.SIGINT, signal.SIGTERM)
-            if progress:
-                from tqdm import tqdm
-
-                bar = tqdm(total=len(jobs), unit="run", file=sys.stderr, dynamic_ncols=True,
-                           desc=cfg.stem)
-            for res in pool.imap_unordered(execute, jobs, chunksize=1):
-                job = jobs[res.index]
-                data = format_rows(cfg.figure, job, res).encode()
-                signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)
-                try:
-                    blocks[res.index] = (f.tell(), len(data))
-                    f.write(data)
-                    f.flush()
-                    results[res.index] = res
-                finally:
-                    signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCK)
-                if on_result is not None:
-                    on_result(job, res)
-                if bar is not None:
-                    bar.update(1)
-            complete = True
-        except (Interrupted, KeyboardInterrupt) as exc:
-            signum = getattr(exc, "signum", signal.SIGINT)
-        finally:
-            # no second interrupt may leave a half-written file or a running pool
-            ignore_signals(signal.SIGINT, signal.SIGTERM)
-            if bar is not None:
-                bar.close()
-            if pool is not None:
-                if complete:
-                    pool.close()
-                else:
-                    pool.terminate()
-                pool.join()
-    wall = time.perf_counter() - t0
-    try:
-        if complete:
-            _rewrite_sorted(csv_path, header, blocks)
-    finally:
-        signal.signal(signal.SIGINT, old_int)
-        signal.signal(signal.SIGTERM, old_term)
-    return Outcome(cfg, jobs, results, csv_path, complete, signum, wall, workers)
+    csv_path = cfg.out / f"{cfg.stem}.csv"
+    json_path = csv_path.with_suffix(".json")
+    cfg_json = cfg.to_json()
+    if resume and csv_path.is_file():
+        check_resumable(json_path, cfg_json)
+    else:
+        resume = False
+        csv_path = prepare_out(cfg.out, cfg.stem)
+    if backend is None:
+        backend = BackendSpec("local", cfg.workers)
+    if backend.name == "local" or not backend.address:
+        backend = BackendSpec(backend.name, max(1, min(backend.workers, len(jobs))),
+                              backend.address, backend.max_retries)
+    write_start_metadata(json_path, cfg_json, len(jobs))
+    done = run_jobs(jobs, execute, csv_path, figure_format(cfg.figure), backend,
+                    initializer=_worker_init, initargs=(cfg.kind,), resume=resume,
+                    progress=progress, desc=cfg.stem, on_result=on_result)
+    return Outcome(cfg, jobs, done.results, csv_path, done.complete, done.signum,
+                   done.wall_seconds, done.workers, frozenset(done.resumed))
 
 
-def _rewrite_sorted(path: Path, header: bytes, blocks: dict[int, tuple[int, int]]) -> None:
-    """Rewrite the CSV with the runs in job order; atomic (temporary file + rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(path, "rb") as src, open(tmp, "wb") as dst:
-        dst.write(header)
-        for index in sorted(blocks):
-            offset, length = blocks[index]
-            src.seek(offset)
-            dst.write(src.read(length))
-    os.replace(tmp, path)
+_rewrite_sorted = rewrite_sorted  # the old private name
 
 
 def default_workers() -> int:

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from delay_rl_ros.core.agents import Method
+from delay_rl_ros.core.envs.two_link_arm import GOAL_PROTOCOLS
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS
 
 WMAZE_FIGURES = ("3", "4")
@@ -105,10 +106,13 @@ class Job:
     jitter: float = 0.0  # arm: half-width of the uniform delay jitter, seconds
     effective: str = "none"  # arm, delay-aware methods: "measured" or "constant"
     state_widths: tuple[float, ...] = ()
+    goal: str = "hold"  # arm: goal protocol, hold | absorbing (two_link_arm.GOAL_PROTOCOLS)
+    table_size: int = 2**22  # arm: weights in the tile-coding hash table
 
     @property
     def agent_steps(self) -> int:
-        """Learning steps the run is scheduled for (evaluations not included)."""
+        """Learning steps the run is scheduled for (evaluations not included; an absorbing
+        arm run may end episodes early, ``JobResult.agent_steps`` counts what was done)."""
         return self.steps if self.kind == "wmaze" else self.episodes * STEPS_PER_EPISODE
 
 
@@ -129,6 +133,8 @@ class ExperimentConfig:
     jitter: float = 0.0
     effective: tuple[str, ...] = ("measured",)
     state_widths: str = "pi"
+    goal: str = "hold"
+    table_size: int = 2**22
     workers: int = 1
     out: Path = field(default_factory=lambda: Path("out"))
     quick: bool = False
@@ -151,8 +157,13 @@ class ExperimentConfig:
 
     def title(self) -> str:
         delays = ", ".join(_fmt(d) for d in self.delays)
-        return TITLES[self.figure].format(delay=delays, runs=self.runs,
-                                          jitter_ms=self.jitter * 1e3)
+        title = TITLES[self.figure].format(delay=delays, runs=self.runs,
+                                           jitter_ms=self.jitter * 1e3)
+        if self.kind == "arm" and self.goal != "hold":
+            title += f", {self.goal} goal"
+        if self.kind == "arm" and self.table_size != 2**22:
+            title += f", table 2^{self.table_size.bit_length() - 1}"
+        return title
 
 
 def _fmt(x: float) -> str:
@@ -251,6 +262,13 @@ def validate(cfg: ExperimentConfig) -> None:
             raise ConfigError(f"--episodes must be >= 1, got {cfg.episodes}")
         if not (math.isfinite(cfg.jitter) and cfg.jitter >= 0):
             raise ConfigError(f"--jitter must be >= 0 seconds, got {cfg.jitter:g}")
+        if cfg.goal not in GOAL_PROTOCOLS:
+            raise ConfigError(f"--goal must be one of {', '.join(GOAL_PROTOCOLS)}, "
+                              f"got {cfg.goal!r}")
+        if cfg.table_size < 2**10 or cfg.table_size & (cfg.table_size - 1) \
+                or cfg.table_size > 2**30:
+            raise ConfigError(f"--table-size must be a power of two in [2^10, 2^30], "
+                              f"got {cfg.table_size}")
         if cfg.state_widths not in STATE_WIDTHS:
             raise ConfigError(f"--state-widths must be one of {', '.join(STATE_WIDTHS)}, "
                               f"got {cfg.state_widths!r}")
@@ -294,9 +312,12 @@ def build_jobs(cfg: ExperimentConfig) -> list[Job]:
                     else:
                         identity = (f"arm|{m.name}|{alpha!r}|{float(delay)!r}|"
                                     f"{float(cfg.jitter)!r}|{effective}|{cfg.state_widths}|{run}")
+                        # goal and table size are not in the identity: the same seeds (start
+                        # states, exploration) for every protocol and table size
                         extra = {"episodes": cfg.episodes, "jitter": float(cfg.jitter),
                                  "effective": effective,
-                                 "state_widths": STATE_WIDTHS[cfg.state_widths]}
+                                 "state_widths": STATE_WIDTHS[cfg.state_widths],
+                                 "goal": cfg.goal, "table_size": int(cfg.table_size)}
                     jobs.append(Job(index=len(jobs), kind=cfg.kind, method=m.name, lam=m.lam,
                                     alpha=float(alpha), delay=delay, run=run,
                                     seed=derive_seed(cfg.seed, identity), **extra))

@@ -5,7 +5,7 @@
 * Fig. 4: per curve: final performance mean ± sd.
 * Arm figures: per curve: mean ± sd over runs of the mean return in the last 10 % of episodes,
   with its 95 % confidence interval; for Fig. 7 and the extra figures also Welch's t-test
-  between every pair of curves (two-sided p-value, t distribution computed in ``stats``).
+  between every pair of curves (two-sided p-value, ``scipy.stats`` through ``stats``).
 """
 
 from __future__ import annotations

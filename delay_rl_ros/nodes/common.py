@@ -1,18 +1,36 @@
-"""Small pieces every node shares: process entry point, bad-input accounting, QoS, stamps."""
+"""Small pieces every node shares: process entry point, parameters, diagnostics, bad-input
+accounting, QoS, stamps.
+
+Slightly over the project's ~500 lines on purpose: this is the one place for node plumbing
+(topic_tools' ToolBaseNode is the model), and splitting it would give every node several
+imports for what is one idea; each section below is independent."""
 
 from __future__ import annotations
 
+import importlib
 import inspect
+import math
+import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
 
@@ -81,7 +99,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         node = make_node()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        spin_through_bad_input(executor, node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError as exc:
@@ -110,6 +128,28 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         print(f"error: {' '.join(str(fatal).split())}", file=sys.stderr)
         return int(getattr(node, "fatal_exit_code", 1))
     return 0
+
+
+#: What a callback raises on an input nobody validated: rclpy's own /clock subscription on a
+#: negative time (ValueError), a deserialised field of an unexpected type or size.
+INPUT_ERRORS = (ValueError, TypeError, IndexError, KeyError, ArithmeticError)
+
+
+def spin_through_bad_input(executor, node: Node) -> None:
+    """``executor.spin()``, but a callback failing on one message (``INPUT_ERRORS``) is logged
+    (throttled), counted in ``node.callback_errors`` and the node spins on: no node dies on a
+    message, also not on one that rclpy's internals (the ``/clock`` time source) choke on."""
+    node.callback_errors = 0
+    while True:
+        try:
+            executor.spin()
+            return
+        except INPUT_ERRORS as exc:
+            node.callback_errors += 1
+            node.get_logger().error(
+                f"a callback failed on its input and was skipped: {type(exc).__name__}: "
+                f"{' '.join(str(exc).split())} ({node.callback_errors} so far)",
+                throttle_duration_sec=2.0)
 
 
 class DropCounter:
@@ -167,6 +207,55 @@ def sensor_qos(depth: int = 10) -> QoSProfile:
     return qos
 
 
+def clock_qos() -> QoSProfile:
+    """The ROS clock QoS (rclcpp's ``ClockQoS``): best effort, volatile, keep last 1.
+
+    What rclpy's ``TimeSource`` subscribes ``/clock`` with (and rosbag2 playback and Gazebo
+    publish it with): a late clock message is worthless, so it is never resent or queued.
+    """
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def qos_for_publishers(offered: list, depth: int, *, publisher: bool = False) -> QoSProfile:
+    """The QoS to copy the publishers of a topic with (topic_tools' relays, rosbag2's
+    ``adapt_request_to_offers``): the one rule of delay_node, recorder_node and replay_node.
+
+    ``offered`` holds the publishers' QoS profiles (anything with ``.reliability`` and
+    ``.durability``: ``TopicEndpointInfo.qos_profile``). Reliable only if every publisher is
+    reliable, transient-local only if every one is, so that the endpoint matches all of them.
+    With no publisher known there is nothing to copy: a subscription is best effort (it matches
+    any publisher), a ``publisher`` reliable (it matches any subscriber); both volatile.
+    """
+    if offered:
+        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+        latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    else:
+        reliable, latched = publisher, False
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def import_message_type(type_name: str) -> type:
+    """'pkg/msg/Type' (or 'pkg/Type') → the generated Python class; ValueError if unknown.
+
+    The wheels have no ``rosidl_runtime_py``; this is its ``get_message``.
+    """
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise ValueError(f"'{type_name}' is not a message type name like 'pkg/msg/Type'")
+    pkg, kind, name = parts
+    try:
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"message type '{type_name}' is not installed ({exc})") from None
+
+
 def stamp_to_seconds(stamp) -> float:
     """builtin_interfaces/Time → float seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
@@ -179,3 +268,255 @@ def seconds_to_stamp(t: float, msg_type):
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
     return msg_type(sec=sec, nanosec=nanosec)
+
+
+# ------------------------------------------------------------------------------- parameters
+
+#: name → (default, description): a node's parameter table. A default may be a
+#: ``Parameter.Type`` (e.g. ``STRING_ARRAY``) for a list parameter that is unset by default.
+ParameterTable = Mapping[str, tuple[Any, str]]
+#: name → check of a parameter that may change at run time: returns the value to use (e.g. the
+#: float of an int) or raises ``ValueError`` with a one-line reason naming the parameter.
+LiveChecks = Mapping[str, Callable[[Any], Any]]
+
+
+def _wants_float(default: Any) -> bool:
+    if isinstance(default, bool):
+        return False
+    if isinstance(default, float) or default is Parameter.Type.DOUBLE_ARRAY:
+        return True
+    return (isinstance(default, (list, tuple)) and bool(default)
+            and all(isinstance(v, float) for v in default))
+
+
+def coerce_float(default: Any, value: Any) -> Any:
+    """An integer (or integer list) where ``default`` is a float (float list) → float(s).
+
+    The one int → float rule of every node: ``-p alpha:=1`` (or ``alpha: 1`` in YAML, or
+    ``ros2 param set ... alpha 1``) means 1.0, as learn-from-bag reads it. Anything else is
+    returned unchanged (rclpy's type check or the node's checks then judge it).
+    """
+    if not _wants_float(default) or isinstance(value, bool):
+        return value
+    if isinstance(value, int):
+        return float(value)
+    if (isinstance(value, (list, tuple)) and value
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
+        return [float(v) for v in value]
+    return value
+
+
+def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | None = None,
+                       on_change: Callable[[dict[str, Any]], None] | None = None
+                       ) -> dict[str, Any]:
+    """Declare every parameter of ``table`` on ``node``; their start-up values by name.
+
+    * Types are static (inferred from the defaults); an integer given for a float parameter is
+      taken as that float (``coerce_float``), at start-up and at run time.
+    * Parameters named in ``live`` may be set at run time: every new value goes through the
+      same check as at start-up (a failure refuses the whole set with the check's reason) and
+      the accepted values are handed to ``on_change`` after rclpy stored them. All other
+      parameters are declared ``read_only``: rclpy refuses to set them at run time, with a
+      reason naming the parameter.
+    * A declaration rclpy refuses (wrong type) raises ``ValueError`` naming the parameter, so
+      ``run_node`` prints one line and exits 2.
+    """
+    live = dict(live or {})
+    unknown = set(live) - set(table)
+    if unknown:
+        raise KeyError(f"live parameters not in the table: {sorted(unknown)}")
+    overrides = getattr(node, "_parameter_overrides", {})  # -p / --params-file values
+    values: dict[str, Any] = {}
+    for name, (default, description) in table.items():
+        descriptor = ParameterDescriptor(description=description, read_only=name not in live)
+        try:
+            override = overrides.get(name)
+            coerced = (coerce_float(default, override.value) if override is not None
+                       else None)
+            if override is not None and coerced is not override.value:
+                value = node.declare_parameter(name, coerced, descriptor,
+                                               ignore_override=True).value
+            else:
+                value = node.declare_parameter(name, default, descriptor).value
+        except ParameterException as exc:
+            raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
+        if name in live:
+            value = live[name](value)
+        values[name] = value
+    if not live:
+        return values
+
+    def coerce_before_set(params: list[Parameter]) -> list[Parameter]:
+        out = []
+        for param in params:
+            entry = table.get(param.name)
+            value = coerce_float(entry[0], param.value) if entry is not None else param.value
+            out.append(param if value is param.value else Parameter(param.name, value=value))
+        return out
+
+    accepted: dict[str, Any] = {}
+
+    def check(params: list[Parameter]) -> SetParametersResult:
+        accepted.clear()
+        for param in params:
+            if param.name not in live:
+                continue  # read-only ones never get here (rclpy refuses them first)
+            try:
+                accepted[param.name] = live[param.name](param.value)
+            except (ValueError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def apply(params: list[Parameter]) -> None:
+        changes = {p.name: accepted.get(p.name, p.value) for p in params if p.name in live}
+        if changes:
+            node.get_logger().info("set at run time: " + ", ".join(
+                f"{k}={v}" for k, v in changes.items()))
+            if on_change is not None:
+                on_change(changes)
+
+    node.add_pre_set_parameters_callback(coerce_before_set)
+    node.add_on_set_parameters_callback(check)
+    node.add_post_set_parameters_callback(apply)
+    return values
+
+
+def check_number(name: str, low: float = -math.inf, high: float = math.inf,
+                 low_open: bool = False, high_open: bool = False) -> Callable[[Any], float]:
+    """A live check: a finite number in the given interval (ints accepted), else ValueError."""
+    def check(value: Any) -> float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        v = float(value) if ok else math.nan
+        ok = ok and math.isfinite(v) and (v > low if low_open else v >= low) and (
+            v < high if high_open else v <= high)
+        if not ok:
+            lo, hi = "(" if low_open else "[", ")" if high_open else "]"
+            raise ValueError(f"parameter '{name}' must be a finite number in {lo}{low:g}, "
+                             f"{high:g}{hi}, got {value!r}")
+        return v
+    return check
+
+
+def check_bool(name: str) -> Callable[[Any], bool]:
+    """A live check: a bool, else ValueError."""
+    def check(value: Any) -> bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"parameter '{name}' must be true or false, got {value!r}")
+        return value
+    return check
+
+
+# ------------------------------------------------------------------------------- diagnostics
+
+#: ``hardware_id`` of every diagnostic status this package publishes.
+HARDWARE_ID = "delay_rl_ros"
+
+_LEVELS = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN",
+           DiagnosticStatus.ERROR: "ERROR", DiagnosticStatus.STALE: "STALE"}
+
+
+class Diagnostics:
+    """One ``/diagnostics`` publisher per node, one status per message, one convention.
+
+    Name ``"<fully qualified node name>: <what>"``, ``hardware_id`` ``HARDWARE_ID``. The level
+    is the worst of what the node says (``publish(level=..., message=...)``: e.g. a watchdog)
+    and of the loss counters it hands in: any counter in ``losses`` above zero (messages
+    dropped, commands lost) makes it at least WARN, named in the message, instead of OK.
+    """
+
+    def __init__(self, node: Node, what: str) -> None:
+        self._node = node
+        self.name = f"{node.get_fully_qualified_name()}: {what}"
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+    def status(self, values: Mapping[str, Any], losses: Mapping[str, int] | None = None,
+               level: int = DiagnosticStatus.OK, message: str = "ok") -> DiagnosticStatus:
+        """The status (not published): ``level``/``message`` raised to WARN by ``losses``."""
+        problems = [f"{n} {what}" for what, n in (losses or {}).items() if n]
+        level_byte = int.from_bytes(level, "little") if isinstance(level, bytes) else int(level)
+        if problems and level_byte < 1:
+            level_byte = 1
+        text = "; ".join(([message] if message and message != "ok" or not problems else [])
+                         + problems)
+        status = DiagnosticStatus(level=bytes([level_byte]), name=self.name, message=text,
+                                  hardware_id=HARDWARE_ID)
+        status.values = [KeyValue(key=str(k), value=f"{v}") for k, v in values.items()]
+        return status
+
+    def publish(self, values: Mapping[str, Any], losses: Mapping[str, int] | None = None,
+                level: int = DiagnosticStatus.OK, message: str = "ok", stamp=None
+                ) -> DiagnosticStatus:
+        """Publish one status (``stamp``: a builtin_interfaces Time; default the node clock)."""
+        status = self.status(values, losses, level, message)
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = stamp if stamp is not None else self._node.get_clock().now().to_msg()
+        self._pub.publish(arr)
+        return status
+
+
+def level_name(level: int | bytes) -> str:
+    """'OK', 'WARN', 'ERROR' or 'STALE' of a DiagnosticStatus level."""
+    return _LEVELS.get(level if isinstance(level, bytes) else bytes([int(level)]), str(level))
+
+
+# ------------------------------------------------------------------------------- real time
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def parse_cpu_list(text: str) -> set[int]:
+    """taskset's list syntax: ``""`` (all: no change) → empty set, ``"0,2-3"`` → {0, 2, 3}."""
+    cpus: set[int] = set()
+    for part in (p.strip() for p in str(text).split(",") if p.strip()):
+        low, _, high = part.partition("-")
+        try:
+            first, last = int(low), int(high) if high else int(low)
+        except ValueError:
+            raise ValueError(f"parameter 'cpu_affinity' must be a CPU list like '1' or "
+                             f"'0,2-3', got {text!r}") from None
+        if first < 0 or last < first:
+            raise ValueError(f"parameter 'cpu_affinity': bad range {part!r} in {text!r}")
+        cpus.update(range(first, last + 1))
+    return cpus
+
+
+def apply_realtime(node: Node, thread: str, priority: int = 0, cpus: str = "",
+                   lock_memory: bool = False) -> dict[str, bool]:
+    """Real-time settings for the calling thread, as ros2_control's control thread takes them,
+    each optional: SCHED_FIFO ``priority`` (1-99; 0 = leave as is), CPU affinity ``cpus`` (a
+    CPU list; ``""`` = leave as is) and ``mlockall`` (whole process, current and future
+    pages). What the OS refuses (no CAP_SYS_NICE / rtprio limit, no such CPU, RLIMIT_MEMLOCK)
+    is a warning naming the setting and the fix; the node runs on without it. Which were
+    applied, by name."""
+    log = node.get_logger()
+    applied = {"thread_priority": False, "cpu_affinity": False, "lock_memory": False}
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            applied["thread_priority"] = True
+        except (OSError, AttributeError) as exc:
+            log.warning(f"thread_priority {priority}: the {thread} thread cannot use SCHED_FIFO "
+                        f"({exc}); it runs with normal scheduling (grant CAP_SYS_NICE or an "
+                        "rtprio limit, e.g. '@realtime - rtprio 98' in limits.conf)")
+    wanted = parse_cpu_list(cpus)
+    if wanted:
+        try:
+            os.sched_setaffinity(0, wanted)
+            applied["cpu_affinity"] = True
+        except (OSError, AttributeError) as exc:
+            log.warning(f"cpu_affinity '{cpus}': the {thread} thread keeps CPUs "
+                        f"{sorted(os.sched_getaffinity(0))} ({exc})")
+    if lock_memory:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            applied["lock_memory"] = True
+        else:
+            err = ctypes.get_errno()
+            log.warning(f"lock_memory: mlockall failed ({os.strerror(err)}); pages may be "
+                        "swapped out (raise RLIMIT_MEMLOCK, e.g. '@realtime - memlock "
+                        "unlimited' in limits.conf, or grant CAP_IPC_LOCK)")
+    if any(applied.values()):
+        log.info(f"{thread} thread real-time settings applied: "
+                 + ", ".join(k for k, v in applied.items() if v))
+    return applied

@@ -26,22 +26,22 @@ dropped_overflow, dropped_malformed, publish_errors, the queue depth and the rel
 (actual − scheduled send time) p50/p99/max [s] over the last 1000 releases.
 """
 
+# A little over 400 lines: one node whose receive callback, release thread (or re-armed timer) and
+# clock-jump handling share one queue under one condition variable, so they stay in one class; the
+# schedule itself (delay, jitter, order, drops) is ROS-free in ``core.delay_queue``.
+# (A comment, not the docstring: the docstring is the node's --help.)
+
 from __future__ import annotations
 
-import importlib
 import sys
 import threading
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from delay_rl_ros.core.delay_queue import (
     DelayQueue,
@@ -53,43 +53,49 @@ from delay_rl_ros.core.delay_queue import (
     validate_probability,
     validate_seed,
 )
-from delay_rl_ros.nodes.common import DropCounter, run_node
+from delay_rl_ros.nodes.common import (
+    Diagnostics,
+    DropCounter,
+    declare_parameters,
+    import_message_type,
+    qos_for_publishers,
+    run_node,
+)
 
 #: Shortest CDR payload: the 4-byte encapsulation header. Anything shorter is not a message.
 CDR_HEADER_BYTES = 4
 #: A DDS reception stamp older than this (system clock stepped?) is ignored for the receipt time.
 MAX_RECEIPT_AGE_NS = 1_000_000_000
 
-# name → (default, description, read_only)
-PARAMETERS: dict[str, tuple[Any, str, bool]] = {
-    "input_topic": ("input", "Topic to relay from (relative: remappable).", True),
-    "output_topic": ("output", "Topic to relay to (relative: remappable).", True),
+# name → (default, description); the ones in RUNTIME_VALIDATORS may change at run time
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "input_topic": ("input", "Topic to relay from (relative: remappable)."),
+    "output_topic": ("output", "Topic to relay to (relative: remappable)."),
     "type": ("", "Explicit message type, e.g. 'sensor_msgs/msg/JointState', used when no "
-             "publisher exists yet; empty = take it from the input topic's publishers.", True),
+             "publisher exists yet; empty = take it from the input topic's publishers."),
     "delay": (0.0, "Mean added delay [s] >= 0; settable at run time (applies to messages "
-              "received afterwards).", False),
+              "received afterwards)."),
     "jitter": (0.0, "Jitter half-width [s] >= 0: each message waits delay + U(-jitter, "
-               "+jitter), clipped at >= 0; settable at run time.", False),
+               "+jitter), clipped at >= 0; settable at run time."),
     "drop_probability": (0.0, "Probability in [0, 1] that a received message is dropped; "
-                         "settable at run time.", False),
+                         "settable at run time."),
     "keep_order": (True, "True: a message never leaves before its predecessor (jitter "
-                   "delays, never reorders). False: jitter may reorder.", True),
+                   "delays, never reorders). False: jitter may reorder."),
     "max_queue": (1000, "Messages held at most; when full, a new message evicts the OLDEST "
-                  "held one (counted as dropped_overflow).", True),
-    "seed": (-1, "Seed of the jitter/drop random draws (-1: random from the OS).", True),
+                  "held one (counted as dropped_overflow)."),
+    "seed": (-1, "Seed of the jitter/drop random draws (-1: random from the OS)."),
     "use_wall_clock": (False, "Schedule on the steady wall clock instead of the node clock "
-                       "(which follows /clock under use_sim_time).", True),
+                       "(which follows /clock under use_sim_time)."),
     "release_thread": (True, "Release from a dedicated thread sleeping until each message is "
                        "due (sub-ms precise) when the schedule clock is the wall/system clock; "
-                       "false, or use_sim_time, uses a re-armed ROS timer on the node clock.",
-                       True),
+                       "false, or use_sim_time, uses a re-armed ROS timer on the node clock."),
     "release_spin_max": (0.001, "Release thread: wake up to this much [s] before a message "
                          "is due and yield-spin the rest; the margin adapts to the measured "
-                         "wake-up lateness (p90), this caps it. 0 = never spin.", True),
-    "qos_depth": (10, "KEEP_LAST depth of the input subscription and output publisher.", True),
+                         "wake-up lateness (p90), this caps it. 0 = never spin."),
+    "qos_depth": (10, "KEEP_LAST depth of the input subscription and output publisher."),
     "discovery_period": (0.2, "Seconds between looks for a publisher on input_topic while "
-                         "none has been found.", True),
-    "diagnostics_period": (1.0, "Seconds between /diagnostics messages (0 disables).", True),
+                         "none has been found."),
+    "diagnostics_period": (1.0, "Seconds between /diagnostics messages (0 disables)."),
 }
 
 RUNTIME_VALIDATORS = {
@@ -97,34 +103,6 @@ RUNTIME_VALIDATORS = {
     "jitter": lambda v: validate_delay(v, "jitter"),
     "drop_probability": lambda v: validate_probability(v, "drop_probability"),
 }
-
-
-def import_message_type(type_name: str) -> type:
-    """'pkg/msg/Type' (or 'pkg/Type') → the generated Python class; ValueError if unknown.
-
-    The wheels have no ``rosidl_runtime_py``; this is its ``get_message`` in three lines.
-    """
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f"'{type_name}' is not a message type name like 'pkg/msg/Type'")
-    pkg, kind, name = parts
-    try:
-        cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"message type '{type_name}' is not installed ({exc})") from None
-    return cls
-
-
-def qos_from_publishers(infos: list, depth: int) -> QoSProfile:
-    """The QoS topic_tools would use: reliable/transient_local only if every publisher is."""
-    reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-    latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
@@ -140,7 +118,7 @@ class DelayNode(Node):
 
     def __init__(self, node_name: str = "delay_node", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        p = self._declare_all()
+        p = declare_parameters(self, PARAMETERS, RUNTIME_VALIDATORS, self._on_parameters_changed)
         self._input = self._resolve("input_topic", p["input_topic"])
         self._output = self._resolve("output_topic", p["output_topic"])
         if self._input == self._output:
@@ -159,7 +137,6 @@ class DelayNode(Node):
             delay=p["delay"], jitter=p["jitter"], drop_probability=p["drop_probability"],
             max_queue=validate_max_queue(p["max_queue"]), keep_order=p["keep_order"],
             seed=validate_seed(p["seed"]))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
@@ -193,7 +170,7 @@ class DelayNode(Node):
                 JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                               on_clock_change=True),
                 pre_callback=self._before_clock_jump, post_callback=self._on_clock_jump)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diagnostics = Diagnostics(self, f"delay {self._input} -> {self._output}")
         self._diag_timer = (self.create_timer(diag_period, self._publish_diagnostics,
                                               clock=self._steady) if diag_period > 0 else None)
         self._discovery_timer = self.create_timer(discovery_period, self._try_connect,
@@ -201,20 +178,6 @@ class DelayNode(Node):
         self._try_connect()
 
     # -- parameters ------------------------------------------------------------------------------
-    def _declare_all(self) -> dict[str, Any]:
-        values = {}
-        for name, (default, text, read_only) in PARAMETERS.items():
-            try:
-                # Seconds/probabilities accept an integer too (``delay:=0``); the validators
-                # reject anything that is not a finite number, naming the parameter.
-                values[name] = self.declare_parameter(
-                    name, default,
-                    ParameterDescriptor(description=text, read_only=read_only,
-                                        dynamic_typing=isinstance(default, float))).value
-            except ParameterException as exc:
-                raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
-        return values
-
     def _resolve(self, param: str, topic: str) -> str:
         try:
             return self.resolve_topic_name(topic)
@@ -222,21 +185,11 @@ class DelayNode(Node):
             raise ValueError(f"parameter '{param}': invalid topic name '{topic}' "
                              f"({str(exc).splitlines()[0]})") from None
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate run-time changes of delay/jitter/drop_probability, then apply them."""
-        checked = {}
-        for param in params:
-            check = RUNTIME_VALIDATORS.get(param.name)
-            if check is None:
-                continue
-            try:
-                checked[param.name] = check(param.value)
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        for name, value in checked.items():
-            setattr(self._queue, name, value)
-            self.get_logger().info(f"{name} set to {value}")
-        return SetParametersResult(successful=True)
+    def _on_parameters_changed(self, changes: dict[str, Any]) -> None:
+        """delay/jitter/drop_probability set at run time (checked): for messages from now on."""
+        with self._cv:
+            for name, value in changes.items():
+                setattr(self._queue, name, value)
 
     # -- connection ------------------------------------------------------------------------------
     def _try_connect(self) -> None:
@@ -272,18 +225,15 @@ class DelayNode(Node):
                 self.get_logger().error(f"cannot relay {self._input}: {exc}",
                                         throttle_duration_sec=10.0)
                 return
+        offered = [i.qos_profile for i in infos]
+        sub_qos = qos_for_publishers(offered, self._depth)
+        pub_qos = qos_for_publishers(offered, self._depth, publisher=True)
         if infos:
-            sub_qos = qos_from_publishers(infos, self._depth)
-            pub_qos = sub_qos
             self.get_logger().info(
                 f"relaying {self._input} -> {self._output} as {type_name} "
                 f"(QoS from {len(infos)} publisher(s): {sub_qos.reliability.name}, "
                 f"{sub_qos.durability.name})")
         else:
-            # No publisher to copy from: subscribe best-effort (matches any publisher) and
-            # publish reliable (matches any volatile subscriber).
-            sub_qos = QoSProfile(depth=self._depth, reliability=ReliabilityPolicy.BEST_EFFORT)
-            pub_qos = QoSProfile(depth=self._depth, reliability=ReliabilityPolicy.RELIABLE)
             self.get_logger().info(
                 f"relaying {self._input} -> {self._output} as {type_name}: no publisher yet, "
                 "QoS falls back to defaults (subscription BEST_EFFORT, publisher RELIABLE, "
@@ -453,25 +403,20 @@ class DelayNode(Node):
         counts = self.counters()
         with self._cv:
             late = self._lateness.summary()
-        status = DiagnosticStatus(
-            name=f"{self.get_fully_qualified_name()}: delay {self._input} -> {self._output}",
-            hardware_id=self.get_fully_qualified_name())
         if self._sub is None:
-            status.level, status.message = DiagnosticStatus.WARN, "waiting for a publisher"
-        elif counts["dropped_overflow"] or counts["dropped_malformed"] or counts["publish_errors"]:
-            status.level = DiagnosticStatus.WARN
-            status.message = "messages lost (overflow, malformed or failed sends) since start"
+            level, message = DiagnosticStatus.WARN, "waiting for a publisher"
         else:
-            status.level, status.message = DiagnosticStatus.OK, "relaying"
+            level, message = DiagnosticStatus.OK, "relaying"
         values = {"type": self._type_name or "", **counts,
                   "delay": self._queue.delay, "jitter": self._queue.jitter,
                   "drop_probability": self._queue.drop_probability,
                   "release_error_p50": late["p50"], "release_error_p99": late["p99"],
                   "release_error_max": late["max"], "release_error_samples": late["n"]}
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        # dropped_random is the fault the user asked for, not a loss
+        self._diagnostics.publish(values, {
+            "dropped (queue overflow)": counts["dropped_overflow"],
+            "dropped (malformed)": counts["dropped_malformed"],
+            "failed sends": counts["publish_errors"]}, level, message)
 
     def close(self) -> None:
         """Stop the release thread and drop the jump callback before the node is destroyed."""

@@ -21,27 +21,37 @@ subscription (``take_message``), which is what lets Python keep up with tens of 
 messages per second. Malformed input (not bytes, shorter than a CDR header) is dropped, counted
 and warned about (throttled); the node never dies on a message.
 
+Diagnostics: one status ``"<node>: recorder"`` on ``/diagnostics`` every ``diagnostics_period``
+s (steady clock) with the bag, the topics recorded, the messages written and committed and the
+inputs dropped; WARN (``nodes.common.Diagnostics``) once an input was dropped. When all topics
+are recorded, ``/diagnostics`` is one of them, the recorder's own status included.
+
 Parameters: see ``config/recorder_node.yaml`` (``ros2 run delay_rl_ros recorder_node --help``).
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
 from delay_rl_ros.bag import BagError, BagWriteError, BagWriter, TopicFilter, default_output
 from delay_rl_ros.bag.schema import qos_profile_dict
-from delay_rl_ros.nodes.common import DropCounter, run_node
+from delay_rl_ros.nodes.common import (
+    Diagnostics,
+    DropCounter,
+    check_number,
+    declare_parameters,
+    import_message_type,
+    qos_for_publishers,
+    run_node,
+)
 
 #: A CDR payload starts with a 4-byte encapsulation header; anything shorter is not a message.
 CDR_HEADER_BYTES = 4
@@ -67,30 +77,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "max_take_per_callback": (2000, "Messages drained from one subscription per executor "
                               "callback (batching for throughput; bounds one topic's turn)."),
     "fsync": (False, "fsync the bag file at every commit (survives power loss; costs I/O)."),
+    "diagnostics_period": (1.0, "Seconds between /diagnostics messages (0 disables)."),
 }
-
-
-def import_message_type(type_name: str) -> type:
-    """'pkg/msg/Type' → the generated Python class; ValueError if it is not installed."""
-    parts = type_name.split("/")
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f"'{type_name}' is not a message type name like 'pkg/msg/Type'")
-    try:
-        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"message type '{type_name}' is not installed ({exc})") from None
-
-
-def subscription_qos(infos: list, depth: int) -> QoSProfile:
-    """rosbag2's adapt_request_to_offers: reliable/transient_local only if all offer it."""
-    reliable = bool(infos) and all(
-        i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-    latched = bool(infos) and all(
-        i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 def offered_profile(qos: QoSProfile) -> dict:
@@ -118,7 +106,7 @@ class RecorderNode(Node):
 
     def __init__(self, node_name: str = "recorder_node", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        p = self._declare_all()
+        p = declare_parameters(self, PARAMETERS)  # all read-only at run time
         if p["compression"] not in ("none", "zstd"):
             raise ValueError(f"parameter 'compression' must be 'none' or 'zstd', got "
                              f"{p['compression']!r}")
@@ -131,6 +119,7 @@ class RecorderNode(Node):
         if not p["discovery_period"] > 0.0:
             raise ValueError(f"parameter 'discovery_period' must be > 0, got "
                              f"{p['discovery_period']!r}")
+        check_number("diagnostics_period", 0.0)(p["diagnostics_period"])
         topics = [self._resolve(t) for t in (p["topics"] or []) if t]
         self._filter = TopicFilter(topics, p["topic_regex"], p["exclude_regex"],
                                    p["include_hidden_topics"])
@@ -156,22 +145,16 @@ class RecorderNode(Node):
                                               clock=self._steady)
         self._discovery_timer = self.create_timer(float(p["discovery_period"]), self._discover,
                                                   clock=self._steady)
+        self._diagnostics = Diagnostics(self, "recorder")
+        self._diag_timer = (self.create_timer(float(p["diagnostics_period"]),
+                                              self._publish_diagnostics, clock=self._steady)
+                            if p["diagnostics_period"] > 0 else None)
         what = "all topics" if self._filter.records_all else "selected topics"
         self.get_logger().info(f"recording {what} to {output} ({p['compression']}, commit "
                                f"every {p['flush_period']} s)")
         self._discover()
 
     # -- parameters ------------------------------------------------------------------------------
-    def _declare_all(self) -> dict[str, Any]:
-        values = {}
-        for name, (default, text) in PARAMETERS.items():
-            try:
-                values[name] = self.declare_parameter(
-                    name, default, ParameterDescriptor(description=text, read_only=True)).value
-            except ParameterException as exc:
-                raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
-        return values
-
     def _resolve(self, topic: str) -> str:
         try:
             return self.resolve_topic_name(topic)
@@ -219,7 +202,7 @@ class RecorderNode(Node):
             self._ignored.add(name)
             return
         rec = _Recording(name, type_name, msg_type, channel)
-        qos = subscription_qos(infos, self._depth)
+        qos = qos_for_publishers([i.qos_profile for i in infos], self._depth)
         rec.sub = self.create_subscription(msg_type, name, self._callback_for(rec), qos,
                                            raw=True)
         self._recordings[name] = rec
@@ -278,6 +261,17 @@ class RecorderNode(Node):
             writer.maybe_flush()
         except BagWriteError as exc:
             self._fatal(exc)
+
+    # -- diagnostics -----------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        """One ``/diagnostics`` status: what was written and committed, what was dropped."""
+        writer = self._writer
+        values = {"output": str(self.output), "topics": len(self._recordings),
+                  "written": sum(r.count for r in self._recordings.values()),
+                  "committed": writer.committed_count if writer is not None else "",
+                  "dropped_inputs": self._drops.total}
+        self._diagnostics.publish(values, {"inputs dropped": self._drops.total},
+                                  message="recording" if writer is not None else "closed")
 
     # -- ending ----------------------------------------------------------------------------------
     def _fatal(self, exc: BagError) -> None:

@@ -13,7 +13,8 @@ Timing (``delay_rl_ros.analysis.replay_schedule``): message i is due
 published from a dedicated thread that sleeps to absolute due times on the steady clock and
 yield-spins the last ``spin_margin`` (lateness p50/p99 in ``/diagnostics`` and the final log
 line). ``loop`` repeats the window. ``publish_clock`` publishes ``/clock`` (rosgraph_msgs/Clock)
-with the bag time every ``clock_period`` wall seconds and before every message, so nodes with
+(clock QoS: best effort, depth 1) with the bag time every ``clock_period`` wall seconds and
+before every message, so nodes with
 ``use_sim_time`` follow the bag's time (a recorded ``/clock`` is then not replayed).
 ``wait_for_subscribers`` N holds the start until every
 replayed topic has N matched subscriptions (at most ``wait_timeout`` s), ``start_delay`` adds a
@@ -27,7 +28,6 @@ with one line and exit code 2. A topic whose type is not installed is skipped wi
 
 from __future__ import annotations
 
-import importlib
 import sys
 import threading
 import time
@@ -35,13 +35,10 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from delay_rl_ros.analysis.replay_schedule import (
@@ -53,7 +50,14 @@ from delay_rl_ros.analysis.replay_schedule import (
     plan_topics,
 )
 from delay_rl_ros.bag import BagError, open_bag
-from delay_rl_ros.nodes.common import run_node
+from delay_rl_ros.nodes.common import (
+    Diagnostics,
+    clock_qos,
+    declare_parameters,
+    import_message_type,
+    qos_for_publishers,
+    run_node,
+)
 
 # name → (default, description)
 PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -84,29 +88,23 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 }
 
 
-def import_message_type(type_name: str) -> type:
-    """'pkg/msg/Type' → the generated Python class; ValueError if it is not installed."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    if len(parts) != 3 or not all(parts):
-        raise ValueError(f"'{type_name}' is not a message type name like 'pkg/msg/Type'")
-    try:
-        return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"message type '{type_name}' is not installed ({exc})") from None
+def recorded_offer(profile: dict) -> QoSProfile:
+    """A bag's ``offered_qos_profiles`` entry → the QoS it describes (reliability and
+    durability; ``system_default`` is the RMW's default, reliable and volatile)."""
+    reliability = str(profile.get("reliability", "")).lower()
+    durability = str(profile.get("durability", "")).lower()
+    return QoSProfile(
+        depth=1,
+        reliability=(ReliabilityPolicy.RELIABLE if reliability in ("reliable", "system_default")
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if durability == "transient_local"
+                    else DurabilityPolicy.VOLATILE))
 
 
 def publisher_qos(profiles: tuple[dict, ...], depth: int) -> QoSProfile:
-    """rosbag2's adaptation: reliable / transient_local only if every recorded publisher was."""
-    rel = [str(p.get("reliability", "")).lower() for p in profiles]
-    dur = [str(p.get("durability", "")).lower() for p in profiles]
-    reliable = not rel or all(r in ("reliable", "system_default") for r in rel)
-    latched = bool(dur) and all(d == "transient_local" for d in dur)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    """The replay publisher of a topic: the recorded publishers' QoS copied by the one rule
+    (``nodes.common.qos_for_publishers``)."""
+    return qos_for_publishers([recorded_offer(p) for p in profiles], depth, publisher=True)
 
 
 def _time(ns: int) -> Time:
@@ -119,7 +117,7 @@ class ReplayNode(Node):
 
     def __init__(self, node_name: str = "replay_node", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        p = self._declare_all()
+        p = declare_parameters(self, PARAMETERS)  # all read-only at run time
         if not p["bag"]:
             raise ValueError("parameter 'bag' is required (a bag folder or .mcap/.db3 file)")
         self.options = ReplayOptions(
@@ -173,9 +171,9 @@ class ReplayNode(Node):
             self.reader.close()
             raise
         self.plan = plan
-        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", QoSProfile(depth=10))
+        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", clock_qos())
                            if p["publish_clock"] else None)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diagnostics = Diagnostics(self, "replay")
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         if p["diagnostics_period"] > 0:
             self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
@@ -197,24 +195,6 @@ class ReplayNode(Node):
         self._thread.start()
 
     # -- parameters ------------------------------------------------------------------------------
-    def _declare_all(self) -> dict[str, Any]:
-        values = {}
-        for name, (default, text) in PARAMETERS.items():
-            try:
-                values[name] = self.declare_parameter(
-                    name, default,
-                    ParameterDescriptor(description=text, read_only=True,
-                                        dynamic_typing=isinstance(default, float))).value
-            except ParameterException as exc:
-                raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
-            if isinstance(default, float):  # an integer is accepted for seconds/factors
-                v = values[name]
-                if isinstance(v, int) and not isinstance(v, bool):
-                    values[name] = float(v)
-                elif not isinstance(v, float):
-                    raise ValueError(f"parameter '{name}' must be a number, got {v!r}")
-        return values
-
     # -- replay thread ---------------------------------------------------------------------------
     def _wait_for_subscribers(self) -> None:
         need = int(self.p["wait_for_subscribers"])
@@ -300,12 +280,7 @@ class ReplayNode(Node):
                   "rate": self.options.rate,
                   "lateness_p50_s": float(np.median(late)) if late is not None else "",
                   "lateness_p99_s": float(np.percentile(late, 99)) if late is not None else ""}
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.get_fully_qualified_name(),
-                                  message=self.state, hardware_id="delay_rl_ros")
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diag_pub.publish(msg)
+        self._diagnostics.publish(values, message=self.state)
 
     def close(self) -> None:
         """Stop the replay thread and close the bag; run_node calls this on shutdown."""

@@ -19,14 +19,26 @@ Topics (relative names, remappable; ``/clock`` and ``/diagnostics`` are global b
   ``Float64MultiArray`` has no stamp: its echo has ``time_ref`` = 0 and ``source`` =
   ``"unstamped"``.
 * publishes ``/clock`` (``rosgraph_msgs/Clock``) when ``real_time_factor`` ≠ 1: before every
-  state and every ``clock_period`` of sim time in between. Run the other nodes with
-  ``use_sim_time:=true`` then.
+  state and every ``clock_period`` of sim time in between, with the ROS clock QoS (best
+  effort, depth 1: ``nodes.common.clock_qos``). Run the other nodes with ``use_sim_time:=true``
+  then.
 * publishes ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) every
   ``diagnostics_period`` (wall time): dropped commands by reason, watchdog state and trips,
   commands applied/clamped, skipped ticks, publish-period jitter (``|period − h|``, p50/p99/max
   over the run, measured at the real publish instants on the steady clock).
 * service ``~/reset`` (``std_srvs/Trigger``): jump to ``start_state`` (or, if empty, a random
   state: angles U[−π, π), velocities 0, from a generator seeded by ``seed``) with zero torque.
+
+Hardware profile ``ros2_control`` (``hardware_profile``): the arm as a real one behind
+ros2_control looks on the wire — ``joint_states`` every ``publish_period`` (default 2 ms here, a
+500 Hz controller manager), stamped at the simulated read; commands only as
+``Float64MultiArray`` on ``effort_controller/commands`` (``joint_names`` order: the
+controller's ``joints``); no ``command`` subscription and **no actuation echo on any topic a
+learner reads**. The true effect instant of every applied command goes to
+``sim/actuation_truth`` (``TimeReference``: stamp = effect instant, ``time_ref`` = the arrival at
+the node, ``source`` = ``ros2_control``) for tests, benchmarks and bags only. In both profiles
+``actuation_latency`` (± ``actuation_jitter``) delays each command inside the drive, after its
+arrival, and ``position_noise`` adds Gaussian noise to the published positions.
 
 Timing: a command is applied at the instant its callback runs (read from the sim clock): the
 plant integrates up to there with the old torque and switches, so a fractional control delay is
@@ -48,10 +60,15 @@ starts with the node, or with ``wait_for_subscribers`` > 0 once ``joint_states``
 no state is published before).
 """
 
+# About 500 lines on purpose: a fifth is the interface description above and the parameter
+# descriptions; the rest is one node class whose state thread and subscription callbacks share the
+# plant under one lock, so they are read together. What the node decides (dynamics, command
+# checks, watchdog, parameter validation) is already ROS-free in ``core.plant``.
+# (A comment, not the docstring: the docstring is the node's --help.)
+
 from __future__ import annotations
 
 import math
-import os
 import signal
 import sys
 import threading
@@ -61,10 +78,8 @@ from typing import Any
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -75,6 +90,7 @@ from std_srvs.srv import Trigger
 
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm
 from delay_rl_ros.core.plant import (
+    ROS2_CONTROL_PUBLISH_PERIOD,
     TRIPPED,
     EventDrivenPlant,
     InvalidCommandError,
@@ -90,10 +106,35 @@ from delay_rl_ros.core.sim_clock import (
     seconds_to_ns,
     sleep_until,
 )
-from delay_rl_ros.nodes.common import DropCounter, drain, run_node, sensor_qos
+from delay_rl_ros.nodes.common import (
+    Diagnostics,
+    DropCounter,
+    apply_realtime,
+    clock_qos,
+    declare_parameters,
+    drain,
+    parse_cpu_list,
+    run_node,
+    sensor_qos,
+)
 
 UNSTAMPED_SOURCE = "unstamped"
 """``source`` of the echo of a ``Float64MultiArray`` command (which carries no stamp)."""
+
+TRUTH_SOURCE = "ros2_control"
+"""``source`` of a ``sim/actuation_truth`` message (``time_ref`` = the command's arrival)."""
+
+STATE_HISTORY_SECONDS = 0.5
+"""Sim seconds of joint_states the reliable writer keeps for a reliable reader that falls
+behind (a recorder starved of CPU): a keep-last writer drops what a reader has not acknowledged
+once ``depth`` newer states exist, so depth 10 was only 20 ms at 500 Hz (the soak lost states
+between sim and bag). Best-effort readers (the learner) are not affected."""
+
+
+def state_history_depth(publish_period: float) -> int:
+    """KEEP_LAST depth of ``joint_states``: ``STATE_HISTORY_SECONDS`` of states, at least 10."""
+    return max(10, math.ceil(STATE_HISTORY_SECONDS / publish_period))
+
 
 GIL_SWITCH_INTERVAL = 0.0005
 """Seconds; shorter than CPython's 5 ms default so the tick thread gets the GIL promptly."""
@@ -102,6 +143,11 @@ _DEFAULTS = SimConfig()
 _ARM_DEFAULTS = ArmParameters()
 
 _DESCRIPTIONS: dict[str, str] = {
+    "hardware_profile": "sim: stamped JointState commands and an actuation echo; ros2_control: "
+                        "like a real arm behind ros2_control (joint_states every publish_period, "
+                        "default 2 ms; commands only as Float64MultiArray on "
+                        "effort_controller/commands; no echo: the true effect instants go to "
+                        "sim/actuation_truth, for tests and benchmarks only).",
     "joint_names": "Names of the two joints in joint_states and accepted in command (order: "
                    "shoulder, elbow).",
     "publish_period": "Sim seconds between joint_states (the control step h); >= 1 ms works.",
@@ -121,9 +167,19 @@ _DESCRIPTIONS: dict[str, str] = {
     "drop_warn_period": "Seconds between warnings about dropped commands (throttle).",
     "thread_priority": "SCHED_FIFO priority (1-99) of the tick thread, for a regular period on "
                        "a loaded machine; 0 = normal scheduling. Falls back with a warning.",
+    "cpu_affinity": "CPUs the tick thread may run on, as taskset lists them ('1', '0,2-3'); "
+                    "empty = no change. Falls back with a warning.",
+    "lock_memory": "mlockall the process (current and future pages) once the tick thread "
+                   "starts, so it never waits for a page-in. Falls back with a warning.",
     "late_tick_window": "Sim seconds: a tick the thread reaches late (no CPU in time) is still "
                         "published, stamped at its instant, if at most this old; older ones "
                         "are skipped and counted (0 = always jump to the latest tick).",
+    "actuation_latency": "Sim seconds from a command's arrival to its effect inside the drive "
+                         "(a serial bus, a motor driver); the learner is not told.",
+    "actuation_jitter": "Uniform ± jitter (sim s) on actuation_latency, clipped at 0; the drive "
+                        "keeps the commands' order.",
+    "position_noise": "Standard deviation (rad) of Gaussian noise on the published joint "
+                      "positions (the plant itself is noise-free).",
     "wait_for_subscribers": "Start the run (sim time, first state) only once joint_states and "
                             "actuation_echo each have this many subscribers, so a recorder and "
                             "the learner both get the first state; 0 = at once.",
@@ -136,18 +192,25 @@ def _ns_to_time(ns: int) -> Time:
     return Time(sec=sec, nanosec=nanosec)
 
 
-def _coerce(name: str, value: Any, default: Any) -> Any:
-    """A YAML integer where a double is expected (``1`` for ``1.0``) is accepted; else error."""
-    want_float = isinstance(default, float) or default is Parameter.Type.DOUBLE_ARRAY
-    if want_float and not isinstance(value, bool):
-        if isinstance(value, int):
-            return float(value)
-        if isinstance(value, (list, tuple)) and all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            return [float(v) for v in value]
-    expected = {bool: "a bool", int: "an integer", float: "a number", str: "a string",
-                list: "a list"}.get(type(default), "a list of numbers")
-    raise ValueError(f"parameter '{name}' must be {expected}, got {value!r}")
+def parameter_table(hardware_profile: str = _DEFAULTS.hardware_profile
+                    ) -> dict[str, tuple[Any, str]]:
+    """The sim's parameters: name → (default, description); all read-only at run time (the
+    plant, clock and schedule are built from them once). ``publish_period``'s default depends
+    on the profile: 2 ms (a 500 Hz controller manager) for ``ros2_control``."""
+    table: dict[str, tuple[Any, str]] = {}
+    for name, text in _DESCRIPTIONS.items():
+        default = getattr(_DEFAULTS, name)
+        if name == "publish_period" and hardware_profile == "ros2_control":
+            default = ROS2_CONTROL_PUBLISH_PERIOD
+        if name == "joint_names":
+            default = list(default)
+        elif name == "start_state":
+            default = Parameter.Type.DOUBLE_ARRAY  # unset = empty = random
+        table[name] = (default, text)
+    for field in ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2"):
+        table[f"arm.{field}"] = (getattr(_ARM_DEFAULTS, field),
+                                 f"Arm parameter {field} (SI units; docs/DESIGN.md §4).")
+    return table
 
 
 class SimNode(Node):
@@ -157,12 +220,17 @@ class SimNode(Node):
         super().__init__(node_name, **kwargs)
         self.config = self._read_parameters()
         cfg = self.config
+        parse_cpu_list(cfg.cpu_affinity)  # a bad list is a start-up error, not a warning
 
         self._arm = TwoLinkArm(cfg.arm, cfg.max_substep)
         # Load the jitted kernels now, not at the first tick or command (that takes ~0.1 s).
         self._arm.integrate(np.zeros(4), np.zeros(2), cfg.publish_period)
         clamp(np.zeros(2))
         self._rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed)
+        # drive latency and measurement noise: their own streams (the start states stay as
+        # they were for a given seed)
+        self._drive_rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed + 1)
+        self._noise_rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed + 2)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._start_state = cfg.start(self._rng)
@@ -172,15 +240,18 @@ class SimNode(Node):
         self._clamped = 0
         self._states_published = 0
 
-        self._state_pub = self.create_publisher(JointState, "joint_states", QoSProfile(depth=10))
-        self._echo_pub = self.create_publisher(TimeReference, "actuation_echo",
-                                               QoSProfile(depth=50))
-        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", QoSProfile(depth=10))
+        self._state_pub = self.create_publisher(
+            JointState, "joint_states", QoSProfile(depth=state_history_depth(cfg.publish_period)))
+        # ros2_control: no echo on any topic the learner reads; the truth apart, for tests
+        self._echo_pub = self.create_publisher(
+            TimeReference, "sim/actuation_truth" if cfg.ros2_control else "actuation_echo",
+            QoSProfile(depth=50))
+        self._clock_pub = (self.create_publisher(ClockMsg, "/clock", clock_qos())
                            if self._clock.publishes_clock else None)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics",
-                                               QoSProfile(depth=10))
-        self._command_sub = self.create_subscription(JointState, "command", self._on_commands,
-                                                     sensor_qos(10))
+        self._diagnostics = Diagnostics(self, "two-link arm simulation")
+        self._command_sub = (None if cfg.ros2_control else
+                             self.create_subscription(JointState, "command", self._on_commands,
+                                                      sensor_qos(10)))
         self._array_sub = self.create_subscription(Float64MultiArray,
                                                    "effort_controller/commands",
                                                    self._on_array_commands, sensor_qos(10))
@@ -194,7 +265,7 @@ class SimNode(Node):
         self._thread.start()
         self.get_logger().info(
             f"two-link arm: h={cfg.publish_period} s, command_timeout={cfg.command_timeout} s, "
-            f"real_time_factor={cfg.real_time_factor}"
+            f"real_time_factor={cfg.real_time_factor}, profile {cfg.hardware_profile}"
             f"{' (publishing /clock)' if self._clock_pub else ''}, start state "
             f"{'random' if not cfg.start_state else list(cfg.start_state)}")
 
@@ -217,50 +288,34 @@ class SimNode(Node):
         subscribers, then begin it: DDS gives a reader that matches late none of what was sent
         before. False: the node stopped while waiting."""
         wanted = self.config.wait_for_subscribers
-        outputs = (self._state_pub, self._echo_pub)
+        # the truth topic is not waited for: no learner reads it
+        outputs = ((self._state_pub,) if self.config.ros2_control
+                   else (self._state_pub, self._echo_pub))
 
         def ready() -> bool:
             return all(pub.get_subscription_count() >= wanted for pub in outputs)
 
+        topics = ("joint_states" if self.config.ros2_control
+                  else "joint_states and actuation_echo")
         if not ready():
-            self.get_logger().info(f"waiting for {wanted} subscribers on joint_states and "
-                                   "actuation_echo")
+            self.get_logger().info(f"waiting for {wanted} subscribers on {topics}")
             while not ready():
                 if self._stop.wait(0.005):
                     return False
             self._begin_run()  # the start state at the instant the run begins
-            self.get_logger().info(f"{wanted} subscribers on joint_states and actuation_echo: "
-                                   "run begins")
+            self.get_logger().info(f"{wanted} subscribers on {topics}: run begins")
         return True
 
     # -- parameters ------------------------------------------------------------------------
 
-    def _declare(self, name: str, default: Any, description: str) -> Any:
-        descriptor = ParameterDescriptor(description=description, read_only=True)
-        try:
-            return self.declare_parameter(name, default, descriptor).value
-        except InvalidParameterTypeException:
-            value = self.declare_parameter(
-                name, None, ParameterDescriptor(description=description, read_only=True,
-                                                dynamic_typing=True)).value
-            return _coerce(name, value, default)
-
     def _read_parameters(self) -> SimConfig:
-        d = _DEFAULTS
-        values: dict[str, Any] = {}
-        for name in _DESCRIPTIONS:
-            default = getattr(d, name)
-            if name == "joint_names":
-                default = list(default)
-            elif name == "start_state":
-                default = Parameter.Type.DOUBLE_ARRAY  # unset = empty = random
-            values[name] = self._declare(name, default, _DESCRIPTIONS[name])
+        profile = getattr(self, "_parameter_overrides", {}).get("hardware_profile")
+        values = declare_parameters(self, parameter_table(
+            profile.value if profile is not None else _DEFAULTS.hardware_profile))
+        arm = {field: values.pop(f"arm.{field}") for field in
+               ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")}
         values["joint_names"] = tuple(values["joint_names"])
         values["start_state"] = tuple(values["start_state"] or ())
-        arm = {}
-        for field in ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2"):
-            arm[field] = self._declare(f"arm.{field}", getattr(_ARM_DEFAULTS, field),
-                                       f"Arm parameter {field} (SI units; DESIGN §4).")
         values["arm"] = SimConfig.arm_from(arm)
         return SimConfig(**values)
 
@@ -277,7 +332,11 @@ class SimNode(Node):
         self._drain()
 
     def _drain(self) -> None:
-        drain((self._command_sub, self._on_command), (self._array_sub, self._on_array_command))
+        if self._command_sub is None:
+            drain((self._array_sub, self._on_array_command))
+        else:
+            drain((self._command_sub, self._on_command),
+                  (self._array_sub, self._on_array_command))
 
     def _on_command(self, msg: JointState) -> None:
         try:
@@ -297,14 +356,20 @@ class SimNode(Node):
 
     def _apply(self, torque: np.ndarray, time_ref: Time, source: str) -> None:
         torque, clamped = clamp(torque)
+        latency_ns = self.config.drive_latency_ns(self._drive_rng)
         with self._lock:
-            effect_ns = self._plant.command(self._clock.now_ns(), torque)
+            arrival_ns = self._clock.now_ns()
+            effect_ns = self._plant.command(arrival_ns + latency_ns, torque)
         if clamped:
             self._clamped += 1
         echo = TimeReference()
         echo.header.stamp = _ns_to_time(effect_ns)
-        echo.time_ref = time_ref
-        echo.source = source
+        if self.config.ros2_control:  # the truth: time_ref = the arrival at the "hardware"
+            echo.time_ref = _ns_to_time(arrival_ns)
+            echo.source = TRUTH_SOURCE
+        else:
+            echo.time_ref = time_ref
+            echo.source = source
         self._echo_pub.publish(echo)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
@@ -323,10 +388,12 @@ class SimNode(Node):
     def _tick_loop(self) -> None:
         # Signals belong to the main thread (rclpy's shutdown handling runs there).
         signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-        self._set_thread_priority(self.config.thread_priority)
+        cfg = self.config
+        apply_realtime(self, "tick", cfg.thread_priority, cfg.cpu_affinity, cfg.lock_memory)
         if not self._wait_for_subscribers():
             return
         margin_ns = self.config.spin_margin_ns
+        noise = self.config.position_noise
         clock, schedule = self._clock, self._schedule
         msg = self._msg
         try:
@@ -357,7 +424,11 @@ class SimNode(Node):
                     else:
                         sample = self._plant.advance_to(tick.t_ns)
                 msg.header.stamp = _ns_to_time(sample.t_ns)
-                msg.position = [float(sample.x[0]), float(sample.x[1])]
+                if noise > 0:
+                    dq = self._noise_rng.normal(0.0, noise, 2)
+                    msg.position = [float(sample.x[0] + dq[0]), float(sample.x[1] + dq[1])]
+                else:
+                    msg.position = [float(sample.x[0]), float(sample.x[1])]
                 msg.velocity = [float(sample.x[2]), float(sample.x[3])]
                 msg.effort = [float(sample.torque[0]), float(sample.torque[1])]
                 self._jitter.add(time.monotonic_ns())
@@ -368,16 +439,6 @@ class SimNode(Node):
         except Exception as exc:  # noqa: BLE001 - the thread must not die silently
             if rclpy.ok(context=self.context) and not self._stop.is_set():
                 self.get_logger().error(f"tick thread stopped: {exc!r}")
-
-    def _set_thread_priority(self, priority: int) -> None:
-        if priority <= 0:
-            return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))  # this thread
-        except (OSError, AttributeError) as exc:
-            self.get_logger().warning(
-                f"thread_priority {priority}: cannot use SCHED_FIFO ({exc}); the tick thread "
-                f"runs with normal scheduling (grant CAP_SYS_NICE or an rtprio limit)")
 
     def _log_transition(self, kind: str, t_ns: int) -> None:
         if kind == "tripped":
@@ -398,16 +459,9 @@ class SimNode(Node):
             applied, pending = self._plant.commands_applied, self._plant.pending
             sim_now = self._clock.now_ns()
         jitter = self._jitter.summary()
-        status = DiagnosticStatus()
-        status.name = f"{self.get_name()}: two-link arm simulation"
-        status.hardware_id = "two_link_arm_sim"
-        problems = []
-        if watchdog_state == TRIPPED:
-            problems.append("watchdog tripped (no valid command)")
-        if self._drops.total:
-            problems.append(f"{self._drops.total} commands dropped")
-        status.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-        status.message = "; ".join(problems) if problems else "ok"
+        tripped = watchdog_state == TRIPPED
+        level = DiagnosticStatus.WARN if tripped else DiagnosticStatus.OK
+        message = "watchdog tripped (no valid command)" if tripped else "ok"
 
         def fmt(v: float) -> str:
             return "nan" if math.isnan(v) else f"{v:.6g}"
@@ -431,11 +485,8 @@ class SimNode(Node):
             ("period_jitter_p99_us", fmt(jitter["p99_us"])),
             ("period_jitter_max_us", fmt(jitter["max_us"])),
         ]
-        status.values = [KeyValue(key=k, value=v) for k, v in values]
-        arr = DiagnosticArray()
-        arr.header.stamp = _ns_to_time(sim_now)
-        arr.status = [status]
-        self._diag_pub.publish(arr)
+        self._diagnostics.publish(dict(values), {"commands dropped": self._drops.total},
+                                  level, message, stamp=_ns_to_time(sim_now))
 
     def close(self) -> None:
         """Stop the tick thread (called by run_node before the node is destroyed)."""

@@ -2,6 +2,8 @@
 
 This is the single implementation of the arm's dynamics in the product: the jitted experiment loop,
 the Gymnasium-style ``DelayedTwoLinkArmEnv`` and the ROS simulator node all call the kernels below.
+It is longer than the project's ~500 lines on purpose: dynamics, reward, delayed step and the
+environment are one model, read and checked together against the paper's equations.
 
 ## Dynamics (eq. 13)
 
@@ -17,7 +19,7 @@ Two rigid links move in the horizontal plane (no gravity), both joints actuated:
     P1 = m1 c1² + m2 l1² + I1,   P2 = m2 c2² + I2,   P3 = m2 l1 c2
 
 with l1 = 0.4 m, m1 = 1.25 kg, m2 = 0.8 kg, I1 = 0.066 kg·m², I2 = 0.043 kg·m² (about the links'
-centres of mass), c1 = c2 = 0.2 m (joint to centre of mass), b1 = 0.08, b2 = 0.02 kg/s (viscous
+centres of mass), c1 = c2 = 0.2 m (joint to centre of mass), b1 = 0.08, b2 = 0.02 N·m·s (viscous
 joint damping). These are the values of the same group's later code (GRL, ``dynamics/tlm``) and of
 Buşoniu et al.'s book; the paper cites them only as "[7]". With b = 0 and τ = 0 the kinetic energy
 ½ φ̇ᵀ M φ̇ and the momentum (M φ̇)₁ are conserved (Ṁ − 2C is skew-symmetric), which the tests use.
@@ -25,15 +27,23 @@ Buşoniu et al.'s book; the paper cites them only as "[7]". With b = 0 and τ = 
 State ``x = [φ1, φ2, φ̇1, φ̇2]`` (float64[4]); φ2 is relative to link 1. Limits: |τ1| ≤ 1.5 Nm,
 |τ2| ≤ 1 Nm (commands are clamped), |φ̇i| ≤ 2π rad/s (clipped after every integration sub-step),
 angles wrapped to [−π, π) after every sub-step. Integration: classic RK4 with equal sub-steps of
-at most ``max_substep`` (default 0.01 s, i.e. 5 sub-steps per h = 0.05 s step, as in DESIGN §4).
+at most ``max_substep`` (default 0.01 s, i.e. 5 sub-steps per h = 0.05 s step; docs/DESIGN.md
+§4).
 
 ## Reward (eq. 14)
 
     r = +100  if |φ1|, |φ2| < 0.17 rad and |φ̇1|, |φ̇2| < 0.2 rad/s   (strict inequalities)
     r = −1    otherwise (time penalty)                                                 (14)
 
-The goal region is not absorbing: the episode goes on, and the agent collects +100 per step it
-keeps the arm there.
+Goal protocol (``GOAL_PROTOCOLS``; the paper's text allows both readings, docs/RESULTS.md):
+
+* ``hold`` (default, GRL's balancing task): the goal region is not absorbing; the episode goes
+  on, and the agent collects +100 per step it keeps the arm there.
+* ``absorbing``: the first step that ends in the region gets +100 and ends the episode as a
+  terminal state (no bootstrap). An episode reaching the region at step k (0-based: k steps of
+  −1 before it) returns 100 − k.
+
+``arm_goal_step`` is the one implementation both protocols share (jitted runs, env, learner).
 
 ## Control delay
 
@@ -47,8 +57,9 @@ rounded to a sub-step.
 
 * Constant delay T_d = τ·h, τ = n + f (n integer, 0 ≤ f < 1): during ``[t_k, t_k + f·h)`` command
   ``a_{k−n−1}`` is active and during ``[t_k + f·h, t_k + h)`` command ``a_{k−n}`` (zero torque for
-  indices < 0) — ``arm_delayed_step``. The time-weighted mean is DESIGN §2's effective action,
-  eq. (9) ``â_k = τ·a_{k−1} + (1−τ)·a_k`` for τ < 1, eq. (7) ``â_k = a_{k−τ}`` for integer τ.
+  indices < 0) — ``arm_delayed_step``. The time-weighted mean is the effective action of
+  docs/DESIGN.md §2, eq. (9) ``â_k = τ·a_{k−1} + (1−τ)·a_k`` for τ < 1, eq. (7)
+  ``â_k = a_{k−τ}`` for integer τ.
 * Jitter J (``DelayedTwoLinkArmEnv``): each command's delay is drawn independently,
   ``d_k = max(0, T_d + u_k)``, ``u_k ~ U(−J, +J)``; when J > T_d the clipping puts probability
   (J − T_d)/(2J) on d_k = 0 exactly. Commands may then arrive out of order (see above).
@@ -86,17 +97,20 @@ except ImportError:  # pragma: no cover - exercised by a subprocess test
     _spaces = None
 
 TWO_PI = 2.0 * math.pi
-TORQUE_LIMITS = (1.5, 1.0)
+TORQUE_LIMITS = (1.5, 1.0)  # [N·m]
 """|τ1| ≤ 1.5 Nm, |τ2| ≤ 1 Nm."""
-VELOCITY_LIMIT = TWO_PI
+VELOCITY_LIMIT = TWO_PI  # [rad/s]
 """|φ̇1|, |φ̇2| ≤ 2π rad/s."""
-GOAL_ANGLE = 0.17
-GOAL_VELOCITY = 0.2
-GOAL_REWARD = 100.0
-STEP_REWARD = -1.0
-DEFAULT_H = 0.05
-DEFAULT_MAX_SUBSTEP = DEFAULT_H / 5
-DEFAULT_EPISODE_SECONDS = 3.0
+GOAL_ANGLE = 0.17  # [rad] eq. (14): |φ1|, |φ2| below this
+GOAL_VELOCITY = 0.2  # [rad/s] eq. (14): |φ̇1|, |φ̇2| below this
+GOAL_REWARD = 100.0  # eq. (14), per step inside the goal region
+STEP_REWARD = -1.0  # eq. (14), per step elsewhere
+GOAL_PROTOCOLS = ("hold", "absorbing")
+"""``hold``: +100 per step in the goal region, episodes end by time; ``absorbing``: +100 on
+reaching it, the episode ends there as terminal."""
+DEFAULT_H = 0.05  # [s] sampling period h
+DEFAULT_MAX_SUBSTEP = DEFAULT_H / 5  # [s] longest RK4 sub-step
+DEFAULT_EPISODE_SECONDS = 3.0  # [s] episode length (60 steps of h)
 TORQUE_STEPS = 5
 """Equidistant torques per joint in the discrete action grid (5 × 5 = 25 actions)."""
 
@@ -105,15 +119,15 @@ TORQUE_STEPS = 5
 class ArmParameters:
     """Physical parameters of the arm (SI units); ``as_array`` gives the kernels' vector."""
 
-    l1: float = 0.4
-    m1: float = 1.25
-    m2: float = 0.8
-    I1: float = 0.066
-    I2: float = 0.043
-    c1: float = 0.2
-    c2: float = 0.2
-    b1: float = 0.08
-    b2: float = 0.02
+    l1: float = 0.4  # [m] length of link 1
+    m1: float = 1.25  # [kg] mass of link 1
+    m2: float = 0.8  # [kg] mass of link 2
+    I1: float = 0.066  # [kg·m²] inertia of link 1 about its centre of mass
+    I2: float = 0.043  # [kg·m²] inertia of link 2 about its centre of mass
+    c1: float = 0.2  # [m] joint 1 to the centre of mass of link 1
+    c2: float = 0.2  # [m] joint 2 to the centre of mass of link 2
+    b1: float = 0.08  # [N·m·s] viscous damping of joint 1 (torque b1·φ̇1)
+    b2: float = 0.02  # [N·m·s] viscous damping of joint 2 (torque b2·φ̇2)
 
     def __post_init__(self) -> None:
         for name in ("l1", "m1", "m2", "I1", "I2", "c1", "c2"):
@@ -300,6 +314,22 @@ def arm_region_reward(x: np.ndarray, goal_angle: float, goal_velocity: float) ->
 
 
 @numba.njit(cache=True)
+def arm_goal_step(x: np.ndarray, absorbing: bool, goal_angle: float,
+                  goal_velocity: float) -> tuple[float, bool]:
+    """(reward, terminal) of a step ending in ``x``: eq. (14), and under the ``absorbing``
+    protocol the region is terminal (``hold``: never terminal)."""
+    inside = arm_in_region(x, goal_angle, goal_velocity)
+    return (GOAL_REWARD if inside else STEP_REWARD), (absorbing and inside)
+
+
+def is_absorbing(goal: str) -> bool:
+    """``goal`` must be one of ``GOAL_PROTOCOLS``; True for ``absorbing``."""
+    if goal not in GOAL_PROTOCOLS:
+        raise ValueError(f"goal must be one of {', '.join(GOAL_PROTOCOLS)}, got {goal!r}")
+    return goal == "absorbing"
+
+
+@numba.njit(cache=True)
 def arm_in_goal(x: np.ndarray) -> bool:
     """Eq. (14)'s goal region: |φ1|, |φ2| < 0.17 rad and |φ̇1|, |φ̇2| < 0.2 rad/s."""
     return arm_in_region(x, GOAL_ANGLE, GOAL_VELOCITY)
@@ -438,10 +468,13 @@ class DelayedTwoLinkArmEnv(_EnvBase):
     to the limits); ``action_grid`` lists the 25 discrete torques of the paper. The command given
     at step k takes effect at ``t_k + d_k`` (module docstring: "Control delay"). ``step`` returns
     ``info`` with ``t`` (time of the returned observation, t_{k+1}), ``effective_torque`` (the
-    time-weighted mean torque applied during [t_k, t_{k+1}) — DESIGN §2's effective action),
-    ``segments`` (``(start_offset, duration, torque)`` in seconds from t_k, in order) and
+    time-weighted mean torque applied during [t_k, t_{k+1}) — the effective action of
+    docs/DESIGN.md §2), ``segments`` (``(start_offset, duration, torque)`` in seconds from t_k,
+    in order) and
     ``command_delay`` (d_k of the command just given, seconds). Reward: eq. (14) of the new
-    state. Episodes never terminate; they are truncated after ``episode_steps`` steps.
+    state. ``goal="hold"``: episodes never terminate, they are truncated after
+    ``episode_steps`` steps; ``goal="absorbing"``: a step ending in the goal region terminates
+    the episode (``arm_goal_step``). ``goal_angle``/``goal_velocity``: eq. (14)'s region.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -450,8 +483,13 @@ class DelayedTwoLinkArmEnv(_EnvBase):
                  episode_seconds: float = DEFAULT_EPISODE_SECONDS,
                  start_state: str | Sequence[float] | np.ndarray = "random",
                  max_substep: float = DEFAULT_MAX_SUBSTEP, params: ArmParameters | None = None,
-                 seed: int | None = None) -> None:
+                 seed: int | None = None, goal: str = "hold", goal_angle: float = GOAL_ANGLE,
+                 goal_velocity: float = GOAL_VELOCITY) -> None:
         self.h = _check_number("h", h, positive=True)
+        self.goal = goal
+        self._absorbing = is_absorbing(goal)
+        self.goal_angle = _check_number("goal_angle", goal_angle, positive=True)
+        self.goal_velocity = _check_number("goal_velocity", goal_velocity, positive=True)
         self.delay_steps = _check_number("delay_steps", delay_steps, positive=False)
         self.jitter = _check_number("jitter", jitter, positive=False)
         self.episode_seconds = _check_number("episode_seconds", episode_seconds, positive=True)
@@ -571,5 +609,7 @@ class DelayedTwoLinkArmEnv(_EnvBase):
             "segments": [(s, dur, a.copy()) for s, dur, a in segments],
             "command_delay": delay,
         }
-        truncated = self._k >= self.episode_steps
-        return self._x.copy(), arm_reward(self._x), False, truncated, info
+        reward, terminated = arm_goal_step(self._x, self._absorbing, self.goal_angle,
+                                           self.goal_velocity)
+        truncated = self._k >= self.episode_steps and not terminated
+        return self._x.copy(), float(reward), bool(terminated), truncated, info

@@ -1,5 +1,9 @@
 """Whole two-link-arm learning runs (paper Sec. IV-B), jitted: environment + tile-coded agent.
 
+About 420 lines: ``arm_run`` is the whole learning run as one jitted loop (so a run never leaves
+machine code), and the small ``@njit`` helpers above it and ``run_arm``'s Python set-up and result
+packing are only its parts; the dynamics, TD update and tile coding it calls are their own modules.
+
 Timing per step k (``t_k = k·h``): the agent selects ``a_k`` at ``s_k``; the command takes effect
 at ``t_k + d_k`` with ``d_k = max(0, T_d + U(−J, J))`` (``J = 0``: constant delay); the plant
 applies whichever command arrived last (``two_link_arm`` docstring) and integrates
@@ -8,13 +12,22 @@ exact time-weighted mean of the torques applied during the step (``measured``, w
 echoes give the live learner) or eq. (9) generalised to ``τ = n + f`` with the nominal τ
 (``constant``); without jitter both are the same.
 
+With ``delay_samples`` (a measured empirical distribution, e.g. a live loop's echoed delays)
+every command's ``d_k`` is drawn uniformly from those samples instead (``T_d`` is then their
+median: the nominal τ of ``constant``).
+
 Step k's update needs ``â_{k+1}``, which is known once ``a_{k+1}`` is issued (commands issued
 later cannot act before ``t_{k+2}``), so the loop is: simulate step k, select ``a_{k+1}``, compute
 step k+1's segments, update step k (eq. 8 with replacing traces), as the live learner's pending
 queue does.
 
-Episodes end by time limit only: the last update bootstraps from the state at the limit (a time
-limit is not a terminal state of the task).
+Episodes end by time limit: the last update bootstraps from the state at the limit (a time
+limit is not a terminal state of the task). Under the ``absorbing`` goal protocol
+(``two_link_arm.GOAL_PROTOCOLS``) a step that ends in the goal region also ends the episode, as a
+terminal update without bootstrap.
+
+``count_tiles`` keeps the set of distinct tiles the updates touched (``tile_coding`` census), so
+a run can report how many weights it used and how many of its tiles share one.
 """
 
 from __future__ import annotations
@@ -33,12 +46,14 @@ from delay_rl_ros.core.envs.two_link_arm import (
     GOAL_ANGLE,
     GOAL_VELOCITY,
     ArmParameters,
+    arm_goal_step,
     arm_integrate_piecewise,
-    arm_region_reward,
+    is_absorbing,
     torque_grid,
 )
 from delay_rl_ros.core.q_functions import TileCodedQ, tile_q_features, tile_q_grid_values
 from delay_rl_ros.core.td import clear_traces, epsilon_greedy, td_lambda_update, trace_capacity
+from delay_rl_ros.core.tile_coding import TILE_ID_MASK, census_add, census_new, census_stats
 
 EFFECTIVE_MEASURED = 0
 EFFECTIVE_CONSTANT = 1
@@ -109,13 +124,46 @@ def _observe(x, hist, k, aug_m, out):
 
 
 @numba.njit(cache=True)
+def _tile_ids(state, action, inv_widths, periods, wrap_tiles, n_tilings, point_buf, out):
+    """Identities (63-bit hashes) of the tiles of (state, action): ``& mask`` = the features."""
+    tile_q_features(state, action, inv_widths, periods, wrap_tiles, n_tilings, TILE_ID_MASK,
+                    point_buf, out)
+
+
+@numba.njit(cache=True)
+def grid_row(grid, a, out):
+    """Grid action ``a`` copied into ``out`` (a writable buffer; the grid may be read-only)."""
+    out[0] = grid[a, 0]
+    out[1] = grid[a, 1]
+    return out
+
+
+@numba.njit(cache=True)
+def _draw_delay(delay, jitter, delay_samples):
+    """One command's delay: a draw from ``delay_samples`` (the measured distribution) when it
+    has any, else ``delay`` ± U(−jitter, jitter) clipped at 0, else ``delay``."""
+    if delay_samples.shape[0] > 0:
+        return delay_samples[np.random.randint(0, delay_samples.shape[0])]
+    if jitter > 0:
+        return max(0.0, delay + jitter * (2.0 * np.random.random() - 1.0))
+    return delay
+
+
+@numba.njit(cache=True)
 def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, jitter,
             effective_mode, off_policy, delay_aware, aug_m, lam, alpha, gamma, epsilon,
             inv_widths, periods, wrap_tiles, grid, grid_scaled, n_tilings, mask, weights,
-            trace_cap, seed, goal_angle, goal_velocity):
-    """Learn for ``n_episodes`` episodes; returns per-episode returns and mean measured delay.
+            trace_cap, seed, goal_angle, goal_velocity, delay_samples, delay_trace, absorbing,
+            count_tiles, trace):
+    """Learn for ``n_episodes`` episodes; returns (per-episode returns, mean measured delay,
+    per-episode steps, tile census table, distinct tiles).
 
-    ``start_states`` is (n_episodes, 4); ``weights`` is updated in place.
+    ``start_states`` is (n_episodes, 4); ``weights`` is updated in place. ``delay_samples``
+    (seconds; empty: ``delay`` ± ``jitter``) is the empirical distribution each command's delay
+    is drawn from; ``delay_trace`` receives the first ``len(delay_trace)`` delays drawn.
+    ``absorbing``: the goal region ends an episode as terminal. ``count_tiles``: fill the
+    census (else it stays empty). ``trace`` (rows × 9, may have 0 rows): the first steps as
+    ``episode, k, action index, x_{k+1} (4), r_{k+1}, terminal``.
     """
     np.random.seed(seed)
     n_actions = grid.shape[0]
@@ -126,7 +174,11 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     slot_of = np.full(weights.shape[0], -1, dtype=np.int32)
     step_size = alpha / n_tilings
     decay = gamma * lam
-    n_hold = int(math.ceil((delay + jitter) / h)) + 3
+    n_samples = delay_samples.shape[0]
+    longest = delay + jitter
+    for i in range(n_samples):
+        longest = max(longest, delay_samples[i])
+    n_hold = int(math.ceil(longest / h)) + 3
     hist = np.zeros((n_hold + 2, 2))
     pend_time = np.zeros(n_hold + 2)
     pend_torque = np.zeros((n_hold + 2, 2))
@@ -144,6 +196,12 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     a_eff = np.zeros(2)
     a_eff_next = np.zeros(2)
     returns = np.zeros(n_episodes)
+    lengths = np.zeros(n_episodes, dtype=np.int64)
+    keys = np.zeros(n_tilings, dtype=np.int64)
+    act = np.zeros(2)
+    census = census_new(1 << 16 if count_tiles else 1)
+    n_tiles = 0
+    trace_row = 0
     n_frac, f_frac = 0, 0.0
     if effective_mode == EFFECTIVE_CONSTANT:
         n_frac = int(math.floor(delay / h + 1e-9))
@@ -166,11 +224,13 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         a, _ = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
         hist[0, 0] = grid[a, 0]
         hist[0, 1] = grid[a, 1]
-        d = max(0.0, delay + jitter * (2.0 * np.random.random() - 1.0)) if jitter > 0 else delay
+        d = _draw_delay(delay, jitter, delay_samples)
         pend_time[0] = d
         pend_torque[0, 0] = grid[a, 0]
         pend_torque[0, 1] = grid[a, 1]
         pend_n = 1
+        if delay_count < delay_trace.shape[0]:
+            delay_trace[delay_count] = d
         delay_sum += d
         delay_count += 1
         m, pend_n = _step_segments(0.0, h, pend_time, pend_torque, pend_n, current, seg_t, seg_d)
@@ -180,10 +240,28 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                             point_buf, feat)
         else:
             feat[:] = grid_feat[a]
+        if count_tiles:
+            _tile_ids(obs, a_eff if delay_aware else grid_row(grid, a, act), inv_widths, periods,
+                      wrap_tiles, n_tilings, point_buf, keys)
         for k in range(episode_steps):
             x = arm_integrate_piecewise(x, seg_t[:m], seg_d[:m], max_substep, p)
-            r = arm_region_reward(x, goal_angle, goal_velocity)
+            r, terminal = arm_goal_step(x, absorbing, goal_angle, goal_velocity)
             total += r
+            lengths[ep] = k + 1
+            if trace_row < trace.shape[0]:
+                trace[trace_row, 0] = ep
+                trace[trace_row, 1] = k
+                trace[trace_row, 2] = a
+                trace[trace_row, 3:7] = x
+                trace[trace_row, 7] = r
+                trace[trace_row, 8] = terminal
+                trace_row += 1
+            if count_tiles:
+                census, n_tiles = census_add(census, n_tiles, keys)
+            if terminal:  # absorbing goal: no bootstrap, traces cleared, episode over
+                td_lambda_update(weights, index, value, count, slot_of, feat, r, 0.0, True,
+                                 gamma, step_size, decay, 0.01, True)
+                break
             # select a_{k+1} at s_{k+1} and issue it
             _observe(x, hist, k + 1, aug_m, obs_next)
             tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_scaled,
@@ -193,14 +271,13 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             hist[(k + 1) % L, 0] = grid[a, 0]
             hist[(k + 1) % L, 1] = grid[a, 1]
             t_next = (k + 1) * h
-            if jitter > 0:
-                d = max(0.0, delay + jitter * (2.0 * np.random.random() - 1.0))
-            else:
-                d = delay
+            d = _draw_delay(delay, jitter, delay_samples)
             pend_time[pend_n] = t_next + d
             pend_torque[pend_n, 0] = grid[a, 0]
             pend_torque[pend_n, 1] = grid[a, 1]
             pend_n += 1
+            if delay_count < delay_trace.shape[0]:
+                delay_trace[delay_count] = d
             delay_sum += d
             delay_count += 1
             m, pend_n = _step_segments(t_next, h, pend_time, pend_torque, pend_n, current,
@@ -230,8 +307,11 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             elif off_policy:
                 feat_next[:] = grid_feat[a]
             feat[:] = feat_next
+            if count_tiles:
+                _tile_ids(obs_next, a_eff_next if delay_aware else grid_row(grid, a, act),
+                          inv_widths, periods, wrap_tiles, n_tilings, point_buf, keys)
         returns[ep] = total
-    return returns, delay_sum / max(delay_count, 1)
+    return returns, delay_sum / max(delay_count, 1), lengths, census, n_tiles
 
 
 #: State tile widths (φ1, φ2, φ̇1, φ̇2): ``pi`` is the group's later code (the default, it
@@ -270,12 +350,25 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
             state_widths=(math.pi / 10, math.pi / 10, math.pi, math.pi),
             table_size: int = 2**22, params: ArmParameters | None = None, seed: int = 0,
             q: TileCodedQ | None = None, start_states: np.ndarray | None = None,
-            goal: tuple[float, float] = (GOAL_ANGLE, GOAL_VELOCITY)):
+            goal: tuple[float, float] = (GOAL_ANGLE, GOAL_VELOCITY),
+            delay_samples: np.ndarray | None = None, aug_m: int | None = None,
+            learn: bool = True, delay_trace: np.ndarray | None = None,
+            goal_protocol: str = "hold", info: dict | None = None, count_tiles: bool = False,
+            trace_steps: int = 0):
     """One run of the paper's arm protocol (λ from the method name); returns
     ``(episode_returns, mean_command_delay_seconds, q)``.
 
     ``start_states`` (n_episodes × 4) replaces the random starts; ``goal`` is eq. (14)'s region
-    (|φ| bound, |φ̇| bound).
+    (|φ| bound, |φ̇| bound); ``goal_protocol`` ``hold`` or ``absorbing`` (module docstring).
+    ``delay_samples`` (seconds, finite, >= 0) replaces the constant delay ± jitter by draws
+    from that empirical distribution; ``delay_steps`` is then the nominal τ (its median / h) of
+    ``effective='constant'`` and of the augmented state's length. ``aug_m`` fixes the augmented
+    state's length (the live learner's ``augment_steps``). ``learn=False`` runs the greedy
+    policy (ε = 0, α = 0: ``q`` is left unchanged). ``delay_trace`` (float64) is filled with the
+    first delays drawn (commands in order). ``info`` (a dict) receives ``steps``
+    (agent+environment steps done), ``episode_steps`` (per episode), ``start_states``, with
+    ``count_tiles`` the table census (``census_stats``: distinct tiles and weights, table fill,
+    collision rate) and, for ``trace_steps`` > 0, the first steps' ``trace`` (``arm_run``).
     """
     m = Method.parse(method) if isinstance(method, str) else method
     if effective not in ("measured", "constant"):
@@ -287,7 +380,13 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     if not 0 < alpha:
         raise ValueError(f"alpha must be > 0, got {alpha}")
-    aug_m = int(math.ceil(delay_steps - 1e-12)) if m.augmented else 0
+    absorbing = is_absorbing(goal_protocol)
+    if aug_m is None or not m.augmented:
+        aug_m = int(math.ceil(delay_steps - 1e-12)) if m.augmented else 0
+    samples = np.zeros(0) if delay_samples is None else np.ascontiguousarray(
+        delay_samples, dtype=np.float64).ravel()
+    if samples.size and not (np.all(np.isfinite(samples)) and samples.min() >= 0):
+        raise ValueError("delay_samples must be finite and >= 0")
     if q is None:
         q = paper_arm_q(aug_m, state_widths, table_size=table_size)
     c = q.coder
@@ -299,10 +398,25 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
                                       dtype=np.float64)
     cap = trace_capacity(q.n_active, gamma * m.lam, 0.01)
     mode = EFFECTIVE_MEASURED if effective == "measured" else EFFECTIVE_CONSTANT
-    returns, mean_delay = arm_run(
+    trace = np.zeros((max(0, int(trace_steps)), 9))
+    returns, mean_delay, lengths, census, n_tiles = arm_run(
         (params or ArmParameters()).as_array(), h, DEFAULT_MAX_SUBSTEP, steps, n_episodes,
         starts, (n + f) * h, float(jitter), mode, m.off_policy, m.delay_aware, aug_m, m.lam,
-        float(alpha), float(gamma), float(epsilon), c.inv_widths, c.periods, c.wrap_tiles,
+        float(alpha) if learn else 0.0, float(gamma), float(epsilon) if learn else 0.0,
+        c.inv_widths, c.periods, c.wrap_tiles,
         q.action_grid, q.grid_scaled, c.n_tilings, c.mask, q.weights, cap,
-        int(rng.integers(2**31)), float(goal[0]), float(goal[1]))
+        int(rng.integers(2**31)), float(goal[0]), float(goal[1]), samples,
+        np.zeros(0) if delay_trace is None else delay_trace, absorbing, bool(count_tiles),
+        trace)
+    if info is not None:
+        info["steps"] = int(lengths.sum())
+        info["episode_steps"] = lengths
+        info["start_states"] = starts
+        if count_tiles:
+            ids = census[census >= 0]
+            assert ids.size == n_tiles
+            info["tiles"] = census_stats(ids, q.weights.shape[0])
+            info["tile_ids"] = ids
+        if trace_steps > 0:
+            info["trace"] = trace[:min(int(lengths.sum()), trace.shape[0])]
     return returns, mean_delay, q

@@ -1,0 +1,122 @@
+"""Accuracy of the delay identified from joint states (``delay_source: identify``), offline.
+
+The plant core the simulator node runs (``core.plant.EventDrivenPlant``, the arm of eq. 13) is
+driven by random commands from the 5×5 torque grid every h = 0.05 s (an exploring learner),
+each taking effect ``d_k = max(0, d + U(−J, J))`` after its stamp; joint positions are sampled at
+100 or 500 Hz with Gaussian noise and fed, with the commands, to ``DelayIdentifier``; the
+running estimate is the learner's (``DelayEstimator``, median of the last 21 identified delays).
+
+Reported per case: the error of the running estimate against the true delay (the true mean
+``d`` and, with jitter, the median of the true delays in the same window), the error of each
+command's identified effect instant, the share of torque changes identified, the commands until
+the running estimate first comes within 2 ms of the truth and the share of commands from then on
+for which it stays there.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+
+import numpy as np
+
+from delay_rl_ros.core.delay_estimation import DelayEstimator
+from delay_rl_ros.core.delay_identification import DelayIdentifier, IdentifierConfig
+from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm, torque_grid
+from delay_rl_ros.core.plant import EventDrivenPlant, random_start_state
+
+DELAYS = (0.010, 0.025, 0.037, 0.050, 0.075, 0.090)
+JITTERS = (0.0, 0.010)
+RATES = (100.0, 500.0)
+NOISES = (0.0, 1e-4, 1e-3)
+SETTLE_TOLERANCE = 0.002
+
+
+def simulate(delay: float, jitter: float, rate: float, noise: float, commands: int,
+             seed: int = 0, h: float = 0.05, config: IdentifierConfig | None = None,
+             window: int = 21) -> dict:
+    """One run: per command the true delay, the identified one (NaN if none) and the estimate."""
+    rng = np.random.default_rng(seed)
+    grid = torque_grid()
+    arm = TwoLinkArm()
+    ns = 1_000_000_000
+    plant = EventDrivenPlant(arm, random_start_state(rng), 0, command_timeout_ns=10 * ns)
+    stamps = np.arange(commands) * h + h
+    true_delays = np.maximum(0.0, delay + rng.uniform(-jitter, jitter, commands)
+                             if jitter > 0 else np.full(commands, delay))
+    actions = grid[rng.integers(0, len(grid), commands)]
+    effect_ns = [plant.command(int(round((s + d) * ns)), a)
+                 for s, d, a in zip(stamps, true_delays, actions, strict=True)]
+    true_delays = np.array(effect_ns) / ns - stamps  # as applied (order kept)
+    ident = DelayIdentifier(config)
+    estimator = DelayEstimator(window)
+    identified = np.full(commands, np.nan)
+    estimate = np.full(commands, np.nan)
+    index = {round(s * ns): i for i, s in enumerate(stamps)}
+    period = 1.0 / rate
+    sample_times = np.arange(0.0, stamps[-1] + 0.5, period)
+    sent = 0
+    for t in sample_times:
+        x = plant.advance_to(int(round(t * ns))).x
+        q = x[:2] + (rng.normal(0.0, noise, 2) if noise > 0 else 0.0)
+        ident.add_state(t, float(q[0]), float(q[1]))
+        while sent < commands and stamps[sent] <= t + 1e-9:
+            ident.add_command(stamps[sent], actions[sent])
+            sent += 1
+        for res in ident.poll():
+            i = index[round(res.stamp * ns)]
+            if res.effect_time is not None:
+                identified[i] = res.delay
+                estimator.add(max(0.0, res.delay))
+            estimate[i] = estimator.estimate
+    return {"true": true_delays, "identified": identified, "estimate": estimate,
+            "changed": np.r_[True, np.any(actions[1:] != actions[:-1], axis=1)]}
+
+
+def summarize_run(run: dict, window: int = 21) -> dict:
+    true, est, ident = run["true"], run["estimate"], run["identified"]
+    n = len(true)
+    running_truth = np.array([np.median(true[max(0, i - window + 1): i + 1]) for i in range(n)])
+    ok = np.isfinite(est)
+    err = np.abs(est - running_truth)
+    within = ok & (err <= SETTLE_TOLERANCE)
+    settled_at = int(np.argmax(within)) if within.any() else None
+    stays = float(within[settled_at:].mean()) if settled_at is not None else 0.0
+    # errors after the first window of identifications (the median needs a few samples)
+    first = int(np.argmax(ok)) if ok.any() else n
+    tail = err[min(n, first + window):]
+    tail = tail[np.isfinite(tail)]
+    per_command = np.abs(ident - true)[np.isfinite(ident)]
+    changed = int(run["changed"].sum())
+    return {
+        "estimate_error_ms_median": float(np.median(tail) * 1e3) if tail.size else math.nan,
+        "estimate_error_ms_p95": float(np.percentile(tail, 95) * 1e3) if tail.size else math.nan,
+        "command_error_ms_median": (float(np.median(per_command) * 1e3)
+                                    if per_command.size else math.nan),
+        "command_error_ms_p95": (float(np.percentile(per_command, 95) * 1e3)
+                                 if per_command.size else math.nan),
+        "identified_share_of_changes": float(np.isfinite(ident).sum() / max(1, changed)),
+        "commands_to_settle": settled_at,
+        "share_within_tolerance_after": stays,
+    }
+
+
+def run(quick: bool = False) -> dict:
+    commands = 200 if quick else 600
+    cases = []
+    t0 = time.perf_counter()
+    for delay, jitter, rate, noise in itertools.product(DELAYS, JITTERS, RATES, NOISES):
+        result = simulate(delay, jitter, rate, noise, commands, seed=len(cases))
+        cases.append({"delay_s": delay, "jitter_s": jitter, "rate_hz": rate, "noise_rad": noise}
+                     | summarize_run(result))
+    goals = {}
+    for rate, noise, limit in ((500.0, 0.0, 2.0), (500.0, 1e-4, 5.0)):
+        sel = [c["estimate_error_ms_median"] for c in cases
+               if c["rate_hz"] == rate and c["noise_rad"] == noise]
+        goals[f"{int(rate)}Hz_noise_{noise:g}"] = {
+            "goal_median_ms": limit, "worst_case_median_ms": float(np.nanmax(sel)),
+            "met": bool(np.nanmax(sel) <= limit)}
+    return {"commands_per_case": commands, "h_s": 0.05, "window": 21,
+            "settle_tolerance_ms": SETTLE_TOLERANCE * 1e3, "cases": cases, "goals": goals,
+            "seconds": time.perf_counter() - t0}

@@ -1,0 +1,237 @@
+"""Two hosts (issue 9): sim + recorder on one "host", delay node + learner on another.
+
+The hosts are two Linux network namespaces joined by a veth pair (10.200.N.1 and .2/24, made
+here and deleted afterwards; needs root or CAP_NET_ADMIN). DDS runs over UDPv4 only
+(``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: processes of one machine would otherwise talk through
+shared memory, which a cut link does not stop) with discovery over the subnet (multicast route
+on the veth). Optionally the link is cut (``ip link set down``) for ``cut_s`` seconds.
+
+Everything is read from the recorder's bag afterwards (sim and recorder share a host, so a
+state never misses the bag): the loop latency (echo: effect instant − observation stamp), the
+watchdog (first zero-torque state after the last command before the cut), when control resumed
+(first echo after the link is back), the gap in the learner's commands, and whether the learner
+updated a step across the cut (a ``learner/effective_action`` of a step before the cut published
+after the link was back: its reward came from a state after the cut).
+
+``delay-rl bench two_hosts``: the latency across the link beside the same stack on one host
+(default transports, localhost discovery), and a 2 s cut.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from delay_rl_ros.bench.stats import load_average, summarize
+from delay_rl_ros.cli.bringup import Processes, executable_command
+from delay_rl_ros.graph import NodeSpec, config_dir
+from delay_rl_ros.processes import spawn
+from delay_rl_ros.ros_env import isolated_ros_env
+
+RECORDED = ["/joint_states", "/actuation_echo", "/command", "/learner/effective_action"]
+
+
+class NetnsUnavailableError(RuntimeError):
+    """Network namespaces cannot be made here (not root, no ``ip``, no veth support)."""
+
+
+def _ip(*args: str) -> None:
+    proc = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+    if proc.returncode != 0:
+        raise NetnsUnavailableError(f"ip {' '.join(args)}: {proc.stderr.strip()}")
+
+
+class TwoHosts:
+    """Two namespaces ``a`` and ``b`` joined by a veth pair; deleted by ``close``."""
+
+    def __init__(self) -> None:
+        if shutil.which("ip") is None:
+            raise NetnsUnavailableError("the 'ip' command is not installed")
+        tag = f"{os.getpid() % 10000}{random.randint(0, 99)}"
+        self.ns = {"a": f"drl_a{tag}", "b": f"drl_b{tag}"}
+        self.dev = {"a": f"drla{tag}", "b": f"drlb{tag}"}
+        subnet = random.randint(1, 254)
+        self.addr = {"a": f"10.200.{subnet}.1", "b": f"10.200.{subnet}.2"}
+        self._made: list[str] = []
+        try:
+            for side in "ab":
+                _ip("netns", "add", self.ns[side])
+                self._made.append(self.ns[side])
+            _ip("link", "add", self.dev["a"], "type", "veth", "peer", "name", self.dev["b"])
+            for side in "ab":
+                ns, dev = self.ns[side], self.dev[side]
+                _ip("link", "set", dev, "netns", ns)
+                _ip("-n", ns, "addr", "add", f"{self.addr[side]}/24", "dev", dev)
+                _ip("-n", ns, "link", "set", "lo", "up")
+                _ip("-n", ns, "link", "set", dev, "up")
+                _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)
+        except BaseException:
+            self.close()
+            raise
+
+    def link(self, up: bool) -> None:
+        """Bring side a's end of the link down (a cut cable) or up again."""
+        _ip("-n", self.ns["a"], "link", "set", self.dev["a"], "up" if up else "down")
+
+    def close(self) -> None:
+        for ns in self._made:  # deleting a namespace deletes its veth end and the peer
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+        self._made.clear()
+
+
+class _NsProcesses(Processes):
+    """``Processes`` whose nodes start inside a network namespace (``ns_of[name]``)."""
+
+    def __init__(self, env: dict, log_dir: Path, ns_of: dict[str, str | None]) -> None:
+        super().__init__(env, log_dir)
+        self.ns_of = ns_of
+
+    def start(self, spec: NodeSpec) -> None:
+        import subprocess as sp
+        log = open(self.log_dir / f"{spec.name}.log", "w")  # noqa: SIM115 - closed in stop()
+        ns = self.ns_of.get(spec.name)
+        cmd = [*(["ip", "netns", "exec", ns] if ns else []),
+               *executable_command(spec.executable), "--ros-args", *spec.ros_args()]
+        proc = spawn(cmd, env=self.env, stdout=log, stderr=sp.STDOUT, stdin=sp.DEVNULL)
+        self.procs.append((spec, proc, log))
+
+
+def _stamp(data: bytes, offset: int = 4) -> int:
+    return (int.from_bytes(data[offset:offset + 4], "little", signed=True) * 10**9
+            + int.from_bytes(data[offset + 4:offset + 8], "little"))
+
+
+def _echo_stamps(data: bytes) -> tuple[int, int]:
+    """(header.stamp, time_ref) of a serialized TimeReference, in ns."""
+    length = int.from_bytes(data[12:16], "little")
+    off = 12 + length
+    off += -off % 4
+    return _stamp(data), _stamp(data, 4 + off)
+
+
+def stack_run(hosts: TwoHosts | None, seconds: float, cut_at: float | None = None,
+              cut_s: float = 2.0, h: float = 0.05, command_timeout: float = 0.25,
+              delay: float = 0.0) -> dict:
+    """The closed loop with a recorder; across ``hosts`` (None: one host); optional cut."""
+    from delay_rl_ros.bag import open_bag
+
+    cfg = config_dir()
+    work = Path(tempfile.mkdtemp(prefix="bench_two_hosts_"))
+    env = isolated_ros_env()
+    if hosts is not None:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    specs = [
+        NodeSpec("recorder_node", "recorder_node", cfg / "recorder_node.yaml",
+                 {"output": str(work / "bag"), "topics": RECORDED}),
+        NodeSpec("delay_node", "cmd_delay", cfg / "delay_node.yaml",
+                 {"input_topic": "command_undelayed", "output_topic": "command",
+                  "type": "sensor_msgs/msg/JointState", "delay": delay}),
+        NodeSpec("learner_node", "learner_node", cfg / "learner_node.yaml",
+                 {"seed": 1, "reset_service": "", "checkpoint_period": 0.0,
+                  "control_period": h}, {"command": "command_undelayed"}),
+        NodeSpec("sim_node", "sim_node", cfg / "sim_node.yaml",
+                 {"publish_period": h, "command_timeout": command_timeout, "seed": 1,
+                  "wait_for_subscribers": 2}),
+    ]
+    ns_of = ({"recorder_node": hosts.ns["a"], "sim_node": hosts.ns["a"],
+              "cmd_delay": hosts.ns["b"], "learner_node": hosts.ns["b"]} if hosts else {})
+    procs = _NsProcesses(env, work, ns_of)
+    cut: tuple[int, int] | None = None
+    try:
+        for spec in specs:
+            procs.start(spec)
+        # the loop is closed once the sim logs the learner's first command
+        deadline = time.monotonic() + 120
+        sim_log = work / "sim_node.log"
+        while time.monotonic() < deadline and "first valid command" not in sim_log.read_text(
+                errors="replace"):
+            time.sleep(0.2)
+        if "first valid command" not in sim_log.read_text(errors="replace"):
+            raise RuntimeError("the loop did not close within 120 s:\n" + "\n".join(
+                f"--- {s.name}\n{procs.tail(s.name)}" for s in specs))
+        if cut_at is not None and hosts is not None:
+            time.sleep(cut_at)
+            down = time.time_ns()
+            hosts.link(False)
+            time.sleep(cut_s)
+            hosts.link(True)
+            cut = (down, time.time_ns())
+            time.sleep(max(0.0, seconds - cut_at - cut_s))
+        else:
+            time.sleep(seconds)
+        dead = procs.dead()
+    finally:
+        if hosts is not None:
+            try:
+                hosts.link(True)
+            except NetnsUnavailableError:
+                pass
+        procs.stop(timeout=10.0)
+    logs = {s.name: (work / f"{s.name}.log").read_text(errors="replace") for s in specs}
+    with open_bag(work / "bag") as r:
+        states = [(_stamp(m.data), list(r.decode(m).effort))
+                  for m in r.messages(["/joint_states"])]
+        echoes = [_echo_stamps(m.data) for m in r.messages(["/actuation_echo"])]
+        commands = [m.log_time_ns for m in r.messages(["/command"])]
+        effective = [(_stamp(m.data), m.publish_time_ns) for m in
+                     r.messages(["/learner/effective_action"])]
+    zero_torque = {t for t, effort in states if effort == [0.0, 0.0]}
+    loop = [(effect - obs) / 1e9 for effect, obs in echoes
+            if obs > 0 and (cut is None or not cut[0] - 10**9 < effect < cut[1] + 2 * 10**9)]
+    result = {"across_link": hosts is not None, "h_s": h, "injected_delay_s": delay,
+              "seconds": seconds, "dead_before_stop": dead,
+              "loop_latency": summarize(loop, "ms") if loop else None,
+              "bag_counts": {"joint_states": len(states), "actuation_echo": len(echoes),
+                             "command": len(commands), "effective_action": len(effective)},
+              "crashed": [n for n, text in logs.items() if "Traceback" in text]}
+    if cut is not None:
+        down, up = cut
+        # commands that took effect while the link was going down count as the last ones
+        before = [e for e, _ in echoes if e < up]
+        after = [e for e, _ in echoes if e > up]
+        last_effect = max(before) if before else None
+        zero = min((t for t in zero_torque if last_effect is not None and t > last_effect),
+                   default=None)
+        gaps = np.diff(np.array(commands, dtype=np.int64)) / 1e9 if len(commands) > 1 else []
+        stamps = np.array([t for t, _ in states], dtype=np.int64)
+        state_gap = float(np.max(np.diff(stamps)) / 1e9) if stamps.size > 1 else None
+        result["cut"] = {
+            "cut_s": (up - down) / 1e9,
+            "watchdog_zero_after_last_command_s": (zero - last_effect) / 1e9
+            if zero is not None else None,
+            "watchdog_bound_s": command_timeout + h,
+            "control_resumed_after_link_up_s": (min(after) - up) / 1e9 if after else None,
+            "largest_command_gap_in_bag_s": float(np.max(gaps)) if len(gaps) else None,
+            "largest_state_gap_in_bag_s": state_gap,
+            "updates_across_the_cut": sum(1 for stamp, pub in effective
+                                          if stamp < down and pub > up),
+        }
+    shutil.rmtree(work, ignore_errors=True)
+    return result
+
+
+def run(quick: bool = False) -> dict:
+    """Entry point of ``delay-rl bench two_hosts``: same host, across the link, with a cut."""
+    seconds = 10.0 if quick else 30.0
+    out: dict = {"load_average_1min_before": load_average()}
+    out["same_host"] = stack_run(None, seconds)
+    try:
+        hosts = TwoHosts()
+    except NetnsUnavailableError as exc:
+        out["two_hosts"] = {"skipped": str(exc)}
+        return out
+    try:
+        out["two_hosts"] = stack_run(hosts, seconds)
+        out["two_hosts_cut"] = stack_run(hosts, seconds, cut_at=seconds / 3)
+    finally:
+        hosts.close()
+    out["load_average_1min_after"] = load_average()
+    return out

@@ -1,0 +1,60 @@
+"""``ProbeNode``: one rclpy node in its own context on a given domain, spun by the caller.
+
+The in-process observers of a running stack — bringup's ``Monitor``, the fault benchmarks'
+``bench.stack.Probe``, ``bench live``'s probe — are this plus their subscriptions. It lives
+here, beside the ``Monitor`` that started it, and not in ``nodes/common.py``: that module is the
+plumbing of the node executables (and imports rclpy at import time), while a probe is a helper
+for the driver process (a command, a benchmark, a test) that watches those nodes from outside.
+rclpy is imported only when a probe is made, so importing ``delay_rl_ros.bringup`` needs no ROS.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+
+class ProbeNode:
+    """A node named ``name`` in a fresh ``rclpy`` ``Context`` on ``domain_id``, with its own
+    ``SingleThreadedExecutor``; subclasses add subscriptions to ``self.node``.
+
+    ``spin_step``: the longest single wait of the executor in ``spin``/``spin_until`` [s].
+    """
+
+    spin_step = 0.05
+
+    def __init__(self, name: str, domain_id: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin(self, seconds: float) -> None:
+        """Run the callbacks for ``seconds`` (wall time)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(
+                timeout_sec=max(0.0, min(self.spin_step, end - time.monotonic())))
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float) -> bool:
+        """Run the callbacks until ``condition()`` holds or ``timeout`` s pass; whether it held."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=self.spin_step)
+        return bool(condition())
+
+    def close(self) -> None:
+        """Stop the executor, destroy the node, shut the context down."""
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)

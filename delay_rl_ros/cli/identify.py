@@ -1,0 +1,198 @@
+"""``delay-rl identify``: check the control delay of an arm before learning on it.
+
+Sends a short, safe excitation to a ros2_control arm — small torque steps ``±amplitude`` per
+joint in zero-impulse pairs, one per control period, on ``effort_controller/commands`` — reads
+``joint_states`` (any rate), identifies the effect instant of every step from the positions
+exactly as ``learner_node`` does with ``delay_source: identify`` (``core.delay_identification``)
+and reports the control delay: from the stamp of the state a command answers to the instant it
+acts at the joints. Ends with zero torque (also on Ctrl-C and on an abort). Aborts with zero
+torque when a joint gets faster than ``--max-speed``. Exit 0: identified; 1: too few steps
+identified or aborted; 2: bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from delay_rl_ros.core.control_sampler import ControlSampler
+from delay_rl_ros.core.delay_identification import (
+    DelayIdentifier,
+    IdentifierConfig,
+    excitation_torques,
+    warm_up,
+)
+from delay_rl_ros.core.envs.two_link_arm import ArmParameters
+from delay_rl_ros.core.learner_parameters import ARM_FIELDS, ARM_FIELDS_DEFAULT
+
+MIN_IDENTIFIED = 10
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("identify", help="excite a ros2_control arm with small torque "
+                                               "steps and report its control delay",
+                              description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--duration", type=float, default=5.0,
+                   help="seconds of excitation (default 5)")
+    p.add_argument("--control-period", type=float, default=0.05,
+                   help="seconds between torque steps, as the learner's control_period "
+                        "(default 0.05)")
+    p.add_argument("--amplitude", type=float, nargs=2, default=(0.3, 0.2), metavar=("J1", "J2"),
+                   help="torque step per joint, Nm (default 0.3 0.2); must be within "
+                        "--torque-limits")
+    p.add_argument("--torque-limits", type=float, nargs=2, default=(1.5, 1.0),
+                   metavar=("J1", "J2"), help="the arm's torque limits, Nm (default 1.5 1.0)")
+    p.add_argument("--joint-names", nargs=2, default=("joint1", "joint2"), metavar=("J1", "J2"),
+                   help="joint names in joint_states, in the controller's joints order")
+    p.add_argument("--max-delay", type=float, default=0.15,
+                   help="longest delay searched for, s (default 0.15)")
+    p.add_argument("--max-speed", type=float, default=3.0,
+                   help="abort (zero torque) above this joint speed, rad/s (default 3)")
+    p.add_argument("--arm", type=float, nargs=len(ARM_FIELDS), default=ARM_FIELDS_DEFAULT,
+                   metavar="X", help=f"the arm model [{' '.join(ARM_FIELDS)}] (SI; default: "
+                                     "the simulated arm)")
+    p.add_argument("--timeout", type=float, default=20.0,
+                   help="seconds to wait for the first joint state (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the step signs (default 0)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.add_argument("--ros-args", nargs=argparse.REMAINDER, default=[], dest="ros_args",
+                   help="ROS arguments (remapping, e.g. -r joint_states:=/arm/joint_states)")
+    p.set_defaults(func=run)
+
+
+def _check(args) -> IdentifierConfig:
+    for name in ("duration", "control_period", "max_delay", "max_speed", "timeout"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v}")
+    limits = np.asarray(args.torque_limits, dtype=float)
+    amp = np.asarray(args.amplitude, dtype=float)
+    if not (np.all(limits > 0) and np.all(np.isfinite(amp)) and np.all(np.abs(amp) <= limits)
+            and np.any(amp != 0)):
+        raise ValueError(f"--amplitude {amp.tolist()} must be within --torque-limits "
+                         f"{limits.tolist()} and not all zero")
+    if args.joint_names[0] == args.joint_names[1]:
+        raise ValueError("--joint-names must be two different names")
+    try:
+        arm = ArmParameters(**dict(zip(ARM_FIELDS, args.arm, strict=True)))
+    except ValueError as exc:
+        raise ValueError(f"--arm: {exc}") from None
+    return IdentifierConfig(max_delay=args.max_delay, torque_limits=tuple(limits), arm=arm,
+                            velocity_limit=math.inf)
+
+
+def summary(results, sent: int, aborted: str | None) -> dict:
+    delays = np.array([r.delay for r in results if r.effect_time is not None])
+    reasons: dict[str, int] = {}
+    for r in results:
+        reasons[r.reason] = reasons.get(r.reason, 0) + 1
+    out = {"commands_sent": sent, "resolved": len(results), "identified": int(delays.size),
+           "reasons": reasons, "aborted": aborted,
+           "commands": [[r.stamp, r.effect_time] for r in results]}
+    if delays.size:
+        out |= {"delay_ms_median": float(np.median(delays) * 1e3),
+                "delay_ms_p5": float(np.percentile(delays, 5) * 1e3),
+                "delay_ms_p95": float(np.percentile(delays, 95) * 1e3)}
+    return out
+
+
+def run(args) -> int:
+    config = _check(args)
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from delay_rl_ros.nodes.common import sensor_qos, stamp_to_seconds
+
+    warm_up()  # the jitted scan, before the first step goes out (not in the middle of the run)
+    ident = DelayIdentifier(config)
+    sampler = ControlSampler(int(round(args.control_period * 1e9)))
+    steps = max(2, int(args.duration / args.control_period))
+    torques = excitation_torques(steps, args.amplitude, args.seed)
+    state = {"sent": 0, "aborted": None, "end": None, "last": None, "first": None}
+    results = []
+    context = Context()
+    rclpy.init(args=["delay-rl-identify", "--ros-args", *args.ros_args], context=context)
+    node = Node("delay_identify", context=context)
+    pub = node.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+
+    def send(tau) -> None:
+        pub.publish(Float64MultiArray(data=[float(v) for v in tau]))
+
+    def on_state(msg: JointState) -> None:
+        names = list(msg.name)
+        try:
+            i, j = (names.index(n) for n in args.joint_names) if names else (0, 1)
+            q = (float(msg.position[i]), float(msg.position[j]))
+        except (ValueError, IndexError):
+            return  # not our joints, or malformed: ignored
+        t = stamp_to_seconds(msg.header.stamp)
+        if not all(map(math.isfinite, q)):
+            return
+        if state["first"] is None:
+            state["first"] = time.monotonic()
+        last = state["last"]
+        if last is not None and t > last[0]:
+            speed = max(abs(q[0] - last[1][0]), abs(q[1] - last[1][1])) / (t - last[0])
+            if speed > args.max_speed and state["aborted"] is None and state["end"] is None:
+                state["aborted"] = f"joint speed {speed:.2f} rad/s > --max-speed {args.max_speed}"
+                send((0.0, 0.0))
+                state["end"] = t
+        state["last"] = (t, q)
+        ident.add_state(t, *q)
+        results.extend(ident.poll())
+        if state["end"] is None and sampler.offer(int(round(t * 1e9))).control:
+            if state["sent"] < steps:
+                tau = torques[state["sent"]]
+                send(tau)
+                ident.add_command(t, tau)
+                state["sent"] += 1
+            else:
+                send((0.0, 0.0))
+                ident.add_command(t, (0.0, 0.0))
+                state["end"] = t
+
+    node.create_subscription(JointState, "joint_states", on_state, sensor_qos(1000))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    start = time.monotonic()
+    try:
+        while rclpy.ok(context=context):
+            executor.spin_once(timeout_sec=0.01)
+            if state["first"] is None and time.monotonic() - start > args.timeout:
+                raise ValueError(f"no joint_states within --timeout {args.timeout} s")
+            if state["end"] is not None and (ident.pending == 0 or state["aborted"]):
+                break
+            if state["end"] is not None and state["last"][0] > state["end"] + 1.0:
+                break  # the states stopped covering the last commands' windows
+    finally:
+        send((0.0, 0.0))
+        executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    report = summary(results, state["sent"], state["aborted"])
+    if args.json:
+        print(json.dumps(report, indent=2))
+    elif report["identified"]:
+        print(f"identified control delay: {report['delay_ms_median']:.1f} ms (median of "
+              f"{report['identified']} of {report['commands_sent']} torque steps; p5-p95 "
+              f"{report['delay_ms_p5']:.1f}-{report['delay_ms_p95']:.1f} ms), from the stamp "
+              f"of a joint state to the effect of the command answering it")
+    if report["aborted"]:
+        print(f"delay-rl identify: aborted: {report['aborted']}; torque zeroed")
+        return 1
+    if report["identified"] < MIN_IDENTIFIED:
+        print(f"delay-rl identify: only {report['identified']} of {report['commands_sent']} "
+              f"steps identified (reasons: {report['reasons']}); try a larger --amplitude, a "
+              f"longer --duration or a higher joint_states rate")
+        return 1
+    return 0

@@ -1,0 +1,87 @@
+"""The main job's pipeline (issue 10 §3): measure → train → deploy, and its statistics."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from delay_rl_ros.experiments.sim_to_live import floor_ratio, ratio_ci
+
+
+def test_the_ratio_counts_goal_steps_above_the_no_goal_floor():
+    offline = np.array([41.0, -60.0, 142.0])  # 1, 0 and 2 goal steps
+    assert floor_ratio(offline, offline, 60) == 1.0
+    assert floor_ratio(np.array([-60.0, -60.0, 41.0]), offline, 60) == pytest.approx(1 / 3)
+    point, lo, hi = ratio_ci([(np.array([-60.0, 41.0] * 20), np.array([41.0, 41.0] * 20))], 60)
+    assert point == pytest.approx(0.5) and lo < 0.5 < hi
+
+
+def test_the_interval_over_policies_covers_their_spread():
+    pairs = [(np.full(10, 41.0 * k), np.full(10, 41.0 * 2)) for k in (1, 2, 3)]
+    point, lo, hi = ratio_ci(pairs, 60)
+    assert lo <= point <= hi and hi - lo > 0.1
+
+
+@pytest.mark.dds
+def test_measure_train_deploy_end_to_end(tmp_path):
+    out = tmp_path / "s2l"
+    r = subprocess.run(
+        [sys.executable, "-m", "delay_rl_ros.cli.main", "sim-to-live", "--methods",
+         "dSARSA(0.92)", "--episodes", "250", "--live-episodes", "3", "--measure-seconds", "4",
+         "--workers", "1", "--first-seed", "3", "--out", str(out)],
+        capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["measured"]["n"] > 20 and summary["measured"]["median_s"] >= 0.037
+    (row,) = summary["deployments"]
+    assert row["live_episodes"] == 3 and row["live_error"] == ""
+    assert row["seed"] == 3 and (out / "checkpoints/dSARSA092_measured_seed3.ckpt").is_file()
+    assert row["live_median_ms"] >= 37.0
+    assert math.isfinite(row["offline_reference_mean_return"])  # what pool.py pools from
+    assert set(summary["phases_s"]) == {"measure", "train", "deploy", "total"}
+    assert (out / "sim_to_live.png").stat().st_size > 10_000
+    assert "live return" in r.stdout and "wall: measure" in r.stdout
+
+
+def test_a_negative_first_seed_is_one_line_exit_2(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "sim-to-live",
+                        "--first-seed", "-1", "--out", str(tmp_path / "s")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--first-seed must be >= 0" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "s").exists()
+
+
+def _pool_main():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "docs/results/sim_to_live/pool.py"
+    spec = importlib.util.spec_from_file_location("pool", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main, path.parent
+
+
+def test_pooling_one_session_gives_its_own_groups_and_a_seed_twice_is_refused(tmp_path, capsys):
+    """docs/results/sim_to_live/pool.py pools sessions from the per-deployment means: for one
+    session that must be the session's own ratios and intervals, exactly."""
+    main, folder = _pool_main()
+    summary = folder / "rtf5_5seeds_summary.json"
+    assert main([str(summary), "--json", str(tmp_path / "p.json")]) == 0
+    pooled = json.loads((tmp_path / "p.json").read_text())["groups"]
+    own = json.loads(summary.read_text())["groups"]
+    assert set(pooled) == set(own)
+    for key, g in own.items():
+        assert pooled[key]["ratio_vs_offline_at_measured"] == pytest.approx(
+            g["ratio_vs_offline_at_measured"], rel=1e-12)
+        assert pooled[key]["ratio_vs_offline_at_measured_ci95"] == pytest.approx(
+            g["ratio_vs_offline_at_measured_ci95"], rel=1e-12)
+        assert pooled[key]["ratio_one_draw"] == pytest.approx(g["ratio"], rel=1e-12)
+        assert pooled[key]["live_mean_return"] == pytest.approx(g["live_mean_return"])
+    assert main([str(summary), str(summary)]) == 2
+    assert "is also in" in capsys.readouterr().err
