@@ -21,6 +21,7 @@ SIGINT, SIGTERM).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -75,9 +76,34 @@ class Interrupted(Exception):  # noqa: N818 - a signal, not an error
 
 
 _received: list[int] = []  # the stop signals raised since raise_interrupted_on
+_deferring: list[int] = []  # non-empty inside deferred_interrupts(); the signals held back
+
+
 def _raise_interrupted(signum: int, _frame) -> None:
     _received.append(int(signum))
+    if _deferring:
+        _deferring.append(int(signum))
+        return
     raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def deferred_interrupts():
+    """A block that a stop signal does not cut: :class:`Interrupted` is raised on leaving it.
+
+    Blocking the signal in the main thread (``pthread_sigmask``) is not enough: the kernel
+    hands a process-directed signal (Ctrl-C, ``kill``) to any thread that does not block it
+    (a pool's or a timer's), and Python then runs the handler in the main thread between two
+    bytecodes anyway, e.g. between writing a run's rows and recording that run.
+    """
+    _deferring.append(0)
+    try:
+        yield
+    finally:
+        held = _deferring[1:]
+        _deferring.clear()
+    if held:
+        raise Interrupted(held[-1])
 
 
 def raise_interrupted_on(*signums: int) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -385,6 +386,49 @@ def test_interrupted_run_keeps_the_finished_runs_only(tmp_path, sig, code, args,
     assert meta["complete"] is False and meta["runs_done"] == kept
     assert meta["interrupted_by"] == int(sig)
     assert not csv_path.with_suffix(".png").exists()
+
+
+def test_a_stop_signal_while_rows_are_written_keeps_the_csv_and_the_results_in_step(
+        tmp_path, monkeypatch):
+    """The kernel may hand Ctrl-C to any thread, and Python runs the handler in the main thread
+    between two bytecodes: a SIGTERM sent (from another thread) while a run's rows are being
+    written must neither cut them nor leave a run in the CSV that the outcome does not count
+    (it did: a pthread_sigmask in the main thread does not hold the handler back)."""
+    import builtins
+    import threading
+
+    from delay_rl_ros.experiments import streaming
+    from delay_rl_ros.experiments.runner import run_experiment
+
+    class SignalOnFlush:
+        def __init__(self, f, at: int) -> None:
+            self._f, self._at, self._flushes = f, at, 0
+
+        def flush(self) -> None:
+            self._f.flush()
+            self._flushes += 1
+            if self._flushes == self._at:  # the header, run 1, then run 2's rows
+                sender = threading.Thread(target=os.kill, args=(os.getpid(), signal.SIGTERM))
+                sender.start()
+                sender.join()
+
+        def __getattr__(self, name):
+            return getattr(self._f, name)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return self._f.__exit__(*exc)
+
+    monkeypatch.setattr(streaming, "open", lambda *a, **k: SignalOnFlush(builtins.open(*a, **k),
+                                                                          at=3), raising=False)
+    cfg = build_config("wmaze", "4", out=tmp_path, workers=1, methods=["dSARSA(0.8)"],
+                       runs=4, steps=20_000, eval_every=10_000)
+    outcome = run_experiment(cfg, progress=False)
+    assert not outcome.complete and outcome.signum == signal.SIGTERM
+    rows = outcome.csv_path.read_bytes().count(b"\n") - 1
+    assert len(outcome.results) == 2 and rows == 2 * 2, (len(outcome.results), rows)
 
 
 # --- option errors through the command line ----------------------------------------------------

@@ -7,13 +7,19 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
 import psutil
 import pytest
 
-from delay_rl_ros.processes import Interrupted, raise_interrupted_on, spawn
+from delay_rl_ros.processes import (
+    Interrupted,
+    deferred_interrupts,
+    raise_interrupted_on,
+    spawn,
+)
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
                                 reason="PR_SET_PDEATHSIG is Linux's")
@@ -126,3 +132,27 @@ def test_the_last_stop_signal_is_known_even_when_a_c_call_wrapped_it():
     finally:
         signal.signal(signal.SIGHUP, previous)
 
+
+def test_a_deferred_block_finishes_before_the_signal_interrupts():
+    """Sent from another thread, as the kernel may deliver Ctrl-C to any thread: the block runs
+    to its end, then Interrupted names the signal; outside the block signals act at once."""
+    previous = signal.getsignal(signal.SIGHUP)
+    steps = []
+    try:
+        raise_interrupted_on(signal.SIGHUP)
+        with pytest.raises(Interrupted) as caught:
+            with deferred_interrupts():
+                sender = threading.Thread(target=os.kill, args=(os.getpid(), signal.SIGHUP))
+                sender.start()
+                sender.join()
+                time.sleep(0.05)  # many bytecode boundaries: the handler has run by now
+                steps.append("after the signal")
+            steps.append("never reached")
+        assert steps == ["after the signal"] and caught.value.signum == signal.SIGHUP
+        with deferred_interrupts():  # nothing held back: nothing raised
+            steps.append("quiet")
+        with pytest.raises(Interrupted):
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(1)
+    finally:
+        signal.signal(signal.SIGHUP, previous)

@@ -27,11 +27,11 @@ from delay_rl_ros.experiments.specs import Job
 from delay_rl_ros.processes import (
     RUN_STOP_SIGNALS,
     Interrupted,
+    deferred_interrupts,
     ignore_signals,
     raise_interrupted_on,
 )
 
-_BLOCK = set(RUN_STOP_SIGNALS)
 # CSV column -> (job attribute, type) of the columns that identify a run.
 IDENTITY_COLUMNS = {"method": ("method", str), "alpha": ("alpha", float),
                     "delay": ("delay", float), "delay_steps": ("delay", float),
@@ -209,18 +209,16 @@ def _bar(progress: bool, total: int, initial: int, desc: str):
 
 
 def _stream(pool, execute, todo, jobs, f, fmt, blocks, results, on_result, bar) -> None:
-    """Append each run's rows in one write as it finishes (signals blocked meanwhile)."""
+    """Append each run's rows in one write as it finishes; a stop signal waits until the rows
+    are written and the run is recorded (the CSV and ``results`` always hold the same runs)."""
     for res in pool.map_unordered(execute, todo):
         job = jobs[res.index]
         data = fmt.rows(job, res).encode()
-        signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)
-        try:
+        with deferred_interrupts():
             blocks[res.index] = (f.tell(), len(data))
             f.write(data)
             f.flush()
             results[res.index] = res
-        finally:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, _BLOCK)
         if on_result is not None:
             on_result(job, res)
         if bar is not None:

@@ -421,21 +421,22 @@ def _train_on_ray(spec: TrainSpec, runs: int, backend: BackendSpec, progress: _P
                   kept: _Kept, errors: list[str]) -> int | None:
     """The runs as Ray tasks: a stop raises :class:`Interrupted` out of the wait, which ends
     the Ray instance or connection the backend opened (the runs in flight are lost)."""
-    from delay_rl_ros.processes import Interrupted, ignore_signals, raise_interrupted_on
+    from delay_rl_ros.processes import (
+        Interrupted,
+        deferred_interrupts,
+        ignore_signals,
+        raise_interrupted_on,
+    )
 
     previous = {s: signal.getsignal(s) for s in RUN_STOP_SIGNALS}
-    block = set(RUN_STOP_SIGNALS)
     try:
         with open_backend(backend) as pool:
             progress.start()
             raise_interrupted_on(*RUN_STOP_SIGNALS)
             try:
                 for out in pool.map_unordered(_train_task, [(spec, r) for r in range(runs)]):
-                    signal.pthread_sigmask(signal.SIG_BLOCK, block)  # no torn best checkpoint
-                    try:
+                    with deferred_interrupts():  # no torn best checkpoint
                         kept.outcome(out, errors)
-                    finally:
-                        signal.pthread_sigmask(signal.SIG_UNBLOCK, block)
             finally:  # a second signal must not interrupt the backend's shutdown
                 ignore_signals(*RUN_STOP_SIGNALS)
     except (Interrupted, KeyboardInterrupt) as exc:
