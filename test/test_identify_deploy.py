@@ -16,9 +16,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64
 
 from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters
-from delay_rl_ros.core.checkpoint import save_checkpoint
+from delay_rl_ros.core.checkpoint import load_checkpoint
 from delay_rl_ros.experiments.delays import delays_from
-from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
+from delay_rl_ros.experiments.train import TrainSpec, train
 
 pytestmark = pytest.mark.dds
 
@@ -56,13 +56,15 @@ def test_a_policy_trained_at_the_identified_delay_reaches_the_goal_live(ros, tmp
     assert DRIVE_LATENCY < identified < DRIVE_LATENCY + 0.010
     # 2. train offline at the identified delays (each simulated command draws one of the
     # identified steps' delays: `delay-rl train arm --delay-from identify.json`), with the live
-    # learner's exact layout
+    # learner's exact layout; the identified delays differ a little from run to run, and so
+    # does one seed's policy (15 of 20 greedy goal visits once, where 18-20 is usual): keep
+    # the better of two seeds, as `train arm --runs 2` does
     params = load_learner_parameters(None, LAYOUT)[0]
     spec = TrainSpec(params, delays_from(report), episodes=EPISODES, seed=2, eval_episodes=20)
-    result, learner = train_run(spec)
-    assert (result.eval_returns > NEVER).mean() >= 0.8, result.eval_returns
     ckpt = tmp_path / "policy.ckpt"
-    save_checkpoint(ckpt, checkpoint_of(learner, spec, result))
+    result = train(spec, runs=2, workers=1, out=ckpt, progress_bar=False).best
+    assert (result.eval_returns > NEVER).mean() >= 0.8, result.eval_returns
+    trained_updates = load_checkpoint(ckpt)["updates"]
     # 3. deploy: greedy, identifying the delay from the joint states itself
     ros.start("delay_rl_ros.nodes.learner_node",
               ["-p", "delay_source:=identify", "-p", "publish_ros2_control:=true",
@@ -80,5 +82,5 @@ def test_a_policy_trained_at_the_identified_delay_reaches_the_goal_live(ros, tmp
     # the learner's own identification agrees with the command's
     assert delays and delays[-1] == pytest.approx(identified, abs=0.003)
     learner_diag = diags.get("/learner_node: learner", {})
-    assert int(learner_diag.get("updates", -1)) == learner.agent.updates, \
+    assert int(learner_diag.get("updates", -1)) == trained_updates, \
         "train: false must not update (the counter stays the checkpoint's)"
