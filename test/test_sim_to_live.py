@@ -56,15 +56,41 @@ def test_a_negative_first_seed_is_one_line_exit_2(tmp_path):
     assert "Traceback" not in r.stderr and not (tmp_path / "s").exists()
 
 
-def _pool_main():
+def _pool_main(script: str = "pool.py"):
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).parents[1] / "docs/results/sim_to_live/pool.py"
-    spec = importlib.util.spec_from_file_location("pool", path)
+    path = Path(__file__).parents[1] / "docs/results/sim_to_live" / script
+    spec = importlib.util.spec_from_file_location(script[:-3], path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.main, path.parent
+
+
+def test_paired_comparison_pairs_by_method_and_seed(tmp_path, capsys):
+    """docs/results/sim_to_live/paired.py: B − A per seed, only where both have the seed."""
+    def session(name, train_at, live, offline, seeds=(0, 1, 2, 3)):
+        rows = [{"method": "dSARSA(0.92)", "train_at": train_at, "seed": s, "live_error": None,
+                 "live_mean_return": lv, "offline_reference_mean_return": of}
+                for s, lv, of in zip(seeds, live, offline, strict=True)]
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps({"deployments": rows}))
+        return str(path)
+
+    main, _ = _pool_main("paired.py")
+    a = session("a", "measured", [10, 20, 30, 40], [5, 5, 5, 5])
+    b = session("b", "median", [15, 30, 45, 60, 99], [5, 5, 5, 5, 99], seeds=(0, 1, 2, 3, 4))
+    assert main(["--a", a, "--b", b, "--json", str(tmp_path / "out.json")]) == 0
+    row = json.loads((tmp_path / "out.json").read_text())["methods"]["dSARSA(0.92)"]
+    assert row["pairs"] == 4 and row["seeds"] == [0, 1, 2, 3]  # seed 4 has no partner
+    live = row["live"]
+    assert live["mean_diff"] == pytest.approx(12.5) and live["b_wins"] == 4  # 5, 10, 15, 20
+    assert live["mean_diff_ci95"][0] >= 5 and live["mean_diff_ci95"][1] <= 20
+    assert live["wilcoxon_p"] == pytest.approx(0.125)  # exact: all 4 of 2**4 signs, two-sided
+    assert row["offline_reference"]["mean_diff"] == 0 and row["offline_reference"]["b_wins"] == 0
+    twice = session("twice", "measured", [1, 2], [1, 2], seeds=(0, 0))
+    with pytest.raises(SystemExit, match="twice"):
+        main(["--a", twice, "--b", b])
 
 
 def test_pooling_one_session_gives_its_own_groups_and_a_seed_twice_is_refused(tmp_path, capsys):
