@@ -141,13 +141,10 @@ def _stamps(reader, topic: str, field: str = "header.stamp") -> list[int]:
     return out
 
 
-# About one clean-clone CI run in three (and once beside other tests) the rebuilt weights
-# differed from the live learner's in ~0.05 % of entries (≤ 1.2e-3) with the same number of
-# updates. One cause found and fixed (2026-12-18): a command ~10 periods late was given up
-# after echo_timeout live and not in the replay, or the other way round; the node now
-# publishes its give-ups (learner/lost_command) and the replay follows them
-# (test_learn_from_bag::test_the_live_learners_give_ups_are_followed). Not shown to be the only
-# cause: the rerun stays until clean CI runs say so, and a failure prints the replay's report.
+# Known bug, open: about one clean-clone CI run in three (and once beside other tests) the
+# rebuilt weights differ from the live learner's in ~0.05 % of entries (≤ 1.2e-3) with the
+# same number of updates: one update's timing is read differently from the bag. Rerun once
+# so the suite stays usable; the exact assertion is unchanged and still fails twice in a row.
 @pytest.mark.flaky(reruns=1)
 def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
     """DDS gives a late reader nothing sent before it matched: bringup starts the recorder
@@ -183,8 +180,7 @@ def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
     # ... and rebuild the live learner: the same updates, the same weights
     live = load_checkpoint(ckpt)
     assert learner.agent.updates == live["updates"] > 50
-    np.testing.assert_array_equal(learner.agent.q.weights, live["weights"],
-                                  err_msg="\n".join(report.lines()))
+    np.testing.assert_array_equal(learner.agent.q.weights, live["weights"])
 
 
 @pytest.mark.parametrize("victim", ["cmd_delay", "learner_node"])

@@ -112,27 +112,6 @@ def test_ambiguous_echo_orders_are_settled_by_the_recorded_effective_actions(tmp
     assert not np.array_equal(plain.agent.q.weights, sim.learner.agent.q.weights)
 
 
-def test_the_live_learners_give_ups_are_followed(tmp_path):
-    """Commands that act ~0.5 s late (a stalled delay node: 10 periods, the default
-    echo_timeout) are given up live or not by fractions of a millisecond of the learner's own
-    clock, which a bag holds only to the recorder's receive times. The learner records its
-    give-ups (learner/lost_command) and learn-from-bag follows them; a bag without them (an
-    older node) rebuilds other weights — the bringup test's rare mismatch."""
-    kw = dict(seed=13, late_effects=0.05, recorder_jitter=0.0005)
-    sim = simulate_stack(tmp_path / "run", 40.0, **kw)
-    learner, report = learn_from_bag(tmp_path / "run", _params(seed=13))
-    _same_learning(learner, sim.learner)
-    assert report.give_ups_recorded == sim.learner.lost_commands > 0
-    assert report.echoes_after_give_up > 0 and not report.warnings
-    assert learner.config.echo_timeout == sim.learner.config.echo_timeout  # restored
-    old = simulate_stack(tmp_path / "old", 40.0, give_ups=False, **kw)
-    plain, old_report = learn_from_bag(tmp_path / "old", _params(seed=13))
-    assert old_report.give_ups_recorded is None
-    np.testing.assert_array_equal(old.learner.agent.q.weights, sim.learner.agent.q.weights)
-    assert plain.lost_commands != old.learner.lost_commands
-    assert not np.array_equal(plain.agent.q.weights, old.learner.agent.q.weights)
-
-
 def test_slow_reset_really_leaves_states_without_commands(tmp_path):
     simulate_stack(tmp_path / "run", 20.0, seed=7, reset_latency=0.12)
     _learner, report = learn_from_bag(tmp_path / "run", _params(seed=7))

@@ -175,28 +175,6 @@ def test_names_and_arrays_of_different_lengths_are_dropped_not_an_index_error(le
     assert _commands(learner) == 1
 
 
-def test_commands_given_up_after_echo_timeout_are_published(learner):
-    """learner/lost_command: whether a command is given up turns on the node's own clock, which
-    a bag holds only approximately, so learn-from-bag follows what the node published."""
-    import time
-
-    lost = []
-    learner.lost_pub.publish = lambda m: lost.append(
-        (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9,
-         m.time_ref.sec + m.time_ref.nanosec * 1e-9, m.source))
-    now = learner._now()
-    for k in range(3):  # no echoes
-        learner._on_joint_state(_at(now + 0.05 * k))
-    assert lost == []
-    time.sleep(learner.learner.config.echo_timeout + 0.1)
-    learner._on_joint_state(_at(now + 0.15))
-    stamps = [t for t, _, kind in learner.sent if kind == "command"]
-    assert len(stamps) == 4 and learner.learner.lost_commands == 2
-    assert [src for *_, src in lost] == ["echo_timeout"] * 2
-    np.testing.assert_allclose([(obs, ref) for obs, ref, _ in lost],
-                               [(stamps[3], stamps[0]), (stamps[3], stamps[1])], atol=1e-6)
-
-
 def test_future_stamps_do_not_make_the_learner_deaf(learner):
     """Found 2: after a few states stamped 2**31 − 1 every real state was dropped."""
     now = learner._now()

@@ -9,7 +9,7 @@ from delay_rl_ros.core.agents import TDAgent
 from delay_rl_ros.core.delay_estimation import DelayEstimator
 from delay_rl_ros.core.effective_action import effective_action
 from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner, to_ns
+from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q
 
 H = 0.05
@@ -127,25 +127,6 @@ def test_missing_echo_is_given_up_after_the_timeout():
     assert learner.process(now=0.11) == []  # waiting for echoes
     assert [s.k for s in learner.process(now=1.0)] == [0]
     assert learner.lost_commands == 2
-    # what the node publishes on learner/lost_command: the observation being handled, the
-    # commands it gave up; taken once
-    assert learner.take_given_up() == [(to_ns(2 * H), to_ns(0.0)), (to_ns(2 * H), to_ns(H))]
-    assert learner.take_given_up() == []
-
-
-def test_a_recorded_give_up_is_followed_to_the_microsecond():
-    """learn-from-bag's path: echo_timeout infinite, the live learner's give-ups replayed."""
-    learner = _learner(episode_steps=100, echo_timeout=math.inf)
-    x = np.zeros(4)
-    for k in range(3):
-        d = learner.observe(k * H, x)
-        learner.command_sent(d.stamp, k * H, k * H)
-    assert learner.process(now=1e6) == []  # never gives up by itself
-    assert not learner.give_up(to_ns(0.0) + 5_000)  # 5 µs off: another command
-    assert learner.give_up(to_ns(0.0) + 300) and learner.give_up(to_ns(H))
-    assert not learner.give_up(to_ns(H))  # given up once
-    assert [s.k for s in learner.process(now=1e6)] == [0]
-    assert learner.lost_commands == 2 and learner.take_given_up() == []
 
 
 def test_estimate_and_fixed_delay_sources():

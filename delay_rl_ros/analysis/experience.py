@@ -44,10 +44,6 @@ class Experience:
     recorded_us: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     recorded_log: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     recorded_value: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    #: the live learner's give-ups (``learner/lost_command``): observation row → the stamps (ns)
-    #: of the commands its handling gave up after echo_timeout; None: the bag has no such topic
-    given_up: dict[int, list[int]] | None = None
-    given_up_unmatched: int = 0  # give-ups whose observation is not among the states
     joint_states: int = 0
     commands: int = 0
     commands_without_state: int = 0
@@ -103,23 +99,6 @@ def final_states(log_ns: np.ndarray, has_command: np.ndarray,
             j = k
         final[by_log[j]] = True
     return final
-
-
-def _given_up(run: RunStreams, stamps: np.ndarray) -> tuple[dict[int, list[int]] | None, int]:
-    """The recorded give-ups by observation row (stamps matched to 1 µs: the node publishes
-    them from float seconds)."""
-    if run.topics.lost_command not in run.present:
-        return None, 0
-    out: dict[int, list[int]] = {}
-    unmatched = 0
-    for obs, ref in zip(run.lost_observation.tolist(), run.lost_ref.tolist(), strict=True):
-        j = int(np.searchsorted(stamps, obs))
-        near = [k for k in (j - 1, j) if 0 <= k < len(stamps) and abs(stamps[k] - obs) <= 1000]
-        if not near:
-            unmatched += 1
-            continue
-        out.setdefault(near[0], []).append(int(ref))
-    return out, unmatched
 
 
 def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
@@ -185,9 +164,7 @@ def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
         for i in chosen:
             j = np.searchsorted(all_js_log, log[i], side="right")
             decisive[i] = int(all_js_log[j]) if j < all_js_log.size else np.iinfo(np.int64).max
-    given_up, unmatched = _given_up(run, stamps)
     return Experience(
-        given_up=given_up, given_up_unmatched=unmatched,
         event_key=keys[perm], decisive=decisive, recorded_us=rec_us, recorded_log=run.eff_log,
         recorded_value=run.eff_value,
         kinds=kinds[perm], index=index[perm], step_stamp_ns=stamps, step_x=run.js_x[rows],

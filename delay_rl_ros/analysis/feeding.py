@@ -5,7 +5,6 @@
 from __future__ import annotations
 
 import copy
-import math
 
 import numpy as np
 
@@ -39,8 +38,7 @@ class _Feeder:
         self.n_samples: list[int] = []  # delay samples added before each fed observation
         self.estimates: list[float] = []  # (sources other than echo) estimate after each one
         self.c = {"echoes_used": 0, "episode_end_mismatches": 0, "skipped": 0,
-                  "finals_without_command": 0, "orders_settled": 0, "orders_unsettled": 0,
-                  "echoes_after_give_up": 0}
+                  "finals_without_command": 0, "orders_settled": 0, "orders_unsettled": 0}
         self.stamps = (stamp_seconds(exp.step_stamp_ns) if len(exp.step_stamp_ns)
                        else np.zeros(0)).tolist()
         self.receipt = exp.step_receipt.tolist()
@@ -59,21 +57,9 @@ class _Feeder:
         self.mirror = learner.config.delay_source == "echo"
         self.samples: list[float] = []
         self.produced: dict[int, np.ndarray] | None = None  # collects â during a trial
-        # The live learner's give-ups after echo_timeout turn on its own clock, which the bag
-        # holds only to the recorder's receive times: where it recorded them, they are followed
-        # (the learner here never gives up by itself), and an echo of a given-up command, which
-        # the live learner got only after giving up, is ignored as it was.
-        self.given_up = exp.given_up or {}
-        self.given_up_us = {round(ref / 1000) for refs in self.given_up.values() for ref in refs}
-        if exp.given_up is not None:
-            learner.config.echo_timeout = math.inf
 
     # -- one event -------------------------------------------------------------------------------
     def echo(self, i: int) -> None:
-        us = round(self.ref[i] * 1e6)
-        if self.given_up_us and not self.given_up_us.isdisjoint((us - 1, us, us + 1)):
-            self.c["echoes_after_give_up"] += 1
-            return
         if self.learner.echo(self.ref[i], self.eff[i]):
             self.c["echoes_used"] += 1
             self.samples.append(max(0.0, self.eff[i] - self.ref[i]))
@@ -104,7 +90,6 @@ class _Feeder:
             if self.recorded_ends and self.final[i] != over:
                 self.c["episode_end_mismatches"] += 1
                 over = self.final[i] or over
-            self._give_up(i)
             done = learner.finish_episode(sent) if over else learner.process(sent)
             self._published([*(decision.interrupted or ()), *done], i)  # a gap: interrupted
             return
@@ -116,15 +101,8 @@ class _Feeder:
         if not decision.episode_over:
             self.c["episode_end_mismatches"] += 1
         self.c["finals_without_command"] += 1
-        self._give_up(i)
         self._published([*(decision.interrupted or ()),
                           *learner.finish_episode(self.receipt[i])], i)
-
-    def _give_up(self, i: int) -> None:
-        """Before the updates of observation ``i``: what the live learner gave up there."""
-        for ref in self.given_up.get(i, ()):
-            if not self.learner.give_up(ref):
-                self.c["give_ups_unmatched"] = self.c.get("give_ups_unmatched", 0) + 1
 
     def event(self, kind: int, i: int) -> None:
         if kind:
@@ -198,12 +176,6 @@ def feed(learner: LiveLearner, exp: Experience) -> tuple[dict, dict]:
     ``finish_episode(receipt)`` as the node does (it sends nothing for s_T); otherwise it is a
     state the learner ignored, and skipped. Echoes: ``echo(time_ref, stamp)``.
 
-    Give-ups: where the bag has ``learner/lost_command``, the commands the live learner gave up
-    after ``echo_timeout`` are given up before the updates of the observation it recorded, the
-    echoes of them are ignored, and the learner never gives up by itself (its clock is known
-    here only to the recorder's receive times: one command 10 periods late, exactly the
-    default 0.5 s, was given up live and not here or the other way round).
-
     Ambiguous orders: where it changes the learning — echoes within ``AMBIGUITY_S`` of an
     episode's last observation or of the bag's last one — and the bag holds the effective
     actions the live learner published right after that observation, each placement of the
@@ -215,14 +187,6 @@ def feed(learner: LiveLearner, exp: Experience) -> tuple[dict, dict]:
     action of every updated step (µs stamp → â) and the delay estimate after each observation
     (observation stamp ns → estimate) — and the receive times / stamps of the states used.
     """
-    timeout = learner.config.echo_timeout
-    try:
-        return _feed(learner, exp)
-    finally:  # the learner handed back gives up after echo_timeout again, as the node's does
-        learner.config.echo_timeout = timeout
-
-
-def _feed(learner: LiveLearner, exp: Experience) -> tuple[dict, dict]:
     f = _Feeder(learner, exp)
     kinds = exp.kinds.tolist()
     index = exp.index.tolist()

@@ -30,11 +30,10 @@ copy of the learner and the one that reproduces what the live learner published 
 
 Times the bag does not hold exactly: the learner's receipt and send instants are taken as the
 recorder's receive times of the state and of the command (with ``delay_source`` echo they only
-feed the ``echo_timeout`` bookkeeping, and not even that in a bag with the learner's own
-give-ups, ``learner/lost_command``, which are followed instead; with ``estimate`` they are the
-estimate, so learning is then approximate). A bag without echoes (``delay_source`` echo) is
-learned with ``delay_source`` fixed at the median of the recorded ``learner/control_delay``. The
-pending queue at the end of the bag stays pending, as in the live learner at shutdown, so the
+feed the ``echo_timeout`` bookkeeping; with ``estimate`` they are the estimate, so learning is
+then approximate). A bag without echoes (``delay_source`` echo) is learned with
+``delay_source`` fixed at the median of the recorded ``learner/control_delay``. The pending
+queue at the end of the bag stays pending, as in the live learner at shutdown, so the
 checkpoint equals the live learner's. Recorded episode ends are followed also when data is
 missing (a recorder that started late), so every later episode lines up.
 
@@ -88,10 +87,6 @@ class LearnReport:
     echoes: int = 0
     echoes_used: int = 0
     lost_commands: int = 0
-    # the live learner's give-ups followed (learner/lost_command; None: not recorded, then the
-    # learner here gives up by echo_timeout on the recorder's times), and the echoes it ignored
-    give_ups_recorded: int | None = None
-    echoes_after_give_up: int = 0
     pending_steps: int = 0
     joint_states: int = 0
     joint_states_without_command: int = 0
@@ -127,11 +122,7 @@ class LearnReport:
                f"{self.joint_states_without_command} other states without command skipped, "
                f"{self.commands_without_state} commands without state)",
                f"echoes: {self.echoes} ({self.echoes_used} used), lost commands "
-               f"{self.lost_commands}"
-               + (f" (the live learner's {self.give_ups_recorded} give-ups followed, "
-                  f"{self.echoes_after_give_up} later echoes ignored)"
-                  if self.give_ups_recorded is not None else "")
-               + "; ambiguous echo orders settled by the recorded "
+               f"{self.lost_commands}; ambiguous echo orders settled by the recorded "
                f"effective actions: {self.orders_settled} (unsettled {self.orders_unsettled})",
                f"updates: {self.updates} (agent total {self.updates_total}), episodes "
                f"{self.episodes}"
@@ -232,14 +223,6 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
     report.echoes = len(exp.echo_ref)
     report.echoes_used = counters["echoes_used"]
     report.lost_commands = learner.lost_commands
-    if exp.given_up is not None:
-        report.give_ups_recorded = sum(len(v) for v in exp.given_up.values())
-        report.echoes_after_give_up = counters["echoes_after_give_up"]
-        unmatched = exp.given_up_unmatched + counters.get("give_ups_unmatched", 0)
-        if unmatched:
-            report.warnings.append(f"{unmatched} of the live learner's recorded give-ups "
-                                   "(learner/lost_command) match no fed observation or no "
-                                   "command awaiting its echo: data missing?")
     report.orders_settled = counters["orders_settled"]
     report.orders_unsettled = counters["orders_unsettled"]
     report.pending_steps = len(learner.steps)

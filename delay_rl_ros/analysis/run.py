@@ -67,7 +67,6 @@ class RunTopics:
     control_delay: str = "/learner/control_delay"
     episode_return: str = "/learner/episode_return"
     effective_action: str = "/learner/effective_action"
-    lost_command: str = "/learner/lost_command"
 
     def resolved(self, available: Iterable[str]) -> RunTopics:
         """Fill in ``command`` from what the bag holds."""
@@ -76,7 +75,7 @@ class RunTopics:
         names = set(available)
         cmd = "/command_undelayed" if "/command_undelayed" in names else "/command"
         return RunTopics(self.joint_states, cmd, self.echo, self.control_delay,
-                         self.episode_return, self.effective_action, self.lost_command)
+                         self.episode_return, self.effective_action)
 
 
 def _empty(shape=(0,), dtype=np.float64) -> np.ndarray:
@@ -112,10 +111,6 @@ class RunStreams:
     eff_log: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     eff_stamp: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     eff_value: np.ndarray = field(default_factory=lambda: _empty((0, 2)))
-    # commands the learner gave up after echo_timeout: the observation whose handling gave each
-    # up and the command's stamp (``learner/lost_command``)
-    lost_observation: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
-    lost_ref: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     present: frozenset = frozenset()   # the topic names of ``topics`` the bag holds
     slow_decodes: int = 0             # messages decoded by the generic (rosbags) path
     # with ``every_topic``: log times and publication sequence numbers of every topic
@@ -176,7 +171,6 @@ EXPECTED_TYPES = {
     "joint_states": "sensor_msgs/msg/JointState", "command": "sensor_msgs/msg/JointState",
     "echo": "sensor_msgs/msg/TimeReference", "control_delay": "std_msgs/msg/Float64",
     "episode_return": "std_msgs/msg/Float64", "effective_action": "sensor_msgs/msg/JointState",
-    "lost_command": "sensor_msgs/msg/TimeReference",
 }
 
 
@@ -281,9 +275,6 @@ def read_run(reader: BagReader, topics: RunTopics | None = None,
     for i, m in enumerate(raw["echo"]):
         run.echo_effect[i], run.echo_ref[i], _src = dec.time_reference(m)
         run.echo_log[i] = m.log_time_ns
-    lost = [dec.time_reference(m) for m in raw["lost_command"]]
-    run.lost_observation = np.array([obs for obs, _ref, _src in lost], np.int64)
-    run.lost_ref = np.array([ref for _obs, ref, _src in lost], np.int64)
     for role, log_attr, val_attr in (("control_delay", "delay_log", "delay_value"),
                                      ("episode_return", "return_log", "return_value")):
         msgs = raw[role]

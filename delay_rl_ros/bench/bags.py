@@ -5,10 +5,10 @@ process and without DDS — the two-link arm (``TwoLinkArm``), a ``LiveLearner``
 ``learner_node`` builds it and driven call for call as the node drives it, the command delay
 and the actuation echo — written with :class:`~delay_rl_ros.bag.BagWriter` in the recorder's
 layout (joint_states, command_undelayed, command, actuation_echo, learner/control_delay,
-learner/effective_action, learner/lost_command, learner/episode_return, /diagnostics). One hour
-at h = 0.05 s is 72,000 joint states and as many commands, delayed commands, echoes, delay
-estimates and effective actions (~430,000 messages). The tests use the same function for short
-runs, since the learner it drives is a reference that ``learn-from-bag`` must reproduce exactly.
+learner/effective_action, learner/episode_return, /diagnostics). One hour at h = 0.05 s is
+72,000 joint states and as many commands, delayed commands, echoes, delay estimates and
+effective actions (~430,000 messages). The tests use the same function for short runs, since
+the learner it drives is a reference that ``learn-from-bag`` must reproduce exactly.
 
 Measurements (``run``):
 
@@ -49,7 +49,6 @@ TOPICS = {
     "/learner/control_delay": ("std_msgs/msg/Float64", _RELIABLE),
     "/learner/episode_return": ("std_msgs/msg/Float64", _RELIABLE),
     "/learner/effective_action": ("sensor_msgs/msg/JointState", _RELIABLE),
-    "/learner/lost_command": ("sensor_msgs/msg/TimeReference", _RELIABLE),
     "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", _RELIABLE),
 }
 
@@ -91,9 +90,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
                    compute: float = 0.0003, reset_latency: float = 0.002,
                    echo_drop: float = 0.0, record_drop: dict[str, float] | None = None,
                    late_joint_states: float = 0.0, executor_window: float = 0.0,
-                   late_effects: float = 0.0, recorder_jitter: float = 0.0,
-                   give_ups: bool = True, compression: str = "zstd",
-                   diagnostics: bool = True) -> SimulatedRun:
+                   compression: str = "zstd", diagnostics: bool = True) -> SimulatedRun:
     """Run the stack's message flow for ``duration`` s of plant time and record it as a bag.
 
     Timing: state k is measured at ``t_k`` (a multiple of h), reaches the learner (and the
@@ -106,13 +103,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
     state reaches the recorder 0.1 s late. ``executor_window``: an echo that reaches the
     learner at most this long before a state is handled after it (a busy executor takes the
     joint_states subscription first when both are ready) — the recorder still logs the echo
-    first. ``late_effects``: the probability that a command takes effect 0.49-0.56 s after its
-    stamp (a stalled delay node), around the learner's echo_timeout, so that whether it gives
-    the command up turns on fractions of a millisecond; ``recorder_jitter``: the recorder gets
-    each command up to this much later than the learner sent it (its clock differs from the
-    learner's). ``give_ups``: record the learner's give-ups (``learner/lost_command``), as the
-    node does; False: a bag of a node from before it did. ``params`` are learner_node
-    parameters (defaults: the node's, seed = ``seed``).
+    first. ``params`` are learner_node parameters (defaults: the node's, seed = ``seed``).
     """
     from delay_rl_ros.analysis.learn_from_bag import build_learner, load_learner_parameters
     from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm
@@ -207,11 +198,8 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
             out_ns = sent_ns + round(transport * NS)
             if not decision.episode_over:
                 cmd = encode_joint_state(stamp_ns, joint, (), (), decision.torque.tolist())
-                skew = round(rng.uniform(0.0, recorder_jitter) * NS) if recorder_jitter else 0
-                emit("/command_undelayed", out_ns + skew, cmd, sent_ns)
+                emit("/command_undelayed", out_ns, cmd, sent_ns)
                 d = delay + (rng.uniform(-jitter, jitter) if jitter else 0.0)
-                if late_effects and rng.random() < late_effects:
-                    d = rng.uniform(0.49, 0.56)
                 effect = max(out_ns, stamp_ns + round(d * NS))
                 push(effect, 2, "effect", (stamp_ns, decision.torque.copy(), cmd))
             for s in done:
@@ -219,10 +207,6 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
                     s_ns = round(s.stamp * 1e6) * 1000
                     emit("/learner/effective_action", out_ns,
                          encode_joint_state(s_ns, joint, (), (), s.effective.tolist()), sent_ns)
-            for obs_ns, ref_ns in learner.take_given_up():
-                if give_ups:
-                    emit("/learner/lost_command", out_ns,
-                         encode_time_reference(obs_ns, ref_ns, "echo_timeout"), sent_ns)
             est = learner.delay_estimate
             if math.isfinite(est):
                 emit("/learner/control_delay", out_ns, encode_float64(est), sent_ns)
@@ -275,8 +259,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
     counts: dict[str, int] = {}
     with BagWriter(folder, compression=compression, flush_period=3600.0) as w:
         channels = {t: w.add_topic(t, typ, qos_profiles=qos) for t, (typ, qos) in TOPICS.items()
-                    if (diagnostics or t != "/diagnostics")
-                    and (give_ups or t != "/learner/lost_command")}
+                    if diagnostics or t != "/diagnostics"}
         for log_ns, _o, topic, data, pub_ns, sq in out:
             w.write(channels[topic], data, log_ns, pub_ns, sq)
             counts[topic] = counts.get(topic, 0) + 1

@@ -27,7 +27,7 @@ START_ORDER = ("recorder_node", "cmd_delay", "learner_node", "sim_node")
 # What the learner and the delay node publish, all in a complete bag from the first command.
 RECORDED_FROM_THE_START = ("/command_undelayed", "/command", "/learner/control_delay",
                            "/learner/episode_return", "/learner/episode_goal_steps",
-                           "/learner/effective_action", "/learner/lost_command")
+                           "/learner/effective_action")
 
 # Ctrl-C, ``kill`` and a closed terminal all stop the nodes in order and keep the results.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)

@@ -175,10 +175,6 @@ class LiveLearner:
         self.episode_return = 0.0
         self.update_count = 0
         self.lost_commands = 0
-        # (observation stamp, command stamp) in ns of each command given up after echo_timeout,
-        # until the node takes them (``take_given_up``) and publishes them: the give-up turns on
-        # the learner's own clock, which a recording holds only approximately (learn-from-bag)
-        self.given_up: list[tuple[int, int]] = []
         self.interrupted_episodes = 0
         self.unmatched_echoes = 0  # of no command awaiting its echo (late, or not ours)
         self.last_updates: deque[Step] = deque(maxlen=64)
@@ -315,23 +311,6 @@ class LiveLearner:
             self._effect_known(res.stamp, res.effect_time, sample_unsent=True)
         return results
 
-    def take_given_up(self) -> list[tuple[int, int]]:
-        """The commands given up since the last call: (observation stamp, command stamp), ns;
-        the observation is the one whose handling gave them up."""
-        out, self.given_up = self.given_up, []
-        return out
-
-    def give_up(self, command_stamp_ns: int) -> bool:
-        """Give up the command stamped ``command_stamp_ns`` as the live learner recorded it did
-        (learn-from-bag, with ``echo_timeout`` infinite); matched to the µs, as recorded stamps
-        are. False: no such command awaits its echo."""
-        key = next((k for k in self._sent if abs(k - command_stamp_ns) <= 1000), None)
-        if key is None:
-            return False
-        del self._sent[key]
-        self.lost_commands += 1
-        return True
-
     def _effect_time(self, stamp: float, measured: float) -> float:
         """Where the timeline places a command: its own effect time, or stamp + median delay."""
         if self.config.effective_action == "median":
@@ -354,7 +333,6 @@ class LiveLearner:
                 if now - sent > self.config.echo_timeout:
                     del self._sent[key]
                     self.lost_commands += 1
-                    self.given_up.append((to_ns(self.steps[-1].stamp), key))
                 else:
                     return False
         return True

@@ -8,12 +8,9 @@ publishes ``command`` (sensor_msgs/JointState, effort, stamp = observation stamp
 (std_msgs/Float64; goal steps: per episode, the steps in the eq. (14) goal region, > 0: the
 goal was reached),
 ``learner/effective_action`` (sensor_msgs/JointState: stamp = step start t_k, effort = â_k, the
-mean torque the plant applied during the step), ``learner/lost_command``
-(sensor_msgs/TimeReference per command given up after ``echo_timeout``: stamp = the observation
-whose handling gave it up, time_ref = the command's stamp; learn-from-bag follows these
-decisions), with ``delay_source: identify`` ``learner/identified_effect``
-(sensor_msgs/TimeReference per identified command: stamp = effect instant, time_ref = command
-stamp) and ``/diagnostics``. It acts every ``control_period``
+mean torque the plant applied during the step), with ``delay_source: identify``
+``learner/identified_effect`` (sensor_msgs/TimeReference per identified command: stamp = effect
+instant, time_ref = command stamp) and ``/diagnostics``. It acts every ``control_period``
 whatever the ``joint_states`` rate (``core.control_sampler``: the first state at or after each
 control instant; a gap longer than h is a missed step, no update across it). Between episodes
 it calls the simulator's ``reset`` service (std_srvs/Trigger).
@@ -87,11 +84,7 @@ from delay_rl_ros.nodes.common import (
 
 
 def _seconds_to_time(t: float) -> Time:
-    return _ns_to_time(to_ns(t))
-
-
-def _ns_to_time(ns: int) -> Time:
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    sec, nanosec = divmod(to_ns(t), 1_000_000_000)
     return Time(sec=sec, nanosec=nanosec)
 
 
@@ -150,7 +143,6 @@ class LearnerNode(Node):
         self.return_pub = self.create_publisher(Float64, "learner/episode_return", 10)
         self.goal_steps_pub = self.create_publisher(Float64, "learner/episode_goal_steps", 10)
         self.effective_pub = self.create_publisher(JointState, "learner/effective_action", 50)
-        self.lost_pub = self.create_publisher(TimeReference, "learner/lost_command", 50)
         # identify: each identified effect instant, shaped like an echo (stamp = effect instant,
         # time_ref = the command's stamp), for checks and bags; no node acts on it
         self.identified_pub = (self.create_publisher(TimeReference, "learner/identified_effect",
@@ -367,11 +359,6 @@ class LearnerNode(Node):
                 msg.name = self.joint_names
                 msg.effort = [float(v) for v in s.effective]
                 self.effective_pub.publish(msg)
-        for observation_ns, command_ns in self.learner.take_given_up():
-            lost = TimeReference(source="echo_timeout")
-            lost.header.stamp = _ns_to_time(observation_ns)  # both to ~0.1 µs (float stamps)
-            lost.time_ref = _ns_to_time(command_ns)
-            self.lost_pub.publish(lost)
         est = self.learner.delay_estimate
         if np.isfinite(est):
             self.delay_pub.publish(Float64(data=float(est)))
