@@ -204,8 +204,7 @@ def test_defaults_are_the_learner_nodes(monkeypatch):
 # ------------------------------------------------------------------------------------------------
 GATED = {"joint_states": "/joint_states_gated", "actuation_echo": "/actuation_echo_gated"}
 LEARNER_TOPICS = {"/command_undelayed": JointState, "/learner/control_delay": Float64,
-                  "/learner/episode_return": Float64, "/learner/effective_action": JointState,
-                  "/learner/lost_command": TimeReference}
+                  "/learner/episode_return": Float64, "/learner/effective_action": JointState}
 
 
 class LiveRun:
