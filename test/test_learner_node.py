@@ -39,6 +39,10 @@ def learner():
         rclpy.try_shutdown(context=context)
 
 
+def _now(node) -> float:
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
 def joint_state(t: float, position=(0.5, -0.25), velocity=(0.1, 0.2),
                 names=("joint1", "joint2")) -> JointState:
     m = JointState(name=list(names), position=list(position), velocity=list(velocity))
@@ -122,15 +126,15 @@ def test_500hz_states_one_command_per_control_period(learner):
         learner._on_joint_state(joint_state(1.0 + 0.002 * i, position=(0.001 * i, 0.0)))
     commands = [s for s in learner.sent if s[2] == "command"]
     assert [c[0] for c in commands] == pytest.approx([1.0 + 0.05 * k for k in range(10)])
-    assert learner.received == 250 and learner.observations == 10
-    assert learner._sampler.missed_steps == 0
+    assert learner.loop.received == 250 and learner.observations == 10
+    assert learner.loop.sampler.missed_steps == 0
 
 
 def test_a_gap_longer_than_h_is_a_missed_step_without_an_update_across_it(learner):
     for i in range(60):  # 0.12 s at 500 Hz
         learner._on_joint_state(joint_state(1.0 + 0.002 * i))
     learner._on_joint_state(joint_state(1.3))  # nothing for 0.18 s
-    assert learner._sampler.missed_steps == 3 and learner._sampler.gaps == 1
+    assert learner.loop.sampler.missed_steps == 3 and learner.loop.sampler.gaps == 1
     # the episode ends as interrupted: the steps before the gap are updated, none across it
     assert learner.learner.interrupted_episodes == 1
     assert [s.stamp for s in learner.learner.steps] == pytest.approx([1.3])  # a fresh sequence
@@ -177,7 +181,7 @@ def test_names_and_arrays_of_different_lengths_are_dropped_not_an_index_error(le
 
 def test_future_stamps_do_not_make_the_learner_deaf(learner):
     """Found 2: after a few states stamped 2**31 − 1 every real state was dropped."""
-    now = learner._now()
+    now = _now(learner)
     learner._on_joint_state(_at(now))
     for _ in range(3):
         m = _at(now)
@@ -199,7 +203,7 @@ def test_a_zero_stamp_adds_no_missed_observations_and_bad_echoes_are_counted(lea
     learner._on_joint_state(_at(T0))
     learner._on_joint_state(_at(0.0))
     learner._on_joint_state(_at(T0 + 0.05))
-    assert learner.missed_observations == 0 and learner.drops.total == 1
+    assert learner.loop.stamps.missed == 0 and learner.drops.total == 1
     bad = TimeReference()  # time_ref 0: an unstamped command's echo
     bad.header.stamp.sec = int(T0)
     learner._on_echo(bad)
@@ -238,12 +242,12 @@ def test_a_clock_jumping_back_resets_the_timing_and_the_new_states_are_served(si
         node._on_joint_state(_at(old + 0.05 * k))
     assert node.observations == 6
     _set_clock(node, T0)  # the new sim's first /clock
-    assert node.clock_resets == 1 and node.learner.interrupted_episodes == 1
+    assert node.loop.clock_resets == 1 and node.learner.interrupted_episodes == 1
     for k in range(1, 4):
         _set_clock(node, T0 + 0.05 * k)
         node._on_joint_state(_at(T0 + 0.05 * k))
     assert node.observations == 9 and node.drops.total == 0
-    assert node.missed_observations == 0
+    assert node.loop.stamps.missed == 0
 
 
 class _SilentResetClient:
@@ -270,12 +274,12 @@ class _SilentResetClient:
 def test_a_reset_call_that_never_returns_is_given_up_and_learning_goes_on(learner):
     """Found 4: the learner ignored every state after a reset call that got no answer."""
     learner.reset_client = _SilentResetClient()
-    learner.reset_timeout = 0.2
+    learner.loop.config.reset, learner.loop.config.reset_timeout = True, 0.2
     steps = learner.learner.config.episode_steps
-    t = learner._now() - 10.0
+    t = _now(learner) - 10.0
     for k in range(steps + 1):  # the last state ends the episode
         learner._on_joint_state(_at(t + 0.05 * k))
-    assert learner.waiting_reset and learner.learner.episode == 1
+    assert learner.loop.waiting_reset and learner.learner.episode == 1
     sent = _commands(learner)
     learner._on_joint_state(_at(t + 0.05 * (steps + 1)))
     assert _commands(learner) == sent  # still waiting: the state is ignored
@@ -283,17 +287,17 @@ def test_a_reset_call_that_never_returns_is_given_up_and_learning_goes_on(learne
 
     _time.sleep(0.25)
     learner._on_joint_state(_at(t + 0.05 * (steps + 2)))
-    assert _commands(learner) == sent + 1 and not learner.waiting_reset
-    assert learner.reset_timeouts == 1
+    assert _commands(learner) == sent + 1 and not learner.loop.waiting_reset
+    assert learner.loop.reset_timeouts == 1
     assert learner.reset_client.removed == learner.reset_client.futures
     learner._reset_done(learner.reset_client.futures[0])  # a late answer changes nothing
-    assert not learner.waiting_reset
+    assert not learner.loop.waiting_reset
 
 
 def _diagnostics(node) -> tuple[int, str, dict]:
     published = []
     node.diagnostics._pub.publish = published.append
-    node._publish_diagnostics()
+    node.publish_diagnostics()
     status = published[-1].status[0]
     return int.from_bytes(status.level, "little"), status.message, {
         kv.key: kv.value for kv in status.values}
@@ -306,7 +310,7 @@ def test_a_gap_interrupts_the_episode_and_diagnostics_go_warn_then_error(learner
 
     level, message, _ = _diagnostics(learner)
     assert level == int.from_bytes(DiagnosticStatus.WARN, "little") and "waiting" in message
-    t = learner._now() - 10.0
+    t = _now(learner) - 10.0
     for k in range(8):
         learner._on_joint_state(_at(t + 0.05 * k))
     assert _diagnostics(learner)[0] == 0
@@ -317,7 +321,7 @@ def test_a_gap_interrupts_the_episode_and_diagnostics_go_warn_then_error(learner
     assert level == 1 and "1 episodes interrupted" in message
     assert values["interrupted_episodes"] == "1"
     assert _diagnostics(learner)[0] == 0  # news only once
-    learner.state_timeout = 0.05
+    learner.loop.config.state_timeout = 0.05
     import time as _time
 
     _time.sleep(0.1)

@@ -11,7 +11,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Int32
 
-from delay_rl_ros.nodes.common import drain
+from delay_rl_ros.nodes.common import DelayRlNode, drain
 from delay_rl_ros.ros_env import isolated_ros_env
 
 pytestmark = pytest.mark.dds
@@ -108,7 +108,7 @@ def test_run_node_ends_quietly_on_the_shutdown_race_only(monkeypatch, after_shut
     closed = []
 
     def make_node() -> Node:
-        node = Node("run_node_race")
+        node = DelayRlNode("run_node_race")
         node.close = lambda: closed.append(True)
         return node
 

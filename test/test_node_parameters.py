@@ -116,7 +116,7 @@ def test_the_same_checks_refuse_the_value_at_start_up(make):
 
 def _run_steps(node, t0: float, n: int) -> float:
     """n observations h apart from t0, each echoed half a step later; the next stamp."""
-    h = node.period
+    h = node.learner.config.h
     t = t0
     for _ in range(n):
         msg = JointState(name=["joint1", "joint2"], position=[0.5, -0.2], velocity=[0.1, 0.0])
@@ -242,9 +242,9 @@ def test_learner_diagnostics_warn_once_an_input_was_dropped(make):
     from delay_rl_ros.nodes.common import HARDWARE_ID, level_name
     node = _learner(make)
     sent = _captured(node.diagnostics)
-    node._publish_diagnostics()
+    node.publish_diagnostics()
     node._on_joint_state(JointState(position=[0.0], velocity=[0.0]))  # dropped
-    node._publish_diagnostics()
+    node.publish_diagnostics()
     first, second = (m.status[0] for m in sent)
     assert first.name == "/learner_node: learner" and first.hardware_id == HARDWARE_ID
     # no state yet is itself a warning (the learner's watchdog), then the drop is named
@@ -259,7 +259,7 @@ def test_sim_diagnostics_follow_the_same_convention(make):
     node = make(SimNode, "diagnostics_period:=100")
     sent = _captured(node._diagnostics)
     node._on_command(JointState(effort=[math.nan, 0.0]))  # dropped
-    node._publish_diagnostics()
+    node.publish_diagnostics()
     status = sent[-1].status[0]
     assert status.name == "/sim_node: two-link arm simulation"
     assert status.hardware_id == HARDWARE_ID and level_name(status.level) == "WARN"

@@ -162,7 +162,7 @@ def node_rows() -> list[Row]:
             sim._diagnostics._pub.publish = sent.append
             for effort in ([math.nan, 0.0], [0.0], [1e300, 0.0, 1.0]):
                 sim._on_command(JointState(effort=effort))
-            sim._publish_diagnostics()
+            sim.publish_diagnostics()
             st = sent[-1].status[0]
             from delay_rl_ros.nodes.common import level_name
             return (f"{sim._drops.total} of 3 dropped, counted; /diagnostics "

@@ -28,12 +28,14 @@ from delay_rl_ros.core.envs.two_link_arm import (
     ArmParameters,
     torque_grid,
 )
+from delay_rl_ros.core.learner_loop import LoopConfig
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q
 
 # The numbers are defined once: the arm's in core/envs/two_link_arm.py, the learner's timing in
 # LearnerConfig (core/live_learner.py); this table only names them as ROS parameters.
 _CONFIG = LearnerConfig
+_LOOP = LoopConfig
 ARM_FIELDS = ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")
 ARM_FIELDS_DEFAULT = tuple(float(getattr(ArmParameters(), f)) for f in ARM_FIELDS)
 
@@ -97,12 +99,19 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "lock_memory": (False, "mlockall the process after start-up (weights never paged out)"),
     "gap_tolerance": (5.0, "a gap of more than this many periods between joint_states ends the "
                            "episode as interrupted (no update spans it)"),
-    "stamp_tolerance": (2.0, "a joint_states/echo stamp more than this ahead of the node clock "
-                             "is dropped (s)"),
-    "state_timeout": (1.0, "wall seconds without joint_states before the watchdog warns and "
-                           "/diagnostics goes to ERROR"),
-    "reset_timeout": (2.0, "wall seconds a reset call may take; then a new episode begins "
-                           "without reset (counted)"),
+    "stamp_tolerance": (_LOOP.stamp_tolerance, "a joint_states/echo stamp more than this ahead "
+                                               "of the node clock is dropped (s)"),
+    "state_timeout": (_LOOP.state_timeout, "wall seconds without joint_states before the "
+                                           "watchdog ends the episode, commands zero torque and "
+                                           "puts /diagnostics to ERROR"),
+    "reset_timeout": (_LOOP.reset_timeout, "wall seconds a reset call may take; then a new "
+                                           "episode begins without reset (counted)"),
+    "position_limits": (list(_LOOP.position_limits),
+                        "safety: [low, high] per joint (rad, joint_names order); a state outside "
+                        "commands zero torque and disarms until ~/arm; empty: no limit"),
+    "max_speed": (_LOOP.max_speed, "safety: |joint velocity| (rad/s) beyond which the learner "
+                                   "commands zero torque and disarms; 0: no limit"),
+    "diagnostics_period": (1.0, "wall seconds between /diagnostics messages (0: only on news)"),
 }
 
 #: The learner parameters that may change while the node runs → the check start-up applies too
@@ -268,6 +277,23 @@ def learner_config(params: dict[str, Any]) -> LearnerConfig:
         end_on_goal=params["end_on_goal"], train=params["train"],
         augment_steps=params["augment_steps"], goal_angle=params["goal_angle"],
         goal_velocity=params["goal_velocity"], gap_tolerance=params["gap_tolerance"])
+
+
+def loop_config(params: dict[str, Any]) -> LoopConfig:
+    """The learner loop's settings (input checks, watchdog, resets, safety limits)."""
+    return LoopConfig(joint_names=tuple(params["joint_names"]),
+                      stamp_tolerance=params["stamp_tolerance"],
+                      state_timeout=params["state_timeout"],
+                      reset_timeout=params["reset_timeout"], reset=bool(params["reset_service"]),
+                      position_limits=tuple(params.get("position_limits") or ()),
+                      max_speed=float(params.get("max_speed", 0.0)))
+
+
+def build_loop(params: dict[str, Any], io=None):
+    """The learner and its loop (``io`` None: a replay), as the node builds them."""
+    from delay_rl_ros.core.learner_loop import LearnerLoop
+
+    return LearnerLoop(build_learner(params), loop_config(params), io)
 
 
 def build_learner(params: dict[str, Any]) -> LiveLearner:

@@ -137,6 +137,7 @@ class Step:
     reward: float = math.nan  # r_{k+1}, known when observation k+1 arrives
     effective: np.ndarray | None = None
     weights: tuple = field(default_factory=tuple)  # (command_ids, fractions) of â_k
+    stamp_ns: int = 0  # the exact stamp (float seconds of ~1.8e9 s resolve only ~0.24 µs)
 
 
 @dataclass(frozen=True)
@@ -204,7 +205,15 @@ class LiveLearner:
         return self.delay.estimate
 
     # ------------------------------------------------------------------ inputs
-    def observe(self, stamp: float, joint_state, action_index: int | None = None) -> Decision:
+    def ends_episode(self, x: np.ndarray) -> bool:
+        """Whether observation ``x`` now ends the episode (time limit, or the absorbing goal)."""
+        cfg = self.config
+        return bool(self.k >= cfg.episode_steps or (
+            cfg.end_on_goal and self.steps
+            and arm_goal_step(x, True, cfg.goal_angle, cfg.goal_velocity)[1]))
+
+    def observe(self, stamp: float, joint_state, action_index: int | None = None,
+                stamp_ns: int | None = None) -> Decision:
         """Observation k (measured at ``stamp``) → the command to send (``Decision``).
 
         ``action_index`` replaces the agent's selection (learning from a recorded run). When
@@ -244,7 +253,8 @@ class LiveLearner:
             values = self.agent.q.grid_values(state)
             explored = bool(values[action_index] != values.max())
         torque = self.grid[int(action_index)].copy()
-        self.steps.append(Step(self.k, float(stamp), state, int(action_index), torque, explored))
+        self.steps.append(Step(self.k, float(stamp), state, int(action_index), torque, explored,
+                               stamp_ns=to_ns(stamp) if stamp_ns is None else int(stamp_ns)))
         if self.augment is not None:
             self.augment.push(torque)
         self.k += 1

@@ -11,7 +11,9 @@ import importlib
 import inspect
 import math
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -20,6 +22,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -31,8 +34,12 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rclpy.utilities import remove_ros_args
+
+#: The signals that stop a node cleanly (``run_node``).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def check_params_files(argv: list[str]) -> None:
@@ -61,16 +68,22 @@ def check_params_files(argv: list[str]) -> None:
                              "'<node name>: ros__parameters: {...}'")
 
 
-def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
+def run_node(make_node: Callable[[], DelayRlNode], args: list[str] | None = None,
              description: str | None = None) -> int:
-    """Init rclpy, spin the node until Ctrl-C/SIGTERM or shutdown, clean up; exit code.
+    """Init rclpy, spin the node until SIGINT/SIGTERM or shutdown, close it; the exit code.
 
     ``-h``/``--help`` (outside ``--ros-args``) prints ``description`` (default: the docstring of
     ``make_node``, usually the node class) and exits 0 without touching DDS, as ``ros2 run``
     users expect. A bad ``--params-file``, a malformed ``-p`` or a parameter error raised by
     the node's constructor (``ValueError``, rclpy's ``ParameterException``) is printed as one
     line and gives exit code 2 instead of a traceback. A node that stops itself sets
-    ``fatal_error`` (and optionally ``fatal_exit_code``, default 1): printed as one line.
+    ``fatal_error`` (``DelayRlNode.fail``): printed as one line, exit ``fatal_exit_code``.
+
+    Stop signals: rclpy's own handler would shut the context down at once, before the node
+    could publish its last words (a learner's zero torque). Here SIGINT and SIGTERM are blocked
+    in every thread (before rclpy starts its DDS threads) and taken by one thread with
+    ``sigwait``, which wakes the executor through the node's guard condition: the running
+    callback finishes, ``close`` runs with the context still valid, then rclpy shuts down.
     """
     argv = sys.argv if args is None else args
     try:
@@ -88,29 +101,28 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         print(f"usage: ros2 run delay_rl_ros {prog} [--ros-args -p NAME:=VALUE "
               f"--params-file FILE -r FROM:=TO ...]\n\n{inspect.cleandoc(text)}")
         return 0
+    signals = _StopSignals()
     try:
-        rclpy.init(args=argv)
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:
         print("error: " + " ".join(str(exc).split()), file=sys.stderr)
         return 2
-    node = None
-    fatal: str | None = None
+    node: DelayRlNode | None = None
     try:
         node = make_node()
+        signals.deliver_to(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         spin_through_bad_input(executor, node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (StopRequested, KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError as exc:
-        # Ctrl-C/SIGTERM race in rclpy: the signal handler invalidates the context while the
-        # node is being built or the executor builds one more wait set: a normal shutdown.
+        # the context shut down (a node's own try_shutdown) while the executor built a wait set
         if "context is not valid" not in str(exc) and "context is invalid" not in str(exc):
             raise
     except RuntimeError:
-        # The same race one step later: the signal handler shut the context down while the
-        # executor was taking a message ("Unable to convert call argument"); after a shutdown
-        # that is the end of the run, while rclpy is still ok it is a real error.
+        # the same one step later: the executor was taking a message ("Unable to convert call
+        # argument"); after a shutdown that is the end of the run, while rclpy is ok an error
         if rclpy.ok():
             raise
     except (ValueError, ParameterException) as exc:
@@ -118,16 +130,111 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None,
         return 2
     finally:
         if node is not None:
-            fatal = getattr(node, "fatal_error", None)
-            close = getattr(node, "close", None)
-            if close is not None:
-                close()
+            node.close()
             node.destroy_node()
         rclpy.try_shutdown()
-    if fatal:  # the node stopped itself on an unrecoverable error (disk full, corrupt bag)
-        print(f"error: {' '.join(str(fatal).split())}", file=sys.stderr)
-        return int(getattr(node, "fatal_exit_code", 1))
+    if node is not None and node.fatal_error:  # stopped itself (disk full, corrupt bag)
+        print(f"error: {' '.join(str(node.fatal_error).split())}", file=sys.stderr)
+        return node.fatal_exit_code
     return 0
+
+
+class StopRequested(BaseException):  # noqa: N818 - a request, not an error
+    """Raised out of the executor by the stop guard condition: end the spin, then ``close``."""
+
+
+class _StopSignals:
+    """SIGINT/SIGTERM for the whole process, taken by one thread (``run_node``)."""
+
+    def __init__(self) -> None:
+        self._node: DelayRlNode | None = None
+        self._pending: int | None = None
+        self._lock = threading.Lock()
+        # blocked here, before rclpy.init: every thread started later inherits the mask, so
+        # the kernel hands these signals to the sigwait thread alone
+        signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
+        threading.Thread(target=self._wait, name="stop-signals", daemon=True).start()
+
+    def _wait(self) -> None:
+        signum = signal.sigwait(set(STOP_SIGNALS))
+        with self._lock:
+            self._pending = signum
+            node = self._node
+        if node is not None:
+            node.request_stop(signum)
+        else:  # before the node exists (rclpy.init, constructor): stop like Python would
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
+            os.kill(os.getpid(), signal.SIGINT if signum == signal.SIGINT else signum)
+
+    def deliver_to(self, node: DelayRlNode) -> None:
+        with self._lock:
+            self._node, pending = node, self._pending
+        if pending is not None:
+            node.request_stop(pending)
+
+
+class DelayRlNode(Node):
+    """The base of every node of the package (topic_tools' ToolBaseNode is the model).
+
+    It owns what ``run_node`` relies on — ``fatal_error``/``fatal_exit_code`` (``fail``),
+    ``callback_errors``, the stop request of a signal (``request_stop``) and ``close`` — and
+    the plumbing each node shares: its parameter table (``declare``), its drop counter and its
+    ``/diagnostics`` status on a steady timer of ``diagnostics_period`` s (``start_diagnostics``;
+    subclasses return the status from ``diagnostic_status``).
+    """
+
+    def __init__(self, node_name: str, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self.fatal_error: str | None = None
+        self.fatal_exit_code = 1
+        self.callback_errors = 0
+        self.stop_signal: int | None = None
+        self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self.drops = DropCounter(self)
+        self.diagnostics: Diagnostics | None = None
+        self._stop_guard = self.create_guard_condition(self._on_stop_request)
+
+    def declare(self, table: ParameterTable, live: LiveChecks | None = None) -> dict[str, Any]:
+        """Declare ``table`` (``declare_parameters``); run-time changes reach
+        ``on_parameters_changed``."""
+        return declare_parameters(self, table, live, self.on_parameters_changed)
+
+    def on_parameters_changed(self, changes: dict[str, Any]) -> None:
+        """Checked run-time parameter changes (``live`` parameters of ``declare``)."""
+
+    def start_diagnostics(self, what: str, period: float) -> None:
+        """Publish ``diagnostic_status()`` every ``period`` wall s (0: never, only on demand)."""
+        check_number("diagnostics_period", 0.0)(period)
+        self.diagnostics = Diagnostics(self, what)
+        if period > 0:
+            self.create_timer(float(period), self.publish_diagnostics, clock=self.steady_clock)
+
+    def diagnostic_status(self) -> tuple[Mapping[str, Any], Mapping[str, int], int | bytes, str]:
+        """(values, losses, level, message) of this node's status."""
+        return {"dropped_inputs": self.drops.total}, {"inputs dropped": self.drops.total}, \
+            DiagnosticStatus.OK, "ok"
+
+    def publish_diagnostics(self) -> None:
+        if self.diagnostics is not None:
+            values, losses, level, message = self.diagnostic_status()
+            self.diagnostics.publish(values, losses, level, message)
+
+    def fail(self, message: str, exit_code: int = 1) -> None:
+        """Stop the node on an unrecoverable error: ``run_node`` prints it and exits."""
+        if self.fatal_error is None:
+            self.fatal_error, self.fatal_exit_code = str(message), int(exit_code)
+        self.request_stop(None)
+
+    def request_stop(self, signum: int | None) -> None:
+        """Thread-safe: end the spin after the running callback (a signal, ``fail``)."""
+        self.stop_signal = signum
+        self._stop_guard.trigger()
+
+    def _on_stop_request(self) -> None:
+        raise StopRequested(self.stop_signal)
+
+    def close(self) -> None:
+        """Last words before the node is destroyed (the context is still valid)."""
 
 
 #: What a callback raises on an input nobody validated: rclpy's own /clock subscription on a
@@ -139,7 +246,6 @@ def spin_through_bad_input(executor, node: Node) -> None:
     """``executor.spin()``, but a callback failing on one message (``INPUT_ERRORS``) is logged
     (throttled), counted in ``node.callback_errors`` and the node spins on: no node dies on a
     message, also not on one that rclpy's internals (the ``/clock`` time source) choke on."""
-    node.callback_errors = 0
     while True:
         try:
             executor.spin()
@@ -329,6 +435,8 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
     values: dict[str, Any] = {}
     for name, (default, description) in table.items():
         descriptor = ParameterDescriptor(description=description, read_only=name not in live)
+        if isinstance(default, list) and not default:  # an empty list: a float list, unset
+            default = Parameter.Type.DOUBLE_ARRAY
         try:
             override = overrides.get(name)
             coerced = (coerce_float(default, override.value) if override is not None
@@ -342,7 +450,7 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
             raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
         if name in live:
             value = live[name](value)
-        values[name] = value
+        values[name] = [] if value is None and default is Parameter.Type.DOUBLE_ARRAY else value
     if not live:
         return values
 

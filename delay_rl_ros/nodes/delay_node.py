@@ -41,7 +41,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
 from rclpy.duration import Duration
-from rclpy.node import Node
 
 from delay_rl_ros.core.delay_queue import (
     DelayQueue,
@@ -54,6 +53,7 @@ from delay_rl_ros.core.delay_queue import (
     validate_seed,
 )
 from delay_rl_ros.nodes.common import (
+    DelayRlNode,
     Diagnostics,
     DropCounter,
     declare_parameters,
@@ -113,7 +113,7 @@ def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
     return value
 
 
-class DelayNode(Node):
+class DelayNode(DelayRlNode):
     """Raw relay ``input_topic`` → ``output_topic`` through a DelayQueue."""
 
     def __init__(self, node_name: str = "delay_node", **kwargs: Any) -> None:
@@ -171,7 +171,7 @@ class DelayNode(Node):
                               on_clock_change=True),
                 pre_callback=self._before_clock_jump, post_callback=self._on_clock_jump)
         self._diagnostics = Diagnostics(self, f"delay {self._input} -> {self._output}")
-        self._diag_timer = (self.create_timer(diag_period, self._publish_diagnostics,
+        self._diag_timer = (self.create_timer(diag_period, self.publish_diagnostics,
                                               clock=self._steady) if diag_period > 0 else None)
         self._discovery_timer = self.create_timer(discovery_period, self._try_connect,
                                                   clock=self._steady)
@@ -399,7 +399,7 @@ class DelayNode(Node):
                     "dropped_malformed": self._malformed.total,
                     "publish_errors": self._publish_errors, "queue_depth": len(self._queue)}
 
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self) -> None:
         counts = self.counters()
         with self._cv:
             late = self._lateness.summary()

@@ -37,13 +37,13 @@ from pathlib import Path
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 
 from delay_rl_ros.bag import BagError, BagWriteError, BagWriter, TopicFilter, default_output
 from delay_rl_ros.bag.schema import qos_profile_dict
 from delay_rl_ros.nodes.common import (
+    DelayRlNode,
     Diagnostics,
     DropCounter,
     check_number,
@@ -101,7 +101,7 @@ class _Recording:
         self.count = 0
 
 
-class RecorderNode(Node):
+class RecorderNode(DelayRlNode):
     """Record topics of the ROS graph into an MCAP bag (rosbag2 layout), crash-safe."""
 
     def __init__(self, node_name: str = "recorder_node", **kwargs: Any) -> None:
@@ -135,7 +135,6 @@ class RecorderNode(Node):
         except BagError as exc:
             raise ValueError(f"parameter 'output': {exc}") from None
         self.output = output
-        self.fatal_error: str | None = None  # set: run_node exits 1 with it
         self.fatal_exit_code = 1
         self._recordings: dict[str, _Recording] = {}
         self._ignored: set[str] = set()
@@ -147,7 +146,7 @@ class RecorderNode(Node):
                                                   clock=self._steady)
         self._diagnostics = Diagnostics(self, "recorder")
         self._diag_timer = (self.create_timer(float(p["diagnostics_period"]),
-                                              self._publish_diagnostics, clock=self._steady)
+                                              self.publish_diagnostics, clock=self._steady)
                             if p["diagnostics_period"] > 0 else None)
         what = "all topics" if self._filter.records_all else "selected topics"
         self.get_logger().info(f"recording {what} to {output} ({p['compression']}, commit "
@@ -263,7 +262,7 @@ class RecorderNode(Node):
             self._fatal(exc)
 
     # -- diagnostics -----------------------------------------------------------------------------
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self) -> None:
         """One ``/diagnostics`` status: what was written and committed, what was dropped."""
         writer = self._writer
         values = {"output": str(self.output), "topics": len(self._recordings),

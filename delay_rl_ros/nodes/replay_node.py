@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -51,6 +50,7 @@ from delay_rl_ros.analysis.replay_schedule import (
 )
 from delay_rl_ros.bag import BagError, open_bag
 from delay_rl_ros.nodes.common import (
+    DelayRlNode,
     Diagnostics,
     clock_qos,
     declare_parameters,
@@ -112,7 +112,7 @@ def _time(ns: int) -> Time:
     return Time(sec=sec, nanosec=nsec)
 
 
-class ReplayNode(Node):
+class ReplayNode(DelayRlNode):
     """Publish a bag's messages with their recorded timing; see the module docstring."""
 
     def __init__(self, node_name: str = "replay_node", **kwargs: Any) -> None:
@@ -176,11 +176,10 @@ class ReplayNode(Node):
         self._diagnostics = Diagnostics(self, "replay")
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         if p["diagnostics_period"] > 0:
-            self.create_timer(p["diagnostics_period"], self._publish_diagnostics,
+            self.create_timer(p["diagnostics_period"], self.publish_diagnostics,
                               clock=self._steady)
         self._stop = threading.Event()
         self.pacer = Pacer(p["spin_margin"], stop=self._stop)
-        self.fatal_error: str | None = None  # set: run_node exits 2 with it
         self.fatal_exit_code = 2
         self.published = 0
         self.iteration = 0
@@ -273,7 +272,7 @@ class ReplayNode(Node):
                 return
 
     # -- diagnostics -----------------------------------------------------------------------------
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self) -> None:
         late = np.array(self.pacer.late_ns[-1000:]) / 1e9 if self.pacer.late_ns else None
         values = {"bag": str(self.reader.path), "state": self.state,
                   "published": self.published, "pass": self.iteration + 1,

@@ -80,7 +80,6 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -107,6 +106,7 @@ from delay_rl_ros.core.sim_clock import (
     sleep_until,
 )
 from delay_rl_ros.nodes.common import (
+    DelayRlNode,
     Diagnostics,
     DropCounter,
     apply_realtime,
@@ -213,7 +213,7 @@ def parameter_table(hardware_profile: str = _DEFAULTS.hardware_profile
     return table
 
 
-class SimNode(Node):
+class SimNode(DelayRlNode):
     """The simulated arm: joint_states out, commands in, echoes, watchdog, reset, /clock."""
 
     def __init__(self, node_name: str = "sim_node", **kwargs: Any) -> None:
@@ -256,7 +256,7 @@ class SimNode(Node):
                                                    "effort_controller/commands",
                                                    self._on_array_commands, sensor_qos(10))
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self._diag_timer = self.create_timer(cfg.diagnostics_period, self._publish_diagnostics,
+        self._diag_timer = self.create_timer(cfg.diagnostics_period, self.publish_diagnostics,
                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self._msg = JointState()
@@ -452,7 +452,7 @@ class SimNode(Node):
 
     # -- diagnostics --------------------------------------------------------------------------
 
-    def _publish_diagnostics(self) -> None:
+    def publish_diagnostics(self) -> None:
         with self._lock:
             wd = self._plant.watchdog
             watchdog_state, trips = wd.state, wd.trips

@@ -1,0 +1,383 @@
+"""The learner's whole per-observation sequence, ROS-free: one loop for the node and the bags.
+
+``learner_node`` feeds a ``LearnerLoop`` its messages (joint states, echoes), its timer ticks
+and service results, and publishes what the loop puts in its ``Outbox``; ``learn-from-bag``
+feeds a new loop the recorded journal (``core/journal.py``) and gets the same learner, bit for
+bit, because it is the same code fed the same calls and clock readings.
+
+One call, ``state``, is the observation→command path (docs/DESIGN.md §2):
+
+1. the joint state is read in ``joint_names`` order and its stamp checked (``input_checks``;
+   a restarted source resets the timing state);
+2. the control sampler picks the states the learner acts on, one per control period h
+   (``control_sampler``); a gap of whole periods interrupts the episode (no update across);
+3. while a reset runs, or the arm is disarmed, states are only watched (limits), not learned;
+4. ``identify``: every state goes to the delay identification;
+5. on a control instant: ``LiveLearner.observe`` selects (ε-greedy at s_k, memoryless), the
+   command is sent through ``send`` at once, then the clock is read for the send time, and
+   the updates that became complete run after (``command_sent``, ``process``);
+6. an observation that ends the episode sends nothing: the episode is flushed, zero torque is
+   commanded and a reset requested.
+
+Safety (docs/REAL_ARM.md): position limits and a speed limit are checked on every accepted
+state; a violation commands zero torque and disarms the loop until ``arm(True)``. Zero torque
+is also commanded at each episode's end, when the watchdog finds no state for
+``state_timeout``, and on disarm or e-stop; the node adds shutdown and errors.
+
+A few calls take a clock reading (``LoopIO``); the journal records each reading, and a replay
+hands the recorded ones back (``recorded=``) instead of reading clocks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from delay_rl_ros.core import journal
+from delay_rl_ros.core.control_sampler import ControlSampler
+from delay_rl_ros.core.input_checks import (
+    RESTART,
+    InputError,
+    JointStateReader,
+    StampGate,
+    check_echo,
+)
+from delay_rl_ros.core.live_learner import LiveLearner, Step
+
+NS = 1_000_000_000
+
+
+def ns_to_seconds(ns: int) -> float:
+    """Integer ns → float seconds exactly as ROS stamps convert (``sec + nanosec * 1e-9``)."""
+    sec, nsec = divmod(int(ns), NS)
+    return sec + nsec * 1e-9
+
+
+@dataclass
+class LoopConfig:
+    """The loop's own settings (the learner's are ``LearnerConfig``)."""
+
+    joint_names: Sequence[str] = ("joint1", "joint2")
+    stamp_tolerance: float = 2.0   # s a stamp may be ahead of the node clock
+    state_timeout: float = 1.0     # wall s without a state: interrupt, zero torque
+    reset_timeout: float = 2.0     # wall s a reset may take
+    reset: bool = True             # a reset service is called between episodes
+    position_limits: Sequence[float] = ()  # [low1, high1, low2, high2] rad; empty: none
+    max_speed: float = 0.0         # rad/s on any joint; 0: none
+
+    def __post_init__(self) -> None:
+        for name in ("state_timeout", "reset_timeout"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"parameter '{name}' must be > 0, got {v!r}")
+        limits = [float(v) for v in self.position_limits]
+        n = len(self.joint_names)
+        if limits and (len(limits) != 2 * n or any(
+                not lo < hi for lo, hi in zip(limits[::2], limits[1::2], strict=True))):
+            raise ValueError(f"position_limits must be [low, high] per joint ({2 * n} numbers, "
+                             f"low < high), got {limits}")
+        self.position_limits = tuple(limits)
+        if not (math.isfinite(self.max_speed) and self.max_speed >= 0):
+            raise ValueError(f"max_speed must be >= 0 (0: no limit), got {self.max_speed}")
+
+
+@dataclass
+class Outbox:
+    """What the adapter publishes after a call (then ``clear``)."""
+
+    effective: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (stamp ns, â_k)
+    delay: float | None = None          # the delay estimate after this call's updates
+    episodes: list[tuple[int, float, int]] = field(default_factory=list)  # (episode, R, goal)
+    identified: list[tuple[int, int]] = field(default_factory=list)  # (stamp ns, effect ns)
+    zero_torque: bool = False
+    reset: bool = False                 # call the reset service now
+    drops: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    infos: list[str] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)  # ERROR-level news (a limit, silence)
+
+    def clear(self) -> None:
+        self.effective, self.episodes, self.identified = [], [], []
+        self.drops, self.warnings, self.infos, self.errors = [], [], [], []
+        self.delay, self.zero_torque, self.reset = None, False, False
+
+
+@dataclass
+class LoopIO:
+    """The loop's outside world: clocks (ns) and the command output."""
+
+    node_clock_ns: Callable[[], int]
+    send: Callable[[int, int], None]           # (stamp ns, action index)
+    wall: Callable[[], float] = time.monotonic
+    perf: Callable[[], float] = time.perf_counter
+
+
+class LearnerLoop:
+    """learner_node's logic as plain Python: calls in, outbox and journal out."""
+
+    def __init__(self, learner: LiveLearner, config: LoopConfig | None = None,
+                 io: LoopIO | None = None) -> None:
+        self.learner = learner
+        self.config = config or LoopConfig()
+        self.io = io  # None: a replay (every clock reading comes with the call)
+        h = learner.config.h
+        self.reader = JointStateReader(self.config.joint_names)
+        self.stamps = StampGate(h, learner.config.gap_tolerance, self.config.stamp_tolerance)
+        self.sampler = ControlSampler(round(h * NS))
+        self.out = Outbox()
+        self.journal = journal.JournalWriter()
+        self.received = self.observations = 0
+        self.reset_timeouts = self.clock_resets = self.limit_trips = 0
+        self.waiting_reset = False
+        self.armed = True
+        self.disarm_reason = ""
+        self._reset_deadline = math.inf
+        self._clock_seen_ns = 0      # node clock after the last command sent
+        self.last_state_wall: float | None = None
+        self._silence_handled = False
+        self.compute_times: list[float] = []
+
+    # ------------------------------------------------------------------ clocks
+    def _check_now_ns(self, stamp_ns: int) -> int:
+        """The node clock for the stamp checks: the reading after the last command, read
+        afresh only when ``stamp_ns`` looks ahead of it (no extra read on the command path)."""
+        tol = round(self.config.stamp_tolerance * NS)
+        if stamp_ns > self._clock_seen_ns + tol or self._clock_seen_ns <= 0:
+            self._clock_seen_ns = self.io.node_clock_ns()
+        return self._clock_seen_ns
+
+    def _mark(self) -> None:
+        self.journal.mark(self.learner.agent.updates, self.learner.episode)
+
+    # ------------------------------------------------------------------ joint states
+    def state(self, stamp_ns: int, names: Sequence[str], position: Sequence[float],
+              velocity: Sequence[float], recorded: Sequence[int] | None = None) -> None:
+        """One joint-state message (``recorded``: a journal STATE entry's fields a..e)."""
+        t0 = self.io.perf() if recorded is None else 0.0
+        self._mark()
+        self.received += 1
+        if recorded is None:
+            now_ns = self._check_now_ns(stamp_ns)
+            if self.waiting_reset and self.io.wall() > self._reset_deadline:
+                self.reset_result(journal.RESET_GIVEN_UP)
+        else:
+            now_ns = int(recorded[1])
+        # the entry goes first: what the state causes (a disarm) is journaled after it
+        at = self.journal.add(journal.STATE, int(stamp_ns), now_ns, journal.NO_ACTION)
+        self._state(stamp_ns, names, position, velocity, now_ns, at, recorded, t0)
+
+    def _state(self, stamp_ns, names, position, velocity, now_ns, at, recorded, t0) -> None:
+        learner, out = self.learner, self.out
+        stamp = ns_to_seconds(stamp_ns)
+        try:
+            x = self.reader.read(names, position, velocity)
+            verdict = self.stamps.check(stamp, ns_to_seconds(now_ns) if now_ns else None)
+        except InputError as exc:
+            out.drops.append(str(exc))
+            return
+        if verdict == RESTART:
+            self._restart_timing(f"joint_states stamps went back to {stamp:.3f}")
+        sample = self.sampler.offer(stamp_ns)
+        if sample.stale:
+            out.drops.append("observation stamp not after the previous one")
+            return
+        if recorded is None:
+            self.last_state_wall = self.io.wall()
+        self._check_limits(x)
+        if sample.missed_steps:
+            out.warnings.append(f"no joint state for {sample.missed_steps} control step(s) "
+                                f"before t={stamp:.6f}: no update across the gap")
+            if learner.steps:
+                self._updated(learner.interrupt())
+        if self.waiting_reset or not self.armed:
+            return
+        identify = learner.identifier is not None
+        if identify:  # every state, whatever the rate: the identifier wants them all
+            for res in learner.measurement(stamp, x):
+                if res.effect_time is not None:
+                    out.identified.append((round(res.stamp * NS), round(res.effect_time * NS)))
+        if not sample.control:
+            return
+        override = int(recorded[2]) if recorded is not None and recorded[2] >= 0 else None
+        try:
+            decision = learner.observe(stamp, x, action_index=override, stamp_ns=stamp_ns)
+        except ValueError as exc:  # the reason without its values: one counter key
+            out.drops.append("joint_states refused by the learner")
+            out.warnings.append(f"joint_states refused: {exc}")
+            return
+        if decision.interrupted is not None:
+            self._updated(decision.interrupted)
+            out.warnings.append(
+                f"no joint_states for more than gap_tolerance ({learner.config.gap_tolerance:g}"
+                f" periods) before {stamp:.3f}: episode interrupted, no update across the gap "
+                f"({learner.interrupted_episodes} so far)")
+        if decision.episode_over:  # s_T only bootstraps the last update: nothing is sent
+            end_ns = self.io.node_clock_ns() if recorded is None else int(recorded[3])
+            self.journal.fill(at, journal.EPISODE_END, end_ns)
+            self._end_episode(ns_to_seconds(end_ns))
+            return
+        if recorded is None:
+            self.io.send(stamp_ns, decision.action_index)
+            compute_ns = round((self.io.perf() - t0) * NS)
+            sent_ns = self._clock_seen_ns = self.io.node_clock_ns()
+            self.compute_times.append(compute_ns * 1e-9)
+            if len(self.compute_times) > 1000:
+                del self.compute_times[:500]
+        else:
+            sent_ns, compute_ns = int(recorded[3]), int(recorded[4])
+        self.journal.fill(at, decision.action_index, sent_ns, compute_ns)
+        sent = ns_to_seconds(sent_ns)
+        learner.command_sent(stamp, sent - compute_ns * 1e-9, sent)
+        self.observations += 1
+        self._updated(learner.process(sent))
+
+    def _check_limits(self, x) -> None:
+        """Position and speed limits on every accepted state: a violation disarms."""
+        cfg = self.config
+        if not self.armed or not (cfg.position_limits or cfg.max_speed):
+            return
+        n = len(cfg.joint_names)
+        lim = cfg.position_limits
+        for j in range(n):
+            if lim and not lim[2 * j] <= x[j] <= lim[2 * j + 1]:
+                self.limit_trips += 1
+                return self._disarm("position_limit", f"joint {cfg.joint_names[j]} at "
+                                    f"{x[j]:.3f} rad, outside [{lim[2 * j]:g}, "
+                                    f"{lim[2 * j + 1]:g}]")
+            if cfg.max_speed and abs(x[n + j]) > cfg.max_speed:
+                self.limit_trips += 1
+                return self._disarm("speed_limit", f"joint {cfg.joint_names[j]} at "
+                                    f"{x[n + j]:.3f} rad/s, beyond max_speed {cfg.max_speed:g}")
+        return None
+
+    # ------------------------------------------------------------------ echoes
+    def echo(self, command_stamp_ns: int, effect_ns: int,
+             recorded: Sequence[int] | None = None) -> None:
+        """An actuation echo: the command stamped ``command_stamp_ns`` acted at ``effect_ns``."""
+        self._mark()
+        now_ns = self._check_now_ns(effect_ns) if recorded is None else int(recorded[2])
+        self.journal.add(journal.ECHO, int(command_stamp_ns), int(effect_ns), now_ns)
+        ref, effect = ns_to_seconds(command_stamp_ns), ns_to_seconds(effect_ns)
+        try:
+            check_echo(ref, effect, ns_to_seconds(now_ns) if now_ns else None,
+                       self.config.stamp_tolerance)
+        except InputError as exc:
+            self.out.drops.append(str(exc))
+            return
+        self.learner.echo(ref, effect)
+
+    # ------------------------------------------------------------------ episodes and resets
+    def _updated(self, steps: list[Step]) -> None:
+        for s in steps:
+            if s.effective is not None:
+                self.out.effective.append((s.stamp_ns, s.effective))
+        est = self.learner.delay_estimate
+        if np.isfinite(est):
+            self.out.delay = float(est)
+
+    def _end_episode(self, now: float) -> None:
+        learner, out = self.learner, self.out
+        ret, goal = learner.episode_return, learner.episode_goal_steps
+        self._updated(learner.finish_episode(now))
+        out.episodes.append((learner.episode, float(ret), int(goal)))
+        out.zero_torque = True  # the arm rests while the reset runs (or the next episode waits)
+        if learner.identifier is not None:
+            learner.identifier.reset()  # the reset zeroes the torque: a fresh history
+        if self.config.reset:
+            self.waiting_reset, out.reset = True, True
+            if self.io is not None:
+                self._reset_deadline = self.io.wall() + self.config.reset_timeout
+
+    def reset_result(self, outcome: int) -> None:
+        """The reset call ended (``journal.RESET_*``); the next state may begin the episode."""
+        self._mark()
+        if not self.waiting_reset:
+            return  # answered after it was given up
+        self.journal.add(journal.RESET, outcome)
+        self.waiting_reset, self._reset_deadline = False, math.inf
+        if outcome == journal.RESET_GIVEN_UP:
+            self.reset_timeouts += 1
+            self.out.warnings.append(f"reset call got no answer within reset_timeout "
+                                     f"({self.config.reset_timeout:g} s): new episode without "
+                                     f"reset ({self.reset_timeouts} so far)")
+        elif outcome == journal.RESET_UNAVAILABLE:
+            self.out.drops.append("reset service not available; continuing without reset")
+        elif outcome == journal.RESET_FAILED:
+            self.out.drops.append("reset failed")
+
+    # ------------------------------------------------------------------ time and safety
+    def tick(self) -> None:
+        """The watchdog (wall clock, live only): a silence ends the episode and zeroes the
+        torque; a reset that outlived ``reset_timeout`` is given up."""
+        wall = self.io.wall()
+        silent = math.nan if self.last_state_wall is None else wall - self.last_state_wall
+        if silent > self.config.state_timeout:
+            if not self._silence_handled:
+                self._silence_handled = True
+                self._mark()
+                self.journal.add(journal.SILENCE)
+                self.silence()
+                self.out.errors.append(f"no joint_states for {silent:.1f} s (state_timeout "
+                                       f"{self.config.state_timeout:g} s): zero torque")
+        else:
+            self._silence_handled = False
+        if self.waiting_reset and wall > self._reset_deadline:
+            self.reset_result(journal.RESET_GIVEN_UP)
+
+    def silence(self) -> None:
+        """No state for ``state_timeout``: end the episode now, not when states come back."""
+        if self.learner.steps:
+            self._updated(self.learner.interrupt())
+        self.out.zero_torque = True
+
+    def clock_jumped(self, delta_ns: int) -> None:
+        """The node clock jumped back (a restarted simulator's /clock): a new time line."""
+        self._mark()
+        self.journal.add(journal.CLOCK_JUMP, int(delta_ns))
+        self.clock_resets += 1
+        self.stamps.reset()
+        self._clock_seen_ns = 0
+        self._restart_timing(f"the node clock jumped back {-delta_ns * 1e-9:.3f} s")
+
+    def _restart_timing(self, why: str) -> None:
+        if self.learner.steps:
+            self._updated(self.learner.interrupt())
+        self.sampler.reset()
+        self.out.warnings.append(f"{why}: timing state reset, episode interrupted "
+                                 f"({self.learner.interrupted_episodes} so far)")
+
+    def set_parameters(self, changes: dict) -> None:
+        """Run-time α, ε, train (checked by the node): from the next step on; journaled."""
+        from delay_rl_ros.core.learner_parameters import apply_live_parameters
+
+        self._mark()
+        for name, value in changes.items():
+            self.journal.add(journal.PARAMETER, journal.PARAMETER_CODES[name],
+                             journal.float_bits(float(value)))
+        apply_live_parameters(self.learner, changes)
+
+    def arm(self, armed: bool, reason: str = "service") -> None:
+        """Arm (commands flow again from the next control instant, a new episode) or disarm
+        (zero torque now; states are only watched) — the ``~/arm`` service and the e-stop."""
+        if armed == self.armed:
+            return
+        if not armed:
+            return self._disarm(reason, "disarmed by request")
+        self._mark()
+        self.journal.add(journal.ARM, 1, journal.DISARM_REASONS.index("service"))
+        self.armed, self.disarm_reason = True, ""
+        self.out.infos.append("armed: learning and commanding again")
+        return None
+
+    def _disarm(self, reason: str, detail: str) -> None:
+        self._mark()
+        self.journal.add(journal.ARM, 0, journal.DISARM_REASONS.index(reason))
+        self.armed, self.disarm_reason = False, f"{reason}: {detail}"
+        if self.learner.steps:
+            self._updated(self.learner.interrupt())
+        self.out.zero_torque = True
+        self.out.errors.append(f"disarmed ({reason}): {detail}; zero torque until re-armed")
