@@ -131,24 +131,20 @@ def test_nodes_end_when_bringup_is_killed_outright(bringup):
     assert b.nodes_alive(10) == []  # each got SIGTERM from the kernel (PR_SET_PDEATHSIG)
 
 
-def _stamps(reader, topic: str, field: str = "header.stamp") -> list[int]:
+def _stamps(reader, topic: str, field: str = "header.stamp", stops: bool = False) -> list[int]:
+    """The stamps of ``topic``; without the learner's zero-torque stops unless ``stops``."""
     out = []
     for conn, _, raw in reader.messages([c for c in reader.connections if c.topic == topic]):
         value = reader.deserialize(raw, conn.msgtype)
+        header = getattr(value, "header", None)
+        if header is not None and (header.frame_id == "zero_torque") != stops:
+            continue
         for part in field.split("."):
             value = getattr(value, part)
         out.append(value.sec * 1_000_000_000 + value.nanosec)
     return out
 
 
-# Known bug, open: about one clean-clone CI run in three (and once beside other tests) the
-# rebuilt weights differ from the live learner's in ~0.05 % of entries (≤ 1.2e-3) with the
-# same number of updates: one update's timing is read differently from the bag. Rerun once
-# so the suite stays usable; the exact assertion is unchanged and still fails twice in a row.
-@pytest.mark.xfail(reason="known open bug: on a slower VM (2026-12-18, 5x transport 67 ms) the "
-                   "replay of a bringup bag differs from the live learner in most runs (an update "
-                   "count or an episode end); the exact assertions stay and report it",
-                   strict=False)
 def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
     """DDS gives a late reader nothing sent before it matched: bringup starts the recorder
     first, the sim last and only once every reader is there, and stops in reverse."""
@@ -167,7 +163,10 @@ def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
         delayed = _stamps(reader, "/command")
         echoed = _stamps(reader, "/actuation_echo", "time_ref")
         effective = _stamps(reader, "/learner/effective_action")
+        zeros = _stamps(reader, "/command_undelayed", stops=True)
     first = min(states)
+    # zero torque at every episode's end and at the learner's shutdown (issue 19)
+    assert zeros and max(zeros) > max(commands)
     # the learner answered the run's first state, and the bag has it all from there
     assert min(commands) == min(delayed) == min(echoed) == min(effective) == first
     assert set(commands) <= set(states) and len(commands) > 50
@@ -177,13 +176,18 @@ def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
     # the bag, the learner's parameters and its checkpoint are what learn-from-bag needs
     params, _ = load_learner_parameters(b.out / "learner_parameters.yaml", {})
     learner, report = learn_from_bag(bag, params)
+    assert report.replay == "journal" and report.journal_missing_states == 0, report.lines()
     assert report.commands_without_state == 0 and report.commands == len(commands)
     assert report.episodes_recorded == report.episodes > 0
     assert report.episode_end_mismatches == 0
-    # ... and rebuild the live learner: the same updates, the same weights
+    # ... and rebuild the live learner bit for bit: the same updates, episodes, weights, and
+    # every effective action and delay estimate it published
     live = load_checkpoint(ckpt)
     assert learner.agent.updates == live["updates"] > 50
+    assert learner.episode == live["episode"]
     np.testing.assert_array_equal(learner.agent.q.weights, live["weights"])
+    assert report.effective_matched == report.effective_compared > 50
+    assert report.delay_max_abs_diff == 0.0
 
 
 @pytest.mark.parametrize("victim", ["cmd_delay", "learner_node"])

@@ -103,13 +103,55 @@ def test_ambiguous_echo_orders_are_settled_by_the_recorded_effective_actions(tmp
     from delay_rl_ros.analysis import feeding
 
     sim = simulate_stack(tmp_path / "run", 60.0, seed=1, delay=0.046, jitter=0.003,
-                         executor_window=0.003)
+                         executor_window=0.003, journal=False)  # an older bag
     learner, report = learn_from_bag(tmp_path / "run", _params(seed=1))
+    assert report.replay == "re-derived" and any("re-derived" in w for w in report.warnings)
     _same_learning(learner, sim.learner)
     assert report.orders_settled >= 2 and report.orders_unsettled == 0
     monkeypatch.setattr(feeding, "AMBIGUITY_S", 0.0)
     plain, _ = learn_from_bag(tmp_path / "run", _params(seed=1))
     assert not np.array_equal(plain.agent.q.weights, sim.learner.agent.q.weights)
+
+
+@pytest.mark.parametrize("seed", [2, 4])
+def test_late_echoes_and_recorder_jitter_replay_exactly_from_the_journal(tmp_path, seed):
+    """Issue 18: commands acting ~echo_timeout late (a stalled delay node) are given up or not
+    by fractions of a millisecond of the learner's clock, and the recorder's receive times
+    differ from the learner's. Replayed from learner/journal the rebuilt learner equals the
+    live one bit for bit; re-derived from the receive times (a bag without the journal) it
+    does not, which is why the journal exists."""
+    case = dict(seed=seed, late_effects=0.05, recorder_jitter=0.004, jitter=0.003)
+    sim = simulate_stack(tmp_path / "run", 40.0, **case)
+    assert sim.learner.lost_commands > 0  # the give-up path was exercised
+    learner, report = learn_from_bag(tmp_path / "run", _params(seed=seed))
+    assert report.replay == "journal" and report.journal_missing_states == 0
+    _same_learning(learner, sim.learner)
+    assert report.effective_compared == report.effective_matched > 500
+    assert report.delay_max_abs_diff == 0.0 and not report.warnings
+    old = simulate_stack(tmp_path / "old", 40.0, journal=False, **case)
+    rederived, report = learn_from_bag(tmp_path / "old", _params(seed=seed))
+    np.testing.assert_array_equal(old.learner.agent.q.weights, sim.learner.agent.q.weights)
+    assert report.replay == "re-derived"
+    assert not (np.array_equal(rederived.agent.q.weights, sim.learner.agent.q.weights)
+                and rederived.agent.updates == sim.learner.agent.updates)
+
+
+def test_a_state_missing_from_the_bag_is_reported(tmp_path):
+    """The recorder missed a state the live learner answered: the replay says so."""
+    simulate_stack(tmp_path / "run", 10.0, seed=11)
+    from delay_rl_ros.bag import BagWriter
+
+    with open_bag(tmp_path / "run") as r, BagWriter(tmp_path / "cut") as w:
+        ch = {t: w.add_topic(t, i.type) for t, i in r.topics.items()}
+        n = 0
+        for m in r.messages():
+            n += m.topic == "/joint_states"
+            if m.topic == "/joint_states" and n == 5:
+                continue
+            w.write(ch[m.topic], m.data, m.log_time_ns, m.publish_time_ns, m.sequence)
+    _learner, report = learn_from_bag(tmp_path / "cut", _params(seed=11))
+    assert report.replay == "journal" and report.journal_missing_states == 1
+    assert any("1 states the live learner answered are missing" in w for w in report.warnings)
 
 
 def test_slow_reset_really_leaves_states_without_commands(tmp_path):
@@ -119,7 +161,7 @@ def test_slow_reset_really_leaves_states_without_commands(tmp_path):
 
 
 def test_without_echoes_the_median_recorded_delay_is_used(tmp_path):
-    simulate_stack(tmp_path / "run", 20.0, seed=2, delay=0.037)
+    simulate_stack(tmp_path / "run", 20.0, seed=2, delay=0.037, journal=False)
     learner, report = learn_from_bag(tmp_path / "run", _params(seed=2),
                                      topics=RunTopics(echo="/not_recorded"))
     assert report.delay_source == "fixed"
@@ -131,8 +173,7 @@ def test_without_echoes_the_median_recorded_delay_is_used(tmp_path):
 def test_missing_first_observation_is_reported_and_episodes_stay_aligned(tmp_path):
     """The recorder missed the learner's first state: cannot be exact, but says so and the
     episode ends follow the recorded ones, so every later episode lines up."""
-    sim = simulate_stack(tmp_path / "run", 20.0, seed=11,
-                         record_drop={"/joint_states": 0.0})
+    sim = simulate_stack(tmp_path / "run", 20.0, seed=11, journal=False)
     # drop the very first joint state from the bag by rewriting it without it
     from delay_rl_ros.bag import BagWriter
 
@@ -196,7 +237,7 @@ def test_defaults_are_the_learner_nodes(monkeypatch):
     assert set(declared) == set(LEARNER_DEFAULTS)
     for name, value in LEARNER_DEFAULTS.items():
         got = declared[name]
-        assert (list(got) if isinstance(value, list) else got) == value, name
+        assert (list(got or []) if isinstance(value, list) else got) == value, name
 
 
 # ------------------------------------------------------------------------------------------------

@@ -17,6 +17,8 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 CDR_LE = b"\x00\x01"
 _I32U32 = struct.Struct("<iI")
 _U32 = struct.Struct("<I")
@@ -113,6 +115,29 @@ def decode_float64(data: bytes) -> float:
     return _F64.unpack_from(data, 4)[0]
 
 
+def decode_int64_array(data: bytes) -> np.ndarray:
+    """std_msgs/msg/Int64MultiArray CDR → its ``data`` as int64 (the layout is skipped)."""
+    _check(data, 16)
+    body = memoryview(data)[4:]
+    (dims,) = _U32.unpack_from(body, 0)
+    o = 4
+    for _ in range(dims):  # MultiArrayDimension: string label, uint32 size, uint32 stride
+        (n,) = _U32.unpack_from(body, o)
+        o = (o + 4 + n + 3) & ~3
+        o += 8
+        if o > len(body):
+            raise CdrError("layout runs past the end of the payload")
+    o += 4  # data_offset
+    (n,) = _U32.unpack_from(body, o)
+    o += 4
+    if n == 0:
+        return np.zeros(0, np.int64)
+    o = (o + 7) & ~7
+    if o + 8 * n > len(body):
+        raise CdrError("int64 sequence runs past the end of the payload")
+    return np.frombuffer(body, "<i8", n, o).astype(np.int64)
+
+
 # ------------------------------------------------------------------------------------------------
 # encoding (what rclpy writes, with zeroed padding)
 # ------------------------------------------------------------------------------------------------
@@ -172,6 +197,18 @@ def encode_time_reference(stamp_ns: int, time_ref_ns: int, source: str = "",
     out.stamp(time_ref_ns)
     out.string(source)
     out.align(4)
+    return b"\x00\x01\x00\x00" + bytes(out.b)
+
+
+def encode_int64_array(values: Sequence[int]) -> bytes:
+    """A std_msgs/msg/Int64MultiArray (no layout dimensions) as CDR bytes."""
+    out = _Out()
+    out.u32(0)   # layout.dim
+    out.u32(0)   # layout.data_offset
+    out.u32(len(values))
+    if len(values):
+        out.align(8)
+        out.b.extend(np.asarray(values, "<i8").tobytes())
     return b"\x00\x01\x00\x00" + bytes(out.b)
 
 

@@ -1,6 +1,11 @@
-"""Learning from a bag, step 2: feed the experience to a ``LiveLearner`` call for call as
-``learner_node`` makes them, settling ambiguous echo orders on scratch copies of the learner
-(``analysis.learn_from_bag`` explains the rules)."""
+"""Learning from a bag WITHOUT a journal (older or foreign bags): re-derive the calls.
+
+A bag recorded from ``learner_node`` holds ``learner/journal``, and ``learn-from-bag`` replays
+it through the learner loop itself (``core.learner_loop.replay``): exact by construction. For
+a bag without it the live learner's timing decisions have to be re-derived from the recorder's
+receive times: the experience is fed to a ``LiveLearner`` in the node's call order, settling
+ambiguous echo orders on scratch copies of the learner (``analysis.learn_from_bag`` explains
+the rules). The episode-end rule is the learner's own (``LiveLearner.ends_episode``)."""
 
 from __future__ import annotations
 
@@ -10,17 +15,7 @@ import numpy as np
 
 from delay_rl_ros.analysis import NS, running_median, stamp_seconds
 from delay_rl_ros.analysis.experience import Experience
-from delay_rl_ros.core.envs.two_link_arm import arm_in_region
 from delay_rl_ros.core.live_learner import LiveLearner
-
-
-def _would_end(learner: LiveLearner, x: np.ndarray) -> bool:
-    """Whether ``observe(x)`` now ends the episode (the rule of ``LiveLearner.observe``)."""
-    cfg = learner.config
-    return bool(learner.k >= cfg.episode_steps
-                or (cfg.end_on_goal and learner.k > 0
-                    and arm_in_region(x, cfg.goal_angle, cfg.goal_velocity)))
-
 
 #: Echoes this close (s, on the event clock) to an episode's last observation or the bag's last
 #: one may have reached the live learner on either side of it.
@@ -93,7 +88,7 @@ class _Feeder:
             done = learner.finish_episode(sent) if over else learner.process(sent)
             self._published([*(decision.interrupted or ()), *done], i)  # a gap: interrupted
             return
-        final = self.final[i] if self.recorded_ends else _would_end(learner, self.x[i])
+        final = self.final[i] if self.recorded_ends else learner.ends_episode(self.x[i])
         if not final:
             self.c["skipped"] += 1
             return

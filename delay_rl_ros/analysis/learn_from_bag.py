@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from delay_rl_ros.analysis import NS, RunStreams, RunTopics, read_run
+from delay_rl_ros.analysis.cdr import CdrError, decode_int64_array
 from delay_rl_ros.analysis.experience import (
     EVENT_ORDERS,
     Experience,
@@ -59,11 +60,14 @@ from delay_rl_ros.analysis.experience import (
 from delay_rl_ros.analysis.feeding import AMBIGUITY_S, feed
 from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
+from delay_rl_ros.core import journal
 from delay_rl_ros.core.checkpoint import checkpoint_state, resume_learner, save_checkpoint
+from delay_rl_ros.core.learner_loop import LearnerLoop, replay
 from delay_rl_ros.core.learner_parameters import (
     LEARNER_DEFAULTS,
     build_learner,
     load_learner_parameters,
+    loop_config,
     parse_override,
 )
 from delay_rl_ros.core.live_learner import LiveLearner
@@ -74,6 +78,11 @@ class LearnReport:
     """What learning from a bag did (printed by the CLI, JSON with ``--json``)."""
 
     bag: str = ""
+    #: "journal": the recorded learner/journal replayed through the learner loop (exact);
+    #: "re-derived": no journal in the bag, the live timing decisions re-derived from it
+    replay: str = "re-derived"
+    journal_calls: int = 0
+    journal_missing_states: int = 0
     algorithm: str = ""
     delay_source: str = ""
     fixed_delay_steps: float | None = None
@@ -112,7 +121,13 @@ class LearnReport:
 
     def lines(self) -> list[str]:
         """Human-readable summary."""
-        out = [f"bag: {self.bag}",
+        how = ("the recorded learner journal, replayed call for call (exact)"
+               if self.replay == "journal" else
+               "re-derived from the recorder's receive times (no learner/journal in the bag: "
+               "approximate where timing decided)")
+        out = [f"bag: {self.bag}", f"replay: {how}"
+               + (f"; {self.journal_calls} calls, {self.journal_missing_states} states "
+                  "missing" if self.replay == "journal" else ""),
                f"learner: {self.algorithm}, delay source {self.delay_source}"
                + (f" (τ = {self.fixed_delay_steps:.4f} steps)"
                   if self.fixed_delay_steps is not None else "")
@@ -188,6 +203,15 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
     report = LearnReport(event_order=order)
     if not params["train"]:
         raise ValueError("learner parameter 'train' is false: there is nothing to learn")
+    journal_msgs = run.extra.get(run.topics.journal) or []
+    if journal_msgs:  # the live learner's own record of its calls: replayed as it is
+        learner = build_learner(params)
+        if resume is not None:
+            resume_learner(learner, resume)
+        return _learn_from_journal(run, params, learner, journal_msgs, report)
+    report.warnings.append(f"no {run.topics.journal} in the bag (an older or foreign bag): "
+                           "the live learner's timing decisions are re-derived from the "
+                           "recorder's receive times, so the result may differ from it")
     if params["delay_source"] == "echo" and not run.has_echoes:
         if not len(run.delay_value):
             raise ValueError(f"the bag has no echoes on {run.topics.echo} and no "
@@ -243,6 +267,79 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
     return learner, report
 
 
+def _state_lookup(run: RunStreams):
+    """Recorded joint state by stamp (the first message per stamp), as the loop reads it."""
+    names = list(run.joint_names)
+    rows: dict[int, int] = {}
+    for i, stamp in enumerate(run.js_stamp.tolist()):
+        rows.setdefault(stamp, i)
+    x = run.js_x
+
+    def state_of(stamp_ns: int):
+        i = rows.get(stamp_ns)
+        if i is None:
+            return None
+        row = x[i].tolist()
+        return names, row[:2], row[2:]
+    return state_of
+
+
+def _learn_from_journal(run: RunStreams, params: dict[str, Any], learner: LiveLearner,
+                        messages: list, report: LearnReport) -> tuple[LiveLearner, LearnReport]:
+    """Replay the recorded journal through the learner loop (exact by construction)."""
+    datas = []
+    for m in messages:
+        try:
+            datas.append(decode_int64_array(m.data))
+        except CdrError:
+            datas.append(np.zeros(0, np.int64))  # counted as malformed by join_messages
+    entries, gaps = journal.join_messages(datas)
+    report.warnings.extend(gaps.warnings)
+    loop = LearnerLoop(learner, loop_config(params), None)
+    updates0, episodes0 = learner.agent.updates, learner.episode
+    t0 = time.perf_counter()
+    res = replay(loop, entries, _state_lookup(run))
+    dt = time.perf_counter() - t0
+    report.replay = "journal"
+    report.journal_calls = res.calls
+    report.journal_missing_states = res.missing_states
+    if res.missing_commanded:
+        report.warnings.append(f"{res.missing_commanded} states the live learner answered are "
+                               "missing from the bag: the result cannot equal its learning")
+    report.algorithm = learner.agent.method.name
+    report.delay_source = learner.config.delay_source
+    if learner.config.delay_source == "fixed":
+        report.fixed_delay_steps = learner.config.fixed_delay_steps
+    report.steps = res.commands
+    report.updates = learner.agent.updates - updates0
+    report.updates_total = learner.agent.updates
+    report.episodes = learner.episode - episodes0
+    if run.topics.episode_return in run.present:
+        report.episodes_recorded = len(run.return_log)
+        report.episode_end_mismatches = abs(report.episodes_recorded - report.episodes)
+    report.echoes = len(run.echo_ref)
+    report.echoes_used = int(np.isin(run.echo_ref, entries[entries[:, 0] == journal.ECHO, 1])
+                             .sum()) if len(run.echo_ref) else 0
+    report.lost_commands = learner.lost_commands
+    report.pending_steps = len(learner.steps)
+    report.joint_states = len(run.js_stamp)
+    report.commands = len(run.cmd_stamp)
+    cmd = set(run.cmd_stamp.tolist())
+    report.commands_without_state = len(cmd - set(run.js_stamp.tolist()))
+    report.joint_states_without_command = report.joint_states - len(
+        cmd & set(run.js_stamp.tolist()))
+    report.learn_seconds = dt
+    report.steps_per_second = report.steps / dt if dt > 0 else 0.0
+    _compare_outputs(run, {"effective": {round(k / 1000): v for k, v in res.effective.items()},
+                           "delays": {}, "fed_log": [], "fed_stamp": []}, report)
+    if len(run.delay_value) and res.delays:
+        n = min(len(res.delays), len(run.delay_value))
+        diffs = np.abs(np.array(res.delays[:n]) - run.delay_value[:n])
+        report.delay_compared = n
+        report.delay_max_abs_diff = float(diffs.max())
+    return learner, report
+
+
 def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | None = None, *,
                    resume: str | Path | None = None, topics: RunTopics | None = None,
                    order: str = "stamp", align_episodes: bool = True
@@ -251,7 +348,8 @@ def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | No
     t0 = time.perf_counter()
     with open_bag(bag) as reader:
         require_messages(reader)
-        run = read_run(reader, topics, params["joint_names"])
+        run = read_run(reader, topics, params["joint_names"],
+                       keep=[(topics or RunTopics()).journal])
         bag_warnings = list(reader.warnings)
     read_s = time.perf_counter() - t0
     if run.topics.joint_states not in run.present:

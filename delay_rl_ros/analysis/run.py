@@ -9,6 +9,7 @@ are decoded by ``analysis.cdr`` (the bag's own definitions when that fails).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -23,6 +24,7 @@ from delay_rl_ros.analysis.cdr import (
     decode_time_reference,
 )
 from delay_rl_ros.bag import BagError, BagReader
+from delay_rl_ros.core.learner_loop import ZERO_TORQUE_FRAME
 
 
 def stamp_seconds(ns) -> np.ndarray | float:
@@ -67,6 +69,7 @@ class RunTopics:
     control_delay: str = "/learner/control_delay"
     episode_return: str = "/learner/episode_return"
     effective_action: str = "/learner/effective_action"
+    journal: str = "/learner/journal"
 
     def resolved(self, available: Iterable[str]) -> RunTopics:
         """Fill in ``command`` from what the bag holds."""
@@ -74,8 +77,7 @@ class RunTopics:
             return self
         names = set(available)
         cmd = "/command_undelayed" if "/command_undelayed" in names else "/command"
-        return RunTopics(self.joint_states, cmd, self.echo, self.control_delay,
-                         self.episode_return, self.effective_action)
+        return dataclasses.replace(self, command=cmd)
 
 
 def _empty(shape=(0,), dtype=np.float64) -> np.ndarray:
@@ -87,7 +89,9 @@ class RunStreams:
     """The streams of one run, each sorted by log time (ns).
 
     ``js_x`` are ``[φ1, φ2, φ̇1, φ̇2]`` in ``joint_names`` order (NaN where a message lacks
-    them); ``*_stamp`` are header stamps in ns; ``echo_ref`` is the echoed command stamp,
+    them); ``stop_*`` are the learner's zero-torque safety commands (``frame_id``
+    ``ZERO_TORQUE_FRAME``), apart from ``cmd_*``, its answers to observations; ``*_stamp``
+    are header stamps in ns; ``echo_ref`` is the echoed command stamp,
     ``echo_effect`` the effect instant.
     """
 
@@ -101,6 +105,8 @@ class RunStreams:
     cmd_log: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     cmd_stamp: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     cmd_effort: np.ndarray = field(default_factory=lambda: _empty((0, 2)))
+    stop_log: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
+    stop_stamp: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     echo_log: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     echo_ref: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
     echo_effect: np.ndarray = field(default_factory=lambda: _empty(dtype=np.int64))
@@ -235,8 +241,11 @@ def read_run(reader: BagReader, topics: RunTopics | None = None,
     run = RunStreams(topics, joint_names, present=frozenset(role_of), topic_log=topic_log,
                      topic_seq=topic_seq, extra=extra)
 
+    stops: list[bool] = []
+
     def joint_rows(msgs, want_state: bool):
         n = len(msgs)
+        stops.clear()
         log = np.empty(n, np.int64)
         stamp = np.empty(n, np.int64)
         x = np.full((n, 4), np.nan)
@@ -245,6 +254,7 @@ def read_run(reader: BagReader, topics: RunTopics | None = None,
         cache: dict[tuple, list[int] | None] = {}
         for i, m in enumerate(msgs):
             d = dec.joint_state(m)
+            stops.append(d.frame_id == ZERO_TORQUE_FRAME)
             log[i] = m.log_time_ns
             stamp[i] = d.stamp_ns
             order = cache.get(d.name)
@@ -266,6 +276,12 @@ def read_run(reader: BagReader, topics: RunTopics | None = None,
         raw["joint_states"], True)
     run.js_valid = js_valid & np.all(np.isfinite(run.js_x), axis=1)
     run.cmd_log, run.cmd_stamp, _x, run.cmd_effort, _v = joint_rows(raw["command"], False)
+    # the learner's zero-torque safety stops (episode ends, watchdog, disarm, shutdown) answer
+    # no observation: kept apart from its answers
+    stop = np.array(stops, bool)
+    run.stop_log, run.stop_stamp = run.cmd_log[stop], run.cmd_stamp[stop]
+    run.cmd_log, run.cmd_stamp, run.cmd_effort = (run.cmd_log[~stop], run.cmd_stamp[~stop],
+                                                  run.cmd_effort[~stop])
     run.eff_log, run.eff_stamp, _x, run.eff_value, _v = joint_rows(raw["effective_action"],
                                                                    False)
     n = len(raw["echo"])

@@ -49,6 +49,7 @@ TOPICS = {
     "/learner/control_delay": ("std_msgs/msg/Float64", _RELIABLE),
     "/learner/episode_return": ("std_msgs/msg/Float64", _RELIABLE),
     "/learner/effective_action": ("sensor_msgs/msg/JointState", _RELIABLE),
+    "/learner/journal": ("std_msgs/msg/Int64MultiArray", _RELIABLE),
     "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray", _RELIABLE),
 }
 
@@ -90,26 +91,48 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
                    compute: float = 0.0003, reset_latency: float = 0.002,
                    echo_drop: float = 0.0, record_drop: dict[str, float] | None = None,
                    late_joint_states: float = 0.0, executor_window: float = 0.0,
-                   compression: str = "zstd", diagnostics: bool = True) -> SimulatedRun:
+                   late_effects: float = 0.0, recorder_jitter: float = 0.0,
+                   journal: bool = True, compression: str = "zstd",
+                   diagnostics: bool = True) -> SimulatedRun:
     """Run the stack's message flow for ``duration`` s of plant time and record it as a bag.
 
+    The learner is ``learner_node``'s own ``LearnerLoop``, its clocks the simulated time.
     Timing: state k is measured at ``t_k`` (a multiple of h), reaches the learner (and the
     recorder) ``transport`` later; the learner answers after ``compute``; the command takes
     effect at ``t_k + delay ± jitter`` (never before it was sent) and its echo reaches the
-    learner ``transport`` after that. Between episodes the plant resets ``reset_latency`` after
-    the final command (states arriving meanwhile are ignored, as the node does). ``echo_drop``
-    loses echoes (learner and recorder alike), ``record_drop`` {topic: p} loses messages only
-    in the recorder (visible as sequence gaps), ``late_joint_states`` is the probability that a
-    state reaches the recorder 0.1 s late. ``executor_window``: an echo that reaches the
-    learner at most this long before a state is handled after it (a busy executor takes the
-    joint_states subscription first when both are ready) — the recorder still logs the echo
-    first. ``params`` are learner_node parameters (defaults: the node's, seed = ``seed``).
+    learner ``transport`` after that. Between episodes the loop commands zero torque and the
+    plant resets ``reset_latency`` after the episode's end. ``echo_drop`` loses echoes (learner
+    and recorder alike), ``record_drop`` {topic: p} loses messages only in the recorder
+    (visible as sequence gaps), ``late_joint_states`` is the probability that a state reaches
+    the recorder 0.1 s late. ``executor_window``: an echo that reaches the learner at most
+    this long before a state is handled after it (a busy executor takes the joint_states
+    subscription first when both are ready) — the recorder still logs the echo first.
+    ``late_effects``: the probability that a command takes effect 0.49-0.56 s after its stamp
+    (a stalled delay node), around the learner's echo_timeout, so that whether it gives the
+    command up turns on fractions of a millisecond; ``recorder_jitter``: the recorder gets each
+    of the learner's messages up to this much later than it was sent. ``journal``: record
+    ``learner/journal`` as the node does (False: a bag of a node from before it did).
+    ``params`` are learner_node parameters (defaults: the node's, seed = ``seed``).
     """
-    from delay_rl_ros.analysis.learn_from_bag import build_learner, load_learner_parameters
+    from delay_rl_ros.analysis.cdr import encode_int64_array
     from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm
+    from delay_rl_ros.core.journal import RESET_DONE
+    from delay_rl_ros.core.learner_loop import ZERO_TORQUE_FRAME, LoopIO
+    from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
 
     p, _ = load_learner_parameters(overrides={"seed": seed} | dict(params or {}))
-    learner = build_learner(p)
+    clock = [start_ns]  # the learner's node clock and wall clock: the simulated time
+    sent_commands: list[tuple[int, int]] = []
+    compute_ns = round(compute * NS)
+
+    def send(stamp_ns: int, action: int) -> None:
+        clock[0] += compute_ns  # the command leaves ``compute`` after the state arrived
+        sent_commands.append((stamp_ns, action))
+
+    loop = build_loop(p, LoopIO(node_clock_ns=lambda: clock[0], send=send,
+                                wall=lambda: clock[0] * 1e-9, perf=lambda: clock[0] * 1e-9))
+    learner = loop.learner
+    grid = learner.grid
     h = learner.config.h
     h_ns = round(h * NS)
     rng = np.random.default_rng(seed + 1)
@@ -143,15 +166,51 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
         counter[0] += 1
         heapq.heappush(events, (int(t_ns), prio, counter[0], kind, payload))
 
+    def command(stamp_ns: int, torque: np.ndarray, sent_ns: int, late_ok: bool) -> None:
+        out_ns = sent_ns + round(transport * NS)
+        cmd = encode_joint_state(stamp_ns, joint, (), (), torque.tolist(),
+                                 "" if late_ok else ZERO_TORQUE_FRAME)
+        emit("/command_undelayed", out_ns + skew(), cmd, sent_ns)
+        d = delay + (rng.uniform(-jitter, jitter) if jitter else 0.0)
+        if late_ok and late_effects and rng.random() < late_effects:
+            d = rng.uniform(0.49, 0.56)
+        push(max(out_ns, stamp_ns + round(d * NS)), 2, "effect", (stamp_ns, torque.copy(), cmd))
+
+    def skew() -> int:
+        return round(rng.uniform(0.0, recorder_jitter) * NS) if recorder_jitter else 0
+
+    def publish_outbox(now_ns: int) -> None:
+        """What learner_node publishes after a call, as the recorder receives it."""
+        o = loop.out
+        out_ns = now_ns + round(transport * NS)
+        for stamp_ns, action in sent_commands:
+            command(stamp_ns, grid[action], now_ns, True)
+        sent_commands.clear()
+        if o.zero_torque:
+            command(now_ns, np.zeros(2), now_ns, False)
+        for s_ns, eff in o.effective:
+            emit("/learner/effective_action", out_ns + skew(),
+                 encode_joint_state(s_ns, joint, (), (), eff.tolist()), now_ns)
+        if o.delay is not None:
+            emit("/learner/control_delay", out_ns + skew(), encode_float64(o.delay), now_ns)
+        for _episode, ret, _goal in o.episodes:
+            emit("/learner/episode_return", out_ns + 1000 + skew(), encode_float64(ret), now_ns)
+        data = loop.journal.take()
+        if data is not None:
+            log_ns = out_ns + 2000 + skew()
+            if journal:
+                emit("/learner/journal", log_ns, encode_int64_array(data), now_ns)
+        if o.reset:
+            push(now_ns + round(reset_latency * NS), 0, "reset")
+        o.clear()
+
     x = start_state()
     torque = np.zeros(2)
     t_plant = start_ns
     end_ns = start_ns + round(duration * NS)
     k = 0
     push(start_ns, 1, "tick")
-    waiting_reset = False
     learner_s = 0.0
-    steps = 0
     true_delays: list[float] = []
     late_count = echoes_dropped = 0
     next_diag = start_ns + NS
@@ -180,41 +239,11 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
             k += 1
         elif kind == "observe":
             stamp_ns, xs = payload
-            if waiting_reset:
-                continue
-            stamp = stamp_ns // NS + (stamp_ns % NS) * 1e-9
-            receipt = t_ns // NS + (t_ns % NS) * 1e-9
+            clock[0] = t_ns
             c0 = time.perf_counter()
-            decision = learner.observe(stamp, xs)
-            sent_ns = t_ns + round(compute * NS)
-            sent = sent_ns // NS + (sent_ns % NS) * 1e-9
-            if decision.episode_over:  # the node sends nothing for s_T and ends the episode
-                done = learner.finish_episode(receipt)
-            else:
-                learner.command_sent(stamp, receipt, sent)
-                done = learner.process(sent)
+            loop.state(stamp_ns, joint, xs[:2].tolist(), xs[2:].tolist())
             learner_s += time.perf_counter() - c0
-            steps += 1
-            out_ns = sent_ns + round(transport * NS)
-            if not decision.episode_over:
-                cmd = encode_joint_state(stamp_ns, joint, (), (), decision.torque.tolist())
-                emit("/command_undelayed", out_ns, cmd, sent_ns)
-                d = delay + (rng.uniform(-jitter, jitter) if jitter else 0.0)
-                effect = max(out_ns, stamp_ns + round(d * NS))
-                push(effect, 2, "effect", (stamp_ns, decision.torque.copy(), cmd))
-            for s in done:
-                if s.effective is not None:
-                    s_ns = round(s.stamp * 1e6) * 1000
-                    emit("/learner/effective_action", out_ns,
-                         encode_joint_state(s_ns, joint, (), (), s.effective.tolist()), sent_ns)
-            est = learner.delay_estimate
-            if math.isfinite(est):
-                emit("/learner/control_delay", out_ns, encode_float64(est), sent_ns)
-            if decision.episode_over:
-                emit("/learner/episode_return", out_ns + 1000,
-                     encode_float64(decision.episode_return), sent_ns)
-                waiting_reset = True
-                push(sent_ns + round(reset_latency * NS), 0, "reset")
+            publish_outbox(clock[0])
         elif kind == "effect":
             stamp_ns, tq, cmd = payload
             advance(t_ns)
@@ -236,20 +265,24 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
                 if 0 < arrive - t_ns <= round(executor_window * NS) and tick <= end_ns:
                     push(arrive, 1, "echo", (ref_ns, eff_ns, "deferred"))
                     continue
+            clock[0] = max(clock[0], t_ns)
             c0 = time.perf_counter()
-            learner.echo(ref_ns // NS + (ref_ns % NS) * 1e-9,
-                         eff_ns // NS + (eff_ns % NS) * 1e-9)
+            loop.echo(ref_ns, eff_ns)
             learner_s += time.perf_counter() - c0
+            publish_outbox(clock[0])
         elif kind == "reset":
             advance(t_ns)
             x = start_state()
             torque = np.zeros(2)
-            waiting_reset = False
+            clock[0] = max(clock[0], t_ns)
+            loop.reset_result(RESET_DONE)
+            publish_outbox(clock[0])
         if diagnostics and t_ns >= next_diag:
             emit("/diagnostics", next_diag, _diagnostics(next_diag, {
-                "received": k, "observations": steps, "updates": learner.update_count,
-                "episodes": learner.episode, "dropped_inputs": 0,
-                "lost_commands": learner.lost_commands, "queue_depth": learner.queue_depth,
+                "received": k, "observations": loop.observations,
+                "updates": learner.update_count, "episodes": learner.episode,
+                "dropped_inputs": 0, "lost_commands": learner.lost_commands,
+                "queue_depth": learner.queue_depth,
                 "control_delay_s": learner.delay_estimate}))
             next_diag += NS
 
@@ -259,12 +292,13 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
     counts: dict[str, int] = {}
     with BagWriter(folder, compression=compression, flush_period=3600.0) as w:
         channels = {t: w.add_topic(t, typ, qos_profiles=qos) for t, (typ, qos) in TOPICS.items()
-                    if diagnostics or t != "/diagnostics"}
+                    if (diagnostics or t != "/diagnostics")
+                    and (journal or t != "/learner/journal")}
         for log_ns, _o, topic, data, pub_ns, sq in out:
             w.write(channels[topic], data, log_ns, pub_ns, sq)
             counts[topic] = counts.get(topic, 0) + 1
-    return SimulatedRun(folder, learner, counts, learner_s, steps, dropped, true_delays,
-                        late_count, echoes_dropped)
+    return SimulatedRun(folder, learner, counts, learner_s, loop.observations, dropped,
+                        true_delays, late_count, echoes_dropped)
 
 
 def _median_time(fn, repeats: int) -> tuple[float, list[float]]:

@@ -65,19 +65,24 @@ def bits_float(bits: int) -> float:
 class JournalWriter:
     """Collects entries; ``take`` returns one message's data (HEAD first) and starts anew."""
 
-    def __init__(self) -> None:
+    def __init__(self, enabled: bool = True) -> None:
         self._entries = array("q")
         self.seq = 0
         self._head = (0, 0)
+        self.enabled = enabled  # False: a replay, whose own journal nobody reads
 
     def add(self, code: int, a: int = 0, b: int = 0, c: int = 0, d: int = 0, e: int = 0) -> int:
         """Append an entry; returns its position (for ``fill``)."""
+        if not self.enabled:
+            return 0
         at = len(self._entries)
         self._entries.extend((code, a, b, c, d, e))
         return at
 
     def fill(self, at: int, c: int, d: int = 0, e: int = 0) -> None:
         """Set fields c..e of the entry at ``at`` (known only once the call has run)."""
+        if not self.enabled:
+            return
         self._entries[at + 3], self._entries[at + 4], self._entries[at + 5] = c, d, e
 
     def mark(self, updates: int, episode: int) -> None:
@@ -112,18 +117,25 @@ class JournalGaps:
 
 
 def join_messages(datas: list[np.ndarray]) -> tuple[np.ndarray, JournalGaps]:
-    """The entries of journal messages (each a flat int64 array, in log order), HEADs checked
-    and removed; gaps in the sequence numbers are counted (a recorder that lost messages)."""
+    """The entries of journal messages (each a flat int64 array), HEADs checked and removed,
+    in the learner's order (by sequence number: a recorder's receive times may reorder them);
+    gaps in the sequence numbers are counted (a recorder that lost messages)."""
     gaps = JournalGaps()
     chunks: list[np.ndarray] = []
     last_seq: int | None = None
+    good = []
     for data in datas:
         data = np.asarray(data, np.int64)
         if data.size < WIDTH or data.size % WIDTH or data[0] != HEAD \
                 or data[4] != data.size // WIDTH - 1:
             gaps.bad_messages += 1
             continue
+        good.append(data)
+    good.sort(key=lambda d: int(d[1]))
+    for data in good:
         seq = int(data[1])
+        if seq == last_seq:
+            continue  # the same message twice (a bag merged with itself)
         if last_seq is None:
             gaps.first_seq = seq
         elif seq != last_seq + 1:

@@ -49,6 +49,8 @@ from delay_rl_ros.core.input_checks import (
 from delay_rl_ros.core.live_learner import LiveLearner, Step
 
 NS = 1_000_000_000
+#: ``header.frame_id`` of the learner's zero-torque safety commands (they answer no state).
+ZERO_TORQUE_FRAME = "zero_torque"
 
 
 def ns_to_seconds(ns: int) -> float:
@@ -129,7 +131,7 @@ class LearnerLoop:
         self.stamps = StampGate(h, learner.config.gap_tolerance, self.config.stamp_tolerance)
         self.sampler = ControlSampler(round(h * NS))
         self.out = Outbox()
-        self.journal = journal.JournalWriter()
+        self.journal = journal.JournalWriter(enabled=io is not None)
         self.received = self.observations = 0
         self.reset_timeouts = self.clock_resets = self.limit_trips = 0
         self.waiting_reset = False
@@ -381,3 +383,62 @@ class LearnerLoop:
             self._updated(self.learner.interrupt())
         self.out.zero_torque = True
         self.out.errors.append(f"disarmed ({reason}): {detail}; zero torque until re-armed")
+
+
+@dataclass
+class ReplayResult:
+    """What feeding a journal did, and what the loop published on the way."""
+
+    calls: int = 0
+    states: int = 0
+    commands: int = 0
+    missing_states: int = 0       # STATE entries whose joint state the bag lacks
+    missing_commanded: int = 0    # … of which the live learner answered
+    effective: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns → â_k
+    delays: list[float] = field(default_factory=list)  # each published delay estimate, in order
+    episode_returns: list[float] = field(default_factory=list)
+
+
+def replay(loop: LearnerLoop, entries: np.ndarray,
+           state_of: Callable[[int], tuple[Sequence[str], Sequence[float], Sequence[float]] | None]
+           ) -> ReplayResult:
+    """Feed a journal's entries (``journal.join_messages``) to ``loop`` (built with ``io``
+    None): the same calls with the recorded clock readings. ``state_of(stamp_ns)`` gives the
+    recorded joint state (names, position, velocity), or None if the bag lacks it."""
+    res = ReplayResult()
+    out = loop.out
+    for row in np.asarray(entries, np.int64).tolist():
+        code, fields = row[0], row[1:]
+        res.calls += 1
+        if code == journal.STATE:
+            msg = state_of(fields[0])
+            if msg is None:
+                res.missing_states += 1
+                res.missing_commanded += fields[2] != journal.NO_ACTION
+                continue
+            res.states += 1
+            res.commands += fields[2] >= 0
+            loop.state(fields[0], *msg, recorded=fields)
+        elif code == journal.ECHO:
+            loop.echo(fields[0], fields[1], recorded=fields)
+        elif code == journal.SILENCE:
+            loop._mark()
+            loop.journal.add(journal.SILENCE)
+            loop.silence()
+        elif code == journal.RESET:
+            loop.reset_result(fields[0])
+        elif code == journal.CLOCK_JUMP:
+            loop.clock_jumped(fields[0])
+        elif code == journal.PARAMETER:
+            name = journal.PARAMETER_NAMES[fields[0]]
+            value = journal.bits_float(fields[1])
+            loop.set_parameters({name: bool(value) if name == "train" else value})
+        elif code == journal.ARM:
+            loop.arm(bool(fields[0]), journal.DISARM_REASONS[fields[1]])
+        for stamp_ns, effective in out.effective:
+            res.effective[stamp_ns] = effective
+        if out.delay is not None:
+            res.delays.append(out.delay)
+        res.episode_returns.extend(r for _e, r, _g in out.episodes)
+        out.clear()
+    return res

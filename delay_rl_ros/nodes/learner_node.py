@@ -45,7 +45,7 @@ from delay_rl_ros.core.checkpoint import (
     save_checkpoint,
 )
 from delay_rl_ros.core.delay_identification import warm_up as warm_up_identification
-from delay_rl_ros.core.learner_loop import LearnerLoop, LoopIO
+from delay_rl_ros.core.learner_loop import ZERO_TORQUE_FRAME, LearnerLoop, LoopIO
 from delay_rl_ros.core.learner_parameters import (
     LEARNER_PARAMETERS,
     LIVE_LEARNER_PARAMETERS,
@@ -207,8 +207,11 @@ class LearnerNode(DelayRlNode):
             self.ros2_control_pub.publish(self._ros2_control_msg)
 
     def zero_torque(self, wait: bool = False) -> None:
-        """Command zero torque now (stamped with the node clock); ``wait``: for the acks."""
+        """Command zero torque now (stamped with the node clock, ``frame_id``
+        ``ZERO_TORQUE_FRAME``: it answers no observation); ``wait``: for the acks."""
+        self._command_msg.header.frame_id = ZERO_TORQUE_FRAME
         self._publish_effort(self._clock.now().to_msg(), self._zero)
+        self._command_msg.header.frame_id = ""
         if wait:
             for pub in (self.command_pub, self.ros2_control_pub):
                 if pub is not None:
