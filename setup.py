@@ -16,6 +16,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
+        (f"share/{PACKAGE}/models", glob("models/*.xml")),
     ],
     # What the package's modules import at import time (test/test_dependencies.py checks it);
     # the ROS packages come from ROS, the pinned versions from requirements.txt.

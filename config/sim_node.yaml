@@ -8,8 +8,17 @@ sim_node:
     # sim: stamped JointState commands on `command`, an echo per applied command on
     # actuation_echo. ros2_control: what a real arm behind ros2_control offers --
     # joint_states (default every 2 ms), Float64MultiArray on effort_controller/commands only,
-    # no echo; the true effect instants go to sim/actuation_truth (tests and bags only).
+    # no echo; the true effect instants go to sim/actuation_truth (tests and bags only); the
+    # last command holds indefinitely (as JointGroupEffortController), command_timeout unused.
     hardware_profile: "sim"
+
+    # Plant engine. analytic: the paper's arm (the numbers under arm: below), the reference.
+    # mujoco: a MuJoCo model -- `model` is an MJCF or URDF file, or the name of a shipped one
+    # (two_link_arm.xml: the paper's arm; vertical_two_link_arm.xml: in the vertical plane with
+    # gravity, goal pose upright); `joints` the model's joints to actuate ([] = all; two here).
+    plant: "analytic"
+    model: ""
+    joints: []
 
     # Names of the two joints in joint_states; a JointState command may name them in any order
     # (or leave `name` empty to mean this order). Must match the URDF (urdf/two_link_arm.urdf).
@@ -78,8 +87,30 @@ sim_node:
     actuation_latency: 0.0
     actuation_jitter: 0.0
 
-    # Standard deviation (rad) of Gaussian noise on the published joint positions.
+    # Reality knobs: how "the real arm" differs from the model, for either plant; all off.
+    # Every link's mass and inertia x mass_scale (a payload); viscous damping x damping_scale.
+    mass_scale: 1.0
+    damping_scale: 1.0
+    # Coulomb friction at every joint, N m (analytic: -f tanh(v / 0.05 rad/s); mujoco: its
+    # frictionloss). Rotor inertia reflected at every joint, kg m^2.
+    coulomb_friction: 0.0
+    armature: 0.0
+    # First-order lag from commanded to applied torque: time constant, s (0 = none). The
+    # published effort is the applied torque.
+    motor_lag: 0.0
+
+    # Sensors. Standard deviations of Gaussian noise on the published positions (rad) and
+    # velocities (rad/s), from the seeded stream (seed + 2).
     position_noise: 0.0
+    velocity_noise: 0.0
+    # Encoder resolution: positions quantized to 2 pi / 2^bits (12 bits = 1.53 mrad); 0 = off.
+    encoder_bits: 0
+    # joint_states.velocity: "measured", "none" (empty array) or "nan" (NaN per joint, what
+    # joint_state_broadcaster publishes for a joint without a velocity interface).
+    velocity_output: "measured"
+    # true: accumulated angles of continuous joints (joint_state_broadcaster's way, 2 pi + 0.1
+    # after a turn); false: angles in [-pi, pi).
+    unwrapped_positions: false
 
     # Start the run (sim time, the first state) only once joint_states and actuation_echo each
     # have this many subscribers: DDS sends a reader that matches late none of the states published before,

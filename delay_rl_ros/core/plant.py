@@ -7,8 +7,9 @@ plant and the watchdog whose numbers it checks.
 ROS-free (no rclpy): the simulator node only reads clocks and converts messages; everything it
 decides lives here and is unit-tested without DDS.
 
-* ``EventDrivenPlant`` integrates ``TwoLinkArm`` (the single implementation of the dynamics)
-  from event to event. A command is an event at its arrival instant: the state is integrated up
+* ``EventDrivenPlant`` integrates a plant engine (``core.plants``: ``analytic``, the paper's
+  ``TwoLinkArm``, or ``mujoco``, with the reality knobs) from event to event. A command is an
+  event at its arrival instant: the state is integrated up
   to it with the old torque, then the torque switches. Advancing to a tick instant therefore
   integrates the step piecewise, split exactly at every arrival inside it, so a fractional delay
   is simulated exactly (the same segments as ``arm_integrate_piecewise``), not rounded to a step.
@@ -17,9 +18,14 @@ decides lives here and is unit-tested without DDS.
   an arrival may be recorded after the state was integrated past it only if the clock went
   backwards; then it takes effect at the plant's current instant, and ``command`` returns that
   instant (the effect instant the node echoes).
+  It also accumulates the true change of every angle (``PlantSample.positions``: unwrapped, as
+  ``joint_state_broadcaster`` reports a continuous joint) and the applied torque (``motor``,
+  which lags the command under ``motor_lag``).
 * ``Watchdog``: once no valid command arrived for ``command_timeout`` the torque is zeroed,
   exactly at ``last arrival + command_timeout`` (an event like any other); the next valid command
-  resumes. States: ``idle`` (no command since start or reset), ``active``, ``tripped``.
+  resumes. States: ``idle`` (no command since start or reset), ``active``, ``tripped``. Without a
+  timeout (the ros2_control profile) the last command holds indefinitely, as
+  ``JointGroupEffortController`` holds it.
 * Command validation: ``torque_from_joint_state`` (names empty → effort in ``joint_names`` order,
   or any permutation of them) and ``torque_from_array`` (ros2_control's
   ``Float64MultiArray``, joint order). Rejections raise ``InvalidCommandError`` with a stable
@@ -48,6 +54,8 @@ from delay_rl_ros.core.envs.two_link_arm import (
     clamp_torque,
     wrap_angle,
 )
+from delay_rl_ros.core.plants import PLANTS, PlantEngine, PlantKnobs, SensorKnobs
+from delay_rl_ros.core.plants.analytic import AnalyticEngine
 from delay_rl_ros.core.sim_clock import NS_PER_S, seconds_to_ns
 from delay_rl_ros.core.validation import finite_number
 
@@ -114,9 +122,11 @@ def torque_from_array(data: Sequence[float], n_joints: int = N_JOINTS) -> np.nda
     return _finite_efforts(data)
 
 
-def clamp(torque: np.ndarray) -> tuple[np.ndarray, bool]:
-    """The torque clamped to the arm's limits, and whether clamping changed it."""
-    out = clamp_torque(np.asarray(torque, dtype=np.float64))
+def clamp(torque: np.ndarray, limits: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    """The torque clamped to ``limits`` (default: the paper arm's), and whether clamping
+    changed it."""
+    torque = np.asarray(torque, dtype=np.float64)
+    out = clamp_torque(torque) if limits is None else np.clip(torque, -limits, limits)
     return out, bool(np.any(out != torque))
 
 
@@ -131,20 +141,21 @@ class Watchdog:
     """Zero torque once no valid command arrived for ``timeout_ns``; the next one resumes.
 
     The plant asks for ``deadline()`` and calls ``trip`` when it reaches it, ``feed`` at every
-    applied command and ``disarm`` at reset.
+    applied command and ``disarm`` at reset. ``timeout_ns`` None: never trips (the last command
+    holds, as ros2_control's JointGroupEffortController holds it).
     """
 
-    def __init__(self, timeout_ns: int) -> None:
-        if timeout_ns <= 0:
-            raise ValueError(f"timeout_ns must be > 0, got {timeout_ns}")
-        self.timeout_ns = int(timeout_ns)
+    def __init__(self, timeout_ns: int | None) -> None:
+        if timeout_ns is not None and timeout_ns <= 0:
+            raise ValueError(f"timeout_ns must be > 0 or None, got {timeout_ns}")
+        self.timeout_ns = None if timeout_ns is None else int(timeout_ns)
         self.last_command_ns: int | None = None
         self.state = IDLE
         self.trips = 0
 
     def deadline(self) -> int | None:
         """When the torque is zeroed unless a valid command arrives first (None: nothing to do)."""
-        if self.state != ACTIVE or self.last_command_ns is None:
+        if self.state != ACTIVE or self.last_command_ns is None or self.timeout_ns is None:
             return None
         return self.last_command_ns + self.timeout_ns
 
@@ -182,12 +193,15 @@ class Transition:
 
 @dataclass
 class PlantSample:
-    """The plant at instant ``t_ns``: state, torque applied at that instant, what happened."""
+    """The plant at instant ``t_ns``: state (angles wrapped), commanded torque at that instant,
+    what happened, the accumulated (unwrapped) positions and the applied torque."""
 
     t_ns: int
     x: np.ndarray
     torque: np.ndarray
     transitions: list[Transition] = field(default_factory=list)
+    positions: np.ndarray | None = None
+    motor: np.ndarray | None = None
 
 
 _CMD, _RESET = 0, 1
@@ -200,14 +214,24 @@ class EventDrivenPlant:
     ``advance_to(t)`` integrates through every queued event and watchdog expiry up to ``t``
     (for the tick thread) and returns the state there. ``segments`` (when ``record_segments``)
     lists ``(duration_s, torque)`` of every constant-torque piece integrated, for tests.
+    ``arm``: a ``TwoLinkArm`` (the analytic engine of its parameters) or any plant engine;
+    ``command_timeout_ns`` None: no watchdog timeout.
     """
 
-    def __init__(self, arm: TwoLinkArm, x0: Sequence[float] | np.ndarray, t0_ns: int,
-                 command_timeout_ns: int, record_segments: bool = False) -> None:
+    def __init__(self, arm: TwoLinkArm | PlantEngine, x0: Sequence[float] | np.ndarray,
+                 t0_ns: int, command_timeout_ns: int | None,
+                 record_segments: bool = False) -> None:
         self.arm = arm
-        self.x = np.asarray(x0, dtype=np.float64).reshape(4).copy()
+        self.engine: PlantEngine = (AnalyticEngine(arm.params, max_substep=arm.max_substep)
+                                    if isinstance(arm, TwoLinkArm) else arm)
+        n = self.engine.n_joints
+        self.x = np.asarray(x0, dtype=np.float64).reshape(2 * n).copy()
+        self.positions = self.x[:n].copy()
+        """Accumulated angles: the true change of each angle since the start (or reset)."""
         self.t_ns = int(t0_ns)
-        self.torque = np.zeros(N_JOINTS)
+        self.torque = np.zeros(n)
+        self.motor = np.zeros(n)
+        """Applied torque (the command once any ``motor_lag`` has settled)."""
         self.watchdog = Watchdog(command_timeout_ns)
         self._queue: deque[tuple[int, int, Any]] = deque()
         self._last_event_ns = self.t_ns
@@ -233,7 +257,7 @@ class EventDrivenPlant:
     def reset(self, t_ns: int, x: Sequence[float] | np.ndarray) -> int:
         """Queue a jump to state ``x`` with zero torque at ``t_ns``; returns the instant used."""
         t = self._event_time(t_ns)
-        self._queue.append((t, _RESET, np.asarray(x, dtype=np.float64).reshape(4).copy()))
+        self._queue.append((t, _RESET, np.asarray(x, dtype=np.float64).reshape(-1).copy()))
         return t
 
     def clone(self) -> EventDrivenPlant:
@@ -241,6 +265,8 @@ class EventDrivenPlant:
         c = copy.copy(self)
         c.x = self.x.copy()
         c.torque = self.torque.copy()
+        c.motor = self.motor.copy()
+        c.positions = self.positions.copy()
         c.watchdog = copy.copy(self.watchdog)
         c._queue = deque(self._queue)
         c.segments = list(self.segments)
@@ -254,7 +280,9 @@ class EventDrivenPlant:
     def _integrate_to(self, t_ns: int) -> None:
         if t_ns > self.t_ns:
             duration = (t_ns - self.t_ns) / NS_PER_S
-            self.x = self.arm.integrate(self.x, self.torque, duration)
+            self.x, self.motor, dq = self.engine.advance(self.x, self.motor, self.torque,
+                                                         duration)
+            self.positions = self.positions + dq
             if self.record_segments:
                 self.segments.append((duration, self.torque.copy()))
             self.t_ns = t_ns
@@ -276,7 +304,7 @@ class EventDrivenPlant:
             if deadline is not None and (next_event is None or deadline < next_event):
                 # Nothing valid arrived for command_timeout: zero torque from the deadline on.
                 self._integrate_to(deadline)
-                self.torque = np.zeros(N_JOINTS)
+                self.torque = np.zeros(self.engine.n_joints)
                 self.watchdog.trip()
                 transitions.append(Transition("tripped", deadline))
                 continue
@@ -294,10 +322,13 @@ class EventDrivenPlant:
                     transitions.append(Transition("started", t))
             else:
                 self.x = value
-                self.torque = np.zeros(N_JOINTS)
+                self.positions = value[:self.engine.n_joints].copy()
+                self.torque = np.zeros(self.engine.n_joints)
+                self.motor = np.zeros(self.engine.n_joints)
                 self.watchdog.disarm()
         self._integrate_to(t_ns)
-        return PlantSample(self.t_ns, self.x.copy(), self.torque.copy(), transitions)
+        return PlantSample(self.t_ns, self.x.copy(), self.torque.copy(), transitions,
+                           self.positions.copy(), self.motor.copy())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -353,6 +384,18 @@ class SimConfig:
     actuation_latency: float = 0.0
     actuation_jitter: float = 0.0
     position_noise: float = 0.0
+    plant: str = "analytic"
+    model: str = ""
+    joints: tuple[str, ...] = ()
+    mass_scale: float = 1.0
+    damping_scale: float = 1.0
+    coulomb_friction: float = 0.0
+    armature: float = 0.0
+    motor_lag: float = 0.0
+    velocity_noise: float = 0.0
+    encoder_bits: int = 0
+    velocity_output: str = "measured"
+    unwrapped_positions: bool = False
     arm: ArmParameters = field(default_factory=ArmParameters)
 
     def __post_init__(self) -> None:
@@ -417,6 +460,46 @@ class SimConfig:
                 raise ValueError(f"parameter '{name}' must be >= 0, got {getattr(self, name)!r}")
         if not isinstance(self.arm, ArmParameters):
             raise ValueError("parameter 'arm' must be an ArmParameters")
+        if self.plant not in PLANTS:
+            raise ValueError(f"parameter 'plant' must be one of {', '.join(PLANTS)}, "
+                             f"got {self.plant!r}")
+        object.__setattr__(self, "joints", tuple(self.joints))
+        if self.plant == "analytic" and (self.model or self.joints):
+            raise ValueError("parameters 'model' and 'joints' need plant 'mujoco' (plant "
+                             "'analytic' is the paper's arm, set by arm.*)")
+        self.plant_knobs  # noqa: B018 - validates the knobs (ValueError names the parameter)
+        self.sensor_knobs  # noqa: B018
+
+    @property
+    def plant_knobs(self) -> PlantKnobs:
+        """The physics knobs (payload, damping, friction, armature, motor lag)."""
+        return PlantKnobs(self.mass_scale, self.damping_scale, self.coulomb_friction,
+                          self.armature, self.motor_lag)
+
+    @property
+    def sensor_knobs(self) -> SensorKnobs:
+        """What joint_states reports (noise, quantization, velocities, unwrapped angles)."""
+        return SensorKnobs(self.position_noise, self.velocity_noise, self.encoder_bits,
+                           self.velocity_output, self.unwrapped_positions)
+
+    @property
+    def watchdog_timeout_ns(self) -> int | None:
+        """``command_timeout``, or None in the ros2_control profile: there the last command
+        holds indefinitely, as JointGroupEffortController holds it."""
+        return None if self.ros2_control else self.command_timeout_ns
+
+    def engine(self) -> PlantEngine:
+        """The plant engine these parameters choose, with the physics knobs."""
+        from delay_rl_ros.core.plants import make_engine
+
+        engine = make_engine(self.plant, self.model, self.joints, self.plant_knobs, self.arm,
+                             self.max_substep)
+        n = len(self.joint_names)
+        if engine.n_joints != n or len(engine.continuous) != n:
+            raise ValueError(f"parameter 'model': the sim needs {n} joints, all actuated; "
+                             f"{self.model or 'the model'} has {len(engine.continuous)} with "
+                             f"{engine.n_joints} actuated")
+        return engine
 
     @staticmethod
     def arm_from(values: dict[str, Any]) -> ArmParameters:

@@ -36,9 +36,19 @@ ros2_control looks on the wire — ``joint_states`` every ``publish_period`` (de
 controller's ``joints``); no ``command`` subscription and **no actuation echo on any topic a
 learner reads**. The true effect instant of every applied command goes to
 ``sim/actuation_truth`` (``TimeReference``: stamp = effect instant, ``time_ref`` = the arrival at
-the node, ``source`` = ``ros2_control``) for tests, benchmarks and bags only. In both profiles
-``actuation_latency`` (± ``actuation_jitter``) delays each command inside the drive, after its
-arrival, and ``position_noise`` adds Gaussian noise to the published positions.
+the node, ``source`` = ``ros2_control``) for tests, benchmarks and bags only. The last command
+holds indefinitely, as JointGroupEffortController holds it (no ``command_timeout`` watchdog).
+In both profiles ``actuation_latency`` (± ``actuation_jitter``) delays each command inside the
+drive, after its arrival.
+
+Plant (``plant``): ``analytic``, the paper's arm (``arm.*``), or ``mujoco``, a MuJoCo model
+(``model``: an MJCF or URDF file, or a shipped model's name; ``joints``: the actuated joints).
+Reality knobs, all off by default, for either plant: ``mass_scale``, ``damping_scale``,
+``coulomb_friction``, ``armature``, ``motor_lag`` (the physics), ``position_noise``,
+``velocity_noise``, ``encoder_bits`` (what the encoders report), and ``velocity_output``
+(``none``/``nan``: no velocities, as position-only hardware) and ``unwrapped_positions``
+(accumulated angles, as joint_state_broadcaster reports continuous joints). ``effort`` is the
+applied torque (it lags the command under ``motor_lag``).
 
 Timing: a command is applied at the instant its callback runs (read from the sim clock): the
 plant integrates up to there with the old torque and switches, so a fractional control delay is
@@ -88,7 +98,7 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm
+from delay_rl_ros.core.envs.two_link_arm import ArmParameters
 from delay_rl_ros.core.plant import (
     ROS2_CONTROL_PUBLISH_PERIOD,
     TRIPPED,
@@ -99,6 +109,7 @@ from delay_rl_ros.core.plant import (
     torque_from_array,
     torque_from_joint_state,
 )
+from delay_rl_ros.core.plants import SensorModel
 from delay_rl_ros.core.sim_clock import (
     JitterStats,
     SimClock,
@@ -180,6 +191,24 @@ _DESCRIPTIONS: dict[str, str] = {
                         "keeps the commands' order.",
     "position_noise": "Standard deviation (rad) of Gaussian noise on the published joint "
                       "positions (the plant itself is noise-free).",
+    "plant": "Plant engine: analytic (the paper's arm, arm.*) or mujoco (model, joints).",
+    "model": "plant mujoco: MJCF or URDF file, or a shipped model's name (two_link_arm.xml, "
+             "vertical_two_link_arm.xml); empty = two_link_arm.xml.",
+    "joints": "plant mujoco: the model's joints to actuate, in joint_names order; empty = all.",
+    "mass_scale": "Reality knob: every link's mass and inertia times this (a payload); 1 = off.",
+    "damping_scale": "Reality knob: every joint's viscous damping times this; 1 = off.",
+    "coulomb_friction": "Reality knob: Coulomb friction (N m) at every joint; 0 = off.",
+    "armature": "Reality knob: rotor inertia (kg m^2) reflected at every joint; 0 = off.",
+    "motor_lag": "Reality knob: time constant (s) of a first-order lag from commanded to "
+                 "applied torque; 0 = off.",
+    "velocity_noise": "Standard deviation (rad/s) of Gaussian noise on the published joint "
+                      "velocities.",
+    "encoder_bits": "Encoder resolution: positions quantized to 2 pi / 2^bits (12 = 1.5 mrad); "
+                    "0 = not quantized.",
+    "velocity_output": "joint_states.velocity: measured, none (empty array) or nan (NaN per "
+                       "joint, as joint_state_broadcaster without a velocity interface).",
+    "unwrapped_positions": "Publish accumulated angles of continuous joints (as "
+                           "joint_state_broadcaster does) instead of angles in [-pi, pi).",
     "wait_for_subscribers": "Start the run (sim time, first state) only once joint_states and "
                             "actuation_echo each have this many subscribers, so a recorder and "
                             "the learner both get the first state; 0 = at once.",
@@ -206,6 +235,8 @@ def parameter_table(hardware_profile: str = _DEFAULTS.hardware_profile
             default = list(default)
         elif name == "start_state":
             default = Parameter.Type.DOUBLE_ARRAY  # unset = empty = random
+        elif name == "joints":
+            default = Parameter.Type.STRING_ARRAY  # unset = empty = all of the model's
         table[name] = (default, text)
     for field in ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2"):
         table[f"arm.{field}"] = (getattr(_ARM_DEFAULTS, field),
@@ -222,15 +253,16 @@ class SimNode(Node):
         cfg = self.config
         parse_cpu_list(cfg.cpu_affinity)  # a bad list is a start-up error, not a warning
 
-        self._arm = TwoLinkArm(cfg.arm, cfg.max_substep)
+        self._engine = cfg.engine()
         # Load the jitted kernels now, not at the first tick or command (that takes ~0.1 s).
-        self._arm.integrate(np.zeros(4), np.zeros(2), cfg.publish_period)
+        self._engine.advance(np.zeros(4), np.zeros(2), np.zeros(2), cfg.publish_period)
         clamp(np.zeros(2))
         self._rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed)
         # drive latency and measurement noise: their own streams (the start states stay as
         # they were for a given seed)
         self._drive_rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed + 1)
         self._noise_rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed + 2)
+        self._sensor = SensorModel(cfg.sensor_knobs, self._noise_rng, self._engine.continuous)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._start_state = cfg.start(self._rng)
@@ -264,7 +296,8 @@ class SimNode(Node):
         self._thread = threading.Thread(target=self._tick_loop, name="sim_ticks", daemon=True)
         self._thread.start()
         self.get_logger().info(
-            f"two-link arm: h={cfg.publish_period} s, command_timeout={cfg.command_timeout} s, "
+            f"two-link arm ({cfg.plant} plant): h={cfg.publish_period} s, "
+            f"command_timeout={cfg.command_timeout if not cfg.ros2_control else 'none'} s, "
             f"real_time_factor={cfg.real_time_factor}, profile {cfg.hardware_profile}"
             f"{' (publishing /clock)' if self._clock_pub else ''}, start state "
             f"{'random' if not cfg.start_state else list(cfg.start_state)}")
@@ -274,8 +307,8 @@ class SimNode(Node):
         cfg = self.config
         clock = SimClock(cfg.real_time_factor)
         now = clock.now_ns()
-        plant = EventDrivenPlant(self._arm, self._start_state.copy(), now,
-                                 cfg.command_timeout_ns)
+        plant = EventDrivenPlant(self._engine, self._start_state.copy(), now,
+                                 cfg.watchdog_timeout_ns)
         period_ns = cfg.period_ns
         schedule = TickSchedule((now // period_ns + 1) * period_ns, period_ns,
                                 cfg.clock_period_ns if clock.publishes_clock else None,
@@ -316,6 +349,7 @@ class SimNode(Node):
                ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")}
         values["joint_names"] = tuple(values["joint_names"])
         values["start_state"] = tuple(values["start_state"] or ())
+        values["joints"] = tuple(values["joints"] or ())
         values["arm"] = SimConfig.arm_from(arm)
         return SimConfig(**values)
 
@@ -355,7 +389,7 @@ class SimNode(Node):
         self._apply(torque, Time(), UNSTAMPED_SOURCE)
 
     def _apply(self, torque: np.ndarray, time_ref: Time, source: str) -> None:
-        torque, clamped = clamp(torque)
+        torque, clamped = clamp(torque, self._engine.torque_limits)
         latency_ns = self.config.drive_latency_ns(self._drive_rng)
         with self._lock:
             arrival_ns = self._clock.now_ns()
@@ -393,7 +427,6 @@ class SimNode(Node):
         if not self._wait_for_subscribers():
             return
         margin_ns = self.config.spin_margin_ns
-        noise = self.config.position_noise
         clock, schedule = self._clock, self._schedule
         msg = self._msg
         try:
@@ -424,13 +457,9 @@ class SimNode(Node):
                     else:
                         sample = self._plant.advance_to(tick.t_ns)
                 msg.header.stamp = _ns_to_time(sample.t_ns)
-                if noise > 0:
-                    dq = self._noise_rng.normal(0.0, noise, 2)
-                    msg.position = [float(sample.x[0] + dq[0]), float(sample.x[1] + dq[1])]
-                else:
-                    msg.position = [float(sample.x[0]), float(sample.x[1])]
-                msg.velocity = [float(sample.x[2]), float(sample.x[3])]
-                msg.effort = [float(sample.torque[0]), float(sample.torque[1])]
+                msg.position, msg.velocity = self._sensor.measure(
+                    sample.x[:2], sample.positions, sample.x[2:])
+                msg.effort = [float(sample.motor[0]), float(sample.motor[1])]
                 self._jitter.add(time.monotonic_ns())
                 self._state_pub.publish(msg)
                 self._states_published += 1

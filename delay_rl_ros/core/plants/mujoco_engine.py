@@ -1,0 +1,165 @@
+"""The ``mujoco`` plant engine: any MJCF or URDF arm, stepped by MuJoCo (imported lazily).
+
+The model's hinge and slide joints are the state (``nq == nv``: no free or ball joints), in the
+model's order; ``joints`` names the actuated ones (default: all). The engine replaces the model's
+actuators by one torque motor per actuated joint (gear 1, what JointGroupEffortController
+commands), limited by the joint's ``actuatorfrcrange`` where the model gives one. It steps with
+RK4 at sub-steps of at most ``max_substep`` (the analytic plant's 10 ms), all sub-steps of a call
+in one ``mj_step(..., nstep=n)`` so no Python runs between them.
+
+Reality knobs (``PlantKnobs``): masses and inertias of all bodies × ``mass_scale``, joint damping
+× ``damping_scale``, ``coulomb_friction`` as MuJoCo's ``frictionloss`` and ``armature`` added at
+the actuated joints, ``motor_lag`` as the motors' first-order ``filter`` dynamics (``filterexact``
+is badly integrated under RK4 in MuJoCo 4.1: measured 0.92 of the step after 6 time constants).
+Unlike the analytic arm, velocities are not clipped: a real arm has no such clip.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from delay_rl_ros.core.envs.two_link_arm import DEFAULT_MAX_SUBSTEP
+from delay_rl_ros.core.plants.knobs import PlantKnobs
+
+MOTOR_PREFIX = "delay_rl_motor_"
+
+
+def _import_mujoco():
+    try:
+        import mujoco
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ValueError("plant 'mujoco' needs the mujoco package (pip install -r "
+                         "requirements.txt)") from exc
+    return mujoco
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class MujocoEngine:
+    """A MuJoCo model as a plant engine (see ``plants.PlantEngine`` for the contract)."""
+
+    name = "mujoco"
+
+    def __init__(self, model: str | Path, joints: Sequence[str] = (),
+                 knobs: PlantKnobs | None = None,
+                 max_substep: float = DEFAULT_MAX_SUBSTEP) -> None:
+        mj = _import_mujoco()
+        self._mj = mj
+        if not (math.isfinite(max_substep) and max_substep > 0):
+            raise ValueError(f"max_substep must be a finite number > 0, got {max_substep!r}")
+        self.max_substep = float(max_substep)
+        self.knobs = PlantKnobs() if knobs is None else knobs
+        path = Path(model)
+        if not path.is_file():
+            raise ValueError(f"model file {str(path)!r} does not exist")
+        try:
+            spec = mj.MjSpec.from_file(str(path))
+        except Exception as exc:  # noqa: BLE001 - MuJoCo's parser errors are many types
+            raise ValueError(f"model {path.name}: MuJoCo cannot load it: "
+                             f"{str(exc).splitlines()[0]}") from exc
+        self.model_path = path
+        all_joints = [j.name for j in spec.joints]
+        bad = [j.name or "<unnamed>" for j in spec.joints
+               if j.type not in (mj.mjtJoint.mjJNT_HINGE, mj.mjtJoint.mjJNT_SLIDE)]
+        if bad or not all_joints:
+            raise ValueError(f"model {path.name}: the mujoco plant needs hinge or slide joints "
+                             f"only, got {'none' if not all_joints else ', '.join(bad)}")
+        joints = tuple(joints) or tuple(all_joints)
+        unknown = [j for j in joints if j not in all_joints]
+        if unknown or len(set(joints)) != len(joints):
+            raise ValueError(f"parameter 'joints' must name distinct joints of {path.name} "
+                             f"({', '.join(all_joints)}), got {list(joints)!r}")
+        self.joint_names = joints
+        self.state_joints = tuple(all_joints)
+        for act in list(spec.actuators):
+            spec.delete(act)
+        k = self.knobs
+        for name in joints:
+            act = spec.add_actuator(name=MOTOR_PREFIX + name, target=name,
+                                    trntype=mj.mjtTrn.mjTRN_JOINT)
+            act.gainprm[0] = 1.0
+            if k.motor_lag > 0:
+                act.dyntype = mj.mjtDyn.mjDYN_FILTER
+                act.dynprm[0] = k.motor_lag
+        spec.option.integrator = mj.mjtIntegrator.mjINT_RK4
+        try:
+            m = spec.compile()
+        except Exception as exc:  # noqa: BLE001
+            raise ValueError(f"model {path.name}: MuJoCo cannot compile it: "
+                             f"{str(exc).splitlines()[0]}") from exc
+        if m.nq != m.nv:
+            raise ValueError(f"model {path.name}: nq != nv")
+        m.body_mass[1:] *= k.mass_scale
+        m.body_inertia[1:] *= k.mass_scale
+        m.dof_damping[:] *= k.damping_scale
+        self._jnt = np.array([m.joint(j).id for j in joints])
+        dofs = m.jnt_dofadr[self._jnt]
+        m.dof_frictionloss[dofs] += k.coulomb_friction
+        m.dof_armature[dofs] += k.armature
+        self.model = m
+        self.data = mj.MjData(m)
+        self.n_joints = len(joints)
+        self.nq = m.nq
+        limited = m.jnt_actfrclimited[self._jnt].astype(bool)
+        hi = np.minimum(np.abs(m.jnt_actfrcrange[self._jnt, 0]),
+                        np.abs(m.jnt_actfrcrange[self._jnt, 1]))
+        self.torque_limits = np.where(limited, hi, np.inf)
+        all_ids = np.arange(m.njnt)
+        self.continuous = ((m.jnt_type[all_ids] == mj.mjtJoint.mjJNT_HINGE)
+                           & ~m.jnt_limited[all_ids].astype(bool))
+        """Per state joint: an unlimited hinge, reported in [−π, π) unless unwrapped."""
+        self.goal = self.keyframe("goal")
+        """The model's ``goal`` keyframe positions (None: it has none)."""
+        self.home = self.keyframe("home")
+
+    def keyframe(self, name: str) -> np.ndarray | None:
+        """qpos of the keyframe ``name``, or None."""
+        m = self.model
+        for i in range(m.nkey):
+            if m.key(i).name == name:
+                return m.key_qpos[i].copy()
+        return None
+
+    def clamp(self, torque: np.ndarray) -> np.ndarray:
+        """The torque clamped to the motors' limits (none where the model gives none)."""
+        return np.clip(np.asarray(torque, dtype=np.float64), -self.torque_limits,
+                       self.torque_limits)
+
+    def advance(self, x: np.ndarray, motor: np.ndarray, torque: np.ndarray, duration: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x', motor', Δq)`` after ``duration`` s of the command ``torque`` (clamped).
+
+        ``x`` = [positions of all state joints, their velocities], continuous joints' angles
+        in [−π, π); ``motor`` the applied torques; ``Δq`` the true change of the positions.
+        """
+        d, m, nq = self.data, self.model, self.nq
+        x = np.asarray(x, dtype=np.float64)
+        cmd = self.clamp(torque)
+        if duration <= 0.0:
+            return x.copy(), np.array(motor, dtype=np.float64), np.zeros(nq)
+        n = max(1, math.ceil(duration / self.max_substep - 1e-9))
+        m.opt.timestep = duration / n
+        d.qpos[:] = x[:nq]
+        d.qvel[:] = x[nq:]
+        d.ctrl[:] = cmd
+        if m.na:
+            d.act[:] = motor
+        self._mj.mj_step(m, d, nstep=n)
+        out = np.concatenate((d.qpos, d.qvel))
+        dq = d.qpos - x[:nq]
+        out[:nq] = np.where(self.continuous, _wrap(out[:nq]), out[:nq])
+        u = d.act.copy() if m.na else cmd
+        return out, u, dq
+
+    def step(self, x: np.ndarray, torque: np.ndarray, h: float,
+             motor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One control period: ``(x', motor')`` (``motor`` None: zero applied torque before)."""
+        x2, u, _ = self.advance(x, np.zeros(self.n_joints) if motor is None else motor,
+                                torque, h)
+        return x2, u
