@@ -105,8 +105,8 @@ sim_node:
     velocity_noise: 0.0
     # Encoder resolution: positions quantized to 2 pi / 2^bits (12 bits = 1.53 mrad); 0 = off.
     encoder_bits: 0
-    # joint_states.velocity: "measured", "none" (empty array) or "nan" (NaN per joint, what
-    # joint_state_broadcaster publishes for a joint without a velocity interface).
+    # joint_states.velocity: "measured", "none" (empty array) or "nan_filled" (NaN per joint,
+    # what joint_state_broadcaster publishes for a joint without a velocity interface).
     velocity_output: "measured"
     # true: accumulated angles of continuous joints (joint_state_broadcaster's way, 2 pi + 0.1
     # after a turn); false: angles in [-pi, pi).

@@ -126,7 +126,7 @@ def test_unwrapped_positions_and_missing_velocities():
     q, v = SensorModel(SensorKnobs(velocity_output="none"), None).measure(wrapped, turned,
                                                                            [1.0, 2.0])
     assert q == pytest.approx([0.1, -3.0]) and v == []
-    _, v = SensorModel(SensorKnobs(velocity_output="nan"), None).measure(wrapped, turned,
+    _, v = SensorModel(SensorKnobs(velocity_output="nan_filled"), None).measure(wrapped, turned,
                                                                           [1.0, 2.0])
     assert len(v) == 2 and all(math.isnan(x) for x in v)
     # quantized but reported wrapped: wrapped again after counting the accumulated angle
@@ -171,7 +171,7 @@ def test_plant_accumulates_angles_and_reports_the_applied_torque():
 
 def test_sim_config_validates_the_plant_and_knob_parameters():
     cfg = SimConfig(plant="analytic", coulomb_friction=0.05, encoder_bits=12,
-                    velocity_output="nan", unwrapped_positions=True)
+                    velocity_output="nan_filled", unwrapped_positions=True)
     assert cfg.plant_knobs.coulomb_friction == 0.05 and cfg.sensor_knobs.encoder_bits == 12
     assert cfg.engine().name == "analytic"
     for bad, match in [(dict(plant="ode"), "'plant'"), (dict(model="x.xml"), "'model'"),

@@ -46,7 +46,7 @@ Plant (``plant``): ``analytic``, the paper's arm (``arm.*``), or ``mujoco``, a M
 Reality knobs, all off by default, for either plant: ``mass_scale``, ``damping_scale``,
 ``coulomb_friction``, ``armature``, ``motor_lag`` (the physics), ``position_noise``,
 ``velocity_noise``, ``encoder_bits`` (what the encoders report), and ``velocity_output``
-(``none``/``nan``: no velocities, as position-only hardware) and ``unwrapped_positions``
+(``none``/``nan_filled``: no velocities, as position-only hardware) and ``unwrapped_positions``
 (accumulated angles, as joint_state_broadcaster reports continuous joints). ``effort`` is the
 applied torque (it lags the command under ``motor_lag``).
 
@@ -205,8 +205,8 @@ _DESCRIPTIONS: dict[str, str] = {
                       "velocities.",
     "encoder_bits": "Encoder resolution: positions quantized to 2 pi / 2^bits (12 = 1.5 mrad); "
                     "0 = not quantized.",
-    "velocity_output": "joint_states.velocity: measured, none (empty array) or nan (NaN per "
-                       "joint, as joint_state_broadcaster without a velocity interface).",
+    "velocity_output": "joint_states.velocity: measured, none (empty array) or nan_filled (NaN "
+                       "per joint, as joint_state_broadcaster without a velocity interface).",
     "unwrapped_positions": "Publish accumulated angles of continuous joints (as "
                            "joint_state_broadcaster does) instead of angles in [-pi, pi).",
     "wait_for_subscribers": "Start the run (sim time, first state) only once joint_states and "

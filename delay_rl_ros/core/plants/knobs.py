@@ -22,7 +22,7 @@ RK4 with 10 ms sub-steps integrates stably for f up to ~0.3 N·m on the paper's 
 f/FRICTION_VELOCITY over the smallest inertia). MuJoCo's ``frictionloss`` is its own soft
 constraint instead, so the two engines agree in kind, not to the digit, under friction."""
 
-VELOCITY_OUTPUTS = ("measured", "none", "nan")
+VELOCITY_OUTPUTS = ("measured", "none", "nan_filled")
 """What ``joint_states.velocity`` carries: the (noisy) velocities, an empty array, or NaN per
 joint (``joint_state_broadcaster`` without a velocity interface)."""
 
@@ -134,7 +134,7 @@ class SensorModel:
                      else np.where(self.continuous, wrapped_q, q))
         if k.velocity_output == "none":
             return q.tolist(), []
-        if k.velocity_output == "nan":
+        if k.velocity_output == "nan_filled":
             return q.tolist(), [math.nan] * n
         v = np.array(velocities, dtype=np.float64)
         if k.velocity_noise > 0:
