@@ -179,3 +179,13 @@ def test_the_core_imports_without_mujoco():
                          timeout=120, cwd=REPO)
     assert out.returncode == 0, out.stderr
     assert "needs the mujoco package" in out.stdout
+
+
+def test_bench_suite_times_both_engines_per_control_step():
+    from delay_rl_ros.bench import plants
+    from delay_rl_ros.cli.bench import available_suites
+
+    assert "plants" in available_suites()
+    row = plants._engine_rates(make_engine("mujoco", PAPER_ARM_MODEL), steps=120, repeats=1)
+    assert row["per_control_step"]["n"] == 120
+    assert row["control_steps_per_second"]["median"] > 0
