@@ -177,6 +177,7 @@ def test_sim_config_validates_the_plant_and_knob_parameters():
     for bad, match in [(dict(plant="ode"), "'plant'"), (dict(model="x.xml"), "'model'"),
                        (dict(mass_scale=-2.0), "'mass_scale'"),
                        (dict(velocity_output="zero"), "'velocity_output'"),
-                       (dict(encoder_bits=2.5), "'encoder_bits'")]:
+                       (dict(encoder_bits=2.5), "'encoder_bits'"),
+                       (dict(plant="mujoco", arm=ArmParameters(m1=2.0)), "'arm.\\*'")]:
         with pytest.raises(ValueError, match=match):
             SimConfig(**bad)

@@ -1,8 +1,8 @@
 """The simulator's plant: the two-link arm driven by commands at their arrival instants.
 
-Close to 500 lines: everything the simulator decides, ROS-free, in the one module a reader of
-sim_node opens next. Almost a third is ``SimConfig``, one check per node parameter, kept beside the
-plant and the watchdog whose numbers it checks.
+Close to 600 lines: everything the simulator decides, ROS-free, in the one module a reader of
+sim_node opens next. Over a third is ``SimConfig``, one check per node parameter, kept beside the
+plant and the watchdog whose numbers it checks (the engines and knobs are in ``core.plants``).
 
 ROS-free (no rclpy): the simulator node only reads clocks and converts messages; everything it
 decides lives here and is unit-tested without DDS.
@@ -467,6 +467,9 @@ class SimConfig:
         if self.plant == "analytic" and (self.model or self.joints):
             raise ValueError("parameters 'model' and 'joints' need plant 'mujoco' (plant "
                              "'analytic' is the paper's arm, set by arm.*)")
+        if self.plant == "mujoco" and self.arm != ArmParameters():
+            raise ValueError("parameters 'arm.*' are for plant 'analytic'; plant 'mujoco' takes "
+                             "its numbers from 'model' (scale them with the reality knobs)")
         self.plant_knobs  # noqa: B018 - validates the knobs (ValueError names the parameter)
         self.sensor_knobs  # noqa: B018
 

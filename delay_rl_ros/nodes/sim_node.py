@@ -70,7 +70,7 @@ starts with the node, or with ``wait_for_subscribers`` > 0 once ``joint_states``
 no state is published before).
 """
 
-# About 500 lines on purpose: a fifth is the interface description above and the parameter
+# About 530 lines on purpose: a fifth is the interface description above and the parameter
 # descriptions; the rest is one node class whose state thread and subscription callbacks share the
 # plant under one lock, so they are read together. What the node decides (dynamics, command
 # checks, watchdog, parameter validation) is already ROS-free in ``core.plant``.

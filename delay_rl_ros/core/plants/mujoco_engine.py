@@ -11,7 +11,8 @@ Reality knobs (``PlantKnobs``): masses and inertias of all bodies × ``mass_scal
 × ``damping_scale``, ``coulomb_friction`` as MuJoCo's ``frictionloss`` and ``armature`` added at
 the actuated joints, ``motor_lag`` as the motors' first-order ``filter`` dynamics (``filterexact``
 is badly integrated under RK4 in MuJoCo 4.1: measured 0.92 of the step after 6 time constants).
-Unlike the analytic arm, velocities are not clipped: a real arm has no such clip.
+Unlike the analytic arm, velocities are not clipped: a real arm has no such clip. One engine
+owns one ``MjData``: call it from one thread at a time (the sim's tick thread is the only one).
 """
 
 from __future__ import annotations
