@@ -58,6 +58,11 @@ def test_package_is_in_the_ament_index_with_its_share_files(workspace):
         assert (share / "config" / name).is_file(), name
     assert (share / "launch" / "closed_loop.launch.py").is_file()
     assert (share / "urdf" / "two_link_arm.urdf").is_file()
+    for name in ["two_link_arm.xml", "vertical_two_link_arm.xml"]:  # the mujoco plant's models
+        assert (share / "models" / name).is_file(), name
+    found = _sourced(workspace, "python -c \"from delay_rl_ros.core.plants import models_dir; "
+                                "print(models_dir())\"")
+    assert Path(found.stdout.strip()) == share / "models", found.stderr
 
 
 @pytest.mark.parametrize("exe", EXECUTABLES)
