@@ -189,3 +189,18 @@ def test_bench_suite_times_both_engines_per_control_step():
     row = plants._engine_rates(make_engine("mujoco", PAPER_ARM_MODEL), steps=120, repeats=1)
     assert row["per_control_step"]["n"] == 120
     assert row["control_steps_per_second"]["median"] > 0
+
+
+def test_delayed_step_in_segments_matches_the_piecewise_reference():
+    from delay_rl_ros.core.envs.two_link_arm import arm_delayed_step
+    from delay_rl_ros.core.plants import advance_segments
+
+    x, old, new, frac = np.array([0.4, -1.0, 0.5, 0.2]), np.array([1.5, -1.0]), \
+        np.array([-0.75, 0.5]), 0.74
+    want = arm_delayed_step(x, old, new, frac, DEFAULT_H, DEFAULT_MAX_SUBSTEP,
+                            ArmParameters().as_array())
+    segments = ([old, new], [frac * DEFAULT_H, DEFAULT_H - frac * DEFAULT_H])
+    got, _ = advance_segments(make_engine("analytic"), x, np.zeros(2), *segments)
+    np.testing.assert_array_equal(got, want)
+    got, _ = advance_segments(make_engine("mujoco"), x, np.zeros(2), *segments)
+    assert _angle_error(got, want) < 1e-9

@@ -7,7 +7,8 @@
 
 Both take the reality knobs (``PlantKnobs``) and keep the same contract (``PlantEngine``), so the
 sim node's event-driven plant, an offline environment or a domain-randomized trainer can step
-either: ``engine.step(x, torque, h, motor)`` is one control period. The shipped models are in
+either: ``engine.step(x, torque, h, motor)`` is one control period, ``advance_segments`` one
+under a fractional delay (the torque switching inside it). The shipped models are in
 ``models_dir()`` (``share/delay_rl_ros/models`` when installed).
 """
 
@@ -51,6 +52,21 @@ class PlantEngine(Protocol):
 
     def step(self, x: np.ndarray, torque: np.ndarray, h: float,
              motor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def advance_segments(engine: PlantEngine, x: np.ndarray, motor: np.ndarray,
+                     seg_torques: np.ndarray, seg_durations: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``(x', motor')`` after consecutive constant-command segments (m × n torques, m
+    durations): a control step under a fractional delay, split at the effect instants as
+    ``two_link_arm.arm_integrate_piecewise`` splits it (the same result for ``analytic``)."""
+    for torque, duration in zip(np.asarray(seg_torques, dtype=np.float64),
+                                np.asarray(seg_durations, dtype=np.float64), strict=True):
+        if duration < 0:
+            raise ValueError(f"segment durations must be >= 0, got {duration}")
+        if duration > 0:
+            x, motor, _ = engine.advance(x, motor, torque, float(duration))
+    return x, motor
 
 
 def models_dir() -> Path:
@@ -102,6 +118,7 @@ __all__ = [
     "VELOCITY_OUTPUTS",
     "VERTICAL_ARM_MODEL",
     "AnalyticEngine",
+    "advance_segments",
     "PlantEngine",
     "PlantKnobs",
     "SensorKnobs",
