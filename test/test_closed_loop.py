@@ -23,6 +23,7 @@ class Recorder:
         self.delay_estimates: list[tuple[float, float]] = []
         self.echoes: list[tuple[float, float]] = []  # (command stamp, effect instant)
         self.commands: dict[float, np.ndarray] = {}
+        self.zero_torque: list[float] = []
         self.effective: dict[float, np.ndarray] = {}
         self.states: list[JointState] = []
         self.returns: list[float] = []
@@ -41,6 +42,9 @@ class Recorder:
         n.create_subscription(JointState, "joint_states", self.states.append, sensor_qos(1000))
 
     def _on_command(self, m) -> None:
+        if m.header.frame_id == "zero_torque":  # a safety stop, no answer to a state
+            self.zero_torque.append(stamp_to_seconds(m.header.stamp))
+            return
         self.commands[stamp_to_seconds(m.header.stamp)] = np.array(m.effort)
 
     def _on_effective(self, m) -> None:

@@ -153,18 +153,28 @@ class _StopSignals:
         # blocked here, before rclpy.init: every thread started later inherits the mask, so
         # the kernel hands these signals to the sigwait thread alone
         signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
+        # threads that libraries started at import time (OpenBLAS) do not block them: a signal
+        # the kernel hands to one of those reaches this handler in the main thread instead
+        # (at its next wake-up, within a timer period), never the default action
+        for signum in STOP_SIGNALS:
+            signal.signal(signum, self._handler)
         threading.Thread(target=self._wait, name="stop-signals", daemon=True).start()
 
     def _wait(self) -> None:
-        signum = signal.sigwait(set(STOP_SIGNALS))
+        self._stop(signal.sigwait(set(STOP_SIGNALS)))
+
+    def _handler(self, signum: int, _frame) -> None:
+        self._stop(signum)
+
+    def _stop(self, signum: int) -> None:
         with self._lock:
-            self._pending = signum
+            first, self._pending = self._pending is None, signum
             node = self._node
         if node is not None:
-            node.request_stop(signum)
-        else:  # before the node exists (rclpy.init, constructor): stop like Python would
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
-            os.kill(os.getpid(), signal.SIGINT if signum == signal.SIGINT else signum)
+            if first:
+                node.request_stop(signum)
+        elif threading.current_thread() is threading.main_thread():
+            raise KeyboardInterrupt  # before the node exists (rclpy.init, its constructor)
 
     def deliver_to(self, node: DelayRlNode) -> None:
         with self._lock:
