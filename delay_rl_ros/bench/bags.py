@@ -174,7 +174,8 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
         d = delay + (rng.uniform(-jitter, jitter) if jitter else 0.0)
         if late_ok and late_effects and rng.random() < late_effects:
             d = rng.uniform(0.49, 0.56)
-        push(max(out_ns, stamp_ns + round(d * NS)), 2, "effect", (stamp_ns, torque.copy(), cmd))
+        push(max(out_ns, stamp_ns + round(d * NS)), 2, "effect",
+             (stamp_ns, torque.copy(), cmd, late_ok))
 
     def skew() -> int:
         return round(rng.uniform(0.0, recorder_jitter) * NS) if recorder_jitter else 0
@@ -245,13 +246,14 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
             learner_s += time.perf_counter() - c0
             publish_outbox(clock[0])
         elif kind == "effect":
-            stamp_ns, tq, cmd = payload
+            stamp_ns, tq, cmd, answer = payload
             advance(t_ns)
             torque = tq
             emit("/command", t_ns, cmd, t_ns)
-            true_delays.append((t_ns - stamp_ns) / NS)
+            if answer:  # (a zero-torque stop answers no state)
+                true_delays.append((t_ns - stamp_ns) / NS)
             if echo_drop and rng.random() < echo_drop:
-                echoes_dropped += 1
+                echoes_dropped += answer
                 continue
             arrive = t_ns + round(transport * NS)
             emit("/actuation_echo", arrive, encode_time_reference(t_ns, stamp_ns, "sim_node"),
