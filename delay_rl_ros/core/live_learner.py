@@ -13,22 +13,11 @@ until observation k+2 has arrived and every command stamped before ``t_{k+2}`` i
 (echoed, or given up after ``echo_timeout``). Selection and sending of the next command come
 first; updates run after, off the observation→command path.
 
-Delay sources:
-* ``echo``: effect instants from the plant's actuation echo (the simulator, or a hardware adapter);
-* ``estimate``: no echo (a real arm); ``e = t + (receipt − t) + compute + actuation_latency``;
-* ``fixed``: a pinned relative delay τ: ``e = t + τ·h``;
-* ``identify``: no echo, the effect instants identified from the joint positions
-  (``core.delay_identification``: the kink each torque change leaves in them); every joint
-  state, at whatever rate, goes to ``measurement``; an identified effect instant is used exactly
-  as an echo; a command whose effect cannot be identified (no torque change, a rejected fit) is
-  placed at ``t`` + the running estimate.
-
-Effective action (``effective_action``): ``measured`` weights each command by the time it
-really acted (its own ``e``: the exact ``â_k`` under jitter); ``median`` places every command at
-``t + d̃`` with ``d̃`` the running median delay, which is eq. (9) with the nominal
-``τ = d̃ / h``: the pair updated no longer carries the jitter. Offline under ±10 ms jitter the
-nominal variant learned better (docs/RESULTS.md, "Jittered delay"); with a constant delay the
-two agree.
+Delay sources (``delay_source``: echo, estimate, fixed, identify) and the placement of a command
+on the timeline (``effective_action``: measured, median) are the objects of
+``core.delay_sources``, which says what each one does; identification feeds every joint state,
+at whatever rate, to ``measurement``, and an identified effect instant is used exactly as an
+echo (a command whose effect cannot be identified is placed at ``t`` + the running estimate).
 
 Gaps: when observation k+1 comes more than ``gap_tolerance`` periods after observation k (the
 source died, the link was cut, messages were lost), the plant ran meanwhile on commands the
@@ -54,13 +43,10 @@ from delay_rl_ros.core.delay_estimation import (
     DEFAULT_DELAY_WINDOW,
     DEFAULT_ECHO_TIMEOUT,
     DelayEstimator,
-    estimated_delay,
 )
-from delay_rl_ros.core.delay_identification import (
-    DelayIdentifier,
-    Identification,
-    IdentifierConfig,
-)
+from delay_rl_ros.core.delay_identification import Identification, IdentifierConfig
+from delay_rl_ros.core.delay_sources import DELAY_SOURCES as SOURCE_CLASSES
+from delay_rl_ros.core.delay_sources import EFFECTIVE_ACTIONS, make_delay_source, placement
 from delay_rl_ros.core.effective_action import ActionTimeline, split_delay
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
@@ -70,8 +56,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     arm_goal_step,
 )
 
-DELAY_SOURCES = ("echo", "estimate", "fixed", "identify")
-EFFECTIVE_ACTIONS = ("measured", "median")
+DELAY_SOURCES = tuple(SOURCE_CLASSES)
 
 
 def to_ns(t: float) -> int:
@@ -101,8 +86,8 @@ class LearnerConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.h) and self.h > 0):
             raise ValueError(f"control_period must be > 0, got {self.h}")
-        if self.delay_source not in DELAY_SOURCES:
-            raise ValueError(f"delay_source must be one of {', '.join(DELAY_SOURCES)}, "
+        if self.delay_source not in SOURCE_CLASSES:
+            raise ValueError(f"delay_source must be one of {', '.join(SOURCE_CLASSES)}, "
                              f"got {self.delay_source!r}")
         if self.effective_action not in EFFECTIVE_ACTIONS:
             raise ValueError(f"effective_action must be one of {', '.join(EFFECTIVE_ACTIONS)}, "
@@ -166,8 +151,8 @@ class LiveLearner:
         self.augment = (AugmentedState(self.config.augment_steps, zero)
                         if agent.method.augmented else None)
         self.delay = DelayEstimator(self.config.delay_window)
-        self.identifier = (DelayIdentifier(self.config.identify)
-                           if self.config.delay_source == "identify" else None)
+        self.source = make_delay_source(self.config.delay_source, self)
+        self.identifier = self.source.identifier
         self.timeline = ActionTimeline(zero)
         self._sent: dict[int, float] = {}  # command stamp (ns) -> send time, awaiting echo
         self.steps: deque[Step] = deque()
@@ -200,9 +185,7 @@ class LiveLearner:
 
     @property
     def delay_estimate(self) -> float:
-        if self.config.delay_source == "fixed":
-            return self.config.fixed_delay_steps * self.config.h
-        return self.delay.estimate
+        return self.source.estimate()
 
     # ------------------------------------------------------------------ inputs
     def ends_episode(self, x: np.ndarray) -> bool:
@@ -262,27 +245,29 @@ class LiveLearner:
                         interrupted)
 
     def command_sent(self, stamp: float, receipt: float, sent: float) -> None:
-        """The command of observation ``stamp`` left the learner at ``sent`` (learner clock)."""
-        src = self.config.delay_source
-        if src in ("echo", "identify"):
-            self._sent[to_ns(stamp)] = sent
-            if self.identifier is not None:
-                self.identifier.add_command(stamp, self._command_of(stamp))
-            return
-        if src == "fixed":
-            effect = stamp + self.config.fixed_delay_steps * self.config.h
-        else:
-            d = estimated_delay(stamp, receipt, sent - receipt, self.config.actuation_latency)
-            self.delay.add(d)
-            effect = self._effect_time(stamp, stamp + d)
-        self.timeline.record(effect, self._command_of(stamp), to_ns(stamp))
+        """The command of observation ``stamp`` left the learner at ``sent`` (learner clock):
+        its ``DelaySource`` makes its effect instant known (now, or by an echo later)."""
+        self.source.command_sent(stamp, receipt, sent)
+
+    def await_effect(self, stamp: float, sent: float) -> None:
+        """The command's effect instant comes later (an echo, an identification)."""
+        self._sent[to_ns(stamp)] = sent
+
+    def place(self, stamp: float, measured: float) -> None:
+        """Put the command stamped ``stamp`` on the timeline (``effective_action``)."""
+        self.timeline.record(self._effect_time(stamp, measured), self.command_of(stamp),
+                             to_ns(stamp))
+
+    @staticmethod
+    def stamp_key(stamp: float) -> int:
+        return to_ns(stamp)
 
     def echo(self, command_stamp: float, effect_time: float) -> bool:
         """The plant applied the command stamped ``command_stamp`` at ``effect_time``.
 
         Returns False (and ignores it) for an echo of a command this episode did not send.
         """
-        if self.config.delay_source != "echo":
+        if not self.source.accepts_echoes():
             return False
         return self._effect_known(command_stamp, effect_time)
 
@@ -306,8 +291,7 @@ class LiveLearner:
         del self._sent[key]
         if not self.config.train:  # no updates: the step may be gone already (``process``)
             return True
-        self.timeline.record(self._effect_time(command_stamp, effect_time),
-                             self._command_of(command_stamp), key)
+        self.place(command_stamp, effect_time)
         return True
 
     def measurement(self, stamp: float, joint_state) -> list[Identification]:
@@ -323,11 +307,10 @@ class LiveLearner:
 
     def _effect_time(self, stamp: float, measured: float) -> float:
         """Where the timeline places a command: its own effect time, or stamp + median delay."""
-        if self.config.effective_action == "median":
-            return stamp + self.delay.estimate
-        return measured
+        return placement(self.config.effective_action, stamp, measured, self.delay.estimate)
 
-    def _command_of(self, stamp: float) -> np.ndarray:
+    def command_of(self, stamp: float) -> np.ndarray:
+        """The torque sent for the observation stamped ``stamp`` (a queued step's)."""
         key = to_ns(stamp)
         for s in reversed(self.steps):
             if to_ns(s.stamp) == key:
@@ -410,8 +393,8 @@ class LiveLearner:
         done: list[Step] = []
         if self.config.train and len(self.steps) >= 2:
             self._sent.clear()
-            tau = self.delay_estimate / self.config.h if self.delay.ready or \
-                self.config.delay_source == "fixed" else 0.0
+            tau = (self.delay_estimate / self.config.h if self.source.estimate_ready()
+                   else 0.0)
             for s in self.steps:  # commands the plant never echoed: assume the estimated delay
                 key = to_ns(s.stamp)
                 if not self.timeline.has(key):

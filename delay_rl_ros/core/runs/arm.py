@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from delay_rl_ros.core.agents import Method
-from delay_rl_ros.core.effective_action import split_delay
+from delay_rl_ros.core.effective_action import constant_delay_effective_action, split_delay
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
     DEFAULT_H,
@@ -57,6 +57,7 @@ from delay_rl_ros.core.tile_coding import TILE_ID_MASK, census_add, census_new, 
 
 EFFECTIVE_MEASURED = 0
 EFFECTIVE_CONSTANT = 1
+_NO_TORQUE = np.zeros(2)  # the command in force before an episode's first one
 TWO_PI = 2.0 * math.pi
 
 
@@ -104,12 +105,8 @@ def _effective(mode, seg_t, seg_d, m, h, hist, k, n, f, out):
         for i in range(m):
             out[0] += seg_t[i, 0] * seg_d[i] / h
             out[1] += seg_t[i, 1] * seg_d[i] / h
-    else:
-        L = hist.shape[0]
-        for j in range(2):
-            a_new = hist[(k - n) % L, j] if k - n >= 0 else 0.0
-            a_old = hist[(k - n - 1) % L, j] if k - n - 1 >= 0 else 0.0
-            out[j] = f * a_old + (1.0 - f) * a_new
+    else:  # eq. (9) at the nominal τ = n + f (zero torque before the first command)
+        constant_delay_effective_action(hist, k, n, f, _NO_TORQUE, out)
 
 
 @numba.njit(cache=True)
