@@ -259,9 +259,12 @@ def test_a_checkpoint_that_does_not_fit_is_refused_in_one_line_naming_the_file(
 
 def test_a_checkpoint_without_its_fields_is_refused(tmp_path):
     path = tmp_path / "x.ckpt"
-    path.write_bytes(pickle.dumps({"weights": np.zeros(3), "method": "dSARSA(0.92)"}))
+    save_checkpoint(path, {"weights": np.zeros(3), "method": "dSARSA(0.92)"})
     with pytest.raises(ValueError, match=r"not a delay_rl_ros checkpoint \(no updates, rng\)"):
         load_agent_checkpoint(path, _agent())
+    path.write_bytes(pickle.dumps({"weights": np.zeros(3), "method": "dSARSA(0.92)"}))
+    with pytest.raises(ValueError, match=r"not a delay_rl_ros checkpoint \(no updates, rng\)"):
+        load_agent_checkpoint(path, _agent(), trust_pickle=True)
 
 
 def test_a_good_checkpoint_loads(tmp_path):

@@ -98,7 +98,7 @@ def test_several_runs_keep_the_best_by_greedy_evaluation(tmp_path):
 def test_the_kept_run_does_not_depend_on_the_finishing_order(tmp_path):
     """Runs finish in any order on a pool or on Ray: the best greedy return is kept, a tie goes
     to the lower run, and the checkpoint file holds that run whatever the order."""
-    import pickle
+    import json
 
     from delay_rl_ros.experiments.train import RunResult, _Kept, _Progress
 
@@ -109,7 +109,8 @@ def test_the_kept_run_does_not_depend_on_the_finishing_order(tmp_path):
             kept(RunResult(run, run, 1, 0.0, np.zeros(1), np.full(3, evals[run]), 60),
                  {"run": run})
         assert kept.best.run == 1, order
-        assert pickle.loads((tmp_path / "k.ckpt").read_bytes())["run"] == 1, order
+        with np.load(tmp_path / "k.ckpt", allow_pickle=False) as npz:
+            assert json.loads(npz["__meta__"].tobytes())["run"] == 1, order
 
 
 def test_goal_steps_follow_from_the_eq14_return():

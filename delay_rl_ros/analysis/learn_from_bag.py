@@ -181,8 +181,8 @@ def _compare_outputs(run: RunStreams, outputs: dict, report: LearnReport) -> Non
 
 
 def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Path | None = None,
-                   order: str = "stamp", align_episodes: bool = True
-                   ) -> tuple[LiveLearner, LearnReport]:
+                   order: str = "stamp", align_episodes: bool = True,
+                   trust_pickle: bool = False) -> tuple[LiveLearner, LearnReport]:
     """Learn from the streams of a run; returns the learner and a report."""
     params = dict(params)
     report = LearnReport(event_order=order)
@@ -200,7 +200,7 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
                                f"steps (median of {run.topics.control_delay})")
     learner = build_learner(params)
     if resume is not None:
-        resume_learner(learner, resume)
+        resume_learner(learner, resume, trust_pickle)
     updates0 = learner.agent.updates
     episodes0 = learner.episode
     exp = build_experience(run, learner.grid, order, align_episodes)
@@ -245,8 +245,8 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
 
 def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | None = None, *,
                    resume: str | Path | None = None, topics: RunTopics | None = None,
-                   order: str = "stamp", align_episodes: bool = True
-                   ) -> tuple[LiveLearner, LearnReport]:
+                   order: str = "stamp", align_episodes: bool = True,
+                   trust_pickle: bool = False) -> tuple[LiveLearner, LearnReport]:
     """Read ``bag`` (any bag ``open_bag`` reads), learn, write the checkpoint to ``out``."""
     t0 = time.perf_counter()
     with open_bag(bag) as reader:
@@ -261,7 +261,7 @@ def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | No
         raise ValueError(f"{bag}: no {run.topics.command} in the bag: the learner's commands "
                          "are needed (see --command-topic)")
     learner, report = learn_from_run(run, params, resume=resume, order=order,
-                                     align_episodes=align_episodes)
+                                     align_episodes=align_episodes, trust_pickle=trust_pickle)
     report.bag = str(bag)
     report.read_seconds = read_s
     report.warnings[:0] = bag_warnings

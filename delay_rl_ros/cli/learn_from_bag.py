@@ -32,6 +32,9 @@ def register(subparsers) -> None:
                    help="a learner_node parameter (repeatable), e.g. --param alpha=0.2")
     p.add_argument("--resume", type=Path, metavar="CKPT",
                    help="start from this checkpoint instead of zero weights")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="also read an old pickle checkpoint (--resume): a pickle can run any "
+                        "code when loaded, so only one you wrote yourself (docs/RELIABILITY.md)")
     p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC",
                    help="the recorded sensor_msgs/JointState topic (default %(default)s)")
     p.add_argument("--command-topic", default=None, metavar="TOPIC",
@@ -66,7 +69,8 @@ def run(args) -> int:
     try:
         _learner, report = learn_from_bag(args.bag, params, args.out, resume=args.resume,
                                           topics=topics, order=args.event_order,
-                                          align_episodes=not args.no_align_episodes)
+                                          align_episodes=not args.no_align_episodes,
+                                          trust_pickle=args.trust_pickle)
     except OSError as exc:
         raise ValueError(f"--out {args.out}: {exc.strerror or exc}") from None
     report.warnings[:0] = warnings

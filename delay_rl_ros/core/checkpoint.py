@@ -1,40 +1,130 @@
-"""Learner checkpoints: weights, counters and RNG state in one file, written atomically.
+"""Learner checkpoints: weights, counters, RNG state and what the policy was trained for, in one
+file that cannot run code when loaded, written atomically.
 
-The file is a pickle of ``TDAgent.state_dict()`` plus bookkeeping (episode count); it is only
-ever read back by this package (the live learner resumes from it, ``learn-from-bag`` writes it).
+Format (version ``FORMAT_VERSION``): a NumPy ``.npz`` archive (a zip; the file keeps whatever
+name the user gives it) holding the state's arrays (``weights``) and one ``uint8`` array
+``__meta__``: the UTF-8 JSON of every other entry (method, rates, counters, the RNG state, the
+episode count, ``trained_for``, ``trained_offline``, ...). It is read with
+``numpy.load(allow_pickle=False)`` and ``json.loads``: neither can run code.
+
+``trained_for`` (``policy_metadata``) is what the weights mean: arm model, torque grid, h, goal
+protocol and region, joint names, table size, tile widths and method. ``resume_learner`` refuses
+a checkpoint whose ``trained_for`` differs from the learner's parameters with one line naming
+every difference (``check_compatible``).
+
+Checkpoints written before this format are pickles. They load only with ``trust_pickle=True``
+(``--trust-pickle`` on the command line, ``trust_pickle`` for the learner node): a pickle from
+someone else can run any code when loaded (docs/RELIABILITY.md).
 """
 
 from __future__ import annotations
 
+import io
+import json
+import math
 import os
 import pickle
 import threading
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 #: What every checkpoint holds (``TDAgent.state_dict``).
 CHECKPOINT_KEYS = ("method", "weights", "updates", "rng")
+FORMAT_VERSION = 1
+_META = "__meta__"
+_ZIP_MAGIC = b"PK\x03\x04"
+_PICKLE_HINT = ("an old pickle checkpoint: it can run code when loaded; if you wrote it "
+                "yourself, load it with --trust-pickle (learner node: trust_pickle:=true) and "
+                "it is saved in the new format next time")
+#: relative tolerance of the float comparisons of ``check_compatible``
+_REL_TOL = 1e-9
+
+
+# ------------------------------------------------------------------------------ file format
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def checkpoint_bytes(state: dict) -> bytes:
+    """``state`` in the checkpoint format (its ndarray entries as arrays, the rest as JSON)."""
+    arrays = {k: np.ascontiguousarray(v) for k, v in state.items() if isinstance(v, np.ndarray)}
+    meta = {k: _jsonable(v) for k, v in state.items() if k not in arrays}
+    meta["format"] = FORMAT_VERSION
+    for name, a in arrays.items():
+        if a.dtype == object:
+            raise ValueError(f"checkpoint entry {name!r} is an object array")
+    buf = io.BytesIO()
+    blob = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    np.savez(buf, **arrays, **{_META: blob})
+    return buf.getvalue()
 
 
 def save_checkpoint(path: Path, state: dict) -> None:
     """Write ``state`` to ``path`` via a temporary file and a rename (never half-written)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    data = checkpoint_bytes(state)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL)
+        f.write(data)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
-def load_checkpoint(path: Path) -> dict:
-    """Read a checkpoint; a missing, truncated or foreign file raises a one-line ValueError."""
+def _read_npz(path: Path) -> dict:
+    with np.load(path, allow_pickle=False) as npz:
+        if _META not in npz.files:
+            raise ValueError("no metadata entry")
+        meta = json.loads(npz[_META].tobytes().decode())
+        if not isinstance(meta, dict):
+            raise ValueError("metadata is not a JSON object")
+        arrays = {k: npz[k] for k in npz.files if k != _META}
+    meta.pop("format", None)
+    return meta | arrays
+
+
+def load_checkpoint(path: Path, trust_pickle: bool = False) -> dict:
+    """Read a checkpoint; a missing, truncated or foreign file raises a one-line ValueError.
+    An old pickle checkpoint is read only with ``trust_pickle``."""
     path = Path(path)
     try:
         with open(path, "rb") as f:
-            state = pickle.load(f)  # noqa: S301 - the package's own checkpoint format
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
-        raise ValueError(f"checkpoint {path} cannot be read: {exc}") from exc
+            head = f.read(4)
+    except OSError as exc:
+        raise ValueError(f"checkpoint {path} cannot be read: {exc.strerror or exc}") from None
+    try:
+        if head == _ZIP_MAGIC:
+            state = _read_npz(path)
+        elif head[:1] == b"\x80" and not trust_pickle:
+            raise ValueError(f"checkpoint {path} is {_PICKLE_HINT}")
+        elif trust_pickle:
+            with open(path, "rb") as f:
+                state = pickle.load(f)  # noqa: S301 - only on the user's explicit trust
+        else:
+            raise ValueError(f"checkpoint {path} is not a delay_rl_ros checkpoint "
+                             "(not an .npz archive)")
+    except ValueError as exc:
+        if str(exc).startswith(f"checkpoint {path}"):
+            raise
+        raise ValueError(f"checkpoint {path} cannot be read: {' '.join(str(exc).split())}") \
+            from None
+    except Exception as exc:  # noqa: BLE001 - zip, zlib, pickle, JSON: any junk is one line
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        raise ValueError(f"checkpoint {path} cannot be read ({type(exc).__name__}: {why})") \
+            from None
     missing = [k for k in CHECKPOINT_KEYS if k not in state] if isinstance(state, dict) else []
     if not isinstance(state, dict) or missing:
         why = f" (no {', '.join(missing)})" if missing else ""
@@ -42,21 +132,91 @@ def load_checkpoint(path: Path) -> dict:
     return state
 
 
-def load_agent_checkpoint(path: Path, agent) -> dict:
+def load_agent_checkpoint(path: Path, agent, trust_pickle: bool = False) -> dict:
     """Read a checkpoint and load it into ``agent`` (``TDAgent.load_state_dict``); a file that
     does not fit (NaN weights, another shape or method, a foreign RNG state) raises one line
     naming the file, and the agent is left as it was. Returns the state (for the counters)."""
-    state = load_checkpoint(path)
-    try:
-        agent.load_state_dict(state)
-    except (ValueError, TypeError, KeyError) as exc:
-        raise ValueError(f"checkpoint {path}: {' '.join(str(exc).split())}") from None
-    episode = state.get("episode", 0)
-    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
-        raise ValueError(f"checkpoint {path}: episode count {episode!r} is not a count")
-    return state
+    return _load_into(Path(path), agent, load_checkpoint(path, trust_pickle))
 
 
+# ------------------------------------------------------------------------- what it was for
+def policy_metadata(params: dict[str, Any]) -> dict[str, Any]:
+    """What a policy trained with the learner parameters ``params`` is for: the entries that
+    fix the meaning of its weights and of its task (``check_compatible`` compares them)."""
+    from delay_rl_ros.core.agents import Method
+    from delay_rl_ros.core.learner_parameters import ARM_FIELDS, learner_torque_grid
+
+    method = Method.parse(params["algorithm"])
+    return {
+        "method": method.name,
+        "arm": dict(zip(ARM_FIELDS, (float(v) for v in params["identify_arm"]), strict=True)),
+        "torque_grid": learner_torque_grid(params).tolist(),
+        "h": float(params["control_period"]),
+        "goal_protocol": "absorbing" if params["end_on_goal"] else "hold",
+        "goal_region": [float(params["goal_angle"]), float(params["goal_velocity"])],
+        "joint_names": [str(n) for n in params["joint_names"]],
+        "table_size": int(params["table_size"]),
+        "state_widths": str(params["state_widths"]),
+        "augment_steps": int(params["augment_steps"]) if method.augmented else 0,
+    }
+
+
+#: metadata key → the learner parameters that set it (named in a refusal)
+_PARAMETER_OF = {
+    "method": "algorithm", "arm": "identify_arm", "torque_grid": "torque_limits/torque_steps",
+    "h": "control_period", "goal_protocol": "end_on_goal",
+    "goal_region": "goal_angle/goal_velocity", "joint_names": "joint_names",
+    "table_size": "table_size", "state_widths": "state_widths", "augment_steps": "augment_steps",
+}
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) or isinstance(b, float):
+        try:
+            return math.isclose(float(a), float(b), rel_tol=_REL_TOL, abs_tol=1e-12)
+        except (TypeError, ValueError):
+            return False
+    return a == b
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} {_short(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, list) and value and isinstance(value[0], list):  # the torque grid
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 2:
+            lim = "/".join(f"{v:g}" for v in np.abs(arr).max(axis=0))
+            steps = "x".join(str(len(np.unique(arr[:, j]))) for j in range(arr.shape[1]))
+            return f"±{lim} Nm, {steps}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_short(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def check_compatible(meta: dict[str, Any] | None, params: dict[str, Any],
+                     where: str = "checkpoint") -> None:
+    """Refuse (one-line ValueError naming every difference) a policy trained for something
+    other than what the learner parameters ``params`` describe. ``meta`` is a checkpoint's
+    ``trained_for`` (None: an old checkpoint that does not say; nothing to compare)."""
+    if meta is None:
+        return
+    if not isinstance(meta, dict):
+        raise ValueError(f"{where}: trained_for is not a mapping")
+    want = policy_metadata(params)
+    diffs = [f"{key} {_short(meta[key])} (this learner: {_short(value)}, "
+             f"parameter {_PARAMETER_OF[key]})"
+             for key, value in want.items() if key in meta and not _same(meta[key], value)]
+    if diffs:
+        raise ValueError(f"{where} was trained for another setup: {'; '.join(diffs)}")
+
+
+# ---------------------------------------------------------------------------- the learner
 class BackgroundSaver:
     """Writes checkpoints on a thread of its own, one at a time, so a learner in the middle of
     an episode does not stop for the write (32 MB of weights: ~35–150 ms plus the fsync).
@@ -95,15 +255,56 @@ class BackgroundSaver:
             self._thread.join(timeout)
 
 
+def learner_parameters_of(learner) -> dict[str, Any] | None:
+    """The learner parameters ``build_learner`` made ``learner`` from (None if not known)."""
+    return getattr(learner, "parameters", None)
+
+
 def checkpoint_state(learner, weights_out=None) -> dict:
     """What a learner's checkpoint holds: the agent's state (weights, counters, RNG; the
-    weights copied into ``weights_out`` if given) and the episode count. ``learner`` is a
-    ``LiveLearner``."""
-    return learner.agent.state_dict(weights_out) | {"episode": learner.episode}
+    weights copied into ``weights_out`` if given), the episode count and, for a learner made by
+    ``build_learner``, ``trained_for``. ``learner`` is a ``LiveLearner``."""
+    state = learner.agent.state_dict(weights_out) | {"episode": learner.episode}
+    params = learner_parameters_of(learner)
+    if params is not None:
+        state["trained_for"] = policy_metadata(params)
+    return state
 
 
-def resume_learner(learner, path: str | Path) -> dict:
-    """Start ``learner`` (a ``LiveLearner``) from the checkpoint at ``path``; the state read."""
-    state = load_agent_checkpoint(Path(path), learner.agent)
+def resume_learner(learner, path: str | Path, trust_pickle: bool = False) -> dict:
+    """Start ``learner`` (a ``LiveLearner``) from the checkpoint at ``path``; the state read.
+    A checkpoint trained for other parameters than the learner's (``check_compatible``) is
+    refused in one line before anything is loaded."""
+    path = Path(path)
+    state = load_checkpoint(path, trust_pickle)
+    params = learner_parameters_of(learner)
+    if params is not None:
+        check_compatible(_trained_for(state), params, f"checkpoint {path}")
+    _load_into(path, learner.agent, state)
     learner.episode = int(state.get("episode", 0))
+    return state
+
+
+def _trained_for(state: dict) -> dict | None:
+    """``trained_for``, or for an old ``train arm`` checkpoint, from its recorded parameters."""
+    if "trained_for" in state:
+        return state["trained_for"]
+    offline = state.get("trained_offline")
+    if isinstance(offline, dict) and isinstance(offline.get("params"), dict):
+        from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+        try:
+            return policy_metadata(LEARNER_DEFAULTS | offline["params"])
+        except (KeyError, TypeError, ValueError):
+            return None
+    return None
+
+
+def _load_into(path: Path, agent, state: dict) -> dict:
+    try:
+        agent.load_state_dict(state)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"checkpoint {path}: {' '.join(str(exc).split())}") from None
+    episode = state.get("episode", 0)
+    if isinstance(episode, bool) or not isinstance(episode, int) or episode < 0:
+        raise ValueError(f"checkpoint {path}: episode count {episode!r} is not a count")
     return state

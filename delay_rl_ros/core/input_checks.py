@@ -44,18 +44,28 @@ class JointStateReader:
     With names, the arrays must have one entry per name (the JointState convention) and the
     names must hold each of ``joint_names`` once; without names the arrays are in
     ``joint_names`` order. The name order is looked up once per distinct name list.
+
+    ``estimate_velocity``: a velocity may be missing (an empty ``velocity`` array) or NaN, as
+    ros2_control's ``joint_state_broadcaster`` sends it for joints without a velocity
+    interface; it is returned as NaN for ``JointStateFilter`` (core/joint_state_filter.py) to
+    fill in. Positions must still be finite. Without it, both are refused as before.
     """
 
-    def __init__(self, joint_names: Sequence[str]) -> None:
+    def __init__(self, joint_names: Sequence[str], estimate_velocity: bool = False) -> None:
         self.joint_names = list(joint_names)
+        self.estimate_velocity = estimate_velocity
         self._seen: list[str] = []
         self._order = tuple(range(len(self.joint_names)))
 
     def read(self, names: Sequence[str], position: Sequence[float],
              velocity: Sequence[float]) -> tuple[float, float, float, float]:
         n = len(names) if names else len(self.joint_names)
-        if len(position) != n or len(velocity) != n:
+        no_velocity = self.estimate_velocity and len(velocity) == 0
+        if len(position) != n or (len(velocity) != n and not no_velocity):
             what = "per name" if names else f"per joint of {self.joint_names} (no names)"
+            if self.estimate_velocity:
+                raise InputError(f"joint_states needs one position and one velocity (or no "
+                                 f"velocities) {what}")
             raise InputError(f"joint_states needs one position and one velocity {what}")
         i, j = 0, 1
         if names:
@@ -67,6 +77,10 @@ class JointStateReader:
                 self._seen, self._order = listed, tuple(listed.index(n) for n in
                                                         self.joint_names)
             i, j = self._order
+        if self.estimate_velocity:
+            return self._positions_checked(position[i], position[j],
+                                           *((math.nan, math.nan) if no_velocity
+                                             else (velocity[i], velocity[j])))
         x = (position[i], position[j], velocity[i], velocity[j])
         for v in x:
             if not math.isfinite(v):
@@ -74,6 +88,22 @@ class JointStateReader:
             if abs(v) > MAX_ABS_STATE:
                 raise InputError(f"joint_states value beyond ±{MAX_ABS_STATE:g}")
         return x
+
+    @staticmethod
+    def _positions_checked(q1: float, q2: float, v1: float, v2: float
+                           ) -> tuple[float, float, float, float]:
+        """Positions finite and bounded; velocities bounded or NaN (to be estimated)."""
+        for q in (q1, q2):
+            if not math.isfinite(q):
+                raise InputError("joint_states position is NaN or inf")
+            if abs(q) > MAX_ABS_STATE:
+                raise InputError(f"joint_states value beyond ±{MAX_ABS_STATE:g}")
+        for v in (v1, v2):
+            if math.isinf(v):
+                raise InputError("joint_states contains NaN or inf")
+            if abs(v) > MAX_ABS_STATE:
+                raise InputError(f"joint_states value beyond ±{MAX_ABS_STATE:g}")
+        return q1, q2, v1, v2
 
 
 ACCEPT = "accept"

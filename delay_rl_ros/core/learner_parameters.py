@@ -285,7 +285,9 @@ def build_learner(params: dict[str, Any]) -> LiveLearner:
     agent = TDAgent(q, method, alpha=params["alpha"], gamma=params["gamma"],
                     epsilon=params["epsilon"],
                     seed=None if params["seed"] < 0 else params["seed"])
-    return LiveLearner(agent, config)
+    learner = LiveLearner(agent, config)
+    learner.parameters = dict(params)  # what its checkpoints record (core/checkpoint.py)
+    return learner
 
 
 def warm_up(params: dict[str, Any], steps: int = 4) -> None:

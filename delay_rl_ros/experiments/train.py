@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.core.checkpoint import save_checkpoint
+from delay_rl_ros.core.checkpoint import checkpoint_state, save_checkpoint
 from delay_rl_ros.core.learner_parameters import build_learner
 from delay_rl_ros.core.live_learner import LiveLearner
 from delay_rl_ros.core.plant import random_start_state
@@ -137,7 +137,8 @@ def _arm_kwargs(learner: LiveLearner, delays: DelayDistribution) -> dict:
         episode_seconds=cfg.episode_steps * cfg.h, alpha=agent.alpha, gamma=agent.gamma,
         epsilon=agent.epsilon, h=cfg.h, q=agent.q, goal=(cfg.goal_angle, cfg.goal_velocity),
         delay_samples=delays.samples if delays.empirical else None,
-        aug_m=cfg.augment_steps, goal_protocol="absorbing" if cfg.end_on_goal else "hold")
+        aug_m=cfg.augment_steps, goal_protocol="absorbing" if cfg.end_on_goal else "hold",
+        params=cfg.identify.arm)  # the arm model the checkpoint records (identify_arm)
 
 
 def evaluate(learner: LiveLearner, delays: DelayDistribution, start_states: np.ndarray,
@@ -182,9 +183,9 @@ def train_run(spec: TrainSpec, run: int = 0,
 
 
 def checkpoint_of(learner: LiveLearner, spec: TrainSpec, result: RunResult) -> dict:
-    """What ``learner_node`` writes (agent state + episode) plus how it was trained."""
-    return learner.agent.state_dict() | {
-        "episode": learner.episode,
+    """What ``learner_node`` writes (agent state, episode, ``trained_for``) plus how it was
+    trained."""
+    return checkpoint_state(learner) | {
         "trained_offline": {"delay": spec.delays.as_dict(), "run": result.as_dict(),
                             "effective_action": learner.config.effective_action,
                             "eval_seed": spec.eval_seed, "eval_episodes": spec.eval_episodes,
