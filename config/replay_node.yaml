@@ -20,6 +20,10 @@ replay_node:
     # topics: ["/joint_states", "/actuation_echo"]
     topic_regex: ""          # also replay topics matching this (re.search; anchor with ^...$)
     exclude_regex: ""        # never replay topics matching this, e.g. "^/(rosout|parameter_events)$"
+    # Command topics (command, command_undelayed, */commands such as
+    # effort_controller/commands, joint_trajectory, cmd_vel) are left out unless this is true:
+    # a real arm's bag replayed next to a live controller would drive the arm.
+    include_commands: false
     # Publish a recorded topic under another name ("from:=to"); --ros-args -r /from:=/to works too.
     # remap: ["/joint_states:=/replayed/joint_states"]
     # Publish /clock with the bag time every clock_period wall seconds and before every message,

@@ -446,3 +446,107 @@ def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ro
     assert learner.proc.wait(10) == 0
     print(f"replayed {n_states} states, {n} estimates, {int((same > 0).sum())} differ (max "
           f"{same.max() * 1e3:.3f} ms), block medians within {worst * 1e3:.3f} ms")
+
+
+# ------------------------------------------------------------------------------------------------
+# command topics (issue 19 §5)
+# ------------------------------------------------------------------------------------------------
+def _real_arm_bag(folder: Path) -> None:
+    """What the recorder takes on a real arm: states, the learner's commands, the commands
+    the effort controller got, and a namespaced controller's commands."""
+    with BagWriter(folder) as w:
+        rel = [qos_profile_dict("unknown", 0, "reliable", "volatile")]
+        chans = {name: w.add_topic(name, kind, qos_profiles=rel) for name, kind in (
+            ("/joint_states", "sensor_msgs/msg/JointState"),
+            ("/command", "sensor_msgs/msg/JointState"),
+            ("/command_undelayed", "sensor_msgs/msg/JointState"),
+            ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray"),
+            ("/arm1/forward_controller/commands", "std_msgs/msg/Float64MultiArray"),
+            ("/learner/episode_return", "std_msgs/msg/Float64"))}
+        for i in range(5):
+            t = T0 + i * 50_000_000
+            js = encode_joint_state(t, ("joint1", "joint2"), (0.1, 0.2), (0.0, 0.0), ())
+            for name, ch in chans.items():
+                data = encode_float64(1.0) if name.endswith("return") else js
+                w.write(ch, data, t)
+
+
+def test_command_topics_are_recognised():
+    from delay_rl_ros.analysis.replay_schedule import is_command_topic
+
+    for name, kind in (("/command", "sensor_msgs/msg/JointState"),
+                       ("/ns/command_undelayed", "sensor_msgs/msg/JointState"),
+                       ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray"),
+                       ("/x/joint_trajectory_controller/joint_trajectory",
+                        "trajectory_msgs/msg/JointTrajectory"),
+                       ("/anything", "trajectory_msgs/JointTrajectory")):
+        assert is_command_topic(name, kind), name
+    for name, kind in (("/joint_states", "sensor_msgs/msg/JointState"),
+                       ("/actuation_echo", "sensor_msgs/msg/TimeReference"),
+                       ("/learner/command_delay", "std_msgs/msg/Float64"),
+                       ("/commander/status", "std_msgs/msg/String")):
+        assert not is_command_topic(name, kind), name
+
+
+def test_replay_leaves_commands_out_unless_included(tmp_path, capsys):
+    bag = tmp_path / "arm"
+    _real_arm_bag(bag)
+    with open_bag(bag) as r:
+        topics = r.topics
+    assert [p.name for p in plan_topics(topics, ReplayOptions())] == [
+        "/joint_states", "/learner/episode_return"]
+    # naming a command topic is not enough: it takes --include-commands
+    assert [p.name for p in plan_topics(topics, ReplayOptions(topics=("/command",
+                                                                      "/joint_states")))] \
+        == ["/joint_states"]
+    assert len(plan_topics(topics, ReplayOptions(include_commands=True))) == 6
+    assert cli_main(["replay", str(bag), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "/effort_controller/commands" not in out.split("not replayed")[0]
+    assert ("not replayed (commands; --include-commands to replay them): "
+            "/arm1/forward_controller/commands, /command, /command_undelayed, "
+            "/effort_controller/commands") in out
+    assert cli_main(["replay", str(bag), "--dry-run", "--include-commands"]) == 0
+    out = capsys.readouterr().out
+    assert "/effort_controller/commands [std_msgs/msg/Float64MultiArray] 5 messages" in out
+    assert "not replayed" not in out
+
+
+def test_replaying_only_commands_is_refused_with_the_way_out(tmp_path):
+    bag = tmp_path / "arm"
+    _real_arm_bag(bag)
+    r = subprocess.run([sys.executable, "-m", CLI, "replay", str(bag), "--topics",
+                        "/effort_controller/commands"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "left out as commands: --include-commands" in r.stderr
+
+
+@pytest.mark.dds
+def test_the_node_publishes_no_command_unless_included(ros, tmp_path):
+    """Over DDS: listeners on the bag's topics hear the states but no command; with
+    --include-commands they hear the commands too."""
+    from std_msgs.msg import Float64MultiArray
+
+    bag = tmp_path / "arm"
+    _real_arm_bag(bag)
+    for include in (False, True):
+        probe = Probe(ros, {"/joint_states": JointState, "/command": JointState})
+        probe_c = Probe(ros, {"/effort_controller/commands": Float64MultiArray,
+                              "/command_undelayed": JointState,
+                              "/arm1/forward_controller/commands": Float64MultiArray,
+                              "/learner/episode_return": Float64})
+        proc = ros.start(CLI, args=["replay", str(bag), "--wait-for-subscribers", "1"]
+                         + (["--include-commands"] if include else []))
+        ros.wait_for(lambda p=proc: not p.alive(), 30, "the end of the replay")
+        assert proc.proc.returncode == 0, proc.log()
+        ros.wait_for(lambda p=probe: p.count("/joint_states") == 5, 10, "the states")
+        if include:
+            ros.wait_for(lambda p=probe_c: p.count("/effort_controller/commands") == 5, 10,
+                         "the commands")
+            assert probe.count("/command") == 5
+        else:
+            assert probe.count("/command") == 0
+            assert probe_c.count("/effort_controller/commands") == 0
+            assert ros.node.get_publishers_info_by_topic("/effort_controller/commands") == []
+            assert "not replaying" in proc.log()

@@ -5,6 +5,9 @@ What ``ros2 bag play`` does, as plain logic the ``replay_node`` drives:
 * **selection**: ``topics`` / ``topic_regex`` / ``exclude_regex`` with rosbag2's rules
   (:class:`~delay_rl_ros.bag.TopicFilter`; nothing given = every recorded topic, hidden ones
   included since they were recorded on purpose);
+* **commands left out**: a topic that commands an arm (``is_command_topic``) is not replayed
+  unless ``include_commands``: a bag recorded on a real arm replayed next to a live
+  controller would otherwise drive it with the recorded torques;
 * **remap**: ``"from:=to"`` pairs on the recorded (absolute) names;
 * **timing**: message i is due ``(log_time_i − t_begin) / rate`` after the start, where
   ``t_begin = bag start + start_offset``; ``duration`` (bag seconds, 0 = to the end) cuts the
@@ -55,6 +58,26 @@ def parse_remaps(items: Iterable[str]) -> dict[str, str]:
     return out
 
 
+#: last name segments of topics that command an arm: the learner's ``command`` and
+#: ``command_undelayed``, ros2_control's forward command controllers (``<controller>/commands``,
+#: e.g. ``effort_controller/commands``), a trajectory controller's ``joint_trajectory``, and a
+#: mobile base's ``cmd_vel``
+COMMAND_TOPIC_NAMES = frozenset({"command", "command_undelayed", "commands", "joint_trajectory",
+                                 "cmd_vel"})
+#: message types that are commands whatever the topic is called
+COMMAND_TYPES = frozenset({"trajectory_msgs/msg/JointTrajectory",
+                           "control_msgs/msg/JointJog"})
+
+
+def is_command_topic(name: str, type_name: str = "") -> bool:
+    """Whether replaying this recorded topic could drive hardware (``COMMAND_TOPIC_NAMES``,
+    ``COMMAND_TYPES``; any ``std_msgs/Float64MultiArray`` on ``*/commands`` is covered by the
+    name)."""
+    return (name.rstrip("/").rsplit("/", 1)[-1] in COMMAND_TOPIC_NAMES
+            or type_name.replace("/msg/", "/") in {t.replace("/msg/", "/")
+                                                   for t in COMMAND_TYPES})
+
+
 @dataclass(frozen=True)
 class ReplayOptions:
     """What to replay and how fast (the replay node's parameters)."""
@@ -67,6 +90,7 @@ class ReplayOptions:
     topic_regex: str = ""
     exclude_regex: str = ""
     remap: dict[str, str] = field(default_factory=dict)
+    include_commands: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rate", _number("rate", self.rate, low=0.0, low_open=True))
@@ -94,11 +118,13 @@ class PlannedTopic:
 
 
 def plan_topics(topics: dict[str, TopicInfo], options: ReplayOptions) -> list[PlannedTopic]:
-    """The recorded topics the options select (with their output names), sorted by name."""
+    """The recorded topics the options select (with their output names), sorted by name;
+    command topics only with ``include_commands`` (``left_out_commands`` names the others)."""
     chosen = options.topic_filter
     plan = [PlannedTopic(name, options.remap.get(name, name), info.type, info.message_count,
                          tuple(info.offered_qos_profiles))
-            for name, info in sorted(topics.items()) if chosen(name)]
+            for name, info in sorted(topics.items()) if chosen(name)
+            and (options.include_commands or not is_command_topic(name, info.type))]
     outs: dict[str, str] = {}
     for p in plan:
         other = outs.setdefault(p.out, p.name)
@@ -106,6 +132,15 @@ def plan_topics(topics: dict[str, TopicInfo], options: ReplayOptions) -> list[Pl
             raise ValueError(f"parameter 'remap': {other} and {p.name} would both be published "
                              f"on {p.out} with different types")
     return plan
+
+
+def left_out_commands(topics: dict[str, TopicInfo], options: ReplayOptions) -> list[str]:
+    """The selected recorded topics ``plan_topics`` leaves out as commands."""
+    if options.include_commands:
+        return []
+    chosen = options.topic_filter
+    return [name for name, info in sorted(topics.items())
+            if chosen(name) and is_command_topic(name, info.type)]
 
 
 @dataclass(frozen=True, slots=True)

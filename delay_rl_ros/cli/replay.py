@@ -3,6 +3,9 @@
 Runs ``replay_node``'s logic in this process on the current ROS domain (ROS_DOMAIN_ID etc. as in
 the environment): every option becomes the node parameter of the same name; anything after
 ``--ros-args`` is passed on (e.g. ``--ros-args -r /joint_states:=/replayed/joint_states``).
+Command topics (the learner's ``command``/``command_undelayed``, ros2_control's
+``<controller>/commands``, ``joint_trajectory``, ``cmd_vel``) are left out unless
+``--include-commands``: replaying a real arm's bag next to a live controller would drive it.
 ``--dry-run`` only prints what would be replayed (topics, types, counts, QoS, duration) without
 touching DDS. The bag is checked first — opened and, unless ``--no-verify``, every selected
 message read once (about 1 s per 100,000 messages), so that a corrupt chunk anywhere is found
@@ -35,6 +38,9 @@ def register(subparsers) -> None:
                    help="recorded topics to replay (default: all)")
     p.add_argument("--topic-regex", default="", metavar="RE", help="also replay matching topics")
     p.add_argument("--exclude-regex", default="", metavar="RE", help="never replay these")
+    p.add_argument("--include-commands", action="store_true",
+                   help="also replay command topics (command, command_undelayed, */commands, "
+                        "joint_trajectory, cmd_vel): they drive whatever controller listens")
     p.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO",
                    help="publish a recorded topic under another name")
     p.add_argument("--clock", nargs="?", type=float, const=0.01, default=None, metavar="PERIOD",
@@ -63,7 +69,8 @@ def parameters(args) -> dict:
         "start_offset": float(args.start_offset), "duration": float(args.duration),
         "loop": bool(args.loop), "topics": list(args.topics) or [""],
         "topic_regex": args.topic_regex, "exclude_regex": args.exclude_regex,
-        "remap": list(args.remap) or [""], "publish_clock": args.clock is not None,
+        "remap": list(args.remap) or [""], "include_commands": bool(args.include_commands),
+        "publish_clock": args.clock is not None,
         "clock_period": float(args.clock if args.clock is not None else 0.01),
         "qos_depth": int(args.qos_depth), "wait_for_subscribers": int(args.wait_for_subscribers),
         "wait_timeout": float(args.wait_timeout), "start_delay": float(args.start_delay),
@@ -75,6 +82,7 @@ def check(args) -> list[str]:
     from delay_rl_ros.analysis.replay_schedule import (
         ReplayOptions,
         ReplaySchedule,
+        left_out_commands,
         parse_remaps,
         plan_topics,
     )
@@ -85,7 +93,8 @@ def check(args) -> list[str]:
                                 duration=args.duration, loop=args.loop,
                                 topics=tuple(args.topics), topic_regex=args.topic_regex,
                                 exclude_regex=args.exclude_regex,
-                                remap=parse_remaps(args.remap))
+                                remap=parse_remaps(args.remap),
+                                include_commands=args.include_commands)
     except ValueError as exc:
         text = str(exc)
         for name in ("rate", "start_offset", "duration", "topic_regex", "exclude_regex",
@@ -98,9 +107,12 @@ def check(args) -> list[str]:
                              + (" (it is cut off before the first one)" if reader.truncated
                                 else ""))
         plan = plan_topics(reader.topics, options)
+        commands = left_out_commands(reader.topics, options)
         if not plan:
+            hint = (f"; {', '.join(commands)} left out as commands: --include-commands"
+                    if commands else "")
             raise ValueError(f"{reader.path}: no recorded topic is selected (recorded: "
-                             f"{', '.join(reader.topics) or 'none'})")
+                             f"{', '.join(reader.topics) or 'none'}{hint})")
         schedule = ReplaySchedule(reader, options, [t.name for t in plan])
         counts = {t.name: t.count for t in plan}
         if not args.no_verify:  # read every selected message once: finds corrupt chunks
@@ -115,6 +127,9 @@ def check(args) -> list[str]:
             out = f" -> {t.out}" if t.out != t.name else ""
             lines.append(f"  {t.name}{out} [{t.type}] {counts[t.name]} messages, recorded QoS "
                          f"{'/'.join(rel)}")
+        if commands:
+            lines.append(f"  not replayed (commands; --include-commands to replay them): "
+                         f"{', '.join(commands)}")
         for w in reader.warnings:
             print(f"warning: {w}", file=sys.stderr)
     return lines

@@ -6,7 +6,9 @@ recorded CDR bytes are published as they are (no deserialisation) with the recor
 recorded (absolute) topic names — remappable with ``remap`` ("from:=to") or the usual
 ``--ros-args -r /from:=/to``. QoS per topic follows the bag's ``offered_qos_profiles``
 (reliable / transient_local only if every recorded publisher offered it, as rosbag2 adapts),
-depth ``qos_depth``.
+depth ``qos_depth``. Command topics (``analysis.replay_schedule.is_command_topic``: the
+learner's ``command``, ros2_control's ``*/commands``, ...) are left out, with a warning, unless
+``include_commands``: a real arm's bag must not drive a live controller by accident.
 
 Timing (``delay_rl_ros.analysis.replay_schedule``): message i is due
 ``(log_time_i − t_begin) / rate`` after the start (``t_begin`` = bag start + ``start_offset``),
@@ -46,6 +48,7 @@ from delay_rl_ros.analysis.replay_schedule import (
     Pacer,
     ReplayOptions,
     ReplaySchedule,
+    left_out_commands,
     parse_remaps,
     plan_topics,
 )
@@ -71,6 +74,9 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
                "with an empty topic_regex = all."),
     "topic_regex": ("", "Also replay recorded topics this regex matches (re.search)."),
     "exclude_regex": ("", "Never replay topics this regex matches (re.search)."),
+    "include_commands": (False, "Also replay command topics (command, command_undelayed, "
+                         "*/commands, joint_trajectory, cmd_vel); false: left out, so a real "
+                         "arm's bag cannot drive a live controller."),
     "remap": (Parameter.Type.STRING_ARRAY, "Output names: list of 'from:=to' on the recorded "
               "names (also: --ros-args -r /from:=/to)."),
     "publish_clock": (False, "Publish /clock with the bag time (for use_sim_time nodes)."),
@@ -123,7 +129,8 @@ class ReplayNode(Node):
         self.options = ReplayOptions(
             rate=p["rate"], start_offset=p["start_offset"], duration=p["duration"],
             loop=p["loop"], topics=tuple(p["topics"] or ()), topic_regex=p["topic_regex"],
-            exclude_regex=p["exclude_regex"], remap=parse_remaps(r for r in p["remap"] or () if r))
+            exclude_regex=p["exclude_regex"], remap=parse_remaps(r for r in p["remap"] or () if r),
+            include_commands=p["include_commands"])
         if p["qos_depth"] < 1:
             raise ValueError(f"parameter 'qos_depth' must be >= 1, got {p['qos_depth']}")
         if p["wait_for_subscribers"] < 0:
@@ -145,13 +152,20 @@ class ReplayNode(Node):
             if self.reader.message_count == 0:
                 raise ValueError(f"{self.reader.path}: the bag holds no messages")
             plan = plan_topics(self.reader.topics, self.options)
+            commands = left_out_commands(self.reader.topics, self.options)
+            if commands:
+                self.get_logger().warning(f"not replaying {', '.join(commands)}: command "
+                                          "topics drive a live controller (include_commands "
+                                          "to replay them)")
             if p["publish_clock"] and any(t.out == "/clock" for t in plan):
                 self.get_logger().info("not replaying the recorded /clock: publish_clock "
                                        "publishes the bag time there")
                 plan = [t for t in plan if t.out != "/clock"]
             if not plan:
+                hint = (f"; {', '.join(commands)} left out as commands: include_commands"
+                        if commands else "")
                 raise ValueError(f"{self.reader.path}: no recorded topic is selected (recorded: "
-                                 f"{', '.join(self.reader.topics) or 'none'})")
+                                 f"{', '.join(self.reader.topics) or 'none'}{hint})")
             self._replay_pubs: dict[str, Any] = {}
             self._replay_counts: dict[str, int] = {}
             for t in plan:
