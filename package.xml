@@ -24,22 +24,22 @@
 
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-lz4</exec_depend>
   <!-- launch/closed_loop.launch.py imports launch and launch_ros; `ros2 launch` is ros2launch. -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ros2launch</exec_depend>
-  <!-- pip only (no rosdep keys): mcap, gymnasium, rosbags, mcap-ros2-support (tests), ray
-       (optional: the Ray backend of experiment and sweep, imported only when asked for);
-       `pip install -r requirements.txt`. test/test_dependencies.py keeps this file, setup.py
-       and requirements.txt in step with the imports. -->
+  <!-- pip only (no rosdep keys on Ubuntu 24.04 Noble): numba (with llvmlite), zstandard,
+       lz4 (the mcap package reads lz4-compressed chunks with it), mcap, gymnasium, rosbags
+       (sqlite3 bags, message definitions); mcap-ros2-support (tests); ray (optional: the Ray
+       backend of experiment and sweep, imported only when asked for). On an apt-installed Jazzy:
+       `pip install -r requirements-runtime.txt` in a venv that sees the system's site packages
+       (docs/NODES.md); the full pinned venv: requirements.txt. test/test_dependencies.py keeps
+       this file, setup.py and both requirements files in step with the imports. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

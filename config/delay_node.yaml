@@ -5,7 +5,7 @@
 #   -r __node:=obs_delay   /   -r __node:=cmd_delay
 # and put their parameters under that name instead of (or besides) `delay_node:`.
 # Every value below is the node's built-in default.
-delay_node:
+/**:  # any node name or namespace this file is given to (the ROS convention)
   ros__parameters:
     # Relative names, so `-r input:=... -r output:=...` remaps them.
     input_topic: input

@@ -1,5 +1,5 @@
 # learner_node defaults (ros2 run delay_rl_ros learner_node --ros-args --params-file this.yaml)
-learner_node:
+/**:  # any node name or namespace this file is given to (the ROS convention)
   ros__parameters:
     algorithm: "dSARSA(0.92)"   # dSARSA(λ) | SARSA(λ) | dQ(λ) | dQ(0) | Q(λ) | SARSA(λ)+aug
     alpha: 0.4                  # learning rate α (divided by the 16 tilings)

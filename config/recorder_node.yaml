@@ -1,7 +1,7 @@
 # recorder_node: record live topics into a crash-safe MCAP bag in rosbag2's layout.
 #   ros2 run delay_rl_ros recorder_node --ros-args --params-file config/recorder_node.yaml
 # Read a bag with `delay-rl bag info BAG`; after a crash, `delay-rl bag repair BAG` adds the index.
-recorder_node:
+/**:  # any node name or namespace this file is given to (the ROS convention)
   ros__parameters:
     # Bag folder to create (must not exist or be empty). Empty: bags/rosbag2_YYYY_MM_DD-HH_MM_SS.
     output: ""

@@ -4,7 +4,7 @@
 # Every value below is the node's default; all parameters are read-only after start.
 # Published: every selected recorded topic under its recorded (absolute) name, raw CDR bytes with
 # the recorded type; /clock (only with publish_clock); /diagnostics (published count, lateness).
-replay_node:
+/**:  # any node name or namespace this file is given to (the ROS convention)
   ros__parameters:
     # Bag folder (with or without metadata.yaml) or .mcap/.db3 file. Required.
     bag: ""

@@ -3,7 +3,7 @@
 # Every value below is the node's default; all parameters are read-only after start.
 # Topics: joint_states (out), command + effort_controller/commands (in), actuation_echo (out),
 # /clock (out, only when real_time_factor != 1), /diagnostics (out); service ~/reset.
-sim_node:
+/**:  # any node name or namespace this file is given to (the ROS convention)
   ros__parameters:
     # sim: stamped JointState commands on `command`, an echo per applied command on
     # actuation_echo. ros2_control: what a real arm behind ros2_control offers --

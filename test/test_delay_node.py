@@ -292,5 +292,5 @@ def test_config_yaml_holds_the_node_defaults():
 
     path = REPO / "config" / "delay_node.yaml"
     check_params_files(["--params-file", str(path)])
-    params = yaml.safe_load(path.read_text())["delay_node"]["ros__parameters"]
+    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
     assert params == {name: default for name, (default, _) in PARAMETERS.items()}

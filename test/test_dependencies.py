@@ -33,14 +33,14 @@ DEPENDENCIES = {
     "launch": ("launch", None),
     "launch_ros": ("launch_ros", None),
     "numpy": ("python3-numpy", "numpy"),
-    "numba": ("python3-numba", "numba"),
+    "numba": (None, "numba"),  # no rosdep key on Noble (nor for zstandard, lz4)
     "scipy": ("python3-scipy", "scipy"),
     "yaml": ("python3-yaml", "PyYAML"),
     "matplotlib": ("python3-matplotlib", "matplotlib"),
     "tqdm": ("python3-tqdm", "tqdm"),
     "psutil": ("python3-psutil", "psutil"),
-    "zstandard": ("python3-zstandard", "zstandard"),
-    "lz4": ("python3-lz4", "lz4"),
+    "zstandard": (None, "zstandard"),
+    "lz4": (None, "lz4"),
     "pytest": ("python3-pytest", "pytest"),
     "hypothesis": ("python3-hypothesis", "hypothesis"),
     "mcap": (None, "mcap"),
@@ -53,7 +53,6 @@ DEPENDENCIES = {
 NOT_IMPORTED = {
     "ament_python": "the build type",
     "ros2launch": "`ros2 launch` itself, which runs launch/closed_loop.launch.py",
-    "python3-lz4": "the mcap package imports it to read lz4-compressed chunks (rosbag2's option)",
 }
 # the package itself and the test folder's own modules (helpers, fixtures shared between tests)
 LOCAL = {"delay_rl_ros"} | {path.stem for path in TESTS}
@@ -167,3 +166,22 @@ def test_the_checks_see_imports_inside_functions_and_at_module_level(tmp_path):
     source.write_text("import numpy\n\ndef f():\n    from mcap.reader import x\n    import json\n")
     assert set(_imports([source], root=tmp_path)) == {"numpy", "mcap"}
     assert set(_imports([source], module_level_only=True, root=tmp_path)) == {"numpy"}
+
+
+def test_the_runtime_requirements_add_to_apt_jazzy_without_replacing_it():
+    """requirements-runtime.txt (docs/NODES.md, Ubuntu 24.04 + apt's Jazzy): exactly the
+    imported pip-only distributions the package needs at run time, pinned as in
+    requirements.txt, and nothing apt provides (numpy, the ROS packages)."""
+    pins = _pinned()
+    runtime = {}
+    for line in (REPO / "requirements-runtime.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            name, _, version = line.partition("==")
+            runtime[name.lower()] = version
+    for name, version in runtime.items():
+        assert pins.get(name) == version, f"requirements-runtime.txt: {name} not as pinned"
+        assert name != "numpy" and not name.startswith("ros-"), name
+    pip_only = {DEPENDENCIES[name][1].lower() for name in _imports(PRODUCT)
+                if DEPENDENCIES[name][0] is None} - {"ray"}  # ray: optional, asked for
+    assert pip_only <= set(runtime), f"requirements-runtime.txt lacks {pip_only - set(runtime)}"

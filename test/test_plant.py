@@ -484,7 +484,7 @@ def test_shipped_yaml_lists_every_parameter_with_its_default():
     import yaml
 
     path = Path(__file__).resolve().parents[1] / "config" / "sim_node.yaml"
-    params = yaml.safe_load(path.read_text())["sim_node"]["ros__parameters"]
+    params = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
     defaults = SimConfig()
     fields = {f.name for f in dataclasses.fields(SimConfig)}
     assert set(params) == fields

@@ -148,7 +148,7 @@ def test_config_file_lists_every_parameter():
     from delay_rl_ros.nodes.replay_node import PARAMETERS
 
     text = (config_dir() / "replay_node.yaml").read_text()
-    values = yaml.safe_load(text)["replay_node"]["ros__parameters"]
+    values = yaml.safe_load(text)["/**"]["ros__parameters"]
     for name, (default, _doc) in PARAMETERS.items():
         if name in ("topics", "remap"):  # string arrays without a default: shown commented out
             assert f"# {name}: [" in text

@@ -16,11 +16,13 @@ def write_learner_parameters(path: Path, spec: NodeSpec) -> None:
 
     params: dict = {}
     if spec.params_file is not None:
-        params = yaml.safe_load(spec.params_file.read_text())["learner_node"]["ros__parameters"]
+        data = yaml.safe_load(spec.params_file.read_text())
+        for key in ("/**", "learner_node", "/learner_node"):  # as rcl applies them
+            params |= (data.get(key) or {}).get("ros__parameters") or {}
     params |= {k: v for k, v in spec.parameters.items() if k != "use_sim_time"}
     with open(path, "w") as f:
         f.write("# the learner of this bringup run (learn-from-bag --params-file this)\n")
-        yaml.safe_dump({"learner_node": {"ros__parameters": params}}, f, sort_keys=False)
+        yaml.safe_dump({"/**": {"ros__parameters": params}}, f, sort_keys=False)
 
 
 def write_results(out: Path, monitor) -> str:

@@ -27,7 +27,8 @@ def register(subparsers) -> None:
     p.add_argument("--algorithm", help="learner algorithm, e.g. 'dSARSA(0.92)' (default: the "
                                        "params file's or the node's)")
     p.add_argument("--params-file", type=Path, metavar="YAML",
-                   help="learner_node parameters (learner_node: ros__parameters: ...)")
+                   help="the learner's parameters file, the one learner_node is given "
+                        "(/**: ros__parameters: ...)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="a learner_node parameter (repeatable), e.g. --param alpha=0.2")
     p.add_argument("--resume", type=Path, metavar="CKPT",

@@ -38,8 +38,9 @@ def register(subparsers) -> None:
     a.add_argument("--method", help="learner algorithm, e.g. 'dSARSA(0.92)', 'SARSA(0.92)+aug'"
                                     " (default: the params file's or the node's)")
     a.add_argument("--params-file", type=Path, metavar="YAML",
-                   help="learner_node parameters (learner_node: ros__parameters: ...), e.g. "
-                        "config/learner_node.yaml; another node's file is refused")
+                   help="the learner's parameters file, the one learner_node is given "
+                        "(/**: ros__parameters: ...), e.g. config/learner_node.yaml: the "
+                        "checkpoint records what it fixes; another node's file is refused")
     a.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="a learner_node parameter (repeatable), e.g. --param alpha=0.2")
     a.add_argument("--delay", type=float, help="constant control delay, s (default 0.037 "

@@ -196,6 +196,7 @@ def load_learner_parameters(params_file: str | Path | None = None,
                              "{...}'")
         sections = [data.get("/**"), data.get(node_name), data.get(f"/{node_name}")]
         found = False
+        foreign: list[str] = []
         for sec in sections:
             if not isinstance(sec, dict):
                 continue
@@ -208,8 +209,13 @@ def load_learner_parameters(params_file: str | Path | None = None,
                     continue
                 if name not in LEARNER_DEFAULTS:
                     warnings.append(f"{path}: ignored '{name}' (not a learner_node parameter)")
+                    foreign.append(name)
                     continue
                 params[name] = coerce_parameter(name, value)
+        if foreign and len(foreign) == len(warnings):  # not one learner parameter in it
+            listed = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+            raise ValueError(f"--params-file {path}: none of its parameters ({listed}) is a "
+                             "learner_node parameter: another node's file?")
         if not found:
             raise ValueError(f"--params-file {path}: no '{node_name}:' or '/**:' section with "
                              "ros__parameters")
