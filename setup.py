@@ -16,6 +16,8 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
+        # colcon puts <prefix>/bin on PATH: `delay-rl` works after `source install/setup.bash`
+        ("bin", ["scripts/delay-rl"]),
     ],
     # What the package's modules import at import time (test/test_dependencies.py checks it);
     # the ROS packages come from ROS, the pinned versions from requirements.txt.

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,10 +29,13 @@ class NodeSpec:
     params_file: Path | None = None
     parameters: dict = field(default_factory=dict)
     remappings: dict = field(default_factory=dict)
+    namespace: str = ""
 
     def ros_args(self) -> list[str]:
         """The ``--ros-args`` part of the command line that starts this node."""
         args = ["-r", f"__node:={self.name}"]
+        if self.namespace:
+            args += ["-r", f"__ns:={self.namespace}"]
         if self.params_file is not None:
             args += ["--params-file", str(self.params_file)]
         for key, value in self.parameters.items():
@@ -59,7 +63,44 @@ def config_dir() -> Path:
             return installed
     except Exception:  # noqa: BLE001 - not in an ament index: use the source tree
         pass
-    return PACKAGE_ROOT.parent / "config"
+    venv = Path(sys.prefix) / "share" / PACKAGE / "config"  # `pip install .` into a venv
+    source = PACKAGE_ROOT.parent / "config"
+    return source if source.is_dir() or not venv.is_dir() else venv
+
+
+#: what the learner and the controllers call the topics of a ros2_control arm
+ROS2_CONTROL_COMMANDS = "effort_controller/commands"  # the learner's Float64MultiArray output
+
+
+def real_arm_graph(params_file: str | Path | None = None, namespace: str = "",
+                   command_topic: str = "/effort_controller/commands",
+                   joint_states_topic: str = "/joint_states", use_sim_time: bool = False,
+                   record: bool = True, bag: str = "") -> list[NodeSpec]:
+    """learner_node (and recorder_node) next to a ros2_control arm (docs/REAL_ARM.md).
+
+    ``params_file``: the learner's parameters (default ``config/real_arm.yaml``); the same file
+    goes to ``delay-rl train arm --params-file`` so the checkpoint matches. The learner's
+    ``effort_controller/commands`` is remapped to ``command_topic`` (the effort controller's
+    ``<name>/commands``) and its ``joint_states`` to ``joint_states_topic``; both nodes run in
+    ``namespace``. The recorder records every topic (``bag``: its folder, empty = a dated one),
+    so the run can be analysed and learned from later (``learn-from-bag``)."""
+    for name, topic in (("command_topic", command_topic),
+                        ("joint_states_topic", joint_states_topic)):
+        if not topic or any(c.isspace() for c in topic):
+            raise ValueError(f"{name} must be a topic name, got {topic!r}")
+    cfg = config_dir()
+    sim_time = {"use_sim_time": True} if use_sim_time else {}
+    learner = NodeSpec(
+        "learner_node", "learner_node",
+        Path(params_file) if params_file else cfg / "real_arm.yaml",
+        {"publish_ros2_control": True} | sim_time,
+        {ROS2_CONTROL_COMMANDS: command_topic, "joint_states": joint_states_topic},
+        namespace)
+    nodes = [learner]
+    if record:
+        nodes.append(NodeSpec("recorder_node", "recorder_node", cfg / "recorder_node.yaml",
+                              ({"output": str(bag)} if bag else {}) | sim_time, {}, namespace))
+    return nodes
 
 
 def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_factor: float = 1.0,

@@ -54,10 +54,55 @@ def test_package_is_in_the_ament_index_with_its_share_files(workspace):
     share = Path(share)
     assert (share / "package.xml").is_file()
     for name in ["sim_node.yaml", "delay_node.yaml", "learner_node.yaml", "recorder_node.yaml",
-                 "fastdds_fast_discovery.xml"]:
+                 "replay_node.yaml", "real_arm.yaml", "fastdds_fast_discovery.xml"]:
         assert (share / "config" / name).is_file(), name
-    assert (share / "launch" / "closed_loop.launch.py").is_file()
+    for name in ["closed_loop.launch.py", "real_arm.launch.py"]:
+        assert (share / "launch" / name).is_file(), name
     assert (share / "urdf" / "two_link_arm.urdf").is_file()
+    assert (share / "urdf" / "two_link_arm_ros2_control.urdf").is_file()
+
+
+def test_the_package_finds_its_installed_parameter_files(workspace):
+    """``graph.config_dir`` (every parameters file the CLI and the launch files pass) is the
+    installed share/delay_rl_ros/config, found through the ament index; each file is keyed
+    ``/**`` (any node name or namespace)."""
+    script = ("from delay_rl_ros.graph import config_dir; import yaml; d = config_dir(); "
+              "print(d); print(sorted({k for f in d.glob('*.yaml') "
+              "for k in yaml.safe_load(f.read_text())}))")
+    result = _sourced(workspace, f"cd / && python -c \"{script}\"")
+    assert result.returncode == 0, result.stderr
+    where, keys = result.stdout.splitlines()
+    assert Path(where) == workspace / "install" / PACKAGE / "share" / PACKAGE / "config"
+    assert keys == "['/**']"
+
+
+def test_delay_rl_is_on_path_after_sourcing_the_workspace(workspace):
+    result = _sourced(workspace, "cd / && command -v delay-rl && delay-rl --help")
+    assert result.returncode == 0, result.stdout + result.stderr
+    first = result.stdout.splitlines()[0]
+    assert Path(first) == workspace / "install" / PACKAGE / "bin" / "delay-rl"
+    assert "usage" in result.stdout.lower()
+
+
+def test_the_ros2_control_urdf_declares_effort_commands_and_position_states():
+    import xml.etree.ElementTree as ET
+
+    from delay_rl_ros.core.envs.two_link_arm import TORQUE_LIMITS
+
+    root = ET.parse(REPO / "urdf" / "two_link_arm_ros2_control.urdf").getroot()
+    (control,) = root.findall("ros2_control")
+    assert control.get("type") == "system" and control.find("hardware/plugin") is not None
+    joints = control.findall("joint")
+    assert [j.get("name") for j in joints] == ["joint1", "joint2"]
+    for joint, limit in zip(joints, TORQUE_LIMITS, strict=True):
+        (command,) = joint.findall("command_interface")
+        assert command.get("name") == "effort"
+        bounds = {p.get("name"): float(p.text) for p in command.findall("param")}
+        assert bounds == {"min": -limit, "max": limit}
+        states = [s.get("name") for s in joint.findall("state_interface")]
+        assert states[:2] == ["position", "velocity"]
+    kinds = {j.get("name"): j.get("type") for j in root.findall("joint")}
+    assert kinds["joint1"] == kinds["joint2"] == "continuous"
 
 
 @pytest.mark.parametrize("exe", EXECUTABLES)

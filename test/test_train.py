@@ -237,6 +237,29 @@ def test_the_cli_prints_the_distribution_and_writes_a_checkpoint_the_node_loads(
     assert live.episode == 250
 
 
+def test_train_and_deploy_with_one_params_file_match_and_another_file_is_refused(tmp_path):
+    """REAL_ARM §3: `train arm --params-file config/real_arm.yaml` writes a checkpoint that a
+    learner made from the same file loads; one made from the node's defaults (other joint
+    names, torque grid, goal, table) refuses it in one line naming the differences."""
+    out = tmp_path / "arm.ckpt"
+    r = _cli("--params-file", "config/real_arm.yaml", "--delay", "0.04", "--episodes", "20",
+             "--eval-episodes", "2", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    arm, _ = load_learner_parameters("config/real_arm.yaml")
+    deployed = build_learner(arm | {"train": False})
+    resume_learner(deployed, out)
+    assert deployed.episode == 20
+    state = load_checkpoint(out)
+    assert state["trained_for"]["joint_names"] == ["shoulder_joint", "elbow_joint"]
+    assert state["trained_for"]["torque_grid"][0] == [-0.6, -0.4]
+    defaults, _ = load_learner_parameters("config/learner_node.yaml")
+    with pytest.raises(ValueError) as err:
+        resume_learner(build_learner(defaults | {"table_size": arm["table_size"]}), out)
+    message = str(err.value)
+    assert "\n" not in message and "joint_names" in message and "torque_limits" in message
+    assert "end_on_goal" in message
+
+
 def _stop_train_after_two_chunks(tmp_path, sig, *args: str):
     """``train arm`` for 10⁶ episodes, ``sig`` to the parent once its bar shows 500 episodes
     (at least two chunks): the process, its stdout and its stderr log."""

@@ -1,0 +1,112 @@
+"""launch/real_arm.launch.py and the graph behind it (``graph.real_arm_graph``).
+
+``launch``/``launch_ros`` are not installable here (docs/DESIGN.md §5), so the launch file runs
+against stand-ins that record what it asks for: its arguments, and the nodes with their
+namespace, parameters files, parameters and remaps for given argument values."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from delay_rl_ros.core.learner_parameters import load_learner_parameters
+from delay_rl_ros.graph import ROS2_CONTROL_COMMANDS, config_dir, real_arm_graph
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+class _Recorded:
+    def __init__(self, *args, **kwargs) -> None:
+        self.args, self.kwargs = args, kwargs
+
+
+class _Config:
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def perform(self, context: dict) -> str:
+        return context[self.name]
+
+
+def _launch_file(monkeypatch):
+    launch = types.ModuleType("launch")
+    launch.LaunchDescription = lambda entities: list(entities)
+    actions = types.ModuleType("launch.actions")
+    actions.DeclareLaunchArgument = _Recorded
+    actions.OpaqueFunction = _Recorded
+    subst = types.ModuleType("launch.substitutions")
+    subst.LaunchConfiguration = _Config
+    launch_ros = types.ModuleType("launch_ros")
+    ros_actions = types.ModuleType("launch_ros.actions")
+    ros_actions.Node = _Recorded
+    for name, module in (("launch", launch), ("launch.actions", actions),
+                         ("launch.substitutions", subst), ("launch_ros", launch_ros),
+                         ("launch_ros.actions", ros_actions)):
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location("real_arm_launch",
+                                                  REPO / "launch" / "real_arm.launch.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _launched(monkeypatch, **given) -> list[dict]:
+    ld = _launch_file(monkeypatch).generate_launch_description()
+    declared = {a.args[0]: a.kwargs["default_value"] for a in ld if "default_value" in a.kwargs}
+    assert {"params_file", "namespace", "use_sim_time", "command_topic",
+            "joint_states_topic"} <= set(declared)
+    opaque = next(a for a in ld if "function" in a.kwargs)
+    return [n.kwargs for n in opaque.kwargs["function"](declared | given)]
+
+
+def test_the_launch_file_remaps_namespaces_and_passes_the_params_file(monkeypatch, tmp_path):
+    params = tmp_path / "my_arm.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    joint_names: [a, b]\n")
+    nodes = _launched(monkeypatch, params_file=str(params), namespace="arm1",
+                      command_topic="/arm1/my_effort_controller/commands",
+                      joint_states_topic="/arm1/joint_states", use_sim_time="true",
+                      checkpoint="/tmp/x.ckpt", train="false")
+    learner, recorder = nodes
+    assert learner["executable"] == "learner_node" and learner["namespace"] == "arm1"
+    assert learner["parameters"][0] == str(params)
+    assert learner["parameters"][1] == {"publish_ros2_control": True, "use_sim_time": True,
+                                        "checkpoint": "/tmp/x.ckpt", "train": False}
+    assert dict(learner["remappings"]) == {
+        ROS2_CONTROL_COMMANDS: "/arm1/my_effort_controller/commands",
+        "joint_states": "/arm1/joint_states"}
+    assert recorder["executable"] == "recorder_node" and recorder["namespace"] == "arm1"
+    assert recorder["parameters"][1] == {"use_sim_time": True}
+
+
+def test_the_launch_defaults_are_the_installed_real_arm_file_and_a_recorder(monkeypatch):
+    nodes = _launched(monkeypatch)
+    assert [n["executable"] for n in nodes] == ["learner_node", "recorder_node"]
+    assert Path(nodes[0]["parameters"][0]) == config_dir() / "real_arm.yaml"
+    assert dict(nodes[0]["remappings"])[ROS2_CONTROL_COMMANDS] == "/effort_controller/commands"
+    assert nodes[0]["namespace"] == "" and "use_sim_time" not in nodes[0]["parameters"][1]
+    assert len(_launched(monkeypatch, record="false", bag="")) == 1
+    with pytest.raises(ValueError, match="true or false"):
+        _launched(monkeypatch, record="yes")
+
+
+def test_the_graph_without_launch_gives_the_same_command_line():
+    learner, recorder = real_arm_graph(namespace="/arm1", bag="out/run1")
+    args = learner.ros_args()
+    assert args[:4] == ["-r", "__node:=learner_node", "-r", "__ns:=/arm1"]
+    assert f"{ROS2_CONTROL_COMMANDS}:=/effort_controller/commands" in args
+    assert recorder.parameters == {"output": "out/run1"}
+    with pytest.raises(ValueError, match="command_topic"):
+        real_arm_graph(command_topic="my topic")
+
+
+def test_the_real_arm_parameters_are_the_learner_s_and_match_real_arm_md():
+    params, warnings = load_learner_parameters(config_dir() / "real_arm.yaml")
+    assert warnings == []
+    assert params["publish_ros2_control"] and params["reset_service"] == ""
+    assert params["delay_source"] == "identify" and params["torque_limits"] == [0.6, 0.4]
+    text = (REPO / "docs" / "REAL_ARM.md").read_text()
+    assert "--params-file" in text and "real_arm.launch.py" in text
