@@ -109,4 +109,12 @@ def test_the_real_arm_parameters_are_the_learner_s_and_match_real_arm_md():
     assert params["publish_ros2_control"] and params["reset_service"] == ""
     assert params["delay_source"] == "identify" and params["torque_limits"] == [0.6, 0.4]
     text = (REPO / "docs" / "REAL_ARM.md").read_text()
-    assert "--params-file" in text and "real_arm.launch.py" in text
+    section = text[text.index("### Learning in `identify` mode"):text.index("## 4.")]
+    train = section[section.index("delay-rl train arm"):section.index("--out arm.ckpt")]
+    deploy = section[section.index("real_arm.launch.py"):]
+    assert "--params-file ~/my_arm.yaml" in train  # the file §2 copies from real_arm.yaml
+    assert "params_file:=$HOME/my_arm.yaml" in deploy.split("\n")[0]
+    assert "cp $(ros2 pkg prefix delay_rl_ros)/share/delay_rl_ros/config/real_arm.yaml " \
+        "~/my_arm.yaml" in text
+    assert "-r effort_controller/commands:=" in text  # the command topic remap, shown
+    assert "learn-from-bag bags/sample/ros2_control --out" in " ".join(text.split())

@@ -97,9 +97,14 @@ def _checkpoint_nonsense(good: dict) -> list[bytes]:
     bad_shape = dict(good, weights=np.zeros(3))
     nan = dict(good, weights=np.full_like(good["weights"], np.nan))
     no_rng = {k: v for k, v in good.items() if k != "rng"}
-    return [pickle.dumps(x) for x in ([1, 2], "text", {}, None, bad_shape, nan, no_rng,
+    from delay_rl_ros.core.checkpoint import checkpoint_bytes
+
+    # old-format pickles (refused unless trusted), then the format's own nonsense
+    return [pickle.dumps(x) for x in ([1, 2], "text", None, bad_shape)] + [
+        checkpoint_bytes(x) for x in ({}, bad_shape, nan, no_rng,
                                       dict(good, rng={"bit_generator": "Nope"}),
-                                      dict(good, method="Q(7)"), dict(good, updates="many"))]
+                                      dict(good, method="Q(7)"), dict(good, updates="many"),
+                                      dict(good, trained_for={"h": "x"}))]
 
 
 # ---------------------------------------------------------------------------- running
