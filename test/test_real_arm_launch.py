@@ -118,3 +118,21 @@ def test_the_real_arm_parameters_are_the_learner_s_and_match_real_arm_md():
         "~/my_arm.yaml" in text
     assert "-r effort_controller/commands:=" in text  # the command topic remap, shown
     assert "learn-from-bag bags/sample/ros2_control --out" in " ".join(text.split())
+
+
+def test_bringup_reads_a_slash_star_params_file_into_the_run_s_learner_parameters(tmp_path):
+    """The shipped files are keyed ``/**``; bringup's learner_parameters.yaml (learn-from-bag
+    --params-file) still carries their values, under ``/**`` too."""
+    import yaml
+
+    from delay_rl_ros.bringup.results import write_learner_parameters
+    from delay_rl_ros.graph import NodeSpec
+
+    spec = NodeSpec("learner_node", "learner_node", config_dir() / "real_arm.yaml",
+                    {"seed": 3, "use_sim_time": True})
+    write_learner_parameters(tmp_path / "p.yaml", spec)
+    values = yaml.safe_load((tmp_path / "p.yaml").read_text())["/**"]["ros__parameters"]
+    assert values["torque_limits"] == [0.6, 0.4] and values["seed"] == 3
+    assert "use_sim_time" not in values
+    params, _ = load_learner_parameters(tmp_path / "p.yaml")
+    assert params["joint_names"] == ["shoulder_joint", "elbow_joint"]
