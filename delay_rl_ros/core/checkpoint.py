@@ -57,17 +57,23 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def checkpoint_bytes(state: dict) -> bytes:
-    """``state`` in the checkpoint format (its ndarray entries as arrays, the rest as JSON)."""
+def _write(f, state: dict) -> None:
+    """``state`` in the checkpoint format to the binary file ``f`` (its ndarray entries as
+    arrays, the rest as JSON)."""
     arrays = {k: np.ascontiguousarray(v) for k, v in state.items() if isinstance(v, np.ndarray)}
     meta = {k: _jsonable(v) for k, v in state.items() if k not in arrays}
     meta["format"] = FORMAT_VERSION
     for name, a in arrays.items():
         if a.dtype == object:
             raise ValueError(f"checkpoint entry {name!r} is an object array")
-    buf = io.BytesIO()
     blob = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    np.savez(buf, **arrays, **{_META: blob})
+    np.savez(f, **arrays, **{_META: blob})  # a file object: no ".npz" appended to the name
+
+
+def checkpoint_bytes(state: dict) -> bytes:
+    """``state`` in the checkpoint format, in memory (tests, the fuzzer)."""
+    buf = io.BytesIO()
+    _write(buf, state)
     return buf.getvalue()
 
 
@@ -75,12 +81,15 @@ def save_checkpoint(path: Path, state: dict) -> None:
     """Write ``state`` to ``path`` via a temporary file and a rename (never half-written)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    data = checkpoint_bytes(state)
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "wb") as f:
+            _write(f, state)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
 
 
