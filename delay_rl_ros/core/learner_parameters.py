@@ -197,6 +197,7 @@ def load_learner_parameters(params_file: str | Path | None = None,
         sections = [data.get("/**"), data.get(node_name), data.get(f"/{node_name}")]
         found = False
         foreign: list[str] = []
+        accepted = 0
         for sec in sections:
             if not isinstance(sec, dict):
                 continue
@@ -212,10 +213,12 @@ def load_learner_parameters(params_file: str | Path | None = None,
                     foreign.append(name)
                     continue
                 params[name] = coerce_parameter(name, value)
-        if foreign and len(foreign) == len(warnings):  # not one learner parameter in it
+                accepted += 1
+        if len(foreign) > accepted:  # a `/**` file of another node (sim_node's shares a few)
             listed = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-            raise ValueError(f"--params-file {path}: none of its parameters ({listed}) is a "
-                             "learner_node parameter: another node's file?")
+            raise ValueError(f"--params-file {path}: {len(foreign)} of its parameters ({listed}) "
+                             f"are not learner_node parameters, {accepted} are: another "
+                             "node's file?")
         if not found:
             raise ValueError(f"--params-file {path}: no '{node_name}:' or '/**:' section with "
                              "ros__parameters")
