@@ -32,6 +32,7 @@
     publish_ros2_control: false # also publish std_msgs/Float64MultiArray effort commands
     reset_service: "/sim_node/reset"  # called between episodes; "" for none (real arm)
     checkpoint: ""              # resume from / save to this file ("" = no checkpoints)
+    trust_pickle: false         # also read an old pickle checkpoint (runs code: only your own)
     checkpoint_period: 30.0     # wall s between checkpoints (written in the background)
     # Real-time settings (docs/RELIABILITY.md), each optional; refused ones are a warning.
     thread_priority: 0          # SCHED_FIFO 1-99 for the observation thread; 0 = normal

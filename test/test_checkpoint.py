@@ -94,6 +94,9 @@ def test_an_old_pickle_loads_only_when_trusted(tmp_path):
     live = _learner()
     resume_learner(live, path, trust_pickle=True)
     assert live.episode == 5
+    trusting = _learner(trust_pickle=True)  # the learner parameter (learner_node -p ...)
+    resume_learner(trusting, path)
+    assert trusting.episode == 5
 
 
 def test_a_pickle_that_runs_code_is_not_run(tmp_path):

@@ -182,7 +182,7 @@ def _compare_outputs(run: RunStreams, outputs: dict, report: LearnReport) -> Non
 
 def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Path | None = None,
                    order: str = "stamp", align_episodes: bool = True,
-                   trust_pickle: bool = False) -> tuple[LiveLearner, LearnReport]:
+                   trust_pickle: bool | None = None) -> tuple[LiveLearner, LearnReport]:
     """Learn from the streams of a run; returns the learner and a report."""
     params = dict(params)
     report = LearnReport(event_order=order)
@@ -246,7 +246,7 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
 def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | None = None, *,
                    resume: str | Path | None = None, topics: RunTopics | None = None,
                    order: str = "stamp", align_episodes: bool = True,
-                   trust_pickle: bool = False) -> tuple[LiveLearner, LearnReport]:
+                   trust_pickle: bool | None = None) -> tuple[LiveLearner, LearnReport]:
     """Read ``bag`` (any bag ``open_bag`` reads), learn, write the checkpoint to ``out``."""
     t0 = time.perf_counter()
     with open_bag(bag) as reader:

@@ -71,7 +71,7 @@ def run(args) -> int:
         _learner, report = learn_from_bag(args.bag, params, args.out, resume=args.resume,
                                           topics=topics, order=args.event_order,
                                           align_episodes=not args.no_align_episodes,
-                                          trust_pickle=args.trust_pickle)
+                                          trust_pickle=args.trust_pickle or None)
     except OSError as exc:
         raise ValueError(f"--out {args.out}: {exc.strerror or exc}") from None
     report.warnings[:0] = warnings

@@ -280,13 +280,16 @@ def checkpoint_state(learner, weights_out=None) -> dict:
     return state
 
 
-def resume_learner(learner, path: str | Path, trust_pickle: bool = False) -> dict:
+def resume_learner(learner, path: str | Path, trust_pickle: bool | None = None) -> dict:
     """Start ``learner`` (a ``LiveLearner``) from the checkpoint at ``path``; the state read.
     A checkpoint trained for other parameters than the learner's (``check_compatible``) is
-    refused in one line before anything is loaded."""
+    refused in one line before anything is loaded. ``trust_pickle`` None: the learner
+    parameter of that name (false unless set)."""
     path = Path(path)
-    state = load_checkpoint(path, trust_pickle)
     params = learner_parameters_of(learner)
+    if trust_pickle is None:
+        trust_pickle = bool((params or {}).get("trust_pickle", False))
+    state = load_checkpoint(path, trust_pickle)
     if params is not None:
         check_compatible(_trained_for(state), params, f"checkpoint {path}")
     _load_into(path, learner.agent, state)

@@ -88,6 +88,8 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "reset_service": ("/sim_node/reset", "std_srvs/Trigger called between episodes; "
                                          "empty: none"),
     "checkpoint": ("", "checkpoint file: resumed from on start, written periodically"),
+    "trust_pickle": (False, "also read an old pickle checkpoint: a pickle can run any code "
+                            "when loaded, so only one you wrote yourself (docs/RELIABILITY.md)"),
     "checkpoint_period": (30.0, "wall seconds between checkpoints, written in the background "
                                 "(0: only at shutdown)"),
     "thread_priority": (0, "SCHED_FIFO priority (1-99) of the thread that serves observations; "
