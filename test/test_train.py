@@ -98,7 +98,7 @@ def test_several_runs_keep_the_best_by_greedy_evaluation(tmp_path):
 def test_the_kept_run_does_not_depend_on_the_finishing_order(tmp_path):
     """Runs finish in any order on a pool or on Ray: the best greedy return is kept, a tie goes
     to the lower run, and the checkpoint file holds that run whatever the order."""
-    import pickle
+    import json
 
     from delay_rl_ros.experiments.train import RunResult, _Kept, _Progress
 
@@ -109,7 +109,8 @@ def test_the_kept_run_does_not_depend_on_the_finishing_order(tmp_path):
             kept(RunResult(run, run, 1, 0.0, np.zeros(1), np.full(3, evals[run]), 60),
                  {"run": run})
         assert kept.best.run == 1, order
-        assert pickle.loads((tmp_path / "k.ckpt").read_bytes())["run"] == 1, order
+        with np.load(tmp_path / "k.ckpt", allow_pickle=False) as npz:
+            assert json.loads(npz["__meta__"].tobytes())["run"] == 1, order
 
 
 def test_goal_steps_follow_from_the_eq14_return():
@@ -234,6 +235,29 @@ def test_the_cli_prints_the_distribution_and_writes_a_checkpoint_the_node_loads(
     live = build_learner(_params())
     resume_learner(live, out)  # what learner_node does with checkpoint:=
     assert live.episode == 250
+
+
+def test_train_and_deploy_with_one_params_file_match_and_another_file_is_refused(tmp_path):
+    """REAL_ARM §3: `train arm --params-file config/real_arm.yaml` writes a checkpoint that a
+    learner made from the same file loads; one made from the node's defaults (other joint
+    names, torque grid, goal, table) refuses it in one line naming the differences."""
+    out = tmp_path / "arm.ckpt"
+    r = _cli("--params-file", "config/real_arm.yaml", "--delay", "0.04", "--episodes", "20",
+             "--eval-episodes", "2", "--out", str(out), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    arm, _ = load_learner_parameters("config/real_arm.yaml")
+    deployed = build_learner(arm | {"train": False})
+    resume_learner(deployed, out)
+    assert deployed.episode == 20
+    state = load_checkpoint(out)
+    assert state["trained_for"]["joint_names"] == ["shoulder_joint", "elbow_joint"]
+    assert state["trained_for"]["torque_grid"][0] == [-0.6, -0.4]
+    defaults, _ = load_learner_parameters("config/learner_node.yaml")
+    with pytest.raises(ValueError) as err:
+        resume_learner(build_learner(defaults | {"table_size": arm["table_size"]}), out)
+    message = str(err.value)
+    assert "\n" not in message and "joint_names" in message and "torque_limits" in message
+    assert "end_on_goal" in message
 
 
 def _stop_train_after_two_chunks(tmp_path, sig, *args: str):

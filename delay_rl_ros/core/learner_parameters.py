@@ -90,6 +90,8 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "reset_service": ("/sim_node/reset", "std_srvs/Trigger called between episodes; "
                                          "empty: none"),
     "checkpoint": ("", "checkpoint file: resumed from on start, written periodically"),
+    "trust_pickle": (False, "also read an old pickle checkpoint: a pickle can run any code "
+                            "when loaded, so only one you wrote yourself (docs/RELIABILITY.md)"),
     "checkpoint_period": (30.0, "wall seconds between checkpoints, written in the background "
                                 "(0: only at shutdown)"),
     "thread_priority": (0, "SCHED_FIFO priority (1-99) of the thread that serves observations; "
@@ -205,6 +207,8 @@ def load_learner_parameters(params_file: str | Path | None = None,
                              "{...}'")
         sections = [data.get("/**"), data.get(node_name), data.get(f"/{node_name}")]
         found = False
+        foreign: list[str] = []
+        accepted = 0
         for sec in sections:
             if not isinstance(sec, dict):
                 continue
@@ -217,8 +221,15 @@ def load_learner_parameters(params_file: str | Path | None = None,
                     continue
                 if name not in LEARNER_DEFAULTS:
                     warnings.append(f"{path}: ignored '{name}' (not a learner_node parameter)")
+                    foreign.append(name)
                     continue
                 params[name] = coerce_parameter(name, value)
+                accepted += 1
+        if len(foreign) > accepted:  # a `/**` file of another node (sim_node's shares a few)
+            listed = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+            raise ValueError(f"--params-file {path}: {len(foreign)} of its parameters ({listed}) "
+                             f"are not learner_node parameters, {accepted} are: another "
+                             "node's file?")
         if not found:
             raise ValueError(f"--params-file {path}: no '{node_name}:' or '/**:' section with "
                              "ros__parameters")
@@ -311,7 +322,9 @@ def build_learner(params: dict[str, Any]) -> LiveLearner:
     agent = TDAgent(q, method, alpha=params["alpha"], gamma=params["gamma"],
                     epsilon=params["epsilon"],
                     seed=None if params["seed"] < 0 else params["seed"])
-    return LiveLearner(agent, config)
+    learner = LiveLearner(agent, config)
+    learner.parameters = dict(params)  # what its checkpoints record (core/checkpoint.py)
+    return learner
 
 
 def warm_up(params: dict[str, Any], steps: int = 4) -> None:
