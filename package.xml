@@ -36,7 +36,8 @@
   <!-- pip only (no rosdep keys on Ubuntu 24.04 Noble): numba (with llvmlite), zstandard,
        lz4 (the mcap package reads lz4-compressed chunks with it), mcap, gymnasium, rosbags
        (sqlite3 bags, message definitions); mcap-ros2-support (tests); ray (optional: the Ray
-       backend of experiment and sweep, imported only when asked for). On an apt-installed Jazzy:
+       backend of experiment and sweep, imported only when asked for); mujoco (optional: the `mujoco`
+       plant engine, imported only when that plant is made). On an apt-installed Jazzy:
        `pip install -r requirements-runtime.txt` in a venv that sees the system's site packages
        (docs/NODES.md); the full pinned venv: requirements.txt. test/test_dependencies.py keeps
        this file, setup.py and both requirements files in step with the imports. -->

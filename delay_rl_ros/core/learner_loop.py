@@ -46,6 +46,7 @@ from delay_rl_ros.core.input_checks import (
     StampGate,
     check_echo,
 )
+from delay_rl_ros.core.joint_state_filter import JointStateFilter, continuous_flags
 from delay_rl_ros.core.live_learner import LiveLearner, Step
 
 NS = 1_000_000_000
@@ -70,6 +71,8 @@ class LoopConfig:
     reset: bool = True             # a reset service is called between episodes
     position_limits: Sequence[float] = ()  # [low1, high1, low2, high2] rad; empty: none
     max_speed: float = 0.0         # rad/s on any joint; 0: none
+    estimate_velocity: bool = False  # missing/NaN velocities estimated from the positions
+    continuous_joints: Sequence[str] = ()  # wrapped to (-π, π]
 
     def __post_init__(self) -> None:
         for name in ("state_timeout", "reset_timeout"):
@@ -85,6 +88,7 @@ class LoopConfig:
         self.position_limits = tuple(limits)
         if not (math.isfinite(self.max_speed) and self.max_speed >= 0):
             raise ValueError(f"max_speed must be >= 0 (0: no limit), got {self.max_speed}")
+        self.continuous = continuous_flags(self.joint_names, self.continuous_joints)
 
 
 @dataclass
@@ -127,7 +131,11 @@ class LearnerLoop:
         self.config = config or LoopConfig()
         self.io = io  # None: a replay (every clock reading comes with the call)
         h = learner.config.h
-        self.reader = JointStateReader(self.config.joint_names)
+        cfg = self.config
+        self.reader = JointStateReader(cfg.joint_names, estimate_velocity=cfg.estimate_velocity)
+        # ros2_control's joint states as the learner uses them (wrapped, velocities filled in)
+        self.filter = (JointStateFilter(cfg.continuous)
+                       if cfg.estimate_velocity or any(cfg.continuous) else None)
         self.stamps = StampGate(h, learner.config.gap_tolerance, self.config.stamp_tolerance)
         self.sampler = ControlSampler(round(h * NS))
         self.out = Outbox()
@@ -189,6 +197,14 @@ class LearnerLoop:
             return
         if recorded is None:
             self.last_state_wall = self.io.wall()
+        raw = x  # the identifier fits the positions as the hardware reports them
+        if self.filter is not None:
+            missing = not (math.isfinite(x[2]) and math.isfinite(x[3]))
+            x = self.filter.state(stamp, x)
+            if missing and not self.filter.ready:
+                out.drops.append("joint_states velocity not yet estimable (a first position)")
+                self.sampler.unserved()  # the next state serves this control instant
+                return
         self._check_limits(x)
         if sample.missed_steps:
             out.warnings.append(f"no joint state for {sample.missed_steps} control step(s) "
@@ -199,7 +215,7 @@ class LearnerLoop:
             return
         identify = learner.identifier is not None
         if identify:  # every state, whatever the rate: the identifier wants them all
-            for res in learner.measurement(stamp, x):
+            for res in learner.measurement(stamp, raw):
                 if res.effect_time is not None:
                     out.identified.append((round(res.stamp * NS), round(res.effect_time * NS)))
         if not sample.control:
@@ -289,6 +305,8 @@ class LearnerLoop:
         out.zero_torque = True  # the arm rests while the reset runs (or the next episode waits)
         if learner.identifier is not None:
             learner.identifier.reset()  # the reset zeroes the torque: a fresh history
+        if self.filter is not None and self.config.reset:
+            self.filter.reset()  # the plant jumps to a new start state
         if self.config.reset:
             self.waiting_reset, out.reset = True, True
             if self.io is not None:

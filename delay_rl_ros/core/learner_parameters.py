@@ -31,6 +31,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
 from delay_rl_ros.core.learner_loop import LoopConfig
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q
+from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST
 
 # The numbers are defined once: the arm's in core/envs/two_link_arm.py, the learner's timing in
 # LearnerConfig (core/live_learner.py); this table only names them as ROS parameters.
@@ -108,7 +109,15 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
                                            "puts /diagnostics to ERROR"),
     "reset_timeout": (_LOOP.reset_timeout, "wall seconds a reset call may take; then a new "
                                            "episode begins without reset (counted)"),
-    "position_limits": (list(_LOOP.position_limits),
+    "estimate_velocity": (_LOOP.estimate_velocity,
+                          "velocities missing (an empty array) or NaN in joint_states — "
+                          "hardware without a velocity interface — are estimated from the "
+                          "stamped positions (core/joint_state_filter.py); false: such a state "
+                          "is dropped"),
+    "continuous_joints": (STRING_LIST, "joints whose positions come unwrapped (ros2_control's "
+                                       "continuous joints): wrapped to (-π, π] before tile "
+                                       "coding and the goal test"),
+    "position_limits": (FLOAT_LIST,
                         "safety: [low, high] per joint (rad, joint_names order); a state outside "
                         "commands zero torque and disarms until ~/arm; empty: no limit"),
     "max_speed": (_LOOP.max_speed, "safety: |joint velocity| (rad/s) beyond which the learner "
@@ -134,7 +143,8 @@ def apply_live_parameters(learner: LiveLearner, changes: dict[str, Any]) -> None
 
 
 #: name → default of every learner parameter.
-LEARNER_DEFAULTS: dict[str, Any] = {k: v[0] for k, v in LEARNER_PARAMETERS.items()}
+LEARNER_DEFAULTS: dict[str, Any] = {k: list(v[0]) if isinstance(v[0], list) else v[0]
+                                   for k, v in LEARNER_PARAMETERS.items()}
 
 
 def coerce_parameter(name: str, value: Any) -> Any:
@@ -297,6 +307,8 @@ def loop_config(params: dict[str, Any]) -> LoopConfig:
                       state_timeout=params["state_timeout"],
                       reset_timeout=params["reset_timeout"], reset=bool(params["reset_service"]),
                       position_limits=tuple(params.get("position_limits") or ()),
+                      estimate_velocity=bool(params.get("estimate_velocity", False)),
+                      continuous_joints=tuple(params.get("continuous_joints") or ()),
                       max_speed=float(params.get("max_speed", 0.0)))
 
 

@@ -14,3 +14,21 @@ def finite_number(name: str, value: Any) -> float:
     if not math.isfinite(value):
         raise ValueError(f"parameter '{name}' must be finite, got {value!r}")
     return value
+
+
+class EmptyList(list):
+    """An empty list default of a known element type (``float`` or ``str``): a ROS parameter
+    table cannot infer a type from ``[]``, so the node declares it typed but unset
+    (``nodes.common.declare_parameters``); everywhere else it is just ``[]``."""
+
+    def __init__(self, element: type) -> None:
+        super().__init__()
+        self.element = element
+
+    @property
+    def ros_type(self) -> str:
+        return "STRING_ARRAY" if self.element is str else "DOUBLE_ARRAY"
+
+
+FLOAT_LIST = EmptyList(float)
+STRING_LIST = EmptyList(str)

@@ -445,8 +445,9 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
     values: dict[str, Any] = {}
     for name, (default, description) in table.items():
         descriptor = ParameterDescriptor(description=description, read_only=name not in live)
-        if isinstance(default, list) and not default:  # an empty list: a float list, unset
-            default = Parameter.Type.DOUBLE_ARRAY
+        unset_list = getattr(default, "ros_type", None)  # core.validation.EmptyList
+        if unset_list is not None:
+            default = Parameter.Type[unset_list]
         try:
             override = overrides.get(name)
             coerced = (coerce_float(default, override.value) if override is not None
@@ -460,7 +461,7 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
             raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
         if name in live:
             value = live[name](value)
-        values[name] = [] if value is None and default is Parameter.Type.DOUBLE_ARRAY else value
+        values[name] = [] if value is None and unset_list is not None else value
     if not live:
         return values
 
