@@ -40,5 +40,12 @@
     lock_memory: false          # mlockall after start-up (the weights are never paged out)
     gap_tolerance: 5.0          # > this many periods between states: episode interrupted, no update across
     stamp_tolerance: 2.0        # a stamp further ahead of the node clock than this is dropped (s)
-    state_timeout: 1.0          # wall s without joint_states: watchdog warning, /diagnostics ERROR
+    state_timeout: 1.0          # wall s without joint_states: episode interrupted, zero torque, /diagnostics ERROR
     reset_timeout: 2.0          # wall s a reset call may take before a new episode starts without it
+    # ros2_control's joint states (docs/REAL_ARM.md)
+    estimate_velocity: false    # estimate missing/NaN velocities from the stamped positions
+    # continuous_joints: [joint1, joint2]  # unwrapped positions: wrapped to (-π, π] (default: none)
+    # Safety (docs/REAL_ARM.md): a violation commands zero torque and disarms until ~/arm
+    # position_limits: [-3.0, 3.0, -2.5, 2.5]  # [low, high] per joint (rad); default: none
+    max_speed: 0.0              # |joint velocity| limit (rad/s); 0 = none
+    diagnostics_period: 1.0     # wall s between /diagnostics messages (0: only on news)
