@@ -16,11 +16,12 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + glob("config/*.xml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
+        (f"share/{PACKAGE}/layouts", glob("layouts/*.json") + glob("layouts/*.xml")),
     ],
     # What the package's modules import at import time (test/test_dependencies.py checks it);
     # the ROS packages come from ROS, the pinned versions from requirements.txt.
     install_requires=["setuptools", "numpy", "numba", "gymnasium", "mcap", "PyYAML", "psutil",
-                      "scipy", "zstandard"],
+                      "scipy", "zstandard", "foxglove-sdk"],
     zip_safe=False,
     maintainer="delay_rl_ros maintainers",
     maintainer_email="maintainers@delay-rl-ros.org",
@@ -35,6 +36,7 @@ setup(
             "learner_node = delay_rl_ros.nodes.learner_node:main",
             "recorder_node = delay_rl_ros.nodes.recorder_node:main",
             "replay_node = delay_rl_ros.nodes.replay_node:main",
+            "foxglove_node = delay_rl_ros.nodes.foxglove_node:main",
         ],
     },
 )

@@ -7,6 +7,7 @@
        │                                                         │ command_undelayed
        └── command ◄── cmd_delay (delay_node: delay, jitter) ◄───┘
     recorder_node (optional): every topic → bag
+    foxglove_node (optional): every topic → Foxglove WebSocket clients (a best-effort reader)
 """
 
 from __future__ import annotations
@@ -49,24 +50,31 @@ def _param_text(value) -> str:
     return repr(value)
 
 
-def config_dir() -> Path:
-    """``share/delay_rl_ros/config`` when installed with colcon, else the source tree's."""
+def share_dir(folder: str) -> Path:
+    """``share/delay_rl_ros/<folder>`` when installed with colcon, else the source tree's."""
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        installed = Path(get_package_share_directory(PACKAGE)) / "config"
+        installed = Path(get_package_share_directory(PACKAGE)) / folder
         if installed.is_dir():
             return installed
     except Exception:  # noqa: BLE001 - not in an ament index: use the source tree
         pass
-    return PACKAGE_ROOT.parent / "config"
+    return PACKAGE_ROOT.parent / folder
+
+
+def config_dir() -> Path:
+    """``share/delay_rl_ros/config`` when installed with colcon, else the source tree's."""
+    return share_dir("config")
 
 
 def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_factor: float = 1.0,
                       algorithm: str = "dSARSA(0.92)", record: str | None = None,
                       seed: int = -1, learner_parameters: dict | None = None,
-                      sim_parameters: dict | None = None, monitors: int = 0) -> list[NodeSpec]:
-    """The nodes of the closed loop with ``delay`` (± ``jitter``) s on the command path.
+                      sim_parameters: dict | None = None, monitors: int = 0,
+                      foxglove: dict | None = None) -> list[NodeSpec]:
+    """The nodes of the closed loop with ``delay`` (± ``jitter``) s on the command path;
+    with ``foxglove`` (its parameters, e.g. ``{"port": 8765}``) also the live view's node.
 
     The sim begins the run once the learner, the recorder (when recording) and ``monitors``
     further readers (bringup's status node) read its states and echoes: DDS gives a reader
@@ -83,7 +91,7 @@ def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_facto
     nodes = [
         NodeSpec("sim_node", "sim_node", cfg / "sim_node.yaml",
                  {"real_time_factor": float(real_time_factor), "seed": seed,
-                  "wait_for_subscribers": 1 + bool(record) + monitors}
+                  "wait_for_subscribers": 1 + bool(record) + (foxglove is not None) + monitors}
                  | (sim_parameters or {})),
         NodeSpec("delay_node", "cmd_delay", None,
                  {"input_topic": "command_undelayed", "output_topic": "command",
@@ -96,4 +104,7 @@ def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_facto
     if record:
         nodes.append(NodeSpec("recorder_node", "recorder_node", cfg / "recorder_node.yaml",
                               {"output": str(record)} | sim_time))
+    if foxglove is not None:
+        nodes.append(NodeSpec("foxglove_node", "foxglove_node", cfg / "foxglove_node.yaml",
+                              dict(foxglove)))
     return nodes

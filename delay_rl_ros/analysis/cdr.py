@@ -178,3 +178,11 @@ def encode_time_reference(stamp_ns: int, time_ref_ns: int, source: str = "",
 def encode_float64(value: float) -> bytes:
     """A std_msgs/msg/Float64 as CDR bytes."""
     return b"\x00\x01\x00\x00" + _F64.pack(float(value))
+
+
+def encode_string(text: str) -> bytes:
+    """A std_msgs/msg/String as CDR bytes (the robot description a viewer reads)."""
+    out = _Out()
+    out.string(text)
+    out.align(4)
+    return b"\x00\x01\x00\x00" + bytes(out.b)

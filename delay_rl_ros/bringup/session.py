@@ -23,7 +23,7 @@ from delay_rl_ros.processes import (
 from delay_rl_ros.ros_env import isolated_ros_env
 
 # Readers before writers; stopped in reverse (``Processes.stop``).
-START_ORDER = ("recorder_node", "cmd_delay", "learner_node", "sim_node")
+START_ORDER = ("recorder_node", "foxglove_node", "cmd_delay", "learner_node", "sim_node")
 # What the learner and the delay node publish, all in a complete bag from the first command.
 RECORDED_FROM_THE_START = ("/command_undelayed", "/command", "/learner/control_delay",
                            "/learner/episode_return", "/learner/episode_goal_steps",

@@ -26,6 +26,7 @@ from delay_rl_ros.bringup import (  # noqa: F401 - re-exported: the old import p
 )
 from delay_rl_ros.cli.main import UsageError
 from delay_rl_ros.graph import closed_loop_graph
+from delay_rl_ros.view.channels import DEFAULT_HOST, DEFAULT_PORT
 
 
 def register(subparsers) -> None:
@@ -53,6 +54,12 @@ def register(subparsers) -> None:
                    "the sim's start states follow it")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one)")
     p.add_argument("--out", type=Path, default=Path("out/bringup"), help="output folder")
+    p.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
+                   help="also serve the live loop to Foxglove/Lichtblick on ws://HOST:PORT "
+                        f"(default port {DEFAULT_PORT}; README: opening the layout)")
+    p.add_argument("--foxglove-host", default=DEFAULT_HOST, metavar="ADDR",
+                   help=f"address the Foxglove view listens on (default {DEFAULT_HOST}, this "
+                        "machine only; 0.0.0.0 shows the loop to the whole network)")
     p.add_argument("--discovery-timeout", type=float, default=30.0,
                    help="seconds to wait for the loop to close")
     p.set_defaults(func=run)
@@ -77,6 +84,19 @@ def learner_overrides(args) -> dict:
     return learner
 
 
+def foxglove_parameters(args) -> dict | None:
+    """The foxglove_node's parameters from ``--foxglove [PORT]`` / ``--foxglove-host``."""
+    if args.foxglove is None:
+        if args.foxglove_host != DEFAULT_HOST:
+            raise UsageError("--foxglove-host needs --foxglove")
+        return None
+    if not 0 <= args.foxglove <= 65535:
+        raise UsageError(f"--foxglove PORT must be in [0, 65535], got {args.foxglove}")
+    if not args.foxglove_host:
+        raise UsageError("--foxglove-host must not be empty")
+    return {"port": args.foxglove, "host": args.foxglove_host}
+
+
 def run(args) -> int:
     if args.duration <= 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
@@ -84,7 +104,8 @@ def run(args) -> int:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     graph = closed_loop_graph(args.delay, args.jitter, args.real_time_factor, args.algorithm,
                               args.record, args.seed, learner_parameters=learner_overrides(args),
-                              monitors=1)  # the Monitor reads states and echoes
+                              monitors=1,  # the Monitor reads states and echoes
+                              foxglove=foxglove_parameters(args))
     from delay_rl_ros.core.agents import Method
 
     Method.parse(args.algorithm)  # one-line error for a bad name before anything starts
@@ -92,6 +113,9 @@ def run(args) -> int:
         (args.out / "logs").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {args.out}: {exc.strerror}") from exc
+    if args.foxglove is not None:
+        print(f"Foxglove view: ws://{args.foxglove_host}:{args.foxglove} (open it with "
+              "share/delay_rl_ros/layouts/delay_rl_ros.foxglove.json; README)")
     loop = run_loop(graph, args.out, duration=args.duration, episodes=args.episodes,
                     domain_id=args.domain_id, discovery_timeout=args.discovery_timeout,
                     record=bool(args.record))
