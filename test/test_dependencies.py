@@ -49,6 +49,7 @@ DEPENDENCIES = {
     "rosbags": (None, "rosbags"),
     "ray": (None, "ray"),
     "foxglove": (None, "foxglove-sdk"),
+    "websockets": (None, "websockets"),
 }
 # package.xml entries no module imports, and why they are there.
 NOT_IMPORTED = {

@@ -1,0 +1,268 @@
+"""The live view, ROS-free: frames from the URDF against forward kinematics written here from
+the URDF and the arm's geometry (core/envs/two_link_arm.py), the goal region, and the server's
+channels and schemas as a WebSocket client (the ``websockets`` package) sees them."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.records import Schema
+from mcap_ros2.decoder import DecoderFactory
+from websockets.sync.client import connect
+
+from delay_rl_ros.analysis.cdr import encode_float64, encode_joint_state, encode_string
+from delay_rl_ros.bag.schema import message_definition
+from delay_rl_ros.core.envs.two_link_arm import GOAL_ANGLE, ArmParameters
+from delay_rl_ros.view.channels import LOOP_TOPICS, absolute
+from delay_rl_ros.view.kinematics import UrdfError, joint_transforms, load_urdf, parse_urdf
+from delay_rl_ros.view.scene import arm_frames, goal_region_outline
+from delay_rl_ros.view.server import DEFAULT_BACKLOG, LoopView
+
+URDF = Path(__file__).resolve().parents[1] / "urdf" / "two_link_arm.urdf"
+SUBPROTOCOL = "foxglove.sdk.v1"
+RNG = np.random.default_rng(7)
+
+
+# ------------------------------------------------------------------ kinematics written here
+def _rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
+    cx, sx, cy, sy, cz, sz = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _axis_matrix(axis: np.ndarray, q: float) -> np.ndarray:
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(q) * k + (1 - np.cos(q)) * k @ k  # Rodrigues
+
+
+def _homogeneous(rotation: np.ndarray, translation) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3], t[:3, 3] = rotation, translation
+    return t
+
+
+def urdf_forward_kinematics(q: dict[str, float]) -> dict[str, np.ndarray]:
+    """Each link's pose in the root, straight from the URDF's XML with 4×4 matrices."""
+    root = ET.parse(URDF).getroot()
+    poses = {"base_link": np.eye(4)}
+    for joint in root.findall("joint"):  # the file lists parents first
+        origin = joint.find("origin")
+        xyz = [float(v) for v in origin.get("xyz").split()]
+        rpy = [float(v) for v in origin.get("rpy", "0 0 0").split()]
+        t = _homogeneous(_rpy_matrix(*rpy), xyz)
+        if joint.get("type") != "fixed":
+            axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])
+            t = t @ _homogeneous(_axis_matrix(axis / np.linalg.norm(axis), q[joint.get("name")]),
+                                 [0, 0, 0])
+        poses[joint.find("child").get("link")] = poses[joint.find("parent").get("link")] @ t
+    return poses
+
+
+def _quaternion_matrix(x, y, z, w) -> np.ndarray:
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def composed(q: dict[str, float]) -> dict[str, np.ndarray]:
+    """The view's transforms chained into link poses in the root."""
+    _, joints = load_urdf(URDF)
+    poses = {"base_link": np.eye(4)}
+    for tf in joint_transforms(joints, q):
+        assert math.isclose(sum(c * c for c in tf.rotation), 1.0, rel_tol=1e-12)
+        poses[tf.child] = poses[tf.parent] @ _homogeneous(_quaternion_matrix(*tf.rotation),
+                                                          tf.translation)
+    return poses
+
+
+@pytest.mark.parametrize("q", [(0.0, 0.0), (math.pi / 2, -math.pi / 3), (-3.0, 2.9),
+                               *RNG.uniform(-math.pi, math.pi, (5, 2))])
+def test_transforms_match_the_urdf_forward_kinematics_and_the_arm(q):
+    angles = {"joint1": float(q[0]), "joint2": float(q[1])}
+    ours, theirs = composed(angles), urdf_forward_kinematics(angles)
+    assert set(ours) == set(theirs) == {"base_link", "link1", "link2", "tool0"}
+    for link in ours:
+        np.testing.assert_allclose(ours[link], theirs[link], atol=1e-12, err_msg=link)
+    # the arm the simulator integrates: elbow at l1 along link 1, links' centres of mass at
+    # c1, c2 from their joints, link 2 turned by φ1 + φ2 in the horizontal plane
+    arm = ArmParameters()
+    a1, a12 = angles["joint1"], angles["joint1"] + angles["joint2"]
+    elbow = ours["link2"][:3, 3]
+    np.testing.assert_allclose(elbow[:2], [arm.l1 * math.cos(a1), arm.l1 * math.sin(a1)],
+                               atol=1e-12)
+    com1 = ours["link1"] @ [arm.c1, 0, 0, 1]
+    com2 = ours["link2"] @ [arm.c2, 0, 0, 1]
+    np.testing.assert_allclose(com1[:2], [arm.c1 * math.cos(a1), arm.c1 * math.sin(a1)],
+                               atol=1e-12)
+    np.testing.assert_allclose(com2[:2] - elbow[:2], [arm.c2 * math.cos(a12),
+                                                      arm.c2 * math.sin(a12)], atol=1e-12)
+    assert math.isclose(math.atan2(ours["tool0"][1, 0], ours["tool0"][0, 0]),
+                        math.atan2(math.sin(a12), math.cos(a12)), abs_tol=1e-12)
+
+
+def test_a_joint_missing_from_the_state_is_left_out():
+    _, joints = load_urdf(URDF)
+    children = [tf.child for tf in joint_transforms(joints, {"joint1": 0.3, "joint2": math.nan})]
+    assert children == ["link1", "tool0"]  # the fixed tool frame is always there
+
+
+@pytest.mark.parametrize("text, what", [
+    ("not xml", "not XML"), ("<robt/>", "not <robot>"),
+    ('<robot><joint name="j" type="revolute"><parent link="a"/></joint></robot>', "child link"),
+    ('<robot><joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+     '<origin xyz="1 2"/></joint></robot>', "three"),
+])
+def test_a_bad_robot_description_is_one_clear_error(text, what):
+    with pytest.raises(UrdfError, match=what):
+        parse_urdf(text)
+
+
+#: Chords of the curved region's edges: 8 grid steps of 2·0.17 rad cut an arc of radius
+#: l1 + l2 = 0.8 m by at most 0.8·(0.0425²/8) ≈ 0.2 mm.
+CHORD_TOLERANCE = 3e-4  # [m]
+
+
+def _segment_distance(p, a, b) -> float:
+    ab, ap = b - a, p - a
+    t = min(1.0, max(0.0, float(ap @ ab) / float(ab @ ab)))
+    return float(np.linalg.norm(ap - t * ab))
+
+
+def _inside(point, triangle) -> bool:
+    """``point`` (x, y) in the triangle's xy projection, give or take CHORD_TOLERANCE."""
+    p = np.array(point)
+    a, b, c = (np.array(v[:2]) for v in triangle)
+    d1, d2, d3 = ((v - u)[0] * (p - u)[1] - (v - u)[1] * (p - u)[0]
+                  for u, v in ((a, b), (b, c), (c, a)))
+    if not (min(d1, d2, d3) < 0 < max(d1, d2, d3)):
+        return True
+    return min(_segment_distance(p, u, v) for u, v in ((a, b), (b, c), (c, a))) < CHORD_TOLERANCE
+
+
+def _tip(q1: float, q2: float) -> tuple[float, float]:
+    x, y = urdf_forward_kinematics({"joint1": q1, "joint2": q2})["tool0"][:2, 3]
+    return float(x), float(y)
+
+
+def test_the_goal_region_is_eq_14s_joint_box_drawn_through_the_arm():
+    _, joints = load_urdf(URDF)
+    assert arm_frames(joints) == ("base_link", "link2", "tool0")
+    arc, triangles = goal_region_outline(joints, GOAL_ANGLE)
+    l1 = ArmParameters().l1
+    assert all(math.isclose(math.hypot(x, y), l1, rel_tol=1e-12) for x, y, _ in arc)
+    angles = [math.atan2(y, x) for x, y, _ in arc]
+    assert math.isclose(min(angles), -GOAL_ANGLE) and math.isclose(max(angles), GOAL_ANGLE)
+    # every tip position of the box is covered, the goal pose and the corners included ...
+    for q1, q2 in [(0, 0), (GOAL_ANGLE, GOAL_ANGLE), (-GOAL_ANGLE, GOAL_ANGLE),
+                   *RNG.uniform(-GOAL_ANGLE, GOAL_ANGLE, (30, 2))]:
+        assert any(_inside(_tip(q1, q2), t) for t in triangles), (q1, q2)
+    # ... and tips of poses well outside it are not
+    for q1, q2 in [(4 * GOAL_ANGLE, 0), (0, 4 * GOAL_ANGLE), (-3 * GOAL_ANGLE, -3 * GOAL_ANGLE)]:
+        assert not any(_inside(_tip(q1, q2), t) for t in triangles), (q1, q2)
+
+
+# ------------------------------------------------------------------ the server, as a client
+def _recv_json(ws, op: str, timeout: float = 5.0) -> dict:
+    while True:
+        frame = ws.recv(timeout=timeout)
+        if isinstance(frame, str) and json.loads(frame).get("op") == op:
+            return json.loads(frame)
+
+
+def _recv_message(ws, timeout: float = 5.0) -> tuple[int, bytes]:
+    """The next messageData frame: (subscription id, payload)."""
+    while True:
+        frame = ws.recv(timeout=timeout)
+        if isinstance(frame, bytes) and frame[0] == 1:
+            (sub,) = struct.unpack_from("<I", frame, 1)
+            return sub, frame[13:]
+
+
+@pytest.fixture
+def view():
+    v = LoopView(URDF, port=0, goal_angle=GOAL_ANGLE, static_period=3600.0)
+    yield v
+    v.close()
+
+
+def test_the_server_serves_every_loop_topic_with_the_bag_schema(view):
+    assert view.host == "127.0.0.1"
+    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
+        info = _recv_json(ws, "serverInfo")
+        assert info["capabilities"] == []  # watch only: no publishing, services or parameters
+        channels = {c["topic"]: c for c in _recv_json(ws, "advertise")["channels"]}
+    expected = {absolute(t.name): t.type for t in LOOP_TOPICS} | {
+        "/robot_description": "std_msgs/msg/String"}
+    assert set(channels) == set(expected) | {"/tf", "/goal_region"}
+    decoders = DecoderFactory()
+    for topic, type_name in expected.items():
+        c = channels[topic]
+        assert (c["schemaName"], c["schemaEncoding"], c["encoding"]) == (type_name, "ros2msg",
+                                                                          "cdr"), topic
+        assert c["schema"] == message_definition(type_name)[1], topic  # the bag's text
+        assert decoders.decoder_for("cdr", Schema(id=c["id"], name=type_name,
+                                                  encoding="ros2msg",
+                                                  data=c["schema"].encode())) is not None
+    assert channels["/tf"]["schemaName"] == "foxglove.FrameTransforms"
+    assert channels["/goal_region"]["schemaName"] == "foxglove.SceneUpdate"
+
+
+def test_a_client_gets_states_frames_and_the_description_and_a_slow_one_stalls_no_one(view):
+    channels_by_topic = {}
+    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as slow, \
+            connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
+        for client in (slow, ws):
+            channels_by_topic = {c["topic"]: c for c in _recv_json(client, "advertise")["channels"]}
+        wanted = ["/joint_states", "/robot_description", "/tf", "/learner/episode_return"]
+        subscribe = json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": i, "channelId": channels_by_topic[t]["id"]} for i, t in enumerate(wanted)]})
+        slow.send(subscribe)  # ... and never reads again
+        ws.send(subscribe)
+        state = encode_joint_state(5 * 10**9, ["joint1", "joint2"], [0.25, -0.5], [0.0, 0.0],
+                                   [0.0, 0.0])
+        schema = channels_by_topic["/joint_states"]
+        decode = DecoderFactory().decoder_for("cdr", Schema(
+            id=1, name=schema["schemaName"], encoding="ros2msg", data=schema["schema"].encode()))
+        for _ in range(3 * DEFAULT_BACKLOG):  # far past the slow client's queue: none blocks
+            view.forward("/joint_states", state)
+        got: dict[int, bytes] = {}
+        for _ in range(100):
+            view.tick()
+            view.forward("/joint_states", state)
+            view.forward("/learner/episode_return", encode_float64(-60.0))
+            try:
+                while len(got) < len(wanted):
+                    sub, payload = _recv_message(ws, timeout=0.05)
+                    got[sub] = payload
+            except TimeoutError:
+                continue
+            break
+        assert set(got) == set(range(len(wanted))), f"received only {sorted(got)}"
+        msg = decode(got[0])
+        assert list(msg.name) == ["joint1", "joint2"] and list(msg.position) == [0.25, -0.5]
+        assert got[1] == encode_string(URDF.read_text())
+        assert got[3] == encode_float64(-60.0)
+        assert view.subscriptions == 2 * len(wanted)
+    # both gone: still serving, a new client gets states at once
+    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as again:
+        channel = next(c for c in _recv_json(again, "advertise")["channels"]
+                       if c["topic"] == "/joint_states")
+        again.send(json.dumps({"op": "subscribe",
+                               "subscriptions": [{"id": 9, "channelId": channel["id"]}]}))
+        for _ in range(100):
+            view.forward("/joint_states", state)
+            try:
+                assert _recv_message(again, timeout=0.05) == (9, state)
+                break
+            except TimeoutError:
+                continue
+        else:
+            raise AssertionError("a client connecting after others left got no state")
