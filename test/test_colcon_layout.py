@@ -15,9 +15,10 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "delay_rl_ros"
 EXECUTABLES = ["delay-rl", "sim_node", "delay_node", "learner_node", "recorder_node",
-               "replay_node"]
+               "replay_node", "foxglove_node"]
 SKIP = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "out", "results",
-                              "__pycache__", "*.egg-info", ".pytest_cache", ".ruff_cache", "bags")
+                              "__pycache__", "*.egg-info", ".pytest_cache", ".ruff_cache", "bags",
+                              "node_modules")
 
 
 @pytest.fixture(scope="module")
@@ -54,10 +55,12 @@ def test_package_is_in_the_ament_index_with_its_share_files(workspace):
     share = Path(share)
     assert (share / "package.xml").is_file()
     for name in ["sim_node.yaml", "delay_node.yaml", "learner_node.yaml", "recorder_node.yaml",
-                 "fastdds_fast_discovery.xml"]:
+                 "foxglove_node.yaml", "fastdds_fast_discovery.xml"]:
         assert (share / "config" / name).is_file(), name
     assert (share / "launch" / "closed_loop.launch.py").is_file()
     assert (share / "urdf" / "two_link_arm.urdf").is_file()
+    for layout in ["delay_rl_ros.foxglove.json", "delay_rl_ros.plotjuggler.xml"]:
+        assert (share / "layouts" / layout).read_bytes() == (REPO / "layouts" / layout).read_bytes()
 
 
 @pytest.mark.parametrize("exe", EXECUTABLES)

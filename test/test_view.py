@@ -266,3 +266,47 @@ def test_a_client_gets_states_frames_and_the_description_and_a_slow_one_stalls_n
                 continue
         else:
             raise AssertionError("a client connecting after others left got no state")
+
+
+# ------------------------------------------------------------------ the layouts under share/
+LAYOUTS = Path(__file__).resolve().parents[1] / "layouts"
+SERVED = {absolute(t.name): t.type for t in LOOP_TOPICS} | {
+    "/robot_description": "std_msgs/msg/String", "/tf": "", "/goal_region": ""}
+
+
+def _field_of(type_name: str, field: str) -> bool:
+    """Whether ``field`` is a top-level field of the ros2msg ``type_name``."""
+    text = message_definition(type_name)[1].split("=" * 80)[0]
+    return any(line.split()[1:2] == [field] for line in text.splitlines()
+               if line.strip() and not line.lstrip().startswith("#"))
+
+
+def test_the_foxglove_layout_shows_the_arm_and_plots_only_what_is_served():
+    layout = json.loads((LAYOUTS / "delay_rl_ros.foxglove.json").read_text())
+    panels = layout["configById"]
+    arm = panels["3D!arm"]
+    assert arm["layers"]["arm"]["topic"] == "/robot_description"
+    assert {"/goal_region", "/tf"} <= set(arm["topics"])
+    assert panels["DiagnosticSummary!nodes"]["topicToRender"] == "/diagnostics"
+    plotted = [p["value"] for k, v in panels.items() if k.startswith("Plot!") for p in v["paths"]]
+    assert "/learner/episode_return.data" in plotted and "/learner/control_delay.data" in plotted
+    for path in plotted:
+        topic, field = path.split(".")
+        assert topic in SERVED, path
+        assert _field_of(SERVED[topic], field.split("[")[0]), path
+    tiles = json.dumps(layout["layout"])
+    assert all(f'"{panel}"' in tiles for panel in panels)
+
+
+def test_the_plotjuggler_layout_plots_topics_of_the_bags():
+    tree = ET.parse(LAYOUTS / "delay_rl_ros.plotjuggler.xml")
+    curves = [c.get("name") for c in tree.iter("curve")]
+    assert curves
+    for name in curves:
+        topic = next((t for t in SERVED if name.startswith(t + "/")), None)
+        assert topic is not None, name
+        rest = name[len(topic) + 1:].split("/")
+        if SERVED[topic] == "sensor_msgs/msg/JointState":  # PlotJuggler: topic/<joint>/<field>
+            assert rest[0] in ("joint1", "joint2") and _field_of(SERVED[topic], rest[1]), name
+        else:
+            assert _field_of(SERVED[topic], rest[0]), name
