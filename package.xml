@@ -38,7 +38,7 @@
   <exec_depend>ros2launch</exec_depend>
   <!-- pip only (no rosdep keys): mcap, gymnasium, rosbags, mcap-ros2-support (tests), ray
        (optional: the Ray backend of experiment and sweep, imported only when asked for),
-       foxglove-sdk (the live view's WebSocket server, foxglove_node), websockets (tests);
+       foxglove-sdk (the live view's WebSocket server, foxglove_node), websockets (tests, the foxglove benchmark's client);
        `pip install -r requirements.txt`. test/test_dependencies.py keeps this file, setup.py
        and requirements.txt in step with the imports. -->
 

@@ -20,7 +20,11 @@ foxglove_node:
     # Messages queued per client before its oldest are dropped (a slow client loses, no one
     # else does).
     backlog: 1024
-    # KEEP_LAST depth of each best-effort subscription.
-    qos_depth: 10
+    # Seconds between two takes of what arrived on the subscriptions (one executor round for a
+    # batch instead of one per message: what keeps the node light at 500 Hz).
+    poll_period: 0.01
+    # KEEP_LAST depth of each best-effort subscription: what may arrive on one topic between
+    # two polls (0.1 s at 500 Hz).
+    qos_depth: 50
     # Seconds between /diagnostics messages (0 disables).
     diagnostics_period: 1.0

@@ -85,8 +85,10 @@ def _diag_of(probe: _Probe, node_name: str) -> dict[str, str]:
 
 
 def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,
-                    sim_parameters: dict | None = None) -> dict:
-    """sim + learner (no delay node) at ``period``; latency, misses, memory, CPU."""
+                    sim_parameters: dict | None = None,
+                    extra_nodes: tuple[NodeSpec, ...] = ()) -> dict:
+    """sim + learner (no delay node) at ``period``; latency, misses, memory, CPU.
+    ``extra_nodes`` run beside them (an observer whose cost on the loop is measured)."""
     env = isolated_ros_env()
     cfg = config_dir()
     episode = 3.0
@@ -95,6 +97,7 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,
                  {"publish_period": period, "seed": 1} | (sim_parameters or {})),
         NodeSpec("learner_node", "learner_node", cfg / "learner_node.yaml",
                  {"control_period": period, "episode_duration": episode, "seed": 1}),
+        *extra_nodes,
     ]
     import tempfile
     from pathlib import Path

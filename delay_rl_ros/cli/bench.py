@@ -12,7 +12,8 @@ from pathlib import Path
 from delay_rl_ros.cli.main import UsageError
 
 SUITES = ("core", "experiments", "backends", "train", "delay_node", "sim_node", "live", "recorder",
-          "bags", "soak", "reliability", "two_hosts", "fuzz", "faults", "identify", "hardware")
+          "bags", "soak", "reliability", "two_hosts", "fuzz", "faults", "identify", "hardware",
+          "foxglove")
 
 
 def machine() -> dict:

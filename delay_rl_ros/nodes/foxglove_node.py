@@ -1,12 +1,16 @@
 """foxglove_node: the live loop in Foxglove (or Lichtblick) over the Foxglove WebSocket protocol.
 
 A thin adapter: it subscribes to every topic of the loop (``view.channels.LOOP_TOPICS``) with
-``raw=True`` best-effort subscriptions and hands the CDR bytes to
+``raw=True`` best-effort subscriptions and, every ``poll_period``, hands the CDR bytes queued on
+them (``nodes.common.drain``, in reception order) to
 :class:`delay_rl_ros.view.server.LoopView`, which serves them under their ros2msg schemas
 together with the URDF (``/robot_description``), the arm's frames computed from the joint states
 (``/tf``) and the goal region (``/goal_region``). Best effort means no publisher of the loop ever
 waits for this node (no acknowledgements, no resends); a client that is slow or gone only loses
-its own oldest messages in the server's per-client queue. Listens on ``host`` = 127.0.0.1 unless
+its own oldest messages in the server's per-client queue. The subscriptions belong to a second,
+executor-less node (``<name>_readers``) and are polled: at 500 Hz an executor dispatch per message
+(~0.3-0.5 ms of Python each, five topics) took half a core from the two the loop shares; a poll
+every 10 ms takes what arrived in one go. Listens on ``host`` = 127.0.0.1 unless
 told otherwise; serves nothing a client could send back (no publish, services or parameters).
 
 Diagnostics: one status ``"<node>: foxglove view"`` every ``diagnostics_period`` s with the URL,
@@ -30,6 +34,7 @@ from delay_rl_ros.nodes.common import (
     DropCounter,
     check_number,
     declare_parameters,
+    drain,
     import_message_type,
     run_node,
     sensor_qos,
@@ -44,6 +49,7 @@ from delay_rl_ros.view.server import (
 
 URDF_FILE = "two_link_arm.urdf"
 TICK_PERIOD = 0.1  # [s] how soon a new subscriber gets the robot description
+DEFAULT_POLL_PERIOD = 0.01  # [s] a display refreshes at ~60 Hz; batches the 500 Hz topics
 
 # name → (default, description)
 PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -58,7 +64,10 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "static_period": (DEFAULT_STATIC_PERIOD, "Seconds between re-sends of the robot "
                       "description and the goal region (new subscribers get them at once)."),
     "backlog": (DEFAULT_BACKLOG, "Messages queued per client before its oldest are dropped."),
-    "qos_depth": (10, "KEEP_LAST depth of each best-effort subscription."),
+    "poll_period": (DEFAULT_POLL_PERIOD, "Seconds between two takes of what arrived on the "
+                    "subscriptions (forwarded in reception order)."),
+    "qos_depth": (50, "KEEP_LAST depth of each best-effort subscription: what may arrive on "
+                  "one topic between two polls (0.1 s at 500 Hz)."),
     "diagnostics_period": (1.0, "Seconds between /diagnostics messages (0 disables)."),
 }
 
@@ -73,6 +82,7 @@ class FoxgloveNode(Node):
             raise ValueError(f"parameter 'port' must be in [0, 65535], got {p['port']}")
         for name in ("transform_period", "static_period", "diagnostics_period"):
             check_number(name, 0.0)(p[name])
+        check_number("poll_period", 0.0, low_open=True)(p["poll_period"])
         for name in ("backlog", "qos_depth"):
             if p[name] < 1:
                 raise ValueError(f"parameter '{name}' must be >= 1, got {p[name]}")
@@ -86,17 +96,29 @@ class FoxgloveNode(Node):
             raise ValueError(f"cannot serve on {p['host']}:{p['port']}: {exc}") from None
         self._drops = DropCounter(self)
         qos = sensor_qos(p["qos_depth"])
+        self._depth = int(p["qos_depth"])
+        # no executor spins this node: its subscriptions are taken from by the poll timer. It
+        # takes no command-line arguments (a `__node:=` remap would rename it too): its topics
+        # are the names this node resolved, remappings included
+        self._readers = Node(f"{self.get_name()}_readers", namespace=self.get_namespace(),
+                             context=self.context, start_parameter_services=False,
+                             use_global_arguments=False)
+        self._queues = []
         for topic in LOOP_TOPICS:
             name = self.resolve_topic_name(topic.name)
-            self.create_subscription(import_message_type(topic.type), topic.name,
-                                     lambda data, name=name: self._on_message(name, data),
-                                     qos, raw=True)
+            sub = self._readers.create_subscription(
+                import_message_type(topic.type), name, lambda _data: None, qos, raw=True)
+            self._queues.append((sub, lambda data, name=name: self._on_message(name, data)))
+        self.create_timer(p["poll_period"], self._poll)
         self.create_timer(TICK_PERIOD, self.view.tick)
         self._diagnostics = Diagnostics(self, "foxglove view")
         if p["diagnostics_period"] > 0:
             self.create_timer(p["diagnostics_period"], self._publish_diagnostics)
         self.get_logger().info(f"serving the loop on {self.view.url} "
                                f"({len(self.view.channels) + 2} channels)")
+
+    def _poll(self) -> None:
+        drain(*self._queues, limit=self._depth)
 
     def _on_message(self, topic: str, data: bytes) -> None:
         if not isinstance(data, bytes) or len(data) < 4:
@@ -114,6 +136,7 @@ class FoxgloveNode(Node):
     def close(self) -> None:
         """Stop the server; run_node calls this on shutdown."""
         self.view.close()
+        self._readers.destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
