@@ -130,3 +130,34 @@ def test_a_bad_parameter_is_one_line_and_exit_code_2(param, what):
     assert done.returncode == 2, done.stderr
     assert what in done.stderr and "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+# ------------------------------------------------------------------- bringup --foxglove [PORT]
+def _bringup_args(*argv: str):
+    import argparse
+
+    from delay_rl_ros.cli import bringup
+
+    parser = argparse.ArgumentParser()
+    bringup.register(parser.add_subparsers())
+    return bringup, parser.parse_args(["bringup", *argv])
+
+
+def test_bringup_foxglove_adds_the_view_on_localhost_and_the_sim_waits_for_it_to_read():
+    from delay_rl_ros.cli.main import UsageError
+    from delay_rl_ros.graph import closed_loop_graph
+
+    bringup, args = _bringup_args("--foxglove")
+    assert bringup.foxglove_parameters(args) == {"port": 8765, "host": "127.0.0.1"}
+    _, args = _bringup_args("--foxglove", "9000", "--foxglove-host", "0.0.0.0")
+    assert bringup.foxglove_parameters(args) == {"port": 9000, "host": "0.0.0.0"}
+    _, args = _bringup_args()
+    assert bringup.foxglove_parameters(args) is None
+    for argv in (("--foxglove-host", "0.0.0.0"), ("--foxglove", "70000")):
+        with pytest.raises(UsageError):
+            bringup.foxglove_parameters(_bringup_args(*argv)[1])
+    plain, viewed = closed_loop_graph(), closed_loop_graph(foxglove={"port": 1})
+    assert [s.name for s in viewed] == [s.name for s in plain] + ["foxglove_node"]
+    waits = [s.parameters["wait_for_subscribers"] for g in (plain, viewed) for s in g
+             if s.name == "sim_node"]
+    assert waits[1] == waits[0] + 1  # its first states reach the view too

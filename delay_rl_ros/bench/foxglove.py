@@ -130,15 +130,21 @@ def with_view(period: float, seconds: float) -> dict:
 
 
 def run(quick: bool = False) -> dict:
+    """Per rate, ``rounds`` pairs (without the view, then with it), each run with the load
+    average before it: on a shared machine one pair alone can compare two different loads."""
     seconds = 15.0 if quick else 60.0
+    rounds = 1 if quick else 2
     out: dict = {"targets": {"missed_at_500hz_with_client": 0},
-                 "seconds_per_run": seconds, "load_average_before": load_average()}
+                 "seconds_per_run": seconds, "rounds": rounds}
     for name, period in RATES:
-        out[name] = {"without_view": _row(closed_loop_run(period, seconds)),
-                     "with_view_and_client": with_view(period, seconds)}
+        out[name] = {"without_view": [], "with_view_and_client": []}
+        for _ in range(rounds):
+            for key, measure in (("without_view", lambda p: _row(closed_loop_run(p, seconds))),
+                                 ("with_view_and_client", lambda p: with_view(p, seconds))):
+                load = load_average()
+                out[name][key].append(measure(period) | {"load_average_before": load})
     out["load_average_after"] = load_average()
     return out
-
 
 if __name__ == "__main__":
     client_main(sys.argv[1])

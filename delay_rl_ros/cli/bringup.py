@@ -25,8 +25,8 @@ from delay_rl_ros.bringup import (  # noqa: F401 - re-exported: the old import p
     write_results,
 )
 from delay_rl_ros.cli.main import UsageError
-from delay_rl_ros.graph import closed_loop_graph
-from delay_rl_ros.view.channels import DEFAULT_HOST, DEFAULT_PORT
+from delay_rl_ros.graph import closed_loop_graph, share_dir
+from delay_rl_ros.view.channels import DEFAULT_HOST, DEFAULT_PORT, FOXGLOVE_LAYOUT
 
 
 def register(subparsers) -> None:
@@ -114,8 +114,8 @@ def run(args) -> int:
     except OSError as exc:
         raise UsageError(f"--out {args.out}: {exc.strerror}") from exc
     if args.foxglove is not None:
-        print(f"Foxglove view: ws://{args.foxglove_host}:{args.foxglove} (open it with "
-              "share/delay_rl_ros/layouts/delay_rl_ros.foxglove.json; README)")
+        layout = share_dir("layouts") / FOXGLOVE_LAYOUT
+        print(f"Foxglove view: ws://{args.foxglove_host}:{args.foxglove} (layout: {layout})")
     loop = run_loop(graph, args.out, duration=args.duration, episodes=args.episodes,
                     domain_id=args.domain_id, discovery_timeout=args.discovery_timeout,
                     record=bool(args.record))

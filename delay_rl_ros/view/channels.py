@@ -21,6 +21,7 @@ CDR = "cdr"
 
 DEFAULT_HOST = "127.0.0.1"  # localhost only; another address is an explicit choice
 DEFAULT_PORT = 8765  # Foxglove's default WebSocket port
+FOXGLOVE_LAYOUT = "delay_rl_ros.foxglove.json"  # in share/delay_rl_ros/layouts (layouts/)
 
 JOINT_STATES_TOPIC = "joint_states"
 ROBOT_DESCRIPTION_TOPIC = "/robot_description"
