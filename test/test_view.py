@@ -298,6 +298,32 @@ def test_the_foxglove_layout_shows_the_arm_and_plots_only_what_is_served():
     assert all(f'"{panel}"' in tiles for panel in panels)
 
 
+def _keys(model) -> set[str]:
+    return set(model._to_dict())  # the app's camelCase names, as foxglove-sdk generates them
+
+
+def test_the_foxglove_layout_uses_only_settings_the_app_knows():
+    """Every setting in the layout is one of the names of Foxglove's own layout schema (the SDK's
+    ``foxglove.layouts`` models, generated from it): a misspelt key would be silently ignored."""
+    import foxglove.layouts as fl
+    panels = json.loads((LAYOUTS / "delay_rl_ros.foxglove.json").read_text())["configById"]
+    arm = panels["3D!arm"]
+    checks = [(arm, fl.ThreeDeeConfig()), (arm["cameraState"], fl.ThreeDeeCameraState()),
+              (arm["scene"], fl.BaseRendererSceneSettings()),
+              (arm["scene"]["transforms"], fl.BaseRendererTransforms()),
+              (arm["layers"]["arm"], fl.BaseRendererUrdfLayerSettings()),
+              (arm["layers"]["grid"], fl.BaseRendererGridLayerSettings()),
+              (panels["DiagnosticSummary!nodes"], fl.DiagnosticsSummaryConfig())]
+    for topic in arm["topics"].values():
+        checks.append((topic, fl.BaseRendererBaseSettings()))
+    for name, config in panels.items():
+        if name.startswith("Plot!"):
+            checks.append(({k: v for k, v in config.items() if k != "title"}, fl.PlotConfig()))
+            checks += [(series, fl.PlotSeries()) for series in config["paths"]]
+    for settings, model in checks:
+        assert set(settings) <= _keys(model), (type(model).__name__, set(settings) - _keys(model))
+
+
 def test_the_plotjuggler_layout_plots_topics_of_the_bags():
     tree = ET.parse(LAYOUTS / "delay_rl_ros.plotjuggler.xml")
     curves = [c.get("name") for c in tree.iter("curve")]
