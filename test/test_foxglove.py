@@ -161,3 +161,13 @@ def test_bringup_foxglove_adds_the_view_on_localhost_and_the_sim_waits_for_it_to
     waits = [s.parameters["wait_for_subscribers"] for g in (plain, viewed) for s in g
              if s.name == "sim_node"]
     assert waits[1] == waits[0] + 1  # its first states reach the view too
+
+
+def test_the_yaml_file_holds_every_parameter_with_its_default():
+    import yaml
+
+    from delay_rl_ros.nodes.foxglove_node import PARAMETERS
+
+    text = (REPO / "config" / "foxglove_node.yaml").read_text()
+    params = yaml.safe_load(text)["foxglove_node"]["ros__parameters"]
+    assert params == {name: default for name, (default, _) in PARAMETERS.items()}

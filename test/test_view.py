@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import struct
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -217,7 +218,9 @@ def test_the_server_serves_every_loop_topic_with_the_bag_schema(view):
 
 def test_a_client_gets_states_frames_and_the_description_and_a_slow_one_stalls_no_one(view):
     channels_by_topic = {}
-    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as slow, \
+    # the slow client's close handshake waits behind its unread backlog: do not wait for it
+    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5,
+                 close_timeout=0.1) as slow, \
             connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
         for client in (slow, ws):
             channels_by_topic = {c["topic"]: c for c in _recv_json(client, "advertise")["channels"]}
@@ -266,6 +269,21 @@ def test_a_client_gets_states_frames_and_the_description_and_a_slow_one_stalls_n
                 continue
         else:
             raise AssertionError("a client connecting after others left got no state")
+
+
+def test_a_joint_state_that_does_not_decode_is_served_but_moves_no_frame(view):
+    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
+        channels = {c["topic"]: c for c in _recv_json(ws, "advertise")["channels"]}
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": i, "channelId": channels[t]["id"]}
+            for i, t in enumerate(["/joint_states", "/tf"])]}))
+        garbage = b"\x00\x01\x00\x00" + b"\xff" * 9
+        for _ in range(100):  # until the subscription to /tf is in place
+            if not view.forward("/joint_states", garbage):
+                break
+            time.sleep(0.01)
+        assert view.undecodable == 1
+        assert _recv_message(ws) == (0, garbage)  # forwarded as it came: the viewer decides
 
 
 # ------------------------------------------------------------------ the layouts under share/
