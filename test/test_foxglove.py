@@ -132,6 +132,19 @@ def test_a_bad_parameter_is_one_line_and_exit_code_2(param, what):
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 
+def test_a_port_in_use_is_one_line_and_exit_code_2():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        done = subprocess.run([sys.executable, "-m", "delay_rl_ros.nodes.foxglove_node",
+                               "--ros-args", "-p", f"port:={port}"], env=isolated_ros_env(),
+                              capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert f"cannot serve on 127.0.0.1:{port}" in done.stderr and "in use" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
 # ------------------------------------------------------------------- bringup --foxglove [PORT]
 def _bringup_args(*argv: str):
     import argparse
