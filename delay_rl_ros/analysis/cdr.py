@@ -215,3 +215,11 @@ def encode_int64_array(values: Sequence[int]) -> bytes:
 def encode_float64(value: float) -> bytes:
     """A std_msgs/msg/Float64 as CDR bytes."""
     return b"\x00\x01\x00\x00" + _F64.pack(float(value))
+
+
+def encode_string(text: str) -> bytes:
+    """A std_msgs/msg/String as CDR bytes (the robot description a viewer reads)."""
+    out = _Out()
+    out.string(text)
+    out.align(4)
+    return b"\x00\x01\x00\x00" + bytes(out.b)
