@@ -1,7 +1,7 @@
 # foxglove_node: the live loop in Foxglove/Lichtblick (Foxglove WebSocket protocol).
 #   ros2 run delay_rl_ros foxglove_node --ros-args --params-file config/foxglove_node.yaml
 # or `delay-rl bringup --foxglove [PORT]`; then open ws://127.0.0.1:8765 in Foxglove (README).
-foxglove_node:
+/**:  # any node name or namespace this file is given to (the ROS convention)
   ros__parameters:
     # Address to listen on. 127.0.0.1: this machine only. Another address (0.0.0.0: every
     # interface) shows the loop to whoever can reach it: set it only on purpose.

@@ -182,5 +182,5 @@ def test_the_yaml_file_holds_every_parameter_with_its_default():
     from delay_rl_ros.nodes.foxglove_node import PARAMETERS
 
     text = (REPO / "config" / "foxglove_node.yaml").read_text()
-    params = yaml.safe_load(text)["foxglove_node"]["ros__parameters"]
+    params = yaml.safe_load(text)["/**"]["ros__parameters"]
     assert params == {name: default for name, (default, _) in PARAMETERS.items()}
