@@ -22,7 +22,7 @@ def test_defaults_build_the_papers_learner():
     assert learner.agent.method.name == "dSARSA(0.92)"
     assert learner.config.episode_steps == 60 and learner.config.h == 0.05
     np.testing.assert_array_equal(learner.grid, torque_grid())
-    assert all(doc for _, doc in LEARNER_PARAMETERS.values())
+    assert all(entry[1] for entry in LEARNER_PARAMETERS.values())
 
 
 def test_torque_grid_follows_limits_and_steps():

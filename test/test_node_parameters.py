@@ -82,9 +82,10 @@ def test_learner_accepts_an_integer_for_a_float_parameter(make):
 
 
 @pytest.mark.parametrize("name, value, reason", [
-    ("alpha", -1.0, "alpha must be in (0, inf]"),
-    ("alpha", math.nan, "alpha must be in (0, inf]"),
-    ("epsilon", 5.0, "epsilon must be in [0, 1]"),
+    ("alpha", -1.0, "alpha out of range Min: 0.0"),
+    ("alpha", math.nan, "alpha out of range"),  # the descriptor's FloatingPointRange
+    ("alpha", 0.0, "alpha must be in (0, inf]"),  # inside the range: the live check's reason
+    ("epsilon", 5.0, "epsilon out of range Min: 0.0, Max: 1.0"),
     ("epsilon", "high", "Wrong parameter type"),
     ("gamma", 2.0, "read-only"),
     ("control_period", -0.05, "read-only"),
@@ -110,7 +111,7 @@ def test_a_refused_set_changes_nothing_even_with_a_good_value_beside_it(make):
 
 def test_the_same_checks_refuse_the_value_at_start_up(make):
     from delay_rl_ros.nodes.learner_node import LearnerNode
-    with pytest.raises(ValueError, match="epsilon must be in"):
+    with pytest.raises(ValueError, match="epsilon.*out of range"):
         make(LearnerNode, "reset_service:=''", "epsilon:=5")
 
 
@@ -264,3 +265,18 @@ def test_sim_diagnostics_follow_the_same_convention(make):
     assert status.name == "/sim_node: two-link arm simulation"
     assert status.hardware_id == HARDWARE_ID and level_name(status.level) == "WARN"
     assert "1 commands dropped" in status.message
+
+
+def test_learner_descriptors_carry_their_ranges(make):
+    """``ros2 param describe`` shows the bounds (FloatingPointRange / IntegerRange), and the
+    same bounds refuse a value offline (learn-from-bag's parameters)."""
+    from delay_rl_ros.core.learner_parameters import load_learner_parameters
+
+    node = _learner(make)
+    gamma = node.describe_parameter("gamma")
+    assert gamma.floating_point_range[0].from_value == 0.0
+    assert gamma.floating_point_range[0].to_value == 1.0
+    steps = node.describe_parameter("torque_steps")
+    assert (steps.integer_range[0].from_value, steps.integer_range[0].to_value) == (2, 101)
+    with pytest.raises(ValueError, match=r"'torque_steps' must be in \[2, 101\]"):
+        load_learner_parameters(overrides={"torque_steps": 1})

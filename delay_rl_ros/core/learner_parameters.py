@@ -43,35 +43,39 @@ ARM_FIELDS_DEFAULT = tuple(float(getattr(ArmParameters(), f)) for f in ARM_FIELD
 LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "algorithm": ("dSARSA(0.92)", "paper name: dSARSA(λ), SARSA(λ), dQ(λ), dQ(0), Q(λ), "
                                   "SARSA(λ)+aug"),
-    "alpha": (0.4, "learning rate α (per tiling: α/16)"),
-    "gamma": (0.98, "discount γ"),
-    "epsilon": (0.05, "ε of the ε-greedy policy"),
-    "seed": (-1, "agent RNG seed; -1 = random"),
+    "alpha": (0.4, "learning rate α (per tiling: α/16)", (0.0, 1e3)),
+    "gamma": (0.98, "discount γ", (0.0, 1.0)),
+    "epsilon": (0.05, "ε of the ε-greedy policy", (0.0, 1.0)),
+    "seed": (-1, "agent RNG seed; -1 = random", (-1, 2**31 - 1)),
     "control_period": (_CONFIG.h, "h: the learner's control period (s); joint_states may come "
-                                  "faster (it acts on the first state at or after each instant)"),
+                                  "faster (it acts on the first state at or after each instant)",
+                                  (1e-4, 10.0)),
     "delay_source": (_CONFIG.delay_source, "echo | estimate (no echo: receipt−stamp+compute+"
                                            "actuation_latency) | fixed | identify (no echo: "
                                            "from the kink each torque change leaves in the "
                                            "joint positions)"),
-    "fixed_delay_steps": (_CONFIG.fixed_delay_steps, "τ used when delay_source is fixed"),
+    "fixed_delay_steps": (_CONFIG.fixed_delay_steps, "τ used when delay_source is fixed",
+                          (0.0, 100.0)),
     "actuation_latency": (_CONFIG.actuation_latency,
-                          "added to the estimated delay without echo (s)"),
-    "identify_max_delay": (0.15, "identify: longest control delay searched for (s)"),
+                          "added to the estimated delay without echo (s)", (0.0, 10.0)),
+    "identify_max_delay": (0.15, "identify: longest control delay searched for (s)", (1e-3, 10.0)),
     "identify_half_window": (0.025, "identify: half-width of the fit around an effect instant "
-                                    "(s; keep below h − 2·jitter)"),
+                                    "(s; keep below h − 2·jitter)", (1e-3, 1.0)),
     "identify_max_cost_ratio": (0.5, "identify: accept a fit only if the torque step cuts the "
-                                     "residual variance to this fraction"),
+                                     "residual variance to this fraction", (0.0, 1.0)),
     "identify_arm": (list(ARM_FIELDS_DEFAULT), "identify: the arm model [l1, m1, m2, I1, I2, c1, "
                                                "c2, b1, b2] (SI) whose inertia scales the step"),
     "echo_timeout": (_CONFIG.echo_timeout,
-                     "a command not echoed within this is counted as lost (s)"),
-    "delay_window": (_CONFIG.delay_window, "samples in the running median of the control delay"),
+                     "a command not echoed within this is counted as lost (s)", (1e-3, 60.0)),
+    "delay_window": (_CONFIG.delay_window, "samples in the running median of the control delay",
+                     (1, 100000)),
     "effective_action": (_CONFIG.effective_action, "measured (each command weighted by when it "
                                                    "really acted) | median (eq. 9 with τ = "
                                                    "median delay / h)"),
-    "episode_duration": (DEFAULT_EPISODE_SECONDS, "episode length (s)"),
-    "goal_angle": (GOAL_ANGLE, "eq. (14) goal region: |φ1|, |φ2| below this (rad)"),
-    "goal_velocity": (GOAL_VELOCITY, "eq. (14) goal region: |φ̇1|, |φ̇2| below this (rad/s)"),
+    "episode_duration": (DEFAULT_EPISODE_SECONDS, "episode length (s)", (1e-3, 1e6)),
+    "goal_angle": (GOAL_ANGLE, "eq. (14) goal region: |φ1|, |φ2| below this (rad)", (0.0, 10.0)),
+    "goal_velocity": (GOAL_VELOCITY, "eq. (14) goal region: |φ̇1|, |φ̇2| below this (rad/s)",
+                      (0.0, 100.0)),
     "end_on_goal": (_CONFIG.end_on_goal, "the absorbing goal protocol: +100 on reaching the goal "
                                          "region ends the episode as terminal (no bootstrap); "
                                          "false: hold (+100 per step in the region, episodes "
@@ -79,14 +83,16 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "train": (_CONFIG.train, "false: greedy policy (ε = 0), no updates; the checkpoint is "
                               "only read"),
     "augment_steps": (_CONFIG.augment_steps,
-                      "previous actions in the augmented state (+aug methods)"),
+                      "previous actions in the augmented state (+aug methods)", (0, 10)),
     "state_widths": ("pi", "tile widths: pi (π/10 rad, π rad/s) or paper (1/12 rad, 1/6 rad/s)"),
-    "table_size": (2**22, "weights in the tile-coding hash table"),
+    "table_size": (2**22, "weights in the tile-coding hash table", (16, 2**30)),
     "joint_names": (["joint1", "joint2"], "joint order of states and commands"),
     "torque_limits": (list(TORQUE_LIMITS), "torque grid range per joint: ±limit (Nm)"),
-    "torque_steps": (TORQUE_STEPS, "equidistant torques per joint in the grid (5: 5×5 actions)"),
+    "torque_steps": (TORQUE_STEPS, "equidistant torques per joint in the grid (5: 5×5 actions)",
+                     (2, 101)),
     "qos_depth": (500, "queue depth of joint_states and actuation_echo: what arrives while the "
-                       "learner is busy waits here (keep >= the sim's late_tick_window / h)"),
+                       "learner is busy waits here (keep >= the sim's late_tick_window / h)",
+                       (1, 100000)),
     "publish_ros2_control": (False, "also publish effort_controller/commands"),
     "reset_service": ("/sim_node/reset", "std_srvs/Trigger called between episodes; "
                                          "empty: none"),
@@ -94,21 +100,22 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "trust_pickle": (False, "also read an old pickle checkpoint: a pickle can run any code "
                             "when loaded, so only one you wrote yourself (docs/RELIABILITY.md)"),
     "checkpoint_period": (30.0, "wall seconds between checkpoints, written in the background "
-                                "(0: only at shutdown)"),
+                                "(0: only at shutdown)", (0.0, 1e6)),
     "thread_priority": (0, "SCHED_FIFO priority (1-99) of the thread that serves observations; "
-                           "0 = normal scheduling; falls back with a warning"),
+                           "0 = normal scheduling; falls back with a warning", (0, 99)),
     "cpu_affinity": ("", "CPUs that thread may run on, as taskset lists them ('1', '0,2-3'); "
                          "empty = no change"),
     "lock_memory": (False, "mlockall the process after start-up (weights never paged out)"),
     "gap_tolerance": (5.0, "a gap of more than this many periods between joint_states ends the "
-                           "episode as interrupted (no update spans it)"),
+                           "episode as interrupted (no update spans it)", (1.0, 1000.0)),
     "stamp_tolerance": (_LOOP.stamp_tolerance, "a joint_states/echo stamp more than this ahead "
-                                               "of the node clock is dropped (s)"),
+                                               "of the node clock is dropped (s)", (1e-6, 1e6)),
     "state_timeout": (_LOOP.state_timeout, "wall seconds without joint_states before the "
                                            "watchdog ends the episode, commands zero torque and "
-                                           "puts /diagnostics to ERROR"),
+                                           "puts /diagnostics to ERROR", (1e-3, 3600.0)),
     "reset_timeout": (_LOOP.reset_timeout, "wall seconds a reset call may take; then a new "
-                                           "episode begins without reset (counted)"),
+                                           "episode begins without reset (counted)",
+                                           (1e-3, 3600.0)),
     "estimate_velocity": (_LOOP.estimate_velocity,
                           "velocities missing (an empty array) or NaN in joint_states — "
                           "hardware without a velocity interface — are estimated from the "
@@ -121,8 +128,9 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
                         "safety: [low, high] per joint (rad, joint_names order); a state outside "
                         "commands zero torque and disarms until ~/arm; empty: no limit"),
     "max_speed": (_LOOP.max_speed, "safety: |joint velocity| (rad/s) beyond which the learner "
-                                   "commands zero torque and disarms; 0: no limit"),
-    "diagnostics_period": (1.0, "wall seconds between /diagnostics messages (0: only on news)"),
+                                   "commands zero torque and disarms; 0: no limit", (0.0, 1e6)),
+    "diagnostics_period": (1.0, "wall seconds between /diagnostics messages (0: only on news)",
+                           (0.0, 3600.0)),
 }
 
 #: The learner parameters that may change while the node runs → the check start-up applies too
@@ -145,6 +153,8 @@ def apply_live_parameters(learner: LiveLearner, changes: dict[str, Any]) -> None
 #: name → default of every learner parameter.
 LEARNER_DEFAULTS: dict[str, Any] = {k: list(v[0]) if isinstance(v[0], list) else v[0]
                                    for k, v in LEARNER_PARAMETERS.items()}
+#: name → (low, high) of the numeric parameters (the descriptors' ranges; checked offline too).
+LEARNER_RANGES: dict[str, tuple] = {k: v[2] for k, v in LEARNER_PARAMETERS.items() if len(v) > 2}
 
 
 def coerce_parameter(name: str, value: Any) -> Any:
@@ -247,6 +257,10 @@ def load_learner_parameters(params_file: str | Path | None = None,
         if name not in LEARNER_DEFAULTS:
             raise ValueError(f"learner parameter '{name}' does not exist")
         params[name] = coerce_parameter(name, value)
+    for name, (low, high) in LEARNER_RANGES.items():  # what the node's descriptors enforce
+        if not low <= params[name] <= high:
+            raise ValueError(f"learner parameter '{name}' must be in [{low:g}, {high:g}], got "
+                             f"{params[name]!r}")
     return params, warnings
 
 

@@ -20,7 +20,12 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -388,7 +393,8 @@ def seconds_to_stamp(t: float, msg_type):
 
 # ------------------------------------------------------------------------------- parameters
 
-#: name → (default, description): a node's parameter table. A default may be a
+#: name → (default, description[, (low, high)]): a node's parameter table; the optional bounds
+#: become the descriptor's FloatingPointRange/IntegerRange. A default may be a
 #: ``Parameter.Type`` (e.g. ``STRING_ARRAY``) for a list parameter that is unset by default.
 ParameterTable = Mapping[str, tuple[Any, str]]
 #: name → check of a parameter that may change at run time: returns the value to use (e.g. the
@@ -443,8 +449,16 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
         raise KeyError(f"live parameters not in the table: {sorted(unknown)}")
     overrides = getattr(node, "_parameter_overrides", {})  # -p / --params-file values
     values: dict[str, Any] = {}
-    for name, (default, description) in table.items():
+    for name, (default, description, *bounds) in table.items():
         descriptor = ParameterDescriptor(description=description, read_only=name not in live)
+        if bounds:  # shown by `ros2 param describe`, enforced by rclpy at start and at run time
+            low, high = bounds[0]
+            if isinstance(default, int) and not isinstance(default, bool):
+                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                         step=1)]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(
+                    from_value=float(low), to_value=float(high), step=0.0)]
         unset_list = getattr(default, "ros_type", None)  # core.validation.EmptyList
         if unset_list is not None:
             default = Parameter.Type[unset_list]
