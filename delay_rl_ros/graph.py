@@ -16,6 +16,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.ros_env import PACKAGE_ROOT
 
 PACKAGE = "delay_rl_ros"
@@ -110,7 +111,8 @@ def real_arm_graph(params_file: str | Path | None = None, namespace: str = "",
     return nodes
 
 
-def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_factor: float = 1.0,
+def closed_loop_graph(delay: float = PAPER_DELAY, jitter: float = 0.0,
+                      real_time_factor: float = 1.0,
                       algorithm: str = "dSARSA(0.92)", record: str | None = None,
                       seed: int = -1, learner_parameters: dict | None = None,
                       sim_parameters: dict | None = None, monitors: int = 0,

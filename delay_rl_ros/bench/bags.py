@@ -35,6 +35,7 @@ import numpy as np
 
 from delay_rl_ros.analysis import encode_float64, encode_joint_state, encode_time_reference
 from delay_rl_ros.bag import BagWriter, qos_profile_dict
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 NS = 1_000_000_000
 JOINTS = ("joint1", "joint2")
@@ -85,7 +86,7 @@ def _diagnostics(stamp_ns: int, values: dict) -> bytes:
     return bytes(ts.serialize_cdr(msg, "diagnostic_msgs/msg/DiagnosticArray"))
 
 
-def simulate_stack(folder: str | Path, duration: float, *, delay: float = 0.037,
+def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_DELAY,
                    jitter: float = 0.0, seed: int = 0, params: dict | None = None,
                    start_ns: int = 1_700_000_000 * NS, transport: float = 0.0004,
                    compute: float = 0.0003, reset_latency: float = 0.002,
@@ -324,7 +325,7 @@ def run(quick: bool = False) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="delay_rl_bench_bags_"))
     try:
         t0 = time.perf_counter()
-        sim = simulate_stack(tmp / "hour", duration, delay=0.037, jitter=0.002, seed=1)
+        sim = simulate_stack(tmp / "hour", duration, delay=PAPER_DELAY, jitter=0.002, seed=1)
         synth_s = time.perf_counter() - t0
         bag = tmp / "hour"
         size = sum(f.stat().st_size for f in bag.iterdir())

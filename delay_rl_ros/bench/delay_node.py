@@ -30,6 +30,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from delay_rl_ros.bench.stats import summarize
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.processes import spawn
 from delay_rl_ros.ros_env import isolated_ros_env
 
@@ -120,9 +121,9 @@ def run(quick: bool) -> dict:
     seconds = 3.0 if quick else 15.0
     return {
         "relay_delay0": run_case(0.0, 20.0, seconds, []),
-        "delay_37ms_thread_20hz": run_case(0.037, 20.0, seconds, []),
-        "delay_37ms_timer_20hz": run_case(0.037, 20.0, seconds, ["release_thread:=false"]),
-        "delay_37ms_thread_1khz": run_case(0.037, 1000.0, seconds, []),
-        "delay_37ms_thread_1khz_nospin": run_case(0.037, 1000.0, seconds,
+        "delay_37ms_thread_20hz": run_case(PAPER_DELAY, 20.0, seconds, []),
+        "delay_37ms_timer_20hz": run_case(PAPER_DELAY, 20.0, seconds, ["release_thread:=false"]),
+        "delay_37ms_thread_1khz": run_case(PAPER_DELAY, 1000.0, seconds, []),
+        "delay_37ms_thread_1khz_nospin": run_case(PAPER_DELAY, 1000.0, seconds,
                                                   ["release_spin_max:=0.0"]),
     }

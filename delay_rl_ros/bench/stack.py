@@ -24,6 +24,7 @@ from std_msgs.msg import Float64
 
 from delay_rl_ros.bringup.probe import ProbeNode
 from delay_rl_ros.cli.bringup import START_ORDER, executable_command
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.graph import NodeSpec, closed_loop_graph
 from delay_rl_ros.nodes.common import sensor_qos
 from delay_rl_ros.processes import spawn, stop_process_group
@@ -84,7 +85,7 @@ class Probe(ProbeNode):
 class Stack:
     """The closed loop's nodes as processes that can be killed and restarted one by one."""
 
-    def __init__(self, out: Path, real_time_factor: float = 1.0, delay: float = 0.037,
+    def __init__(self, out: Path, real_time_factor: float = 1.0, delay: float = PAPER_DELAY,
                  checkpoint_period: float = 2.0, record: bool = True, seed: int = 3,
                  learner_parameters: dict | None = None, sim_parameters: dict | None = None,
                  domain_id: int | None = None) -> None:

@@ -25,6 +25,7 @@ from delay_rl_ros.bringup import (  # noqa: F401 - re-exported: the old import p
     write_results,
 )
 from delay_rl_ros.cli.main import UsageError
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.graph import closed_loop_graph, share_dir
 from delay_rl_ros.view.channels import DEFAULT_HOST, DEFAULT_PORT, FOXGLOVE_LAYOUT
 
@@ -32,7 +33,8 @@ from delay_rl_ros.view.channels import DEFAULT_HOST, DEFAULT_PORT, FOXGLOVE_LAYO
 def register(subparsers) -> None:
     p = subparsers.add_parser("bringup", help="run the live closed loop over DDS",
                               description=__doc__)
-    p.add_argument("--delay", type=float, default=0.037, help="command-path delay, s")
+    p.add_argument("--delay", type=float, default=PAPER_DELAY,
+                   help=f"command-path delay, s (default {PAPER_DELAY})")
     p.add_argument("--jitter", type=float, default=0.0, help="± uniform jitter, s")
     p.add_argument("--duration", type=float, default=60.0, help="wall-clock seconds to run")
     p.add_argument("--episodes", type=int,

@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 from delay_rl_ros.cli.main import UsageError
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 
 def register(subparsers) -> None:
@@ -30,7 +31,8 @@ def register(subparsers) -> None:
                    choices=("measured", "median", "nominal"),
                    help="train at the measured distribution, its median only, or the nominal "
                         "injected delay (default: measured)")
-    p.add_argument("--delay", type=float, default=0.037, help="injected delay, s (0.037)")
+    p.add_argument("--delay", type=float, default=PAPER_DELAY,
+                   help=f"injected delay, s ({PAPER_DELAY})")
     p.add_argument("--jitter", type=float, default=0.0, help="± uniform jitter, s (0)")
     p.add_argument("--real-time-factor", type=float, default=1.0,
                    help="simulator speed for measuring and deploying (default 1: at 5 the "

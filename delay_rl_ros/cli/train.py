@@ -26,6 +26,7 @@ from pathlib import Path
 
 from delay_rl_ros.cli.experiment import add_backend_options, backend_spec
 from delay_rl_ros.cli.main import UsageError
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 
 def register(subparsers) -> None:
@@ -90,7 +91,7 @@ def resolve_delays(args):
         if args.delay is not None or args.jitter:
             raise UsageError("give either --delay-from or --delay/--jitter, not both")
         return delays_from(args.delay_from)
-    return constant_delay(0.037 if args.delay is None else args.delay, args.jitter)
+    return constant_delay(PAPER_DELAY if args.delay is None else args.delay, args.jitter)
 
 
 def learner_params(args) -> dict:

@@ -53,6 +53,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_H,
     GOAL_ANGLE,
     GOAL_VELOCITY,
+    PAPER_DELAY_STEPS,
     arm_goal_step,
 )
 
@@ -69,7 +70,7 @@ class LearnerConfig:
 
     h: float = DEFAULT_H  # [s]
     delay_source: str = "echo"
-    fixed_delay_steps: float = 0.74
+    fixed_delay_steps: float = PAPER_DELAY_STEPS
     actuation_latency: float = 0.0
     echo_timeout: float = DEFAULT_ECHO_TIMEOUT  # [s]
     delay_window: int = DEFAULT_DELAY_WINDOW

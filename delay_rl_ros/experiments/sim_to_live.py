@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.experiments.delays import DelayDistribution, constant_delay, empirical_delay
 from delay_rl_ros.experiments.plots import save_figure
 
@@ -247,7 +248,7 @@ class Plan:
     methods: tuple[str, ...] = ("dSARSA(0.92)", "SARSA(0.92)")
     seeds: int = 1
     train_at: tuple[str, ...] = ("measured",)
-    delay: float = 0.037
+    delay: float = PAPER_DELAY
     jitter: float = 0.0
     rtf: float = 1.0
     measure_seconds: float = 12.0

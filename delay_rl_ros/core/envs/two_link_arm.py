@@ -111,6 +111,8 @@ reaching it, the episode ends there as terminal."""
 DEFAULT_H = 0.05  # [s] sampling period h
 DEFAULT_MAX_SUBSTEP = DEFAULT_H / 5  # [s] longest RK4 sub-step
 DEFAULT_EPISODE_SECONDS = 3.0  # [s] episode length (60 steps of h)
+PAPER_DELAY_STEPS = 0.74  # τ_d of the paper's arm experiments (Sec. IV-B), relative to h
+PAPER_DELAY = 0.037  # [s] = PAPER_DELAY_STEPS · DEFAULT_H: the stack's injected delay
 TORQUE_STEPS = 5
 """Equidistant torques per joint in the discrete action grid (5 × 5 = 25 actions)."""
 
