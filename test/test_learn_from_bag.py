@@ -27,15 +27,15 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
 from delay_rl_ros.analysis import RunTopics, encode_joint_state, encode_time_reference
-from delay_rl_ros.analysis.learn_from_bag import (
-    LEARNER_DEFAULTS,
-    learn_from_bag,
-    load_learner_parameters,
-    parse_override,
-)
+from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.bench.bags import simulate_stack
 from delay_rl_ros.core.checkpoint import load_checkpoint
+from delay_rl_ros.core.learner_parameters import (
+    LEARNER_DEFAULTS,
+    load_learner_parameters,
+    parse_override,
+)
 from delay_rl_ros.graph import closed_loop_graph
 
 REPO = Path(__file__).resolve().parents[1]

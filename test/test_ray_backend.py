@@ -286,7 +286,7 @@ def test_sweep_csv_is_the_same_on_ray(local_ray, tmp_path):
 
 # ---------------------------------------------------------------------- delay-rl train on Ray
 def _train_spec(episodes: int, seed: int = 3, eval_episodes: int = 10, jitter: float = 0.005):
-    from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters
+    from delay_rl_ros.core.learner_parameters import load_learner_parameters
     from delay_rl_ros.experiments.delays import constant_delay
     from delay_rl_ros.experiments.train import TrainSpec
 

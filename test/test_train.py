@@ -12,10 +12,9 @@ import pytest
 from scipy.stats import ks_2samp
 
 from delay_rl_ros.analysis import encode_float64, encode_joint_state
-from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters, resume_learner
 from delay_rl_ros.bag import BagWriter
-from delay_rl_ros.core.checkpoint import load_checkpoint
-from delay_rl_ros.core.learner_parameters import build_learner
+from delay_rl_ros.core.checkpoint import load_checkpoint, resume_learner
+from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
 from delay_rl_ros.core.runs.arm import run_arm
 from delay_rl_ros.experiments.delays import DelayDistribution, delays_from
 from delay_rl_ros.experiments.train import (

@@ -49,26 +49,20 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.analysis import NS, RunStreams, RunTopics, read_run
+from delay_rl_ros.analysis import RunStreams, RunTopics, read_run
 from delay_rl_ros.analysis.cdr import CdrError, decode_int64_array
 from delay_rl_ros.analysis.experience import (
-    EVENT_ORDERS,
-    Experience,
     build_experience,
-    final_states,
 )
-from delay_rl_ros.analysis.feeding import AMBIGUITY_S, feed
+from delay_rl_ros.analysis.feeding import feed
 from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.core import journal
 from delay_rl_ros.core.checkpoint import checkpoint_state, resume_learner, save_checkpoint
 from delay_rl_ros.core.learner_loop import LearnerLoop, replay
 from delay_rl_ros.core.learner_parameters import (
-    LEARNER_DEFAULTS,
     build_learner,
-    load_learner_parameters,
     loop_config,
-    parse_override,
 )
 from delay_rl_ros.core.live_learner import LiveLearner
 
@@ -369,12 +363,3 @@ def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | No
     if out is not None:
         save_checkpoint(Path(out), checkpoint_state(learner) | {"learned_from": str(bag)})
     return learner, report
-
-
-# The parameter loading lives in core.learner_parameters, the experience in analysis.experience,
-# the feeding in analysis.feeding, the checkpoint state in core.checkpoint; importable from here
-# as before.
-__all__ = ["AMBIGUITY_S", "EVENT_ORDERS", "Experience", "LEARNER_DEFAULTS", "LearnReport",
-           "NS", "build_experience", "build_learner", "checkpoint_state", "feed", "final_states",
-           "learn_from_bag", "learn_from_run", "load_learner_parameters", "parse_override",
-           "resume_learner"]

@@ -317,8 +317,9 @@ def run(quick: bool = False) -> dict:
     """Synthesise the bag, time analyze and learn-from-bag (see the module docstring)."""
     from delay_rl_ros.analysis import read_run
     from delay_rl_ros.analysis.analyze import analyze_bag
-    from delay_rl_ros.analysis.learn_from_bag import learn_from_run, load_learner_parameters
+    from delay_rl_ros.analysis.learn_from_bag import learn_from_run
     from delay_rl_ros.bag import open_bag
+    from delay_rl_ros.core.learner_parameters import load_learner_parameters
 
     duration = 600.0 if quick else 3600.0
     repeats = 1 if quick else 3

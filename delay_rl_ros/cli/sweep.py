@@ -70,7 +70,6 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from delay_rl_ros.experiments.backends import BackendError
-    from delay_rl_ros.experiments.report import write_json
     from delay_rl_ros.experiments.runner import (
         NOT_RESULT_OPTIONS,
         _worker_init,
@@ -80,7 +79,7 @@ def run(args) -> int:
         prepare_out,
     )
     from delay_rl_ros.experiments.specs import build_jobs
-    from delay_rl_ros.experiments.streaming import run_jobs
+    from delay_rl_ros.experiments.streaming import run_jobs, write_json
     from delay_rl_ros.experiments.sweep import (
         GRID_KEYS,
         SWEEP_FORMAT,

@@ -95,9 +95,8 @@ def resolve_delays(args):
 
 
 def learner_params(args) -> dict:
-    from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters
     from delay_rl_ros.core.agents import Method
-    from delay_rl_ros.core.learner_parameters import command_line_overrides
+    from delay_rl_ros.core.learner_parameters import command_line_overrides, load_learner_parameters
 
     overrides = command_line_overrides(args.method, args.param)
     if args.table_size is not None:

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 
 from delay_rl_ros.experiments.plots import plot_figure
 from delay_rl_ros.experiments.results import group_results
 from delay_rl_ros.experiments.runner import Outcome, csv_columns
+from delay_rl_ros.experiments.streaming import write_json
 from delay_rl_ros.experiments.summary import summarize
 
 
@@ -58,12 +56,6 @@ def tile_summary(outcome: Outcome) -> list[dict]:
             row[name + "_sd"] = float(v.std(ddof=1)) if v.size > 1 else 0.0
         out.append(row)
     return out
-
-
-def write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1) + "\n")
-    os.replace(tmp, path)
 
 
 def finish(outcome: Outcome) -> tuple[str, dict]:

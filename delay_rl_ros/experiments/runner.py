@@ -22,7 +22,7 @@ import numpy as np
 
 from delay_rl_ros.experiments.backends import BackendSpec
 from delay_rl_ros.experiments.specs import ExperimentConfig, Job, build_jobs
-from delay_rl_ros.experiments.streaming import CsvFormat, rewrite_sorted, run_jobs
+from delay_rl_ros.experiments.streaming import CsvFormat, rewrite_sorted, run_jobs, write_json
 
 WMAZE_CURVE_COLUMNS = ("method", "lambda", "alpha", "delay", "run", "step", "performance",
                        "diverged")
@@ -249,8 +249,6 @@ def check_resumable(json_path: Path, cfg_json: dict) -> None:
 
 def write_start_metadata(json_path: Path, cfg_json: dict, jobs: int) -> None:
     """``figN.json`` at the start (complete: false), so a killed run can be resumed safely."""
-    from delay_rl_ros.experiments.report import write_json
-
     write_json(json_path, {"config": cfg_json, "complete": False, "runs_total": jobs})
 
 

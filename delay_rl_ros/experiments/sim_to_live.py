@@ -147,8 +147,8 @@ def offline_resampled(checkpoint: Path, method: str, measured: DelayDistribution
     """The sim-to-sim baseline: the same policy, the same start states, offline at the
     measured distribution, but other delay draws (``seeds``): how much of a live/offline gap
     the delay noise alone makes on this chaotic task."""
-    from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters, resume_learner
-    from delay_rl_ros.core.learner_parameters import build_learner
+    from delay_rl_ros.core.checkpoint import resume_learner
+    from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
     from delay_rl_ros.experiments.train import evaluate, sim_start_states
 
     p, _ = load_learner_parameters(None, dict(params or {}) | {"algorithm": method})
@@ -266,7 +266,7 @@ class Plan:
 def run_session(plan: Plan) -> dict:
     """All three phases; writes ``summary.json``, ``deployments.csv`` and ``sim_to_live.png``
     to ``plan.out`` and returns the summary."""
-    from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters
+    from delay_rl_ros.core.learner_parameters import load_learner_parameters
     from delay_rl_ros.experiments.delays import delays_from
 
     out = plan.out
@@ -478,8 +478,8 @@ def report_again(out: Path) -> dict:
     """Rebuild a finished session's report from its folder (``summary.json``,
     ``deployments.csv``, the checkpoints and the live runs' ``control_delay.csv``),
     re-running the offline evaluations (at the measured distribution, other delay draws)."""
-    from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters, resume_learner
-    from delay_rl_ros.core.learner_parameters import build_learner
+    from delay_rl_ros.core.checkpoint import resume_learner
+    from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
     from delay_rl_ros.experiments.delays import delays_from
     from delay_rl_ros.experiments.train import evaluate, sim_start_states
 

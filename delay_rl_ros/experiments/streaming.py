@@ -14,6 +14,7 @@ kill, and refuses a file holding runs that are not among the jobs.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
@@ -234,4 +235,11 @@ def rewrite_sorted(path: Path, header: bytes, blocks: dict[int, tuple[int, int]]
             offset, length = blocks[index]
             src.seek(offset)
             dst.write(src.read(length))
+    os.replace(tmp, path)
+
+
+def write_json(path: Path, data: dict) -> None:
+    """``data`` to ``path`` as JSON, atomically (a temporary file, then a rename)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
     os.replace(tmp, path)
