@@ -72,6 +72,15 @@ class JointStateData:
     frame_id: str = ""
 
 
+def header_stamp_ns(data: bytes) -> int:
+    """The ``header.stamp`` (ns) of any stamped message's CDR (little- or big-endian): the
+    first field after the 4-byte encapsulation header. The one raw-stamp reader."""
+    if len(data) < 12:
+        raise CdrError("payload too short for a header stamp")
+    sec, nsec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return sec * NS + nsec
+
+
 def decode_joint_state(data: bytes) -> JointStateData:
     """sensor_msgs/msg/JointState CDR → :class:`JointStateData`; CdrError if it does not parse."""
     _check(data, 4 + 12)

@@ -25,7 +25,7 @@ from sensor_msgs.msg import TimeReference
 
 from delay_rl_ros.bench.live import _diag_of, _Probe, echo_stamps
 from delay_rl_ros.bench.stats import summarize
-from delay_rl_ros.cli.bringup import Processes
+from delay_rl_ros.bringup.node_processes import Processes
 from delay_rl_ros.graph import NodeSpec, config_dir
 from delay_rl_ros.ros_env import isolated_ros_env
 

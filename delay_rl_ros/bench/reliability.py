@@ -273,8 +273,9 @@ def bag_rows() -> list[Row]:
 
 
 def live_rows(run_seconds: float = 6.0) -> list[Row]:
+    from delay_rl_ros.analysis.cdr import header_stamp_ns
     from delay_rl_ros.bag import open_bag
-    from delay_rl_ros.cli.bringup import Processes
+    from delay_rl_ros.bringup.node_processes import Processes
     from delay_rl_ros.graph import NodeSpec, config_dir
     from delay_rl_ros.ros_env import isolated_ros_env
 
@@ -321,15 +322,11 @@ def live_rows(run_seconds: float = 6.0) -> list[Row]:
     try:
         repair = _cli("bag", "repair", str(work / "killed"))
         with open_bag(work / "watch") as r:
-            states = [(int.from_bytes(m.data[4:8], "little") * 10**9
-                       + int.from_bytes(m.data[8:12], "little"), m) for m in
-                      r.messages(["/joint_states"])]
+            states = [(header_stamp_ns(m.data), m) for m in r.messages(["/joint_states"])]
             echoes = [m.log_time_ns for m in r.messages(["/actuation_echo"])]
             decoded = {t: r.decode(m) for t, m in states}
         with open_bag(work / "killed") as r:
-            got = {int.from_bytes(m.data[4:8], "little") * 10**9
-                   + int.from_bytes(m.data[8:12], "little")
-                   for m in r.messages(["/joint_states"])}
+            got = {header_stamp_ns(m.data) for m in r.messages(["/joint_states"])}
         before_kill = [t for t, _ in states if t < kill_ns - 10**9]
         lost_at = [i for i, t in enumerate(before_kill) if t not in got]
         lost_old = len(lost_at)

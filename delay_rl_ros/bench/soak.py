@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 import psutil
 
+from delay_rl_ros.analysis.cdr import header_stamp_ns
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.bench.live import _diag_of, _Probe
 from delay_rl_ros.bench.stats import load_average
-from delay_rl_ros.cli.bringup import Processes
+from delay_rl_ros.bringup.node_processes import Processes
 from delay_rl_ros.graph import NodeSpec, config_dir
 from delay_rl_ros.ros_env import isolated_ros_env
 
@@ -38,10 +39,9 @@ RECORDED = ("/joint_states", "/actuation_echo", "/command")
 
 
 def _stamps_ns(reader, topic: str) -> np.ndarray:
-    """header.stamp of every recorded message (CDR: 4-byte header, int32 sec, uint32 ns)."""
-    return np.array(sorted(int.from_bytes(m.data[4:8], "little", signed=True) * 10**9
-                           + int.from_bytes(m.data[8:12], "little")
-                           for m in reader.messages([topic])), dtype=np.int64)
+    """header.stamp of every recorded message."""
+    return np.array(sorted(header_stamp_ns(m.data) for m in reader.messages([topic])),
+                    dtype=np.int64)
 
 
 def soak_run(seconds: float, period: float = PERIOD, warmup: float = 10.0,

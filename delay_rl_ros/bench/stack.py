@@ -22,8 +22,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
+from delay_rl_ros.analysis.cdr import header_stamp_ns
+from delay_rl_ros.bringup.node_processes import executable_command
 from delay_rl_ros.bringup.probe import ProbeNode
-from delay_rl_ros.cli.bringup import START_ORDER, executable_command
+from delay_rl_ros.bringup.session import START_ORDER
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.graph import NodeSpec, closed_loop_graph
 from delay_rl_ros.nodes.common import sensor_qos
@@ -31,10 +33,9 @@ from delay_rl_ros.processes import spawn, stop_process_group
 from delay_rl_ros.ros_env import isolated_ros_env
 
 
-def _stamp(cdr: bytes, offset: int = 4) -> float:
-    """A builtin_interfaces/Time at ``offset`` of little- or big-endian CDR, in seconds."""
-    sec, nanosec = struct.unpack_from("<iI" if cdr[1] & 1 else ">iI", cdr, offset)
-    return sec + nanosec * 1e-9
+def _stamp(cdr: bytes) -> float:
+    """The header stamp of a stamped message's CDR, in seconds."""
+    return header_stamp_ns(cdr) * 1e-9
 
 
 class Probe(ProbeNode):

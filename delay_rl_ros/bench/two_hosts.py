@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from delay_rl_ros.bench.stats import load_average, summarize
-from delay_rl_ros.cli.bringup import Processes, executable_command
+from delay_rl_ros.bringup.node_processes import Processes, executable_command
 from delay_rl_ros.graph import NodeSpec, config_dir
 from delay_rl_ros.processes import spawn
 from delay_rl_ros.ros_env import isolated_ros_env

@@ -13,15 +13,8 @@ import math
 import sys
 from pathlib import Path
 
-from delay_rl_ros.bringup import (  # noqa: F401 - re-exported: the old import paths
-    RECORDED_FROM_THE_START,
-    START_ORDER,
-    STOP_SIGNALS,
-    Monitor,
-    Processes,
-    executable_command,
+from delay_rl_ros.bringup import (
     run_loop,
-    write_learner_parameters,
     write_results,
 )
 from delay_rl_ros.cli.main import UsageError
