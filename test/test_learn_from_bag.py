@@ -507,7 +507,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
 ])
 def test_final_states_are_the_first_unanswered_before_each_return(log, has_command, returns,
                                                                   want):
-    from delay_rl_ros.analysis.learn_from_bag import final_states
+    from delay_rl_ros.analysis.experience import final_states
 
     got = final_states(np.array(log, np.int64), np.array(has_command, bool),
                        np.array(returns, np.int64))

@@ -252,6 +252,48 @@ class DelayRlNode(Node):
         """Last words before the node is destroyed (the context is still valid)."""
 
 
+class RelayNode(DelayRlNode):
+    """The base of the nodes that copy topics of the graph (delay_node, recorder_node): the
+    topic discovery, once. ``discover`` runs every ``period`` s (steady clock) until the
+    subclass calls ``stop_discovery``; ``publishers`` and ``message_type`` are what it uses to
+    find a topic's publishers, its type and (``qos_for_publishers``) the QoS to copy."""
+
+    def start_discovery(self, period: float) -> None:
+        if not (isinstance(period, (int, float)) and period > 0):
+            raise ValueError(f"parameter 'discovery_period' must be > 0, got {period!r}")
+        self._discovery_timer = self.create_timer(float(period), self.discover,
+                                                  clock=self.steady_clock)
+        self.discover()
+
+    def stop_discovery(self) -> None:
+        self._discovery_timer.cancel()
+
+    def discover(self) -> None:
+        """Look at the graph for the topics this node copies (subclasses)."""
+        raise NotImplementedError
+
+    def publishers(self, topic: str, type_name: str | None = None,
+                   others_only: bool = True) -> list:
+        """The publishers of ``topic`` (of ``type_name`` if given; ``others_only``: not this
+        node's own, e.g. a relay's output on its input's name)."""
+        return [i for i in self.get_publishers_info_by_topic(topic)
+                if not (others_only and i.node_name == self.get_name()
+                        and i.node_namespace == self.get_namespace())
+                and (type_name is None or i.topic_type == type_name)]
+
+    def message_type(self, topic: str, types: list[str]) -> tuple[str, type]:
+        """The one type of ``topic`` (its publishers offer ``types``) and its class; a
+        ``ValueError`` naming the topic when there is not exactly one, or it is unknown."""
+        if len(set(types)) != 1:
+            raise ValueError(f"{topic} has publishers of {len(set(types))} types "
+                             f"{sorted(set(types))}")
+        (type_name,) = set(types)
+        try:
+            return type_name, import_message_type(type_name)
+        except ValueError as exc:
+            raise ValueError(f"{topic}: {exc}") from None
+
+
 #: What a callback raises on an input nobody validated: rclpy's own /clock subscription on a
 #: negative time (ValueError), a deserialised field of an unexpected type or size.
 INPUT_ERRORS = (ValueError, TypeError, IndexError, KeyError, ArithmeticError)

@@ -53,9 +53,9 @@ from delay_rl_ros.core.delay_queue import (
     validate_seed,
 )
 from delay_rl_ros.nodes.common import (
-    DelayRlNode,
     Diagnostics,
     DropCounter,
+    RelayNode,
     declare_parameters,
     import_message_type,
     qos_for_publishers,
@@ -113,7 +113,7 @@ def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
     return value
 
 
-class DelayNode(DelayRlNode):
+class DelayNode(RelayNode):
     """Raw relay ``input_topic`` → ``output_topic`` through a DelayQueue."""
 
     def __init__(self, node_name: str = "delay_node", **kwargs: Any) -> None:
@@ -138,7 +138,7 @@ class DelayNode(DelayRlNode):
             max_queue=validate_max_queue(p["max_queue"]), keep_order=p["keep_order"],
             seed=validate_seed(p["seed"]))
 
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._steady = self.steady_clock
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
         self._sched_clock = self._steady if p["use_wall_clock"] else self.get_clock()
         self._lateness = LatenessStats()
@@ -173,9 +173,7 @@ class DelayNode(DelayRlNode):
         self._diagnostics = Diagnostics(self, f"delay {self._input} -> {self._output}")
         self._diag_timer = (self.create_timer(diag_period, self.publish_diagnostics,
                                               clock=self._steady) if diag_period > 0 else None)
-        self._discovery_timer = self.create_timer(discovery_period, self._try_connect,
-                                                  clock=self._steady)
-        self._try_connect()
+        self.start_discovery(discovery_period)
 
     # -- parameters ------------------------------------------------------------------------------
     def _resolve(self, param: str, topic: str) -> str:
@@ -192,13 +190,11 @@ class DelayNode(DelayRlNode):
                 setattr(self._queue, name, value)
 
     # -- connection ------------------------------------------------------------------------------
-    def _try_connect(self) -> None:
+    def discover(self) -> None:
         """Find the input type and QoS from the graph; create the relay once it is known."""
         if self._sub is not None:
             return
-        infos = [i for i in self.get_publishers_info_by_topic(self._input)
-                 if not (i.node_name == self.get_name()
-                         and i.node_namespace == self.get_namespace())]
+        infos = self.publishers(self._input)
         types = sorted({i.topic_type for i in infos})
         if self._explicit_type is not None:
             type_name, msg_type = self._explicit_type
@@ -214,16 +210,14 @@ class DelayNode(DelayRlNode):
                 self._waiting_logged = True
             return
         else:
-            type_name = types[0]
             if len(types) > 1:
                 self.get_logger().warning(f"{self._input} has publishers of several types "
-                                          f"{types}; relaying '{type_name}'")
-                infos = [i for i in infos if i.topic_type == type_name]
+                                          f"{types}; relaying '{types[0]}'")
+                infos = [i for i in infos if i.topic_type == types[0]]
             try:
-                msg_type = import_message_type(type_name)
+                type_name, msg_type = self.message_type(self._input, types[:1])
             except ValueError as exc:
-                self.get_logger().error(f"cannot relay {self._input}: {exc}",
-                                        throttle_duration_sec=10.0)
+                self.get_logger().error(f"cannot relay {exc}", throttle_duration_sec=10.0)
                 return
         offered = [i.qos_profile for i in infos]
         sub_qos = qos_for_publishers(offered, self._depth)
@@ -242,7 +236,7 @@ class DelayNode(DelayRlNode):
         self._pub = self.create_publisher(msg_type, self._output, pub_qos)
         self._sub = self.create_subscription(msg_type, self._input, self._on_message, sub_qos,
                                              raw=True)
-        self._discovery_timer.cancel()
+        self.stop_discovery()
 
     # -- relay -----------------------------------------------------------------------------------
     # Two ways to release, chosen per clock: with the steady clock or ROS time that follows the

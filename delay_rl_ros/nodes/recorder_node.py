@@ -36,19 +36,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 
 from delay_rl_ros.bag import BagError, BagWriteError, BagWriter, TopicFilter, default_output
 from delay_rl_ros.bag.schema import qos_profile_dict
 from delay_rl_ros.nodes.common import (
-    DelayRlNode,
     Diagnostics,
     DropCounter,
+    RelayNode,
     check_number,
     declare_parameters,
-    import_message_type,
     qos_for_publishers,
     run_node,
 )
@@ -101,7 +99,7 @@ class _Recording:
         self.count = 0
 
 
-class RecorderNode(DelayRlNode):
+class RecorderNode(RelayNode):
     """Record topics of the ROS graph into an MCAP bag (rosbag2 layout), crash-safe."""
 
     def __init__(self, node_name: str = "recorder_node", **kwargs: Any) -> None:
@@ -116,9 +114,6 @@ class RecorderNode(DelayRlNode):
         for name in ("chunk_size", "max_cache_messages", "qos_depth", "max_take_per_callback"):
             if p[name] < 1:
                 raise ValueError(f"parameter '{name}' must be >= 1, got {p[name]!r}")
-        if not p["discovery_period"] > 0.0:
-            raise ValueError(f"parameter 'discovery_period' must be > 0, got "
-                             f"{p['discovery_period']!r}")
         check_number("diagnostics_period", 0.0)(p["diagnostics_period"])
         topics = [self._resolve(t) for t in (p["topics"] or []) if t]
         self._filter = TopicFilter(topics, p["topic_regex"], p["exclude_regex"],
@@ -139,11 +134,9 @@ class RecorderNode(DelayRlNode):
         self._recordings: dict[str, _Recording] = {}
         self._ignored: set[str] = set()
         self._drops = DropCounter(self)
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._steady = self.steady_clock
         self._flush_timer = self.create_timer(float(p["flush_period"]) / 4.0, self._on_flush,
                                               clock=self._steady)
-        self._discovery_timer = self.create_timer(float(p["discovery_period"]), self._discover,
-                                                  clock=self._steady)
         self._diagnostics = Diagnostics(self, "recorder")
         self._diag_timer = (self.create_timer(float(p["diagnostics_period"]),
                                               self.publish_diagnostics, clock=self._steady)
@@ -151,7 +144,7 @@ class RecorderNode(DelayRlNode):
         what = "all topics" if self._filter.records_all else "selected topics"
         self.get_logger().info(f"recording {what} to {output} ({p['compression']}, commit "
                                f"every {p['flush_period']} s)")
-        self._discover()
+        self.start_discovery(p["discovery_period"])
 
     # -- parameters ------------------------------------------------------------------------------
     def _resolve(self, topic: str) -> str:
@@ -162,7 +155,7 @@ class RecorderNode(DelayRlNode):
                              f"({str(exc).splitlines()[0]})") from None
 
     # -- discovery -------------------------------------------------------------------------------
-    def _discover(self) -> None:
+    def discover(self) -> None:
         if self._writer is None:
             return
         for name, types in self.get_topic_names_and_types():
@@ -171,23 +164,18 @@ class RecorderNode(DelayRlNode):
             if not self._filter(name):
                 self._ignored.add(name)
                 continue
-            if len(types) != 1:
-                self.get_logger().warning(f"not recording {name}: it has several types "
-                                          f"{types}")
+            try:
+                type_name, msg_type = self.message_type(name, types)
+            except ValueError as exc:
+                self.get_logger().warning(f"not recording {name}: {exc}")
                 self._ignored.add(name)
                 continue
-            infos = self.get_publishers_info_by_topic(name)
+            infos = self.publishers(name, others_only=False)  # its own /diagnostics too
             if not infos:
                 continue  # only subscribers so far; look again next time
-            self._start_recording(name, types[0], infos)
+            self._start_recording(name, type_name, msg_type, infos)
 
-    def _start_recording(self, name: str, type_name: str, infos: list) -> None:
-        try:
-            msg_type = import_message_type(type_name)
-        except ValueError as exc:
-            self.get_logger().warning(f"not recording {name}: {exc}")
-            self._ignored.add(name)
-            return
+    def _start_recording(self, name: str, type_name: str, msg_type: type, infos: list) -> None:
         type_hash = str(infos[0].topic_type_hash)
         try:
             channel = self._writer.add_topic(
