@@ -163,6 +163,32 @@ class LearnerLoop:
     def _mark(self) -> None:
         self.journal.mark(self.learner.agent.updates, self.learner.episode)
 
+    def counters(self) -> dict:
+        """What the loop and its learner counted, for ``/diagnostics`` (names are the keys)."""
+        learner = self.learner
+        ct = np.array(self.compute_times) * 1e6 if self.compute_times else np.zeros(1)
+        ident = learner.identifier
+        return {
+            "received": self.received, "observations": self.observations,
+            "missed_observations": self.stamps.missed,
+            "control_steps": self.sampler.control_steps,
+            "missed_control_steps": self.sampler.missed_steps, "state_gaps": self.sampler.gaps,
+            "updates": learner.agent.updates,  # continues from a checkpoint
+            "episodes": learner.episode, "interrupted_episodes": learner.interrupted_episodes,
+            "reset_timeouts": self.reset_timeouts, "clock_resets": self.clock_resets,
+            "stamp_restarts": self.stamps.restarts, "unmatched_echoes": learner.unmatched_echoes,
+            "lost_commands": learner.lost_commands, "queue_depth": learner.queue_depth,
+            "control_delay_s": learner.delay_estimate,
+            "tau_estimate": learner.delay_estimate / learner.config.h,
+            "armed": self.armed, "limit_trips": self.limit_trips,
+            **({"identified": ident.identified, "identify_rejected": ident.rejected,
+                "identify_no_torque_change": ident.unchanged} if ident is not None else {}),
+            "compute_time_us_p50": float(np.median(ct)),
+            "compute_time_us_p99": float(np.percentile(ct, 99)),
+            "alpha": learner.agent.alpha, "epsilon": learner.agent.epsilon,
+            "train": learner.config.train,
+        }
+
     # ------------------------------------------------------------------ joint states
     def state(self, stamp_ns: int, names: Sequence[str], position: Sequence[float],
               velocity: Sequence[float], recorded: Sequence[int] | None = None) -> None:

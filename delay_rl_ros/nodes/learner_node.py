@@ -288,32 +288,10 @@ class LearnerNode(DelayRlNode):
         return float("nan") if last is None else time.monotonic() - last
 
     def diagnostic_status(self):
-        loop, learner = self.loop, self.learner
-        ct = np.array(loop.compute_times) * 1e6 if loop.compute_times else np.zeros(1)
-        ident = learner.identifier
-        values = {
-            "received": loop.received, "observations": loop.observations,
-            "missed_observations": loop.stamps.missed,
-            "control_steps": loop.sampler.control_steps,
-            "missed_control_steps": loop.sampler.missed_steps, "state_gaps": loop.sampler.gaps,
-            "updates": learner.agent.updates,  # continues from a checkpoint
-            "episodes": learner.episode, "dropped_inputs": self.drops.total,
-            "interrupted_episodes": learner.interrupted_episodes,
-            "reset_timeouts": loop.reset_timeouts, "clock_resets": loop.clock_resets,
-            "stamp_restarts": loop.stamps.restarts, "unmatched_echoes": learner.unmatched_echoes,
-            "callback_errors": self.callback_errors,
-            "seconds_since_state": self._seconds_since_state(),
-            "lost_commands": learner.lost_commands, "queue_depth": learner.queue_depth,
-            "control_delay_s": learner.delay_estimate,
-            "tau_estimate": learner.delay_estimate / learner.config.h,
-            "armed": loop.armed, "limit_trips": loop.limit_trips,
-            **({"identified": ident.identified, "identify_rejected": ident.rejected,
-                "identify_no_torque_change": ident.unchanged} if ident is not None else {}),
-            "compute_time_us_p50": float(np.median(ct)),
-            "compute_time_us_p99": float(np.percentile(ct, 99)),
-            "alpha": learner.agent.alpha, "epsilon": learner.agent.epsilon,
-            "train": learner.config.train,
-        }
+        learner = self.learner
+        values = {**self.loop.counters(), "dropped_inputs": self.drops.total,
+                  "callback_errors": self.callback_errors,
+                  "seconds_since_state": self._seconds_since_state()}
         losses = {"inputs dropped": self.drops.total, "commands lost": learner.lost_commands}
         return values, losses, *self._health()
 

@@ -1,73 +1,16 @@
 """sim_node: the two-link arm of Schuitema et al. 2010 as a live ROS 2 plant.
 
-A thin adapter around ``delay_rl_ros.core.plant.EventDrivenPlant`` (dynamics:
-``delay_rl_ros.core.envs.two_link_arm``) and ``delay_rl_ros.core.sim_clock``.
-
-Topics (relative names, remappable; ``/clock`` and ``/diagnostics`` are global by ROS convention)
-
-* publishes ``joint_states`` (``sensor_msgs/JointState``, reliable, depth 10) every
-  ``publish_period`` of sim time: names = ``joint_names``, position, velocity, effort = torque
-  applied at that instant; ``header.stamp`` = the sim time the state was integrated to (the
-  measurement instant). Stamps lie exactly on a grid of multiples of ``publish_period``.
-* subscribes ``command`` (``sensor_msgs/JointState``, effort; ``name`` empty = ``joint_names``
-  order, or any permutation of them) and ``effort_controller/commands``
-  (``std_msgs/Float64MultiArray``, joint order, as ros2_control's JointGroupEffortController
-  takes it). Best-effort QoS, so both reliable and best-effort publishers match.
-* publishes ``actuation_echo`` (``sensor_msgs/TimeReference``) per applied command:
-  ``header.stamp`` = the instant the torque took effect at the plant (the command's arrival),
-  ``time_ref`` = the command's ``header.stamp``, ``source`` = this node's name. A
-  ``Float64MultiArray`` has no stamp: its echo has ``time_ref`` = 0 and ``source`` =
-  ``"unstamped"``.
-* publishes ``/clock`` (``rosgraph_msgs/Clock``) when ``real_time_factor`` ≠ 1: before every
-  state and every ``clock_period`` of sim time in between, with the ROS clock QoS (best
-  effort, depth 1: ``nodes.common.clock_qos``). Run the other nodes with ``use_sim_time:=true``
-  then.
-* publishes ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) every
-  ``diagnostics_period`` (wall time): dropped commands by reason, watchdog state and trips,
-  commands applied/clamped, skipped ticks, publish-period jitter (``|period − h|``, p50/p99/max
-  over the run, measured at the real publish instants on the steady clock).
-* service ``~/reset`` (``std_srvs/Trigger``): jump to ``start_state`` (or, if empty, a random
-  state: angles U[−π, π), velocities 0, from a generator seeded by ``seed``) with zero torque.
-
-Hardware profile ``ros2_control`` (``hardware_profile``): the arm as a real one behind
-ros2_control looks on the wire — ``joint_states`` every ``publish_period`` (default 2 ms here, a
-500 Hz controller manager), stamped at the simulated read; commands only as
-``Float64MultiArray`` on ``effort_controller/commands`` (``joint_names`` order: the
-controller's ``joints``); no ``command`` subscription and **no actuation echo on any topic a
-learner reads**. The true effect instant of every applied command goes to
-``sim/actuation_truth`` (``TimeReference``: stamp = effect instant, ``time_ref`` = the arrival at
-the node, ``source`` = ``ros2_control``) for tests, benchmarks and bags only. The last command
-holds indefinitely, as JointGroupEffortController holds it (no ``command_timeout`` watchdog).
-In both profiles ``actuation_latency`` (± ``actuation_jitter``) delays each command inside the
-drive, after its arrival.
-
-Plant (``plant``): ``analytic``, the paper's arm (``arm.*``), or ``mujoco``, a MuJoCo model
-(``model``: an MJCF or URDF file, or a shipped model's name; ``joints``: the actuated joints).
-Reality knobs, all off by default, for either plant: ``mass_scale``, ``damping_scale``,
-``coulomb_friction``, ``armature``, ``motor_lag`` (the physics), ``position_noise``,
-``velocity_noise``, ``encoder_bits`` (what the encoders report), and ``velocity_output``
-(``none``/``nan_filled``: no velocities, as position-only hardware) and ``unwrapped_positions``
-(accumulated angles, as joint_state_broadcaster reports continuous joints). ``effort`` is the
-applied torque (it lags the command under ``motor_lag``).
-
-Timing: a command is applied at the instant its callback runs (read from the sim clock): the
-plant integrates up to there with the old torque and switches, so a fractional control delay is
-simulated exactly. Commands that fail validation (NaN/inf, wrong length, unknown/duplicate/
-missing joint names) are dropped, counted and warned about (throttled); accepted torques are
-clamped to ±1.5/±1 Nm. Watchdog: no valid command for ``command_timeout`` (sim s) → zero
-torque from exactly that instant, logged; the next valid command resumes (logged). The states
-are produced by a dedicated thread that sleeps to absolute deadlines and busy-waits the last
-``spin_margin`` (rclpy timers drift and jitter by a few 100 µs up to ms); it publishes directly
-(rclpy publishers are thread-safe) and shares the plant with the callbacks under a lock. When
-the thread gets the CPU late, the ticks it missed are published late but stamped at their own
-instants (the plant integrates lazily, so their states are exact) if at most
-``late_tick_window`` old; older ones are skipped and counted (``ticks_skipped``).
-
-At ``real_time_factor`` 1 sim time is the system clock; otherwise it starts at the system time
-of the run's start and runs ``real_time_factor`` times as fast as the steady clock. The run
-starts with the node, or with ``wait_for_subscribers`` > 0 once ``joint_states`` and
-``actuation_echo`` each have that many subscribers (a recorder then gets the first state too;
-no state is published before).
+A thin adapter around ``core.plant.EventDrivenPlant`` (the plant engines: ``core.plants``,
+analytic or MuJoCo) and ``core.sim_clock``; its parameters are ``core.sim_parameters``.
+Publishes ``joint_states`` every ``publish_period`` of sim time (stamped at the measurement
+instant), ``actuation_echo`` per applied command (stamp = effect instant, ``time_ref`` = the
+command's stamp), ``/clock`` when ``real_time_factor`` ≠ 1 and ``/diagnostics``; subscribes
+``command`` (JointState effort) and ``effort_controller/commands`` (Float64MultiArray);
+service ``~/reset``. Profile ``ros2_control``: the arm as a real one behind ros2_control looks
+on the wire (500 Hz states, array commands only, no echo, the last command held). A command
+acts the instant it arrives (the plant integrates up to there with the old torque), so a
+fractional control delay is simulated exactly. Every topic, parameter, the watchdog, the tick
+thread, the reality knobs and the profile in detail: docs/NODES.md, "sim_node in detail".
 """
 
 # About 530 lines on purpose: a fifth is the interface description above and the parameter
@@ -90,16 +33,13 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from delay_rl_ros.core.envs.two_link_arm import ArmParameters
 from delay_rl_ros.core.plant import (
-    ROS2_CONTROL_PUBLISH_PERIOD,
     TRIPPED,
     EventDrivenPlant,
     InvalidCommandError,
@@ -116,13 +56,13 @@ from delay_rl_ros.core.sim_clock import (
     seconds_to_ns,
     sleep_until,
 )
+from delay_rl_ros.core.sim_parameters import sim_config, sim_parameter_table
 from delay_rl_ros.nodes.common import (
     DelayRlNode,
     Diagnostics,
     DropCounter,
     apply_realtime,
     clock_qos,
-    declare_parameters,
     drain,
     parse_cpu_list,
     run_node,
@@ -150,98 +90,10 @@ def state_history_depth(publish_period: float) -> int:
 GIL_SWITCH_INTERVAL = 0.0005
 """Seconds; shorter than CPython's 5 ms default so the tick thread gets the GIL promptly."""
 
-_DEFAULTS = SimConfig()
-_ARM_DEFAULTS = ArmParameters()
-
-_DESCRIPTIONS: dict[str, str] = {
-    "hardware_profile": "sim: stamped JointState commands and an actuation echo; ros2_control: "
-                        "like a real arm behind ros2_control (joint_states every publish_period, "
-                        "default 2 ms; commands only as Float64MultiArray on "
-                        "effort_controller/commands; no echo: the true effect instants go to "
-                        "sim/actuation_truth, for tests and benchmarks only).",
-    "joint_names": "Names of the two joints in joint_states and accepted in command (order: "
-                   "shoulder, elbow).",
-    "publish_period": "Sim seconds between joint_states (the control step h); >= 1 ms works.",
-    "command_timeout": "Sim seconds without a valid command after which the torque is zeroed "
-                       "(watchdog).",
-    "real_time_factor": "Sim seconds per wall second; != 1 publishes /clock (others then run "
-                        "with use_sim_time).",
-    "clock_period": "Sim seconds between /clock messages (besides one before every state) "
-                    "when real_time_factor != 1.",
-    "start_state": "[phi1, phi2, dphi1, dphi2] at start and ~/reset; empty: random angles in "
-                   "[-pi, pi), at rest.",
-    "seed": "Seed of the random start states; -1 seeds from the OS.",
-    "max_substep": "Longest RK4 sub-step in sim seconds (0.01 = 5 per 0.05 s step).",
-    "diagnostics_period": "Wall seconds between /diagnostics messages.",
-    "spin_margin": "Wall seconds the tick thread busy-waits before each deadline for a "
-                   "regular period (0 = sleep only; capped at half the wall period; costs CPU).",
-    "drop_warn_period": "Seconds between warnings about dropped commands (throttle).",
-    "thread_priority": "SCHED_FIFO priority (1-99) of the tick thread, for a regular period on "
-                       "a loaded machine; 0 = normal scheduling. Falls back with a warning.",
-    "cpu_affinity": "CPUs the tick thread may run on, as taskset lists them ('1', '0,2-3'); "
-                    "empty = no change. Falls back with a warning.",
-    "lock_memory": "mlockall the process (current and future pages) once the tick thread "
-                   "starts, so it never waits for a page-in. Falls back with a warning.",
-    "late_tick_window": "Sim seconds: a tick the thread reaches late (no CPU in time) is still "
-                        "published, stamped at its instant, if at most this old; older ones "
-                        "are skipped and counted (0 = always jump to the latest tick).",
-    "actuation_latency": "Sim seconds from a command's arrival to its effect inside the drive "
-                         "(a serial bus, a motor driver); the learner is not told.",
-    "actuation_jitter": "Uniform ± jitter (sim s) on actuation_latency, clipped at 0; the drive "
-                        "keeps the commands' order.",
-    "position_noise": "Standard deviation (rad) of Gaussian noise on the published joint "
-                      "positions (the plant itself is noise-free).",
-    "plant": "Plant engine: analytic (the paper's arm, arm.*) or mujoco (model, joints).",
-    "model": "plant mujoco: MJCF or URDF file, or a shipped model's name (two_link_arm.xml, "
-             "vertical_two_link_arm.xml); empty = two_link_arm.xml.",
-    "joints": "plant mujoco: the model's joints to actuate, in joint_names order; empty = all.",
-    "mass_scale": "Reality knob: every link's mass and inertia times this (a payload); 1 = off.",
-    "damping_scale": "Reality knob: every joint's viscous damping times this; 1 = off.",
-    "coulomb_friction": "Reality knob: Coulomb friction (N m) at every joint; 0 = off.",
-    "armature": "Reality knob: rotor inertia (kg m^2) reflected at every joint; 0 = off.",
-    "motor_lag": "Reality knob: time constant (s) of a first-order lag from commanded to "
-                 "applied torque; 0 = off.",
-    "velocity_noise": "Standard deviation (rad/s) of Gaussian noise on the published joint "
-                      "velocities.",
-    "encoder_bits": "Encoder resolution: positions quantized to 2 pi / 2^bits (12 = 1.5 mrad); "
-                    "0 = not quantized.",
-    "velocity_output": "joint_states.velocity: measured, none (empty array) or nan_filled (NaN "
-                       "per joint, as joint_state_broadcaster without a velocity interface).",
-    "unwrapped_positions": "Publish accumulated angles of continuous joints (as "
-                           "joint_state_broadcaster does) instead of angles in [-pi, pi).",
-    "wait_for_subscribers": "Start the run (sim time, first state) only once joint_states and "
-                            "actuation_echo each have this many subscribers, so a recorder and "
-                            "the learner both get the first state; 0 = at once.",
-}
-
-
 def _ns_to_time(ns: int) -> Time:
     """Integer nanoseconds → builtin_interfaces/Time, exactly."""
     sec, nanosec = divmod(int(ns), 1_000_000_000)
     return Time(sec=sec, nanosec=nanosec)
-
-
-def parameter_table(hardware_profile: str = _DEFAULTS.hardware_profile
-                    ) -> dict[str, tuple[Any, str]]:
-    """The sim's parameters: name → (default, description); all read-only at run time (the
-    plant, clock and schedule are built from them once). ``publish_period``'s default depends
-    on the profile: 2 ms (a 500 Hz controller manager) for ``ros2_control``."""
-    table: dict[str, tuple[Any, str]] = {}
-    for name, text in _DESCRIPTIONS.items():
-        default = getattr(_DEFAULTS, name)
-        if name == "publish_period" and hardware_profile == "ros2_control":
-            default = ROS2_CONTROL_PUBLISH_PERIOD
-        if name == "joint_names":
-            default = list(default)
-        elif name == "start_state":
-            default = Parameter.Type.DOUBLE_ARRAY  # unset = empty = random
-        elif name == "joints":
-            default = Parameter.Type.STRING_ARRAY  # unset = empty = all of the model's
-        table[name] = (default, text)
-    for field in ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2"):
-        table[f"arm.{field}"] = (getattr(_ARM_DEFAULTS, field),
-                                 f"Arm parameter {field} (SI units; docs/DESIGN.md §4).")
-    return table
 
 
 class SimNode(DelayRlNode):
@@ -343,15 +195,8 @@ class SimNode(DelayRlNode):
 
     def _read_parameters(self) -> SimConfig:
         profile = getattr(self, "_parameter_overrides", {}).get("hardware_profile")
-        values = declare_parameters(self, parameter_table(
-            profile.value if profile is not None else _DEFAULTS.hardware_profile))
-        arm = {field: values.pop(f"arm.{field}") for field in
-               ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")}
-        values["joint_names"] = tuple(values["joint_names"])
-        values["start_state"] = tuple(values["start_state"] or ())
-        values["joints"] = tuple(values["joints"] or ())
-        values["arm"] = SimConfig.arm_from(arm)
-        return SimConfig(**values)
+        return sim_config(self.declare(sim_parameter_table(
+            profile.value if profile is not None else SimConfig.hardware_profile)))
 
     # -- commands and reset (executor thread) -------------------------------------------------
 
