@@ -8,6 +8,13 @@ Examples::
     delay-rl train arm --method 'SARSA(0.92)+aug' --delay 0.037 --jitter 0.005 --runs 4 \\
         --episodes 20000 --out out/aug.ckpt
     delay-rl train arm --runs 32 --backend ray --address 10.0.0.5:6379 --out out/arm.ckpt
+    delay-rl train arm --plant mujoco --model vertical_two_link_arm.xml --randomize \
+        --out out/vertical.ckpt
+
+--plant mujoco trains on a MuJoCo model (MJCF or URDF; a shipped model by name): its joints,
+torque limits, joint ranges and 'goal'/'home' keyframes make the arm description (goal pose,
+goal region, starts), --description YAML changes it. --randomize draws the reality knobs
+(mass, damping, friction, armature, motor lag) per episode from the description's ranges.
 
 Several runs go in parallel on a local process pool, or as Ray tasks with --backend ray
 (docs/CLUSTER.md): the same seeds give the same weights, the same kept run and the same report
@@ -72,6 +79,21 @@ def register(subparsers) -> None:
                         "with the same end_on_goal")
     a.add_argument("--table-size", type=int,
                    help="tile-coding hash table size (the learner's table_size parameter)")
+    a.add_argument("--plant", choices=("analytic", "mujoco"), default="analytic",
+                   help="the plant trained on: analytic (the paper's arm, jitted; default) or "
+                        "mujoco (--model)")
+    a.add_argument("--model", metavar="FILE", default="",
+                   help="--plant mujoco: MJCF or URDF file, or a shipped model's name "
+                        "(default two_link_arm.xml, the paper's arm)")
+    a.add_argument("--joints", nargs="+", metavar="J", default=[],
+                   help="--plant mujoco: the joints to actuate (default: all the model's)")
+    a.add_argument("--description", type=Path, metavar="YAML",
+                   help="arm description file (arm_description: joints, torque grid, ranges, "
+                        "goal pose and region, starts, randomization ranges; "
+                        "docs/TRAINING.md); its keys override the model's or the paper's")
+    a.add_argument("--randomize", action="store_true",
+                   help="domain randomization: each episode draws the reality knobs from the "
+                        "description's randomize ranges (seeded)")
     a.add_argument("--out", type=Path, required=True, metavar="CKPT",
                    help="checkpoint file to write (the best run)")
     a.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -90,6 +112,32 @@ def resolve_delays(args):
             raise UsageError("give either --delay-from or --delay/--jitter, not both")
         return delays_from(args.delay_from)
     return constant_delay(0.037 if args.delay is None else args.delay, args.jitter)
+
+
+def arm_description(args, params: dict):
+    """The arm trained on: None (the paper's arm as the parameters set it up), or the
+    MuJoCo model's with --description's keys over it (one-line errors)."""
+    from delay_rl_ros.core.arm_description import ArmDescription
+
+    if args.plant == "analytic" and (args.model or args.joints):
+        raise UsageError("--model and --joints are for --plant mujoco")
+    base = None
+    try:
+        if args.plant == "mujoco":
+            from delay_rl_ros.core.plants import make_engine
+
+            engine = make_engine("mujoco", args.model, tuple(args.joints))
+            base = ArmDescription.from_engine(engine, torque_steps=params["torque_steps"])
+        elif args.description is not None:
+            base = ArmDescription.from_learner_parameters(params)
+        if args.description is not None:
+            base = ArmDescription.from_yaml(args.description, base)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if base is not None and base.n_joints != 2:
+        raise UsageError(f"the arm has {base.n_joints} joints; learner_node (and so a "
+                         "deployable checkpoint) takes 2 (core.runs.plant_arm runs any number)")
+    return base
 
 
 def learner_params(args) -> dict:
@@ -135,8 +183,20 @@ def run(args) -> int:
         raise UsageError(f"--out {args.out}: is the --delay-from input")
     params = learner_params(args)
     delays = resolve_delays(args)
+    description = arm_description(args, params)
     spec = TrainSpec(params, delays, args.episodes, args.seed, args.eval_episodes,
-                     args.eval_seed)
+                     args.eval_seed, plant=args.plant, model=args.model,
+                     joints=tuple(args.joints), description=description,
+                     randomize=args.randomize)
+    if description is not None:
+        from delay_rl_ros.core.learner_parameters import build_learner
+        from delay_rl_ros.experiments.train import check_layout
+
+        try:
+            check_layout(build_learner(spec.learner_params() | {"table_size": 2**10}),
+                         description)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if args.runs < 1:
         raise UsageError(f"--runs must be >= 1, got {args.runs}")
     if args.workers is not None and args.workers < 0:  # 0: the default, as before
@@ -146,6 +206,11 @@ def run(args) -> int:
     where = f" on {backend.describe()}" if backend.name == "ray" else ""
     print(f"{params['algorithm']}: {delays.describe()}; effective_action "
           f"{params['effective_action']}; {args.runs} run(s) x {args.episodes} episodes{where}")
+    if args.plant != "analytic" or args.randomize or description is not None:
+        arm = spec.arm(spec.learner_params())
+        print(f"plant {args.plant} {args.model}{' randomized' if args.randomize else ''}; "
+              f"goal pose {[round(g, 4) for g in arm.goal_pose]}; deploy with the learner "
+              f"parameters {arm.learner_overrides()}")
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -160,6 +225,7 @@ def run(args) -> int:
         print(f"delay-rl train: error: {exc}{kept}", file=sys.stderr)
         return 1
     report = {"method": params["algorithm"], "delay": delays.as_dict(),
+              "plant": args.plant, "model": args.model, "randomize": args.randomize,
               "effective_action": params["effective_action"],
               "runs": [r.as_dict() for r in outcome.results],
               "best_run": outcome.best.run if outcome.best else None,

@@ -127,6 +127,9 @@ class ArmDescription:
     start_high: tuple[float, ...] = (math.pi, math.pi)
     randomize: dict[str, tuple[float, float]] = field(
         default_factory=lambda: dict(RANDOMIZE_DEFAULTS))
+    tile_widths: tuple[float, ...] = ()
+    """Tile widths (2 per joint: positions, then velocities) instead of the ranges' (the
+    learner's ``state_widths: paper``); empty: from the ranges (``state_widths``)."""
     model: str = ""
     """The MuJoCo model it was read from (empty: the paper's analytic arm)."""
 
@@ -141,6 +144,10 @@ class ArmDescription:
             if len(getattr(self, name)) != n:
                 raise ValueError(f"arm description '{name}' must have {n} values (one per "
                                  f"joint), got {len(getattr(self, name))}")
+        if self.tile_widths and (len(self.tile_widths) != 2 * n
+                                 or not all(w > 0 for w in self.tile_widths)):
+            raise ValueError(f"arm description 'tile_widths' must be {2 * n} numbers > 0, "
+                             f"got {list(self.tile_widths)}")
         for name in ("torque_limits", "velocity_limits"):
             if not all(v > 0 and math.isfinite(v) for v in getattr(self, name)):
                 raise ValueError(f"arm description '{name}' must be > 0, "
@@ -185,7 +192,10 @@ class ArmDescription:
 
     def state_widths(self) -> tuple[float, ...]:
         """Tile widths: each position range over ``POSITION_TILES``, each velocity range
-        (±limit) over ``VELOCITY_TILES`` — π/10 rad and π rad/s for the paper's arm."""
+        (±limit) over ``VELOCITY_TILES`` — π/10 rad and π rad/s for the paper's arm —
+        unless ``tile_widths`` gives them."""
+        if self.tile_widths:
+            return tuple(self.tile_widths)
         pos = tuple((hi - lo) / POSITION_TILES for lo, hi in self.position_ranges)
         vel = tuple(2.0 * v / VELOCITY_TILES for v in self.velocity_limits)
         return pos + vel
@@ -237,7 +247,7 @@ class ArmDescription:
                          "velocity": self.goal_velocity},
                 "start": {"low": list(self.start_low), "high": list(self.start_high)},
                 "randomize": {k: list(v) for k, v in self.randomize.items()},
-                "model": self.model}
+                "tile_widths": list(self.tile_widths), "model": self.model}
 
     # ------------------------------------------------------------------ readers
     @classmethod
@@ -248,7 +258,7 @@ class ArmDescription:
         if not isinstance(data, dict):
             raise ValueError(f"arm description must be a mapping, got {type(data).__name__}")
         allowed = {"joints", "torque_limits", "torque_steps", "continuous", "position_ranges",
-                   "velocity_limits", "goal", "start", "randomize", "model"}
+                   "velocity_limits", "goal", "start", "randomize", "tile_widths", "model"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"arm description: unknown key(s) {', '.join(unknown)} "
@@ -292,6 +302,8 @@ class ArmDescription:
             "start_high": _tuple("start.high", start["high"], n) if "high" in start
             else tuple(r[1] for r in ranges),
             "model": str(data.get("model", base.model)),
+            "tile_widths": _tuple("tile_widths", data["tile_widths"], 2 * n)
+            if data.get("tile_widths") else (base.tile_widths if same else ()),
         }
         if "randomize" in data:
             rnd = data["randomize"] or {}
@@ -333,7 +345,7 @@ class ArmDescription:
         m = engine.model
         if tuple(engine.joint_names) != tuple(engine.state_joints):
             raise ValueError(f"model {engine.model_path.name}: the learner needs every joint "
-                             f"actuated; joints {list(engine.state_joints)}, actuated "
+                             f"actuated, in the model's order; joints {list(engine.state_joints)}, actuated "
                              f"{list(engine.joint_names)}")
         limits = tuple(float(v) for v in engine.torque_limits)
         if not all(math.isfinite(v) and v > 0 for v in limits):
@@ -358,6 +370,21 @@ class ArmDescription:
                    position_ranges=tuple(ranges), velocity_limits=(velocity_limit,) * n,
                    goal_pose=tuple(float(g) for g in goal), start_low=low, start_high=high,
                    model=str(engine.model_path))
+
+    @classmethod
+    def from_learner_parameters(cls, params: dict[str, Any]) -> ArmDescription:
+        """The paper's arm as the learner parameters set it up (joint names, torque grid,
+        goal region, ``state_widths``): what ``train arm`` on the analytic plant uses."""
+        from delay_rl_ros.core.runs.arm import STATE_WIDTHS
+
+        widths = params.get("state_widths", "pi")
+        if widths not in STATE_WIDTHS:
+            raise ValueError(f"state_widths must be 'pi' or 'paper', got {widths!r}")
+        return cls(joints=tuple(params["joint_names"]),
+                   torque_limits=tuple(float(v) for v in params["torque_limits"]),
+                   torque_steps=params["torque_steps"], goal_angle=float(params["goal_angle"]),
+                   goal_velocity=float(params["goal_velocity"]),
+                   tile_widths=() if widths == "pi" else STATE_WIDTHS[widths])
 
     def with_changes(self, **changes: Any) -> ArmDescription:
         """A copy with some fields changed (validated)."""

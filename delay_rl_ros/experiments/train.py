@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from delay_rl_ros.core.arm_description import ArmDescription
 from delay_rl_ros.core.checkpoint import save_checkpoint
 from delay_rl_ros.core.learner_parameters import build_learner
 from delay_rl_ros.core.live_learner import LiveLearner
@@ -71,12 +72,44 @@ class TrainSpec:
     seed: int = 0
     eval_episodes: int = 100
     eval_seed: int = 0
+    plant: str = "analytic"
+    """``analytic`` (the jitted paper's arm) or ``mujoco`` (``model``, ``joints``)."""
+    model: str = ""
+    joints: tuple[str, ...] = ()
+    description: ArmDescription | None = None
+    """The arm (None: the paper's arm as the learner parameters set it up); its joint names,
+    torque grid and goal region override the learner parameters."""
+    randomize: bool = False
+    """Domain randomization: every episode draws the knobs from the description's ranges."""
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
         if self.eval_episodes < 1:
             raise ValueError(f"--eval-episodes must be >= 1, got {self.eval_episodes}")
+        if self.plant not in ("analytic", "mujoco"):
+            raise ValueError(f"--plant must be analytic or mujoco, got {self.plant!r}")
+
+    def learner_params(self) -> dict[str, Any]:
+        """The learner parameters with the description's joints, grid and goal region."""
+        if self.description is None:
+            return dict(self.params)
+        return dict(self.params) | self.description.learner_overrides()
+
+    def arm(self, params: dict[str, Any] | None = None) -> ArmDescription:
+        """The arm trained on (``params``: the learner parameters used)."""
+        if self.description is not None:
+            return self.description
+        return ArmDescription.from_learner_parameters(params or self.params)
+
+    @property
+    def jitted(self) -> bool:
+        """Today's fast path (``run_arm``): the analytic plant, nominal, the paper's goal
+        pose (0) and starts; anything else steps a plant engine (``run_plant_arm``)."""
+        arm = self.arm(self.learner_params())
+        return (self.plant == "analytic" and not self.randomize
+                and not any(arm.goal_pose) and all(arm.continuous)
+                and arm.start_low == (-math.pi,) * 2 and arm.start_high == (math.pi,) * 2)
 
     def run_seed(self, run: int) -> int:
         return int(np.random.SeedSequence(self.seed, spawn_key=(run,)).generate_state(1)[0])
@@ -140,9 +173,77 @@ def _arm_kwargs(learner: LiveLearner, delays: DelayDistribution) -> dict:
         aug_m=cfg.augment_steps, goal_protocol="absorbing" if cfg.end_on_goal else "hold")
 
 
+def check_layout(learner: LiveLearner, arm: ArmDescription) -> None:
+    """The learner's Q must be the description's (learner_node deploys the checkpoint):
+    same tile widths and wrap periods, same torque grid."""
+    q, want = learner.agent.q, arm.q_function(table_size=64)
+    n = want.state_dims
+    same = (np.allclose(q.coder.inv_widths[:n], want.coder.inv_widths[:n], rtol=1e-12)
+            and np.array_equal(q.coder.periods[:n], want.coder.periods[:n])
+            and np.array_equal(q.action_grid, want.action_grid))
+    if not same:
+        raise ValueError("the arm description's tile coding (widths "
+                         f"{[round(w, 4) for w in arm.state_widths()]}, continuous "
+                         f"{list(arm.continuous)}) is not the learner's (state_widths "
+                         "pi|paper, every joint wrapped at 2π): learner_node could not deploy "
+                         "the checkpoint")
+
+
+class PlantRunner:
+    """``run_arm`` or ``run_plant_arm`` for a spec, with the engine made once per process."""
+
+    def __init__(self, spec: TrainSpec, learner: LiveLearner) -> None:
+        self.spec, self.learner = spec, learner
+        self.arm = spec.arm(spec.learner_params())
+        self.jitted = spec.jitted
+        self.engine = None if self.jitted else self._engine()
+
+    def _engine(self):
+        from delay_rl_ros.core.plants import PlantKnobs, make_engine
+
+        s = self.spec
+        lag = s.randomize and s.plant == "mujoco" and self.arm.randomize.get(
+            "motor_lag", (0.0, 0.0))[1] > 0
+        knobs = PlantKnobs(motor_lag=self.arm.randomize["motor_lag"][0]) if lag else None
+        joints = s.joints or (self.arm.joints if s.plant == "mujoco" else ())
+        return make_engine(s.plant, s.model, tuple(joints), knobs)
+
+    def _make(self, knobs):
+        from delay_rl_ros.core.plants import make_engine
+
+        return make_engine(self.spec.plant, self.spec.model, tuple(self.spec.joints), knobs)
+
+    def __call__(self, learn: bool = True, **kwargs) -> np.ndarray:
+        from delay_rl_ros.core.runs.plant_arm import run_plant_arm
+
+        kw = _arm_kwargs(self.learner, self.spec.delays) | kwargs
+        method = self.learner.agent.method
+        if self.jitted:
+            returns, _, _ = run_arm(method, learn=learn, **kw)
+        else:
+            kw.pop("goal")  # the description's region, around its goal pose
+            returns, _, _ = run_plant_arm(
+                method, self.engine, description=self.arm, learn=learn,
+                randomize=self.spec.randomize and learn, make_engine=self._make, **kw)
+        return returns
+
+    def eval_starts(self) -> np.ndarray:
+        """sim_node's starts for ``eval_seed`` (the paper's start distribution), else the
+        description's, drawn from ``eval_seed``."""
+        s, arm = self.spec, self.arm
+        if arm.start_low == (-math.pi,) * arm.n_joints and \
+                arm.start_high == (math.pi,) * arm.n_joints and arm.n_joints == 2:
+            return sim_start_states(s.eval_seed, s.eval_episodes)
+        return arm.start_states(s.eval_episodes, np.random.default_rng(s.eval_seed))
+
+
 def evaluate(learner: LiveLearner, delays: DelayDistribution, start_states: np.ndarray,
-             seed: int = 0) -> np.ndarray:
-    """Greedy returns (ε = 0, no learning) of the learner's Q from ``start_states``."""
+             seed: int = 0, runner: PlantRunner | None = None) -> np.ndarray:
+    """Greedy returns (ε = 0, no learning) of the learner's Q from ``start_states`` (on the
+    runner's nominal plant; None: the jitted paper's arm)."""
+    if runner is not None:
+        return runner(learn=False, n_episodes=len(start_states), start_states=start_states,
+                      seed=seed)
     returns, _, _ = run_arm(learner.agent.method, n_episodes=len(start_states),
                             start_states=start_states, seed=seed, learn=False,
                             **_arm_kwargs(learner, delays))
@@ -155,23 +256,25 @@ def train_run(spec: TrainSpec, run: int = 0,
     """Train run ``run`` of ``spec`` chunk by chunk; ``progress(episodes, mean_return)`` after
     each; ``stop()`` True ends it early. Returns the result and the trained learner."""
     seed = spec.run_seed(run)
-    learner = build_learner(dict(spec.params) | {"seed": seed % 2**31})
-    kwargs = _arm_kwargs(learner, spec.delays)
+    params = spec.learner_params()
+    learner = build_learner(params | {"seed": seed % 2**31})
+    runner = PlantRunner(spec, learner)
+    if spec.description is not None:
+        check_layout(learner, runner.arm)
     rng = np.random.default_rng(seed)
     returns: list[np.ndarray] = []
     done, seconds = 0, 0.0
     while done < spec.episodes and not stop():
         n = min(CHUNK_EPISODES, spec.episodes - done)
         t0 = time.perf_counter()
-        r, _, _ = run_arm(learner.agent.method, n_episodes=n,
-                          seed=int(rng.integers(2**31)), **kwargs)
+        r = runner(n_episodes=n, seed=int(rng.integers(2**31)))
         seconds += time.perf_counter() - t0
         returns.append(r)
         done += n
         if progress is not None:
             progress(n, float(r.mean()))
-    starts = sim_start_states(spec.eval_seed, spec.eval_episodes)
-    ev = evaluate(learner, spec.delays, starts, seed=spec.eval_seed)
+    ev = evaluate(learner, spec.delays, runner.eval_starts(), seed=spec.eval_seed,
+                  runner=None if runner.jitted else runner)
     learner.episode = done
     learner.agent.updates = done * learner.config.episode_steps
     result = RunResult(run, seed, done, seconds, np.concatenate(returns) if returns else
@@ -188,8 +291,12 @@ def checkpoint_of(learner: LiveLearner, spec: TrainSpec, result: RunResult) -> d
         "trained_offline": {"delay": spec.delays.as_dict(), "run": result.as_dict(),
                             "effective_action": learner.config.effective_action,
                             "eval_seed": spec.eval_seed, "eval_episodes": spec.eval_episodes,
-                            "params": {k: v for k, v in spec.params.items()
-                                       if k not in ("checkpoint",)}}}
+                            "params": {k: v for k, v in spec.learner_params().items()
+                                       if k not in ("checkpoint",)},
+                            "plant": {"plant": spec.plant, "model": spec.model,
+                                      "joints": list(spec.joints),
+                                      "randomize": spec.randomize},
+                            "arm_description": spec.arm(spec.learner_params()).as_dict()}}
 
 
 # ------------------------------------------------------------------------------------ parallel

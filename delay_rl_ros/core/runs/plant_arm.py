@@ -31,7 +31,6 @@ from delay_rl_ros.core.effective_action import split_delay
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
     DEFAULT_H,
-    DEFAULT_MAX_SUBSTEP,
     GOAL_REWARD,
     STEP_REWARD,
     is_absorbing,
@@ -459,8 +458,9 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
                            float(jitter), samples, trace, mode, n_frac, f_frac,
                            meth.delay_aware, aug_m)
         total = 0.0
-        k = 0
-        for k in range(steps):
+        done = 0
+        while done < steps:
+            done += 1
             qpos, qvel = stepper.run(seg_t, seg_d, m)
             r, terminal, m = _after_step(
                 qpos, qvel, continuous, goal_pose, desc.goal_angle, desc.goal_velocity,
@@ -472,7 +472,7 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
             total += r
             if terminal:
                 break
-        lengths[ep] = k + 1
+        lengths[ep] = done
         returns[ep] = total
     if nominal is not None:
         retune(engine, nominal, original)
