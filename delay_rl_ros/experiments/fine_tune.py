@@ -1,0 +1,129 @@
+"""Online fine-tuning from a checkpoint, simulated without ROS: ``learner_node``'s own loop
+(``LearnerLoop`` built by ``build_loop`` and resumed by ``resume_learner``, as the node does
+with ``checkpoint:=``) against a plant engine, on a simulated clock.
+
+Per control period h: the plant's state at ``t_k`` reaches the learner at once, its command
+takes effect ``delay`` (± ``jitter``) later and is echoed at that instant (the sim's echo);
+an episode's end commands zero torque and resets the plant to a random start (angles uniform
+in [−π, π), at rest, as ``sim_node``). The plant is any engine (``core.plants``: a MuJoCo
+model with reality knobs is "the real arm"), the learner the node's, with ``train`` and
+``epsilon`` as deployed. ``docs/TRAINING.md`` ("Fine-tuning on the arm") uses it for the
+cost of starting fine-tuning from a greedy policy.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from delay_rl_ros.core.checkpoint import resume_learner
+from delay_rl_ros.core.journal import RESET_DONE
+from delay_rl_ros.core.learner_loop import NS, LoopIO
+from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
+from delay_rl_ros.core.plant import EventDrivenPlant
+
+
+@dataclass
+class FineTuneResult:
+    """What a fine-tuning session did: per-episode returns and goal steps, the learner's
+    update counter and weights before and after, and the wall time it took."""
+
+    returns: np.ndarray
+    goal_steps: np.ndarray
+    updates_before: int
+    updates_after: int
+    weights_before: np.ndarray
+    weights_after: np.ndarray
+    episode_before: int
+    episode_after: int
+    wall_seconds: float
+    plant_seconds: float
+
+    def window_mean(self, first: bool, fraction: float = 0.2) -> float:
+        """Mean return of the first (or last) ``fraction`` of the episodes."""
+        n = max(1, int(len(self.returns) * fraction))
+        part = self.returns[:n] if first else self.returns[-n:]
+        return float(np.mean(part)) if part.size else math.nan
+
+
+def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seconds: float,
+              engine, *, delay: float = 0.037, jitter: float = 0.0, seed: int = 0
+              ) -> FineTuneResult:
+    """Run the learner (``params``: learner_node parameters over the defaults, e.g.
+    ``{"train": True, "epsilon": 0.02}``) resumed from ``checkpoint`` (None: fresh weights)
+    for ``seconds`` of plant time on ``engine`` (a two-joint ``PlantEngine``)."""
+    p, _ = load_learner_parameters(overrides={"seed": seed} | dict(params or {}))
+    clock = [1_000_000_000 * NS]
+    sent: list[tuple[int, int]] = []
+    loop = build_loop(p, LoopIO(node_clock_ns=lambda: clock[0],
+                                send=lambda stamp, a: sent.append((stamp, a)),
+                                wall=lambda: clock[0] * 1e-9, perf=lambda: clock[0] * 1e-9))
+    learner = loop.learner
+    if checkpoint is not None:
+        resume_learner(learner, checkpoint)
+        learner.update_count = learner.agent.updates  # as learner_node does on resume
+    weights_before = learner.agent.q.weights.copy()
+    updates_before, episode_before = learner.agent.updates, learner.episode
+    rng = np.random.default_rng(seed + 1)
+    h_ns = round(learner.config.h * NS)
+    names = list(p["joint_names"])
+    t0 = clock[0]
+    end = t0 + round(seconds * NS)
+
+    def start() -> np.ndarray:
+        return np.r_[rng.uniform(-math.pi, math.pi, 2), 0.0, 0.0]
+
+    plant = EventDrivenPlant(engine, start(), t0, None)
+    events: list = []
+    count = [0]
+
+    def push(t_ns: int, prio: int, kind: str, payload=None) -> None:
+        count[0] += 1
+        heapq.heappush(events, (int(t_ns), prio, count[0], kind, payload))
+
+    returns: list[float] = []
+    goals: list[int] = []
+
+    def publish() -> None:
+        out = loop.out
+        for stamp, action in sent:
+            d = delay + (rng.uniform(-jitter, jitter) if jitter else 0.0)
+            push(max(clock[0], stamp + round(max(d, 0.0) * NS)), 1, "effect",
+                 (stamp, learner.grid[action].copy()))
+        sent.clear()
+        if out.zero_torque:
+            plant.command(clock[0], np.zeros(2))
+        for _episode, ret, goal in out.episodes:
+            returns.append(ret)
+            goals.append(goal)
+        if out.reset:
+            plant.reset(clock[0], start())
+            loop.reset_result(RESET_DONE)
+        out.clear()
+
+    push(t0, 2, "tick")
+    wall0 = time.perf_counter()
+    while events:
+        t_ns, _prio, _c, kind, payload = heapq.heappop(events)
+        clock[0] = max(clock[0], t_ns)
+        if kind == "tick":
+            if t_ns > end:
+                continue
+            s = plant.advance_to(t_ns)
+            loop.state(t_ns, names, s.x[:2].tolist(), s.x[2:].tolist())
+            push(t_ns + h_ns, 2, "tick")
+        else:  # the command acts now, and its echo reaches the learner
+            stamp, torque = payload
+            plant.command(t_ns, torque)
+            loop.echo(stamp, t_ns)
+        publish()
+    return FineTuneResult(np.array(returns), np.array(goals, dtype=int), updates_before,
+                          learner.agent.updates, weights_before,
+                          learner.agent.q.weights.copy(), episode_before, learner.episode,
+                          time.perf_counter() - wall0, seconds)
