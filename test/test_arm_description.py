@@ -29,8 +29,9 @@ def chain_mjcf(n: int, limited: bool = False) -> str:
                 f'axis="0 0 1" damping="0.05" {rng} actuatorfrclimited="true" '
                 f'actuatorfrcrange="-1 1"/><inertial pos="0.15 0 0" mass="0.5" '
                 f'diaginertia="0.01 0.01 0.01"/>{body}</body>')
-    return (f'<mujoco><compiler angle="radian"/><option timestep="0.01" gravity="0 0 0"/><worldbody>{body}</worldbody>'
-            f'<keyframe><key name="goal" qpos="{" ".join(["0.5"] * n)}"/></keyframe></mujoco>')
+    return (f'<mujoco><compiler angle="radian"/><option timestep="0.01" gravity="0 0 0"/>'
+            f'<worldbody>{body}</worldbody><keyframe><key name="goal" '
+            f'qpos="{" ".join(["0.5"] * n)}"/></keyframe></mujoco>')
 
 
 def test_the_paper_arm_is_the_default_and_reproduces_todays_layout():

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from test_arm_description import chain_mjcf
 
 from delay_rl_ros.core.arm_description import PAPER_ARM, ArmDescription
 from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
@@ -25,7 +26,6 @@ from delay_rl_ros.core.runs.plant_arm import (
 )
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
-from test_arm_description import chain_mjcf
 
 SMALL = 2**14
 mujoco = pytest.importorskip("mujoco")

@@ -4,6 +4,11 @@ every command's delay drawn from a measured empirical distribution, through the 
 
 Baseline in the same run: the same training at the distribution's median only (constant
 delay, no sampling). Target: >= 100,000 steps/s per core with the sampling on.
+
+Issue 22 rows: the same training on the MuJoCo plant (the paper's arm as MJCF, through
+``core.runs.plant_arm``: one ``mj_step(nstep=n)`` per constant-command segment and one jitted
+learning call per control step), nominal and with domain randomization (knobs drawn per
+episode). Target: >= 10,000 steps/s per core on the nominal MuJoCo plant.
 """
 
 from __future__ import annotations
@@ -45,7 +50,17 @@ def run(quick: bool = False) -> dict:
     train_run(warm)  # kernels loaded before timing
     empirical = _rates(TrainSpec(params, delays, episodes, eval_episodes=1), repeats)
     median = _rates(TrainSpec(params, delays.at_median(), episodes, eval_episodes=1), repeats)
+    plant_episodes = 50 if quick else 2 * CHUNK_EPISODES
+    train_run(TrainSpec(params | {"table_size": 2**10}, delays, 2, eval_episodes=1,
+                        plant="mujoco"))  # the plant path's kernels loaded before timing
+    mujoco = _rates(TrainSpec(params, delays, plant_episodes, eval_episodes=1,
+                              plant="mujoco"), repeats)
+    randomized = _rates(TrainSpec(params, delays, plant_episodes, eval_episodes=1,
+                                  plant="mujoco", randomize=True), repeats)
     return {"delay": delays.as_dict(),
             "train_empirical_delay_sampling": empirical | {"target": 100_000},
             "train_constant_delay_baseline": median,
-            "sampling_cost": 1.0 - empirical["median"] / median["median"]}
+            "sampling_cost": 1.0 - empirical["median"] / median["median"],
+            "train_mujoco_paper_arm": mujoco | {"target": 10_000},
+            "train_mujoco_paper_arm_randomized": randomized,
+            "mujoco_over_analytic": mujoco["median"] / empirical["median"]}

@@ -345,8 +345,8 @@ class ArmDescription:
         m = engine.model
         if tuple(engine.joint_names) != tuple(engine.state_joints):
             raise ValueError(f"model {engine.model_path.name}: the learner needs every joint "
-                             f"actuated, in the model's order; joints {list(engine.state_joints)}, actuated "
-                             f"{list(engine.joint_names)}")
+                             f"actuated, in the model's order; joints "
+                             f"{list(engine.state_joints)}, actuated {list(engine.joint_names)}")
         limits = tuple(float(v) for v in engine.torque_limits)
         if not all(math.isfinite(v) and v > 0 for v in limits):
             raise ValueError(f"model {engine.model_path.name}: every joint needs "
