@@ -147,3 +147,40 @@ def test_train_arm_on_the_mujoco_plant_writes_the_arm_into_the_checkpoint():
     assert meta["plant"] == {"plant": "mujoco", "model": VERTICAL_ARM_MODEL, "joints": [],
                              "randomize": True}
     assert meta["params"]["torque_limits"] == [4.0, 2.0]
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--model", VERTICAL_ARM_MODEL], "for --plant mujoco"),
+    (["--plant", "mujoco", "--model", "urdf_nowhere.xml"], "no file"),
+    (["--plant", "mujoco", "--model", "{chain3}"], "3 joints"),
+    (["--plant", "mujoco", "--model", "{urdf}"], "tile coding"),
+])
+def test_train_cli_refuses_an_arm_the_learner_cannot_deploy(tmp_path, capsys, args, match):
+    from delay_rl_ros.cli.main import main
+    from delay_rl_ros.core.plants import models_dir
+
+    chain = tmp_path / "chain3.xml"
+    chain.write_text(chain_mjcf(3))
+    urdf = models_dir().parent / "urdf" / "two_link_arm.urdf"  # joints limited to ±π
+    args = [a.format(chain3=chain, urdf=urdf) for a in args]
+    code = main(["train", "arm", *args, "--out", str(tmp_path / "x.ckpt"), "--episodes", "1"])
+    err = capsys.readouterr().err
+    assert code == 2 and match in err and err.count("\n") == 1
+    assert not (tmp_path / "x.ckpt").exists()
+
+
+def test_train_cli_on_the_vertical_arm_reports_the_plant(tmp_path, capsys):
+    import json
+
+    from delay_rl_ros.cli.main import main
+
+    out = tmp_path / "v.ckpt"
+    code = main(["train", "arm", "--plant", "mujoco", "--model", VERTICAL_ARM_MODEL,
+                 "--randomize", "--episodes", "4", "--eval-episodes", "2", "--table-size",
+                 "1024", "--workers", "1", "--no-progress", "--json", "--out", str(out)])
+    text = capsys.readouterr().out
+    report, _ = json.JSONDecoder().raw_decode(text[text.index("{\n"):])
+    assert code == 0 and out.exists()
+    assert (report["plant"], report["model"], report["randomize"]) == (
+        "mujoco", VERTICAL_ARM_MODEL, True)
+    assert "'torque_limits': [4.0, 2.0]" in text  # what to deploy with is printed

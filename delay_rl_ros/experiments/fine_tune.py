@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.core.checkpoint import resume_learner
+from delay_rl_ros.core.checkpoint import checkpoint_state, resume_learner, save_checkpoint
 from delay_rl_ros.core.journal import RESET_DONE
 from delay_rl_ros.core.learner_loop import NS, LoopIO
 from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
@@ -53,11 +53,12 @@ class FineTuneResult:
 
 
 def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seconds: float,
-              engine, *, delay: float = 0.037, jitter: float = 0.0, seed: int = 0
-              ) -> FineTuneResult:
+              engine, *, delay: float = 0.037, jitter: float = 0.0, seed: int = 0,
+              save_to: str | Path | None = None) -> FineTuneResult:
     """Run the learner (``params``: learner_node parameters over the defaults, e.g.
     ``{"train": True, "epsilon": 0.02}``) resumed from ``checkpoint`` (None: fresh weights)
-    for ``seconds`` of plant time on ``engine`` (a two-joint ``PlantEngine``)."""
+    for ``seconds`` of plant time on ``engine`` (a two-joint ``PlantEngine``); ``save_to``:
+    write the learner's checkpoint there at the end (as the node does at shutdown)."""
     p, _ = load_learner_parameters(overrides={"seed": seed} | dict(params or {}))
     clock = [1_000_000_000 * NS]
     sent: list[tuple[int, int]] = []
@@ -123,6 +124,8 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
             plant.command(t_ns, torque)
             loop.echo(stamp, t_ns)
         publish()
+    if save_to is not None:
+        save_checkpoint(Path(save_to), checkpoint_state(learner))
     return FineTuneResult(np.array(returns), np.array(goals, dtype=int), updates_before,
                           learner.agent.updates, weights_before,
                           learner.agent.q.weights.copy(), episode_before, learner.episode,
