@@ -46,12 +46,13 @@ HOME_START_SPREAD = 0.1  # [rad] a model's ``home`` start: uniform ± this aroun
 RANDOMIZE_DEFAULTS: dict[str, tuple[float, float]] = {
     "mass_scale": (0.8, 1.25),
     "damping_scale": (0.5, 2.0),
-    "coulomb_friction": (0.0, 0.05),
-    "armature": (0.0, 0.005),
+    "coulomb_friction": (0.0, 0.08),
+    "armature": (0.0, 0.01),
     "motor_lag": (0.005, 0.02),
 }
 """Domain-randomization ranges per ``PlantKnobs`` field (uniform draws): a payload of ±25 %,
-damping off by 2×, up to 0.05 N·m of friction, a small rotor and a 5–20 ms motor. Plausible
+damping off by 2×, up to 0.08 N·m of friction, up to 0.01 kg·m² of rotor and a 5–20 ms motor
+(``bench.plants.REAL_ARM``, the "real arm" of the benchmarks and studies, lies inside). Plausible
 for a small arm, not measured on one; the lag stays above ~4 ms because MuJoCo integrates the
 lag filter with RK4 at 10 ms sub-steps (stable only for a lag above sub-step / 2.8)."""
 
