@@ -147,22 +147,31 @@ def test_train_arm_on_the_mujoco_plant_writes_the_arm_into_the_checkpoint():
     assert meta["plant"] == {"plant": "mujoco", "model": VERTICAL_ARM_MODEL, "joints": [],
                              "randomize": True}
     assert meta["params"]["torque_limits"] == [4.0, 2.0]
+    # the URDF's joints are limited to ±π: the learner's 2π wrap is never crossed, accepted
+    from delay_rl_ros.core.learner_parameters import build_learner
+    from delay_rl_ros.core.plants import models_dir
+    from delay_rl_ros.experiments.train import check_layout
+
+    urdf = ArmDescription.from_engine(make_engine(
+        "mujoco", str(models_dir().parent / "urdf" / "two_link_arm.urdf")))
+    assert urdf.continuous == (False, False)
+    check_layout(build_learner(params | urdf.learner_overrides()), urdf)
 
 
 @pytest.mark.parametrize("args, match", [
     (["--model", VERTICAL_ARM_MODEL], "for --plant mujoco"),
     (["--plant", "mujoco", "--model", "urdf_nowhere.xml"], "no file"),
     (["--plant", "mujoco", "--model", "{chain3}"], "3 joints"),
-    (["--plant", "mujoco", "--model", "{urdf}"], "tile coding"),
+    (["--plant", "mujoco", "--model", "{chain2}"], "tile coding"),
 ])
 def test_train_cli_refuses_an_arm_the_learner_cannot_deploy(tmp_path, capsys, args, match):
     from delay_rl_ros.cli.main import main
-    from delay_rl_ros.core.plants import models_dir
 
     chain = tmp_path / "chain3.xml"
     chain.write_text(chain_mjcf(3))
-    urdf = models_dir().parent / "urdf" / "two_link_arm.urdf"  # joints limited to ±π
-    args = [a.format(chain3=chain, urdf=urdf) for a in args]
+    chain2 = tmp_path / "chain2.xml"  # joints limited to ±2 rad: 0.2 rad tiles, not π/10
+    chain2.write_text(chain_mjcf(2, limited=True))
+    args = [a.format(chain3=chain, chain2=chain2) for a in args]
     code = main(["train", "arm", *args, "--out", str(tmp_path / "x.ckpt"), "--episodes", "1"])
     err = capsys.readouterr().err
     assert code == 2 and match in err and err.count("\n") == 1

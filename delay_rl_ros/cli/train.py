@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from pathlib import Path
 
@@ -241,8 +242,11 @@ def run(args) -> int:
             print(f"{r.run:3d} {r.seed:10d} {r.episodes:8d} {r.train_seconds:7.1f} "
                   f"{r.steps_per_second:8.0f} {r.final_mean:8.1f} {r.eval_mean:7.1f} "
                   f"{100 * r.eval_goal_fraction:6.0f}{mark}")
+        arm = spec.arm(spec.learner_params())
+        starts = ("sim_node" if arm.start_low == (-math.pi,) * 2
+                  and arm.start_high == (math.pi,) * 2 else "the description's")
         print(f"greedy: mean return over {spec.eval_episodes} evaluation episodes (ε = 0, "
-              f"sim_node seed {spec.eval_seed} starts); * = kept")
+              f"{starts} seed {spec.eval_seed} starts); * = kept")
     stopped = 128 + (outcome.signum or signal.SIGINT)
     if outcome.best is None:
         print("interrupted before any run finished: no checkpoint written")

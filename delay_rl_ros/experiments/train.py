@@ -174,19 +174,22 @@ def _arm_kwargs(learner: LiveLearner, delays: DelayDistribution) -> dict:
 
 
 def check_layout(learner: LiveLearner, arm: ArmDescription) -> None:
-    """The learner's Q must be the description's (learner_node deploys the checkpoint):
-    same tile widths and wrap periods, same torque grid."""
+    """The learner's Q (what training updates and learner_node deploys) must fit the
+    description: the same tile widths and torque grid; joints wrapped at 2π, or limited to a
+    range inside [−π, π] (the learner's wrap is then never crossed)."""
     q, want = learner.agent.q, arm.q_function(table_size=64)
-    n = want.state_dims
-    same = (np.allclose(q.coder.inv_widths[:n], want.coder.inv_widths[:n], rtol=1e-12)
-            and np.array_equal(q.coder.periods[:n], want.coder.periods[:n])
-            and np.array_equal(q.action_grid, want.action_grid))
+    n = arm.n_joints
+    wraps = all(c or (lo >= -math.pi and hi <= math.pi)
+                for c, (lo, hi) in zip(arm.continuous, arm.position_ranges, strict=True))
+    same = (np.allclose(q.coder.inv_widths[:2 * n], want.coder.inv_widths[:2 * n], rtol=1e-12)
+            and np.array_equal(q.coder.periods[n:2 * n], want.coder.periods[n:2 * n])
+            and wraps and np.array_equal(q.action_grid, want.action_grid))
     if not same:
         raise ValueError("the arm description's tile coding (widths "
-                         f"{[round(w, 4) for w in arm.state_widths()]}, continuous "
-                         f"{list(arm.continuous)}) is not the learner's (state_widths "
-                         "pi|paper, every joint wrapped at 2π): learner_node could not deploy "
-                         "the checkpoint")
+                         f"{[round(w, 4) for w in arm.state_widths()]}, ranges "
+                         f"{[[round(v, 3) for v in r] for r in arm.position_ranges]}) is not "
+                         "the learner's (state_widths pi|paper, every joint wrapped at 2π): "
+                         "learner_node could not deploy the checkpoint")
 
 
 class PlantRunner:
