@@ -1,5 +1,5 @@
 # learner_node defaults (ros2 run delay_rl_ros learner_node --ros-args --params-file this.yaml)
-learner_node:
+/**:  # any node name or namespace this file is given to (the ROS convention)
   ros__parameters:
     algorithm: "dSARSA(0.92)"   # dSARSA(λ) | SARSA(λ) | dQ(λ) | dQ(0) | Q(λ) | SARSA(λ)+aug
     alpha: 0.4                  # learning rate α (divided by the 16 tilings)
@@ -32,6 +32,7 @@ learner_node:
     publish_ros2_control: false # also publish std_msgs/Float64MultiArray effort commands
     reset_service: "/sim_node/reset"  # called between episodes; "" for none (real arm)
     checkpoint: ""              # resume from / save to this file ("" = no checkpoints)
+    trust_pickle: false         # also read an old pickle checkpoint (runs code: only your own)
     checkpoint_period: 30.0     # wall s between checkpoints (written in the background)
     # Real-time settings (docs/RELIABILITY.md), each optional; refused ones are a warning.
     thread_priority: 0          # SCHED_FIFO 1-99 for the observation thread; 0 = normal
@@ -39,5 +40,12 @@ learner_node:
     lock_memory: false          # mlockall after start-up (the weights are never paged out)
     gap_tolerance: 5.0          # > this many periods between states: episode interrupted, no update across
     stamp_tolerance: 2.0        # a stamp further ahead of the node clock than this is dropped (s)
-    state_timeout: 1.0          # wall s without joint_states: watchdog warning, /diagnostics ERROR
+    state_timeout: 1.0          # wall s without joint_states: episode interrupted, zero torque, /diagnostics ERROR
     reset_timeout: 2.0          # wall s a reset call may take before a new episode starts without it
+    # ros2_control's joint states (docs/REAL_ARM.md)
+    estimate_velocity: false    # estimate missing/NaN velocities from the stamped positions
+    # continuous_joints: [joint1, joint2]  # unwrapped positions: wrapped to (-π, π] (default: none)
+    # Safety (docs/REAL_ARM.md): a violation commands zero torque and disarms until ~/arm
+    # position_limits: [-3.0, 3.0, -2.5, 2.5]  # [low, high] per joint (rad); default: none
+    max_speed: 0.0              # |joint velocity| limit (rad/s); 0 = none
+    diagnostics_period: 1.0     # wall s between /diagnostics messages (0: only on news)

@@ -7,13 +7,16 @@
        │                                                         │ command_undelayed
        └── command ◄── cmd_delay (delay_node: delay, jitter) ◄───┘
     recorder_node (optional): every topic → bag
+    foxglove_node (optional): every topic → Foxglove WebSocket clients (a best-effort reader)
 """
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.ros_env import PACKAGE_ROOT
 
 PACKAGE = "delay_rl_ros"
@@ -28,10 +31,13 @@ class NodeSpec:
     params_file: Path | None = None
     parameters: dict = field(default_factory=dict)
     remappings: dict = field(default_factory=dict)
+    namespace: str = ""
 
     def ros_args(self) -> list[str]:
         """The ``--ros-args`` part of the command line that starts this node."""
         args = ["-r", f"__node:={self.name}"]
+        if self.namespace:
+            args += ["-r", f"__ns:={self.namespace}"]
         if self.params_file is not None:
             args += ["--params-file", str(self.params_file)]
         for key, value in self.parameters.items():
@@ -49,24 +55,70 @@ def _param_text(value) -> str:
     return repr(value)
 
 
-def config_dir() -> Path:
-    """``share/delay_rl_ros/config`` when installed with colcon, else the source tree's."""
+def share_dir(folder: str) -> Path:
+    """``share/delay_rl_ros/<folder>``: the ament index's (colcon), else the source tree's,
+    else a venv's (``pip install .``)."""
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        installed = Path(get_package_share_directory(PACKAGE)) / "config"
+        installed = Path(get_package_share_directory(PACKAGE)) / folder
         if installed.is_dir():
             return installed
     except Exception:  # noqa: BLE001 - not in an ament index: use the source tree
         pass
-    return PACKAGE_ROOT.parent / "config"
+    venv = Path(sys.prefix) / "share" / PACKAGE / folder  # `pip install .` into a venv
+    source = PACKAGE_ROOT.parent / folder
+    return source if source.is_dir() or not venv.is_dir() else venv
 
 
-def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_factor: float = 1.0,
+def config_dir() -> Path:
+    """``share/delay_rl_ros/config`` when installed (colcon, a venv), else the source tree's."""
+    return share_dir("config")
+
+
+#: what the learner and the controllers call the topics of a ros2_control arm
+ROS2_CONTROL_COMMANDS = "effort_controller/commands"  # the learner's Float64MultiArray output
+
+
+def real_arm_graph(params_file: str | Path | None = None, namespace: str = "",
+                   command_topic: str = "/effort_controller/commands",
+                   joint_states_topic: str = "/joint_states", use_sim_time: bool = False,
+                   record: bool = True, bag: str = "") -> list[NodeSpec]:
+    """learner_node (and recorder_node) next to a ros2_control arm (docs/REAL_ARM.md).
+
+    ``params_file``: the learner's parameters (default ``config/real_arm.yaml``); the same file
+    goes to ``delay-rl train arm --params-file`` so the checkpoint matches. The learner's
+    ``effort_controller/commands`` is remapped to ``command_topic`` (the effort controller's
+    ``<name>/commands``) and its ``joint_states`` to ``joint_states_topic``; both nodes run in
+    ``namespace``. The recorder records every topic (``bag``: its folder, empty = a dated one),
+    so the run can be analysed and learned from later (``learn-from-bag``)."""
+    for name, topic in (("command_topic", command_topic),
+                        ("joint_states_topic", joint_states_topic)):
+        if not topic or any(c.isspace() for c in topic):
+            raise ValueError(f"{name} must be a topic name, got {topic!r}")
+    cfg = config_dir()
+    sim_time = {"use_sim_time": True} if use_sim_time else {}
+    learner = NodeSpec(
+        "learner_node", "learner_node",
+        Path(params_file) if params_file else cfg / "real_arm.yaml",
+        {"publish_ros2_control": True} | sim_time,
+        {ROS2_CONTROL_COMMANDS: command_topic, "joint_states": joint_states_topic},
+        namespace)
+    nodes = [learner]
+    if record:
+        nodes.append(NodeSpec("recorder_node", "recorder_node", cfg / "recorder_node.yaml",
+                              ({"output": str(bag)} if bag else {}) | sim_time, {}, namespace))
+    return nodes
+
+
+def closed_loop_graph(delay: float = PAPER_DELAY, jitter: float = 0.0,
+                      real_time_factor: float = 1.0,
                       algorithm: str = "dSARSA(0.92)", record: str | None = None,
                       seed: int = -1, learner_parameters: dict | None = None,
-                      sim_parameters: dict | None = None, monitors: int = 0) -> list[NodeSpec]:
-    """The nodes of the closed loop with ``delay`` (± ``jitter``) s on the command path.
+                      sim_parameters: dict | None = None, monitors: int = 0,
+                      foxglove: dict | None = None) -> list[NodeSpec]:
+    """The nodes of the closed loop with ``delay`` (± ``jitter``) s on the command path;
+    with ``foxglove`` (its parameters, e.g. ``{"port": 8765}``) also the live view's node.
 
     The sim begins the run once the learner, the recorder (when recording) and ``monitors``
     further readers (bringup's status node) read its states and echoes: DDS gives a reader
@@ -83,7 +135,7 @@ def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_facto
     nodes = [
         NodeSpec("sim_node", "sim_node", cfg / "sim_node.yaml",
                  {"real_time_factor": float(real_time_factor), "seed": seed,
-                  "wait_for_subscribers": 1 + bool(record) + monitors}
+                  "wait_for_subscribers": 1 + bool(record) + (foxglove is not None) + monitors}
                  | (sim_parameters or {})),
         NodeSpec("delay_node", "cmd_delay", None,
                  {"input_topic": "command_undelayed", "output_topic": "command",
@@ -96,4 +148,7 @@ def closed_loop_graph(delay: float = 0.037, jitter: float = 0.0, real_time_facto
     if record:
         nodes.append(NodeSpec("recorder_node", "recorder_node", cfg / "recorder_node.yaml",
                               {"output": str(record)} | sim_time))
+    if foxglove is not None:
+        nodes.append(NodeSpec("foxglove_node", "foxglove_node", cfg / "foxglove_node.yaml",
+                              dict(foxglove)))
     return nodes

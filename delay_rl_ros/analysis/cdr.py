@@ -72,6 +72,15 @@ class JointStateData:
     frame_id: str = ""
 
 
+def header_stamp_ns(data: bytes) -> int:
+    """The ``header.stamp`` (ns) of any stamped message's CDR (little- or big-endian): the
+    first field after the 4-byte encapsulation header. The one raw-stamp reader."""
+    if len(data) < 12:
+        raise CdrError("payload too short for a header stamp")
+    sec, nsec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return sec * NS + nsec
+
+
 def decode_joint_state(data: bytes) -> JointStateData:
     """sensor_msgs/msg/JointState CDR → :class:`JointStateData`; CdrError if it does not parse."""
     _check(data, 4 + 12)
@@ -215,3 +224,11 @@ def encode_int64_array(values: Sequence[int]) -> bytes:
 def encode_float64(value: float) -> bytes:
     """A std_msgs/msg/Float64 as CDR bytes."""
     return b"\x00\x01\x00\x00" + _F64.pack(float(value))
+
+
+def encode_string(text: str) -> bytes:
+    """A std_msgs/msg/String as CDR bytes (the robot description a viewer reads)."""
+    out = _Out()
+    out.string(text)
+    out.align(4)
+    return b"\x00\x01\x00\x00" + bytes(out.b)

@@ -49,26 +49,20 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.analysis import NS, RunStreams, RunTopics, read_run
+from delay_rl_ros.analysis import RunStreams, RunTopics, read_run
 from delay_rl_ros.analysis.cdr import CdrError, decode_int64_array
 from delay_rl_ros.analysis.experience import (
-    EVENT_ORDERS,
-    Experience,
     build_experience,
-    final_states,
 )
-from delay_rl_ros.analysis.feeding import AMBIGUITY_S, feed
+from delay_rl_ros.analysis.feeding import feed
 from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.core import journal
 from delay_rl_ros.core.checkpoint import checkpoint_state, resume_learner, save_checkpoint
 from delay_rl_ros.core.learner_loop import LearnerLoop, replay
 from delay_rl_ros.core.learner_parameters import (
-    LEARNER_DEFAULTS,
     build_learner,
-    load_learner_parameters,
     loop_config,
-    parse_override,
 )
 from delay_rl_ros.core.live_learner import LiveLearner
 
@@ -196,8 +190,8 @@ def _compare_outputs(run: RunStreams, outputs: dict, report: LearnReport) -> Non
 
 
 def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Path | None = None,
-                   order: str = "stamp", align_episodes: bool = True
-                   ) -> tuple[LiveLearner, LearnReport]:
+                   order: str = "stamp", align_episodes: bool = True,
+                   trust_pickle: bool | None = None) -> tuple[LiveLearner, LearnReport]:
     """Learn from the streams of a run; returns the learner and a report."""
     params = dict(params)
     report = LearnReport(event_order=order)
@@ -224,7 +218,7 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
                                f"steps (median of {run.topics.control_delay})")
     learner = build_learner(params)
     if resume is not None:
-        resume_learner(learner, resume)
+        resume_learner(learner, resume, trust_pickle)
     updates0 = learner.agent.updates
     episodes0 = learner.episode
     exp = build_experience(run, learner.grid, order, align_episodes)
@@ -342,8 +336,8 @@ def _learn_from_journal(run: RunStreams, params: dict[str, Any], learner: LiveLe
 
 def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | None = None, *,
                    resume: str | Path | None = None, topics: RunTopics | None = None,
-                   order: str = "stamp", align_episodes: bool = True
-                   ) -> tuple[LiveLearner, LearnReport]:
+                   order: str = "stamp", align_episodes: bool = True,
+                   trust_pickle: bool | None = None) -> tuple[LiveLearner, LearnReport]:
     """Read ``bag`` (any bag ``open_bag`` reads), learn, write the checkpoint to ``out``."""
     t0 = time.perf_counter()
     with open_bag(bag) as reader:
@@ -359,7 +353,7 @@ def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | No
         raise ValueError(f"{bag}: no {run.topics.command} in the bag: the learner's commands "
                          "are needed (see --command-topic)")
     learner, report = learn_from_run(run, params, resume=resume, order=order,
-                                     align_episodes=align_episodes)
+                                     align_episodes=align_episodes, trust_pickle=trust_pickle)
     report.bag = str(bag)
     report.read_seconds = read_s
     report.warnings[:0] = bag_warnings
@@ -369,12 +363,3 @@ def learn_from_bag(bag: str | Path, params: dict[str, Any], out: str | Path | No
     if out is not None:
         save_checkpoint(Path(out), checkpoint_state(learner) | {"learned_from": str(bag)})
     return learner, report
-
-
-# The parameter loading lives in core.learner_parameters, the experience in analysis.experience,
-# the feeding in analysis.feeding, the checkpoint state in core.checkpoint; importable from here
-# as before.
-__all__ = ["AMBIGUITY_S", "EVENT_ORDERS", "Experience", "LEARNER_DEFAULTS", "LearnReport",
-           "NS", "build_experience", "build_learner", "checkpoint_state", "feed", "final_states",
-           "learn_from_bag", "learn_from_run", "load_learner_parameters", "parse_override",
-           "resume_learner"]

@@ -13,7 +13,7 @@ from delay_rl_ros.cli.main import UsageError
 
 SUITES = ("core", "experiments", "backends", "train", "delay_node", "sim_node", "live", "recorder",
           "bags", "soak", "reliability", "two_hosts", "fuzz", "faults", "identify", "hardware",
-          "plants")
+          "plants", "foxglove")
 
 
 def machine() -> dict:

@@ -13,25 +13,21 @@ import math
 import sys
 from pathlib import Path
 
-from delay_rl_ros.bringup import (  # noqa: F401 - re-exported: the old import paths
-    RECORDED_FROM_THE_START,
-    START_ORDER,
-    STOP_SIGNALS,
-    Monitor,
-    Processes,
-    executable_command,
+from delay_rl_ros.bringup import (
     run_loop,
-    write_learner_parameters,
     write_results,
 )
 from delay_rl_ros.cli.main import UsageError
-from delay_rl_ros.graph import closed_loop_graph
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
+from delay_rl_ros.graph import closed_loop_graph, share_dir
+from delay_rl_ros.view.channels import DEFAULT_HOST, DEFAULT_PORT, FOXGLOVE_LAYOUT
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("bringup", help="run the live closed loop over DDS",
                               description=__doc__)
-    p.add_argument("--delay", type=float, default=0.037, help="command-path delay, s")
+    p.add_argument("--delay", type=float, default=PAPER_DELAY,
+                   help=f"command-path delay, s (default {PAPER_DELAY})")
     p.add_argument("--jitter", type=float, default=0.0, help="± uniform jitter, s")
     p.add_argument("--duration", type=float, default=60.0, help="wall-clock seconds to run")
     p.add_argument("--episodes", type=int,
@@ -53,6 +49,12 @@ def register(subparsers) -> None:
                    "the sim's start states follow it")
     p.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: a random one)")
     p.add_argument("--out", type=Path, default=Path("out/bringup"), help="output folder")
+    p.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
+                   help="also serve the live loop to Foxglove/Lichtblick on ws://HOST:PORT "
+                        f"(default port {DEFAULT_PORT}; README: opening the layout)")
+    p.add_argument("--foxglove-host", default=DEFAULT_HOST, metavar="ADDR",
+                   help=f"address the Foxglove view listens on (default {DEFAULT_HOST}, this "
+                        "machine only; 0.0.0.0 shows the loop to the whole network)")
     p.add_argument("--discovery-timeout", type=float, default=30.0,
                    help="seconds to wait for the loop to close")
     p.set_defaults(func=run)
@@ -77,6 +79,19 @@ def learner_overrides(args) -> dict:
     return learner
 
 
+def foxglove_parameters(args) -> dict | None:
+    """The foxglove_node's parameters from ``--foxglove [PORT]`` / ``--foxglove-host``."""
+    if args.foxglove is None:
+        if args.foxglove_host != DEFAULT_HOST:
+            raise UsageError("--foxglove-host needs --foxglove")
+        return None
+    if not 0 <= args.foxglove <= 65535:
+        raise UsageError(f"--foxglove PORT must be in [0, 65535], got {args.foxglove}")
+    if not args.foxglove_host:
+        raise UsageError("--foxglove-host must not be empty")
+    return {"port": args.foxglove, "host": args.foxglove_host}
+
+
 def run(args) -> int:
     if args.duration <= 0:
         raise UsageError(f"--duration must be > 0, got {args.duration}")
@@ -84,7 +99,8 @@ def run(args) -> int:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     graph = closed_loop_graph(args.delay, args.jitter, args.real_time_factor, args.algorithm,
                               args.record, args.seed, learner_parameters=learner_overrides(args),
-                              monitors=1)  # the Monitor reads states and echoes
+                              monitors=1,  # the Monitor reads states and echoes
+                              foxglove=foxglove_parameters(args))
     from delay_rl_ros.core.agents import Method
 
     Method.parse(args.algorithm)  # one-line error for a bad name before anything starts
@@ -92,6 +108,9 @@ def run(args) -> int:
         (args.out / "logs").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {args.out}: {exc.strerror}") from exc
+    if args.foxglove is not None:
+        layout = share_dir("layouts") / FOXGLOVE_LAYOUT
+        print(f"Foxglove view: ws://{args.foxglove_host}:{args.foxglove} (layout: {layout})")
     loop = run_loop(graph, args.out, duration=args.duration, episodes=args.episodes,
                     domain_id=args.domain_id, discovery_timeout=args.discovery_timeout,
                     record=bool(args.record))

@@ -27,11 +27,15 @@ def register(subparsers) -> None:
     p.add_argument("--algorithm", help="learner algorithm, e.g. 'dSARSA(0.92)' (default: the "
                                        "params file's or the node's)")
     p.add_argument("--params-file", type=Path, metavar="YAML",
-                   help="learner_node parameters (learner_node: ros__parameters: ...)")
+                   help="the learner's parameters file, the one learner_node is given "
+                        "(/**: ros__parameters: ...)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="a learner_node parameter (repeatable), e.g. --param alpha=0.2")
     p.add_argument("--resume", type=Path, metavar="CKPT",
                    help="start from this checkpoint instead of zero weights")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="also read an old pickle checkpoint (--resume): a pickle can run any "
+                        "code when loaded, so only one you wrote yourself (docs/RELIABILITY.md)")
     p.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC",
                    help="the recorded sensor_msgs/JointState topic (default %(default)s)")
     p.add_argument("--command-topic", default=None, metavar="TOPIC",
@@ -52,8 +56,8 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from delay_rl_ros.analysis import RunTopics
-    from delay_rl_ros.analysis.learn_from_bag import learn_from_bag, load_learner_parameters
-    from delay_rl_ros.core.learner_parameters import command_line_overrides
+    from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
+    from delay_rl_ros.core.learner_parameters import command_line_overrides, load_learner_parameters
 
     overrides = command_line_overrides(args.algorithm, args.param)
     params, warnings = load_learner_parameters(args.params_file, overrides)
@@ -66,7 +70,8 @@ def run(args) -> int:
     try:
         _learner, report = learn_from_bag(args.bag, params, args.out, resume=args.resume,
                                           topics=topics, order=args.event_order,
-                                          align_episodes=not args.no_align_episodes)
+                                          align_episodes=not args.no_align_episodes,
+                                          trust_pickle=args.trust_pickle or None)
     except OSError as exc:
         raise ValueError(f"--out {args.out}: {exc.strerror or exc}") from None
     report.warnings[:0] = warnings

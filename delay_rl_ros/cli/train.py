@@ -34,6 +34,7 @@ from pathlib import Path
 
 from delay_rl_ros.cli.experiment import add_backend_options, backend_spec
 from delay_rl_ros.cli.main import UsageError
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 
 def register(subparsers) -> None:
@@ -46,8 +47,9 @@ def register(subparsers) -> None:
     a.add_argument("--method", help="learner algorithm, e.g. 'dSARSA(0.92)', 'SARSA(0.92)+aug'"
                                     " (default: the params file's or the node's)")
     a.add_argument("--params-file", type=Path, metavar="YAML",
-                   help="learner_node parameters (learner_node: ros__parameters: ...), e.g. "
-                        "config/learner_node.yaml; another node's file is refused")
+                   help="the learner's parameters file, the one learner_node is given "
+                        "(/**: ros__parameters: ...), e.g. config/learner_node.yaml: the "
+                        "checkpoint records what it fixes; another node's file is refused")
     a.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="a learner_node parameter (repeatable), e.g. --param alpha=0.2")
     a.add_argument("--delay", type=float, help="constant control delay, s (default 0.037 "
@@ -112,7 +114,7 @@ def resolve_delays(args):
         if args.delay is not None or args.jitter:
             raise UsageError("give either --delay-from or --delay/--jitter, not both")
         return delays_from(args.delay_from)
-    return constant_delay(0.037 if args.delay is None else args.delay, args.jitter)
+    return constant_delay(PAPER_DELAY if args.delay is None else args.delay, args.jitter)
 
 
 def arm_description(args, params: dict):
@@ -142,9 +144,8 @@ def arm_description(args, params: dict):
 
 
 def learner_params(args) -> dict:
-    from delay_rl_ros.analysis.learn_from_bag import load_learner_parameters
     from delay_rl_ros.core.agents import Method
-    from delay_rl_ros.core.learner_parameters import command_line_overrides
+    from delay_rl_ros.core.learner_parameters import command_line_overrides, load_learner_parameters
 
     overrides = command_line_overrides(args.method, args.param)
     if args.table_size is not None:

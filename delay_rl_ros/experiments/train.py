@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from delay_rl_ros.core.arm_description import ArmDescription
-from delay_rl_ros.core.checkpoint import save_checkpoint
+from delay_rl_ros.core.checkpoint import checkpoint_state, save_checkpoint
 from delay_rl_ros.core.learner_parameters import build_learner
 from delay_rl_ros.core.live_learner import LiveLearner
 from delay_rl_ros.core.plant import random_start_state
@@ -170,7 +170,8 @@ def _arm_kwargs(learner: LiveLearner, delays: DelayDistribution) -> dict:
         episode_seconds=cfg.episode_steps * cfg.h, alpha=agent.alpha, gamma=agent.gamma,
         epsilon=agent.epsilon, h=cfg.h, q=agent.q, goal=(cfg.goal_angle, cfg.goal_velocity),
         delay_samples=delays.samples if delays.empirical else None,
-        aug_m=cfg.augment_steps, goal_protocol="absorbing" if cfg.end_on_goal else "hold")
+        aug_m=cfg.augment_steps, goal_protocol="absorbing" if cfg.end_on_goal else "hold",
+        params=cfg.identify.arm)  # the arm model the checkpoint records (identify_arm)
 
 
 def check_layout(learner: LiveLearner, arm: ArmDescription) -> None:
@@ -209,12 +210,17 @@ class PlantRunner:
             "motor_lag", (0.0, 0.0))[1] > 0
         knobs = PlantKnobs(motor_lag=self.arm.randomize["motor_lag"][0]) if lag else None
         joints = s.joints or (self.arm.joints if s.plant == "mujoco" else ())
-        return make_engine(s.plant, s.model, tuple(joints), knobs)
+        return make_engine(s.plant, s.model, tuple(joints), knobs, self._arm_model())
+
+    def _arm_model(self):
+        """The analytic arm's numbers (``identify_arm``, what the jitted run integrates)."""
+        return self.learner.config.identify.arm if self.spec.plant == "analytic" else None
 
     def _make(self, knobs):
         from delay_rl_ros.core.plants import make_engine
 
-        return make_engine(self.spec.plant, self.spec.model, tuple(self.spec.joints), knobs)
+        return make_engine(self.spec.plant, self.spec.model, tuple(self.spec.joints), knobs,
+                           self._arm_model())
 
     def __call__(self, learn: bool = True, **kwargs) -> np.ndarray:
         from delay_rl_ros.core.runs.plant_arm import run_plant_arm
@@ -225,6 +231,7 @@ class PlantRunner:
             returns, _, _ = run_arm(method, learn=learn, **kw)
         else:
             kw.pop("goal")  # the description's region, around its goal pose
+            kw.pop("params")  # the engine's arm (``_arm_model``)
             returns, _, _ = run_plant_arm(
                 method, self.engine, description=self.arm, learn=learn,
                 randomize=self.spec.randomize and learn, make_engine=self._make, **kw)
@@ -288,9 +295,9 @@ def train_run(spec: TrainSpec, run: int = 0,
 
 
 def checkpoint_of(learner: LiveLearner, spec: TrainSpec, result: RunResult) -> dict:
-    """What ``learner_node`` writes (agent state + episode) plus how it was trained."""
-    return learner.agent.state_dict() | {
-        "episode": learner.episode,
+    """What ``learner_node`` writes (agent state, episode, ``trained_for``) plus how it was
+    trained."""
+    return checkpoint_state(learner) | {
         "trained_offline": {"delay": spec.delays.as_dict(), "run": result.as_dict(),
                             "effective_action": learner.config.effective_action,
                             "eval_seed": spec.eval_seed, "eval_episodes": spec.eval_episodes,

@@ -20,7 +20,12 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
@@ -247,6 +252,48 @@ class DelayRlNode(Node):
         """Last words before the node is destroyed (the context is still valid)."""
 
 
+class RelayNode(DelayRlNode):
+    """The base of the nodes that copy topics of the graph (delay_node, recorder_node): the
+    topic discovery, once. ``discover`` runs every ``period`` s (steady clock) until the
+    subclass calls ``stop_discovery``; ``publishers`` and ``message_type`` are what it uses to
+    find a topic's publishers, its type and (``qos_for_publishers``) the QoS to copy."""
+
+    def start_discovery(self, period: float) -> None:
+        if not (isinstance(period, (int, float)) and period > 0):
+            raise ValueError(f"parameter 'discovery_period' must be > 0, got {period!r}")
+        self._discovery_timer = self.create_timer(float(period), self.discover,
+                                                  clock=self.steady_clock)
+        self.discover()
+
+    def stop_discovery(self) -> None:
+        self._discovery_timer.cancel()
+
+    def discover(self) -> None:
+        """Look at the graph for the topics this node copies (subclasses)."""
+        raise NotImplementedError
+
+    def publishers(self, topic: str, type_name: str | None = None,
+                   others_only: bool = True) -> list:
+        """The publishers of ``topic`` (of ``type_name`` if given; ``others_only``: not this
+        node's own, e.g. a relay's output on its input's name)."""
+        return [i for i in self.get_publishers_info_by_topic(topic)
+                if not (others_only and i.node_name == self.get_name()
+                        and i.node_namespace == self.get_namespace())
+                and (type_name is None or i.topic_type == type_name)]
+
+    def message_type(self, topic: str, types: list[str]) -> tuple[str, type]:
+        """The one type of ``topic`` (its publishers offer ``types``) and its class; a
+        ``ValueError`` naming the topic when there is not exactly one, or it is unknown."""
+        if len(set(types)) != 1:
+            raise ValueError(f"{topic} has publishers of {len(set(types))} types "
+                             f"{sorted(set(types))}")
+        (type_name,) = set(types)
+        try:
+            return type_name, import_message_type(type_name)
+        except ValueError as exc:
+            raise ValueError(f"{topic}: {exc}") from None
+
+
 #: What a callback raises on an input nobody validated: rclpy's own /clock subscription on a
 #: negative time (ValueError), a deserialised field of an unexpected type or size.
 INPUT_ERRORS = (ValueError, TypeError, IndexError, KeyError, ArithmeticError)
@@ -388,7 +435,8 @@ def seconds_to_stamp(t: float, msg_type):
 
 # ------------------------------------------------------------------------------- parameters
 
-#: name → (default, description): a node's parameter table. A default may be a
+#: name → (default, description[, (low, high)]): a node's parameter table; the optional bounds
+#: become the descriptor's FloatingPointRange/IntegerRange. A default may be a
 #: ``Parameter.Type`` (e.g. ``STRING_ARRAY``) for a list parameter that is unset by default.
 ParameterTable = Mapping[str, tuple[Any, str]]
 #: name → check of a parameter that may change at run time: returns the value to use (e.g. the
@@ -443,10 +491,19 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
         raise KeyError(f"live parameters not in the table: {sorted(unknown)}")
     overrides = getattr(node, "_parameter_overrides", {})  # -p / --params-file values
     values: dict[str, Any] = {}
-    for name, (default, description) in table.items():
+    for name, (default, description, *bounds) in table.items():
         descriptor = ParameterDescriptor(description=description, read_only=name not in live)
-        if isinstance(default, list) and not default:  # an empty list: a float list, unset
-            default = Parameter.Type.DOUBLE_ARRAY
+        if bounds:  # shown by `ros2 param describe`, enforced by rclpy at start and at run time
+            low, high = bounds[0]
+            if isinstance(default, int) and not isinstance(default, bool):
+                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                         step=1)]
+            else:
+                descriptor.floating_point_range = [FloatingPointRange(
+                    from_value=float(low), to_value=float(high), step=0.0)]
+        unset_list = getattr(default, "ros_type", None)  # core.validation.EmptyList
+        if unset_list is not None:
+            default = Parameter.Type[unset_list]
         try:
             override = overrides.get(name)
             coerced = (coerce_float(default, override.value) if override is not None
@@ -460,7 +517,7 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
             raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
         if name in live:
             value = live[name](value)
-        values[name] = [] if value is None and default is Parameter.Type.DOUBLE_ARRAY else value
+        values[name] = [] if value is None and unset_list is not None else value
     if not live:
         return values
 
