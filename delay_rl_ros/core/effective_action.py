@@ -36,13 +36,15 @@ def constant_delay_effective_action(history: np.ndarray, k: int, n: int, f: floa
                                     initial: np.ndarray, out: np.ndarray) -> None:
     """Eqs. (7) and (9), the one implementation: â_k = f·a_{k−n−1} + (1−f)·a_{k−n} from
     ``history[i % L] = a_i`` (rows; ``L = len(history)``, so a ring buffer of the last L
-    actions serves as well as the whole history), into ``out``."""
+    actions serves as well as the whole history), into ``out``. Before the first command the
+    plant applies ``initial`` (empty: zero torque)."""
     i_new = k - n
     i_old = k - n - 1
     L = history.shape[0]
     for j in range(out.shape[0]):
-        a_new = history[i_new % L, j] if i_new >= 0 else initial[j]
-        a_old = history[i_old % L, j] if i_old >= 0 else initial[j]
+        before = initial[j] if initial.shape[0] else 0.0
+        a_new = history[i_new % L, j] if i_new >= 0 else before
+        a_old = history[i_old % L, j] if i_old >= 0 else before
         out[j] = f * a_old + (1.0 - f) * a_new
 
 

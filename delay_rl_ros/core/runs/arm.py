@@ -57,7 +57,7 @@ from delay_rl_ros.core.tile_coding import TILE_ID_MASK, census_add, census_new, 
 
 EFFECTIVE_MEASURED = 0
 EFFECTIVE_CONSTANT = 1
-_NO_TORQUE = np.zeros(2)  # the command in force before an episode's first one
+_NO_TORQUE = np.zeros(0)  # empty: zero torque in force before an episode's first command
 TWO_PI = 2.0 * math.pi
 
 
@@ -65,10 +65,11 @@ TWO_PI = 2.0 * math.pi
 def _step_segments(t0, h, pend_time, pend_torque, pend_n, current, seg_t, seg_d):
     """Segments of ``[t0, t0+h)`` from the pending commands; consumes those that take effect.
 
-    ``current`` (2,) is the torque active at ``t0`` and becomes the one active at ``t0 + h``.
-    Returns the number of segments written to ``seg_t`` (m×2) / ``seg_d`` (m,) and the new
-    number of pending commands.
+    ``current`` (n joints) is the torque active at ``t0`` and becomes the one active at
+    ``t0 + h``. Returns the number of segments written to ``seg_t`` (m×n) / ``seg_d`` (m,) and
+    the new number of pending commands. Any number of joints (the columns of ``pend_torque``).
     """
+    nj = current.shape[0]
     t1 = t0 + h
     m = 0
     start = t0
@@ -80,32 +81,34 @@ def _step_segments(t0, h, pend_time, pend_torque, pend_n, current, seg_t, seg_d)
                 best = i
         end = t1 if best < 0 else max(start, pend_time[best])
         if end > start:
-            seg_t[m, 0] = current[0]
-            seg_t[m, 1] = current[1]
+            for j in range(nj):
+                seg_t[m, j] = current[j]
             seg_d[m] = end - start
             m += 1
             start = end
         if best < 0:
             break
-        current[0] = pend_torque[best, 0]
-        current[1] = pend_torque[best, 1]
+        for j in range(nj):
+            current[j] = pend_torque[best, j]
         pend_n -= 1  # remove by moving the last pending entry into its place
         pend_time[best] = pend_time[pend_n]
-        pend_torque[best, 0] = pend_torque[pend_n, 0]
-        pend_torque[best, 1] = pend_torque[pend_n, 1]
+        for j in range(nj):
+            pend_torque[best, j] = pend_torque[pend_n, j]
     return m, pend_n
 
 
 @numba.njit(cache=True)
 def _effective(mode, seg_t, seg_d, m, h, hist, k, n, f, out):
-    """â_k: time-weighted mean of the segments, or f·a_{k−n−1} + (1−f)·a_{k−n} (zeros before 0)."""
+    """â_k: the time-weighted mean of the segments (``measured``), or eq. (9) at the nominal
+    τ = n + f (zero torque before the episode's first command); any number of joints."""
     if mode == EFFECTIVE_MEASURED:
-        out[0] = 0.0
-        out[1] = 0.0
+        nj = out.shape[0]
+        for j in range(nj):
+            out[j] = 0.0
         for i in range(m):
-            out[0] += seg_t[i, 0] * seg_d[i] / h
-            out[1] += seg_t[i, 1] * seg_d[i] / h
-    else:  # eq. (9) at the nominal τ = n + f (zero torque before the first command)
+            for j in range(nj):
+                out[j] += seg_t[i, j] * seg_d[i] / h
+    else:
         constant_delay_effective_action(hist, k, n, f, _NO_TORQUE, out)
 
 

@@ -38,7 +38,13 @@ from delay_rl_ros.core.envs.two_link_arm import (
 )
 from delay_rl_ros.core.plants.knobs import PlantKnobs
 from delay_rl_ros.core.q_functions import tile_q_features, tile_q_grid_values
-from delay_rl_ros.core.runs.arm import EFFECTIVE_CONSTANT, EFFECTIVE_MEASURED, _draw_delay
+from delay_rl_ros.core.runs.arm import (
+    EFFECTIVE_CONSTANT,
+    EFFECTIVE_MEASURED,
+    _draw_delay,
+    _effective,
+    _step_segments,
+)
 from delay_rl_ros.core.td import clear_traces, epsilon_greedy, td_lambda_update, trace_capacity
 
 # ints[] slots of the loop state kept between the jitted calls
@@ -50,54 +56,6 @@ _DELAY_SUM, _DELAY_COUNT = 0, 1
 @numba.njit(cache=True)
 def _seed(seed):
     np.random.seed(seed)
-
-
-@numba.njit(cache=True)
-def _segments_n(t0, h, pend_time, pend_torque, pend_n, current, seg_t, seg_d):
-    """``runs.arm._step_segments`` for any number of joints (columns of ``pend_torque``)."""
-    nj = current.shape[0]
-    t1 = t0 + h
-    m = 0
-    start = t0
-    while True:
-        best = -1
-        for i in range(pend_n):
-            if pend_time[i] < t1 and (best < 0 or pend_time[i] <= pend_time[best]):
-                best = i
-        end = t1 if best < 0 else max(start, pend_time[best])
-        if end > start:
-            for j in range(nj):
-                seg_t[m, j] = current[j]
-            seg_d[m] = end - start
-            m += 1
-            start = end
-        if best < 0:
-            break
-        for j in range(nj):
-            current[j] = pend_torque[best, j]
-        pend_n -= 1
-        pend_time[best] = pend_time[pend_n]
-        for j in range(nj):
-            pend_torque[best, j] = pend_torque[pend_n, j]
-    return m, pend_n
-
-
-@numba.njit(cache=True)
-def _effective_n(mode, seg_t, seg_d, m, h, hist, k, n, f, out):
-    """``runs.arm._effective`` for any number of joints."""
-    nj = out.shape[0]
-    if mode == EFFECTIVE_MEASURED:
-        for j in range(nj):
-            out[j] = 0.0
-        for i in range(m):
-            for j in range(nj):
-                out[j] += seg_t[i, j] * seg_d[i] / h
-    else:
-        L = hist.shape[0]
-        for j in range(nj):
-            a_new = hist[(k - n) % L, j] if k - n >= 0 else 0.0
-            a_old = hist[(k - n - 1) % L, j] if k - n - 1 >= 0 else 0.0
-            out[j] = f * a_old + (1.0 - f) * a_new
 
 
 @numba.njit(cache=True)
@@ -172,10 +130,10 @@ def _begin_episode(qpos, qvel, continuous, ints, flts, hist, pend_time, pend_tor
     ints[_A] = a
     _issue(0, h, a, grid, hist, pend_time, pend_torque, ints, flts, delay, jitter,
            delay_samples, delay_trace)
-    m, pn = _segments_n(0.0, h, pend_time, pend_torque, ints[_PEND], current, seg_t, seg_d)
+    m, pn = _step_segments(0.0, h, pend_time, pend_torque, ints[_PEND], current, seg_t, seg_d)
     ints[_M], ints[_PEND] = m, pn
     if delay_aware:
-        _effective_n(mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
+        _effective(mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
         tile_q_features(obs, a_eff, inv_widths, periods, wrap_tiles, n_tilings, mask,
                         point_buf, feat)
     else:
@@ -209,13 +167,13 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
     ints[_A] = a
     _issue(k + 1, h, a, grid, hist, pend_time, pend_torque, ints, flts, delay, jitter,
            delay_samples, delay_trace)
-    m, pn = _segments_n((k + 1) * h, h, pend_time, pend_torque, ints[_PEND], current, seg_t,
+    m, pn = _step_segments((k + 1) * h, h, pend_time, pend_torque, ints[_PEND], current, seg_t,
                         seg_d)
     ints[_M], ints[_PEND] = m, pn
     if off_policy:
         bootstrap = values.max()
     elif delay_aware:
-        _effective_n(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
+        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
         tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
                         mask, point_buf, feat_next)
         bootstrap = 0.0
@@ -228,7 +186,7 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
     td_lambda_update(weights, index, value, count, slot_of, feat, r, bootstrap, False,
                      gamma, step_size, decay, 0.01, (off_policy and explored) or last)
     if off_policy and delay_aware:
-        _effective_n(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
+        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
         tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
                         mask, point_buf, feat_next)
     elif off_policy:
