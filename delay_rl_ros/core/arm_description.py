@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from delay_rl_ros.core.envs.two_link_arm import (
     GOAL_ANGLE,
@@ -34,7 +33,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     VELOCITY_LIMIT,
 )
 from delay_rl_ros.core.plants.knobs import PlantKnobs
-from delay_rl_ros.core.validation import finite_number
+from delay_rl_ros.core.validation import finite_number, read_yaml
 
 POSITION_TILES = 20
 """Tiles across a joint's position range: 2π / 20 = π/10 rad for a continuous joint."""
@@ -320,13 +319,7 @@ class ArmDescription:
                   ) -> ArmDescription:
         """Read the ``arm_description:`` section of a YAML file (safe loader)."""
         path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as exc:
-            raise ValueError(f"arm description {path}: {exc.strerror or exc}") from None
-        except yaml.YAMLError as exc:
-            raise ValueError(f"arm description {path}: not valid YAML "
-                             f"({str(exc).splitlines()[0]})") from None
+        data = read_yaml(path, f"arm description {path}")
         if not isinstance(data, dict) or "arm_description" not in data:
             raise ValueError(f"arm description {path}: expected an 'arm_description:' section")
         try:

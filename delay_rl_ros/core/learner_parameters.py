@@ -31,7 +31,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
 from delay_rl_ros.core.learner_loop import LoopConfig
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q
-from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST
+from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST, read_yaml
 
 # The numbers are defined once: the arm's in core/envs/two_link_arm.py, the learner's timing in
 # LearnerConfig (core/live_learner.py); this table only names them as ROS parameters.
@@ -215,13 +215,7 @@ def load_learner_parameters(params_file: str | Path | None = None,
     warnings: list[str] = []
     if params_file is not None:
         path = Path(params_file)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as exc:
-            raise ValueError(f"--params-file {path}: {exc.strerror or exc}") from None
-        except yaml.YAMLError as exc:
-            raise ValueError(f"--params-file {path}: not valid YAML "
-                             f"({str(exc).splitlines()[0]})") from None
+        data = read_yaml(path, f"--params-file {path}")
         if not isinstance(data, dict):
             raise ValueError(f"--params-file {path}: expected '<node name>: ros__parameters: "
                              "{...}'")

@@ -32,3 +32,18 @@ class EmptyList(list):
 
 FLOAT_LIST = EmptyList(float)
 STRING_LIST = EmptyList(str)
+
+
+def read_yaml(path, what: str):
+    """The YAML document at ``path`` (safe loader: no code runs); a missing file or bad YAML is
+    a one-line ValueError that starts with ``what`` (e.g. ``--params-file x.yaml``)."""
+    from pathlib import Path
+
+    import yaml
+
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ValueError(f"{what}: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{what}: not valid YAML ({str(exc).splitlines()[0]})") from None
