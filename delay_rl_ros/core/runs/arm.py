@@ -113,6 +113,38 @@ def _effective(mode, seg_t, seg_d, m, h, hist, k, n, f, out):
 
 
 @numba.njit(cache=True)
+def _update_step(off_policy, delay_aware, mode, seg_t, seg_d, m, h, hist, k, n_frac, f_frac,
+                 a_eff_next, obs_next, inv_widths, periods, wrap_tiles, n_tilings, mask,
+                 point_buf, feat, feat_next, grid_feat, a, values, weights, index, value, count,
+                 slot_of, r, gamma, step_size, decay, explored, last):
+    """Step k's TD(λ) update once a_{k+1} is issued (eq. 8; the one ``td_lambda_update``):
+    the bootstrap is max_a Q (dQ, Q), Q(s_{k+1}, â_{k+1}) (dSARSA) or Q(s_{k+1}, a_{k+1})
+    (SARSA); then ``feat`` becomes the features of the pair step k+1 updates. ``last``: a time
+    limit, the trace is cut (the episode's states do not continue)."""
+    if off_policy:
+        bootstrap = values.max()
+    elif delay_aware:
+        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
+        tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
+                        mask, point_buf, feat_next)
+        bootstrap = 0.0
+        for i in range(n_tilings):
+            bootstrap += weights[feat_next[i]]
+    else:
+        feat_next[:] = grid_feat[a]
+        bootstrap = values[a]
+    td_lambda_update(weights, index, value, count, slot_of, feat, r, bootstrap, False,
+                     gamma, step_size, decay, 0.01, (off_policy and explored) or last)
+    if off_policy and delay_aware:
+        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
+        tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
+                        mask, point_buf, feat_next)
+    elif off_policy:
+        feat_next[:] = grid_feat[a]
+    feat[:] = feat_next
+
+
+@numba.njit(cache=True)
 def _observe(x, hist, k, aug_m, out):
     """Learner state: x, then (augmented) the previous aug_m selected torques, newest first."""
     out[:4] = x
@@ -283,30 +315,11 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             m, pend_n = _step_segments(t_next, h, pend_time, pend_torque, pend_n, current,
                                        seg_t, seg_d)
             # bootstrap value of step k+1's pair, then update step k
-            if off_policy:
-                bootstrap = values.max()
-            elif delay_aware:
-                _effective(effective_mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac,
-                           a_eff_next)
-                tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles,
-                                n_tilings, mask, point_buf, feat_next)
-                bootstrap = 0.0
-                for i in range(n_tilings):
-                    bootstrap += weights[feat_next[i]]
-            else:
-                feat_next[:] = grid_feat[a]
-                bootstrap = values[a]
-            last = k == episode_steps - 1
-            td_lambda_update(weights, index, value, count, slot_of, feat, r, bootstrap, False,
-                             gamma, step_size, decay, 0.01, (off_policy and explored) or last)
-            if off_policy and delay_aware:
-                _effective(effective_mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac,
-                           a_eff_next)
-                tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles,
-                                n_tilings, mask, point_buf, feat_next)
-            elif off_policy:
-                feat_next[:] = grid_feat[a]
-            feat[:] = feat_next
+            _update_step(off_policy, delay_aware, effective_mode, seg_t, seg_d, m, h, hist, k,
+                         n_frac, f_frac, a_eff_next, obs_next, inv_widths, periods, wrap_tiles,
+                         n_tilings, mask, point_buf, feat, feat_next, grid_feat, a, values,
+                         weights, index, value, count, slot_of, r, gamma, step_size, decay,
+                         explored, k == episode_steps - 1)
             if count_tiles:
                 _tile_ids(obs_next, a_eff_next if delay_aware else grid_row(grid, a, act),
                           inv_widths, periods, wrap_tiles, n_tilings, point_buf, keys)

@@ -44,6 +44,7 @@ from delay_rl_ros.core.runs.arm import (
     _draw_delay,
     _effective,
     _step_segments,
+    _update_step,
 )
 from delay_rl_ros.core.td import clear_traces, epsilon_greedy, td_lambda_update, trace_capacity
 
@@ -170,28 +171,10 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
     m, pn = _step_segments((k + 1) * h, h, pend_time, pend_torque, ints[_PEND], current, seg_t,
                         seg_d)
     ints[_M], ints[_PEND] = m, pn
-    if off_policy:
-        bootstrap = values.max()
-    elif delay_aware:
-        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
-        tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
-                        mask, point_buf, feat_next)
-        bootstrap = 0.0
-        for i in range(n_tilings):
-            bootstrap += weights[feat_next[i]]
-    else:
-        feat_next[:] = grid_feat[a]
-        bootstrap = values[a]
-    last = k == episode_steps - 1
-    td_lambda_update(weights, index, value, count, slot_of, feat, r, bootstrap, False,
-                     gamma, step_size, decay, 0.01, (off_policy and explored) or last)
-    if off_policy and delay_aware:
-        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
-        tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
-                        mask, point_buf, feat_next)
-    elif off_policy:
-        feat_next[:] = grid_feat[a]
-    feat[:] = feat_next
+    _update_step(off_policy, delay_aware, mode, seg_t, seg_d, m, h, hist, k, n_frac, f_frac,
+                 a_eff_next, obs_next, inv_widths, periods, wrap_tiles, n_tilings, mask,
+                 point_buf, feat, feat_next, grid_feat, a, values, weights, index, value, count,
+                 slot_of, r, gamma, step_size, decay, explored, k == episode_steps - 1)
     ints[_K] = k + 1
     return r, False, m
 
