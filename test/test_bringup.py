@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import signal
 import subprocess
 import sys
@@ -145,9 +146,27 @@ def _stamps(reader, topic: str, field: str = "header.stamp", stops: bool = False
     return out
 
 
-def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path):
+@pytest.fixture
+def busy_cores(request):
+    """With ``request.param`` true: a busy process on each core for the test's duration (the
+    recorded run must replay bit for bit under load too)."""
+    procs = []
+    if request.param:
+        procs = [spawn([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count()
+                                                                               or 2)]
+    yield request.param
+    for p in procs:
+        p.kill()
+        p.wait(10)
+
+
+@pytest.mark.parametrize("busy_cores", [False, True], ids=["idle", "busy cores"],
+                         indirect=True)
+def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path, busy_cores):
     """DDS gives a late reader nothing sent before it matched: bringup starts the recorder
-    first, the sim last and only once every reader is there, and stops in reverse."""
+    first, the sim last and only once every reader is there, and stops in reverse. The bag
+    replays into the live learner's checkpoint bit for bit (its journal), also while every core
+    is kept busy by another process."""
     from rosbags.highlevel import AnyReader
 
     from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
