@@ -26,6 +26,7 @@ from delay_rl_ros.core.td import (
     EligibilityTraces,
     argmax_random_ties,
     epsilon_greedy,
+    q_value,
     td_lambda_update,
     trace_capacity,
 )
@@ -116,6 +117,7 @@ class TDAgent:
         self.traces = EligibilityTraces(q.weights.size, capacity)
         self.rng = np.random.default_rng(seed)
         self.updates = 0
+        self._next_pair: tuple | None = None  # (s', a', features) of the last update
 
     def set_rates(self, alpha: float | None = None, epsilon: float | None = None) -> None:
         """Change α and/or ε while learning (run-time parameters), with the checks of
@@ -151,12 +153,26 @@ class TDAgent:
         """
         if not math.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
-        bootstrap = 0.0 if terminal else self.bootstrap(next_state, next_action)
+        q = self.q
+        # the live learner's successive updates share a pair: this update's (s, a) is the last
+        # one's (s', a'), the same objects, so their features are computed once
+        cached = self._next_pair
+        if cached is not None and cached[0] is state and cached[1] is action:
+            features = cached[2]
+        else:
+            features = q.features(state, action)
+        if terminal:
+            bootstrap, self._next_pair = 0.0, None
+        elif self.method.off_policy:
+            bootstrap, self._next_pair = float(np.max(q.grid_values(next_state))), None
+        else:
+            next_features = q.features(next_state, next_action)
+            bootstrap = float(q_value(q.weights, next_features))
+            self._next_pair = (next_state, next_action, next_features)
         t = self.traces
         delta = td_lambda_update(
-            self.q.weights, t.index, t.value, t.ends, t.slot_of,
-            self.q.features(state, action), float(reward), bootstrap, bool(terminal),
-            self.gamma, self.step_size, self.decay, self.trace_cutoff,
+            q.weights, t.index, t.value, t.ends, t.slot_of, features, float(reward), bootstrap,
+            bool(terminal), self.gamma, self.step_size, self.decay, self.trace_cutoff,
             bool(self.method.off_policy and next_exploratory))
         self.updates += 1
         return float(delta)
@@ -164,6 +180,7 @@ class TDAgent:
     def end_episode(self) -> None:
         """Traces are reset to 0 at the start of a new episode (Sec. II-B)."""
         self.traces.clear()
+        self._next_pair = None
 
     def state_dict(self, weights_out: np.ndarray | None = None) -> dict:
         """Everything needed to resume: weights, counters, RNG state (for checkpoints).

@@ -107,8 +107,11 @@ class Outbox:
     errors: list[str] = field(default_factory=list)  # ERROR-level news (a limit, silence)
 
     def clear(self) -> None:
-        self.effective, self.episodes, self.identified = [], [], []
-        self.drops, self.warnings, self.infos, self.errors = [], [], [], []
+        """Empty it in place (cheap when nothing was put in: this runs after every call)."""
+        for box in (self.effective, self.episodes, self.identified, self.drops, self.warnings,
+                    self.infos, self.errors):
+            if box:
+                box.clear()
         self.delay, self.zero_torque, self.reset = None, False, False
 
 
