@@ -120,3 +120,79 @@ def run(quick: bool = False) -> dict:
     return {"commands_per_case": commands, "h_s": 0.05, "window": 21,
             "settle_tolerance_ms": SETTLE_TOLERANCE * 1e3, "cases": cases, "goals": goals,
             "seconds": time.perf_counter() - t0}
+
+
+# ----------------------------------------------------------------------------- MuJoCo sweep
+def simulate_mujoco(latency: float, sensors, steps: int = 121, friction: float = 0.0,
+                    motor_lag: float = 0.0, h: float = 0.05, amplitude=(0.3, 0.2),
+                    seed: int = 0, config: IdentifierConfig | None = None,
+                    excitation: str = "identify") -> dict:
+    """``delay-rl identify``'s excitation (or the learner's random grid commands) on the MuJoCo
+    arm (bench/mujoco_arm.py); per command the identification and the joint estimate after it.
+
+    The truth a delay is scored against is the equivalent dead time ``latency + motor_lag``
+    (core/joint_delay.py: what the effective action needs; the applied instants are on the
+    physics grid, within 0.25 ms of ``t + latency``)."""
+    from delay_rl_ros.bench.mujoco_arm import MujocoArm
+    from delay_rl_ros.core.delay_identification import excitation_torques
+
+    plant = MujocoArm(latency, sensors, motor_lag=motor_lag, friction=friction, seed=seed)
+    if excitation == "identify":
+        torques = excitation_torques(steps, amplitude, seed)
+    else:
+        grid = torque_grid()
+        torques = grid[np.random.default_rng(seed).integers(0, len(grid), steps)]
+    ident = DelayIdentifier(config)
+    every = max(1, int(round(h * sensors.rate)))
+    results, joint = [], []
+    sent = 0
+    n_states = 0
+    while sent < steps or ident.pending:
+        for t, q, v, u in plant.run_to(plant.time + 1.0 / sensors.rate):
+            ident.add_state(t, float(q[0]), float(q[1]), v, u)
+            n_states += 1
+            if n_states % every == 0:
+                tau = torques[sent] if sent < steps else np.zeros(2)
+                if sent <= steps:
+                    plant.send(t, tau)
+                    ident.add_command(t, tau)
+                sent += 1
+            for res in ident.poll():
+                results.append(res)
+                joint.append(ident.joint)
+        if plant.time > (steps + 10) * h:
+            break
+    truth = latency + motor_lag
+    applied = dict(plant.applied)
+    return {"results": results, "joint": joint, "truth": truth, "applied": applied,
+            "changed": int(np.sum(np.any(np.diff(np.vstack([np.zeros(2), torques]), axis=0)
+                                         != 0, axis=1)))}
+
+
+def summarize_mujoco(run: dict) -> dict:
+    """Errors of the joint estimate (each confident one after a step) and of each command's
+    effect instant, and the shares of the steps used and of the commands placed."""
+    truth, results, joint = run["truth"], run["results"], run["joint"]
+    confident = [j for j in joint if j.confident]
+    final = joint[-1] if joint else None
+    err = np.array([abs(j.delay - truth) for j in confident])
+    placed = [r for r in results if r.effect_time is not None]
+    per_command = np.array([abs(r.delay - truth) for r in placed])
+    out = {
+        "joint_error_ms_median": float(np.median(err) * 1e3) if err.size else None,
+        "joint_error_ms_p95": float(np.percentile(err, 95) * 1e3) if err.size else None,
+        "confident_share": len(confident) / max(1, len(joint)),
+        "final_delay_ms": final.delay * 1e3 if final else None,
+        "final_stderr_ms": final.stderr * 1e3 if final else None,
+        "final_ci95_ms": [final.ci95[0] * 1e3, final.ci95[1] * 1e3] if final else None,
+        "final_refusal": final.refusal if final else "no steps",
+        "steps_used_share": (final.steps_used / max(1, final.steps_offered)) if final else 0.0,
+        "placed_share_of_changes": len(placed) / max(1, run["changed"]),
+        "command_error_ms_median": (float(np.median(per_command) * 1e3)
+                                    if per_command.size else None),
+        "own_kink_share": sum(r.reason == "identified" for r in results) / max(1, len(results)),
+    }
+    if final is not None:
+        out["channels"] = list(final.channels)
+        out["ci_covers_truth"] = bool(final.ci95[0] <= truth <= final.ci95[1])
+    return out

@@ -62,6 +62,12 @@ import numba
 import numpy as np
 
 from delay_rl_ros.core.envs.two_link_arm import TORQUE_LIMITS, VELOCITY_LIMIT, ArmParameters
+from delay_rl_ros.core.joint_delay import (
+    JointDelayEstimator,
+    JointEstimate,
+    chi2_curves,
+    step_costs,
+)
 
 N_JOINTS = 2
 NEAR_BEST = 2.0
@@ -93,6 +99,23 @@ class IdentifierConfig:
     of it are not identified (no kink while clipped). ``inf`` for an arm without one."""
     arm: ArmParameters = field(default_factory=ArmParameters)
     buffer_seconds: float = 1.0
+    joint_window: float = 0.08
+    """W of the joint estimate's fit (core/joint_delay.py, eq. J1); at least 5 sample periods."""
+    joint_steps: int = 80
+    """Torque steps in the joint estimate's sliding set (4 s at h = 0.05 s)."""
+    min_joint_steps: int = 10
+    """Fewer steps used than this: the joint estimate refuses."""
+    max_uncertainty: float = 0.005
+    """The joint estimate refuses while its 95 % interval is wider than ± this (s)."""
+    use_velocity: bool = True
+    """Fit the reported velocities too (where finite). Switch off for heavily filtered ones:
+    a filter's lag would bias the delay."""
+    use_effort: bool = True
+    """Fit the reported effort (measured current or torque, where finite): its change marks the
+    effect instant directly."""
+    jitter_tolerance: float = 0.015
+    """A command's own kink (eq. I3) farther than this from stamp + the joint delay (and more
+    than 3 standard errors) is taken for a spurious fit; the joint delay places it instead."""
 
     def __post_init__(self) -> None:
         if not self.velocity_limit > 0:
@@ -105,8 +128,16 @@ class IdentifierConfig:
         if not (math.isfinite(self.min_delay) and 0 <= self.min_delay < self.max_delay):
             raise ValueError(f"identify min_delay must be in [0, max_delay), got "
                              f"{self.min_delay!r}")
-        if self.buffer_seconds < self.max_delay + 2 * self.half_window:
-            raise ValueError("identify buffer_seconds must cover max_delay + 2 half_window")
+        for name in ("joint_window", "max_uncertainty", "jitter_tolerance"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"identify {name} must be > 0, got {v!r}")
+        if not 2 <= self.min_joint_steps <= self.joint_steps:
+            raise ValueError(f"identify min_joint_steps must be in [2, joint_steps "
+                             f"{self.joint_steps}], got {self.min_joint_steps!r}")
+        if self.buffer_seconds < self.max_delay + 2 * max(self.half_window, self.joint_window):
+            raise ValueError("identify buffer_seconds must cover max_delay + 2 half_window "
+                             "(and 2 joint_window)")
         if self.poly_degree not in (1, 2, 3):
             raise ValueError(f"identify poly_degree must be 1, 2 or 3, got {self.poly_degree!r}")
         if len(self.torque_limits) != N_JOINTS or not all(v > 0 for v in self.torque_limits):
@@ -122,9 +153,12 @@ class Identification:
     effect_time: float | None
     """Identified ``ê_k`` (None: not identified)."""
     reason: str = "identified"
-    """``identified``, ``no torque change``, ``rejected`` (cost ratio), ``velocity limit`` or
-    ``no data``."""
+    """``identified`` (its own kink, eq. I3), ``joint`` (stamp + the joint delay estimate,
+    core/joint_delay.py), ``no torque change``, ``rejected`` (no kink of its own and no
+    confident joint estimate), ``velocity limit`` or ``no data``."""
     cost_ratio: float = math.nan
+    uncertainty: float = math.nan
+    """Standard error of ``effect_time`` (s) where the joint estimate gave it."""
 
     @property
     def delay(self) -> float | None:
@@ -258,38 +292,63 @@ def pick_effect_instant(costs: np.ndarray, costs0: np.ndarray, first: float, res
 class DelayIdentifier:
     """Joint states and sent commands in, identified effect instants out, in command order.
 
-    ``add_state(t, φ1, φ2)`` for every joint state (any rate), ``add_command(stamp, torque)`` for
+    ``add_state(t, φ1, φ2[, velocity, effort])`` for every joint state (any rate; velocity and
+    effort: 2 values each, NaN where the hardware has none), ``add_command(stamp, torque)`` for
     every command sent (``stamp``: the observation it answers), ``poll()`` returns the commands
-    whose window of candidates the states now cover, oldest first.
+    whose window of candidates the states now cover, oldest first. Every torque step also feeds
+    the joint estimate (``joint``, core/joint_delay.py); once it is confident, a command without
+    an acceptable kink of its own is placed at ``stamp + d̂`` (reason ``joint``).
     """
 
+    HISTORY = 8
+    """Torque changes before the current one kept for the joint fit's windows."""
+
     def __init__(self, config: IdentifierConfig | None = None) -> None:
-        self.config = config or IdentifierConfig()
-        self._p = self.config.arm.as_array()
-        self._limits = np.asarray(self.config.torque_limits, dtype=np.float64)
+        self.config = cfg = config or IdentifierConfig()
+        self._p = cfg.arm.as_array()
+        self._limits = np.asarray(cfg.torque_limits, dtype=np.float64)
         self._t: deque[float] = deque()
         self._q: deque[tuple[float, float]] = deque()
+        self._v: deque[tuple[float, float]] = deque()
+        self._u: deque[tuple[float, float]] = deque()
         self._raw: tuple[float, float] | None = None
         self._unwrap = [0.0, 0.0]
         self._commands: deque[tuple[float, np.ndarray]] = deque()
+        self._changes: deque[tuple[float, np.ndarray]] = deque(maxlen=self.HISTORY)
         self._last_torque = np.zeros(N_JOINTS)
         self._last_effect = -math.inf
+        self.joint_estimator = JointDelayEstimator(
+            cfg.min_delay, cfg.resolution, cfg.joint_steps, cfg.min_joint_steps,
+            cfg.max_uncertainty)
         self.identified = 0
         self.rejected = 0
         self.unchanged = 0
+        self.from_joint = 0
+        """Of ``identified``: placed by the joint estimate."""
 
-    def reset(self) -> None:
-        """Forget pending commands and the torque history (a new episode / after a gap)."""
+    def reset(self, forget_delay: bool = False) -> None:
+        """Forget pending commands and the torque history (a new episode / after a gap); the
+        joint estimate's steps stay (the delay does not change with the episode) unless
+        ``forget_delay``."""
         self._commands.clear()
+        self._changes.clear()
         self._last_torque = np.zeros(N_JOINTS)
         self._last_effect = -math.inf
+        if forget_delay:
+            self.joint_estimator.clear()
+
+    @property
+    def joint(self) -> JointEstimate:
+        """The latest joint delay estimate (``refusal`` says why it is not confident)."""
+        return self.joint_estimator.latest
 
     @property
     def latest_time(self) -> float:
         return self._t[-1] if self._t else -math.inf
 
-    def add_state(self, t: float, phi1: float, phi2: float) -> None:
-        """A measured joint position at ``t`` (wrapped angles are unwrapped here)."""
+    def add_state(self, t: float, phi1: float, phi2: float, velocity=None,
+                  effort=None) -> None:
+        """A measured joint state at ``t`` (wrapped angles are unwrapped here)."""
         if self._t and t <= self._t[-1]:
             return  # out of order or repeated: the fit needs ascending times
         if self._raw is not None:
@@ -302,10 +361,14 @@ class DelayIdentifier:
         self._raw = (phi1, phi2)
         self._t.append(float(t))
         self._q.append((phi1 + self._unwrap[0], phi2 + self._unwrap[1]))
+        self._v.append(_pair(velocity))
+        self._u.append(_pair(effort))
         horizon = t - self.config.buffer_seconds
         while self._t[0] < horizon:
             self._t.popleft()
             self._q.popleft()
+            self._v.popleft()
+            self._u.popleft()
 
     def add_command(self, stamp: float, torque) -> None:
         """Command computed from the observation at ``stamp``; the plant clamps it to limits."""
@@ -323,54 +386,115 @@ class DelayIdentifier:
         out: list[Identification] = []
         while self._commands:
             stamp, torque = self._commands[0]
-            half = self._half_window()
-            if self.latest_time < stamp + cfg.max_delay + half:
+            half, joint_half = self._half_windows()
+            if self.latest_time < stamp + cfg.max_delay + max(half, joint_half):
                 break
             self._commands.popleft()
-            out.append(self._identify(stamp, torque, half))
+            out.append(self._identify(stamp, torque, half, joint_half))
         return out
 
-    def _half_window(self) -> float:
+    def _half_windows(self) -> tuple[float, float]:
+        cfg = self.config
         if len(self._t) < 2:
-            return self.config.half_window
+            return cfg.half_window, cfg.joint_window
         spacing = (self._t[-1] - self._t[0]) / (len(self._t) - 1)
-        return max(self.config.half_window, 3.0 * spacing)
+        return max(cfg.half_window, 3.0 * spacing), max(cfg.joint_window, 5.0 * spacing)
 
-    def _identify(self, stamp: float, torque: np.ndarray, half: float) -> Identification:
+    def _identify(self, stamp: float, torque: np.ndarray, half: float,
+                  joint_half: float) -> Identification:
         cfg = self.config
         dtau = torque - self._last_torque
         self._last_torque = torque
-        lo = stamp + cfg.min_delay - half
-        t = np.fromiter(self._t, dtype=np.float64)
-        i0 = int(np.searchsorted(t, lo))
-        i1 = int(np.searchsorted(t, stamp + cfg.max_delay + half, side="right"))
+        t_all = np.fromiter(self._t, dtype=np.float64)
+        lo = stamp + cfg.min_delay - max(half, joint_half)
+        i0 = int(np.searchsorted(t_all, lo))
+        i1 = int(np.searchsorted(t_all, stamp + cfg.max_delay + max(half, joint_half),
+                                 side="right"))
         if i1 - i0 < cfg.poly_degree + 2:
             return Identification(stamp, None, "no data")
         q = np.asarray(list(self._q)[i0:i1], dtype=np.float64)
-        t = t[i0:i1]
+        t = t_all[i0:i1]
         dacc = _mass_inverse_times(float(q[len(q) // 2, 1]), dtau[0], dtau[1], self._p)
         if math.hypot(*dacc) < cfg.min_accel_change:
             self.unchanged += 1
             return Identification(stamp, None, "no torque change")
+        self._changes.append((stamp, dtau))
         span = min(5, len(t) - 1)
         speed = np.abs(q[span:] - q[:-span]) / (t[span:] - t[:-span])[:, None]
         if speed.max() >= 0.95 * cfg.velocity_limit:
             self.rejected += 1
             return Identification(stamp, None, "velocity limit")
-        costs, costs0 = candidate_costs(t, q, stamp, cfg.min_delay, cfg.max_delay,
-                                        cfg.resolution, half, float(dtau[0]), float(dtau[1]),
-                                        self._p, cfg.poly_degree + 1)
+        joint = self._joint_step(stamp, t, q, i0, i1, joint_half)
+        # its own kink (eq. I3), on the samples around its own candidates
+        k0 = int(np.searchsorted(t, stamp + cfg.min_delay - half))
+        k1 = int(np.searchsorted(t, stamp + cfg.max_delay + half, side="right"))
+        costs, costs0 = candidate_costs(t[k0:k1], q[k0:k1], stamp, cfg.min_delay,
+                                        cfg.max_delay, cfg.resolution, half, float(dtau[0]),
+                                        float(dtau[1]), self._p, cfg.poly_degree + 1)
         e, ratio = pick_effect_instant(costs, costs0, stamp + cfg.min_delay, cfg.resolution,
                                        self._last_effect, cfg.max_cost_ratio)
-        if not math.isfinite(e):
-            if math.isnan(ratio):
-                return Identification(stamp, None, "no data")
-            self.rejected += 1
-            return Identification(stamp, None, "rejected", ratio)
-        self.identified += 1
-        e = min(max(e, stamp + cfg.min_delay), stamp + cfg.max_delay)
-        self._last_effect = e
-        return Identification(stamp, e, "identified", ratio)
+        if math.isfinite(e) and joint.confident:
+            tolerance = max(cfg.jitter_tolerance, 3.0 * joint.stderr)
+            if abs(e - stamp - joint.delay) > tolerance:
+                e = math.nan  # a spurious kink: far from where every other step acts
+        if math.isfinite(e):
+            self.identified += 1
+            e = min(max(e, stamp + cfg.min_delay), stamp + cfg.max_delay)
+            self._last_effect = e
+            return Identification(stamp, e, "identified", ratio)
+        if joint.confident:
+            self.identified += 1
+            self.from_joint += 1
+            e = stamp + joint.delay
+            self._last_effect = max(self._last_effect, e)
+            return Identification(stamp, e, "joint", ratio, joint.stderr)
+        if math.isnan(ratio):
+            return Identification(stamp, None, "no data")
+        self.rejected += 1
+        return Identification(stamp, None, "rejected", ratio)
+
+    def _joint_step(self, stamp: float, t: np.ndarray, q: np.ndarray, i0: int, i1: int,
+                    half: float) -> JointEstimate:
+        """This step's χ² curve (eqs. J1, J2) into the joint estimate; the estimate after it."""
+        cfg = self.config
+        # the torque changes whose response can fall in this step's windows: the history
+        # (this one included) and the commands already sent after it
+        changes = list(self._changes)
+        previous = self._last_torque
+        for s, a in self._commands:
+            if s > stamp + cfg.max_delay - cfg.min_delay + 2 * half:
+                break
+            if np.any(a != previous):
+                changes.append((s, a - previous))
+            previous = a
+        change_t = np.array([c[0] for c in changes])
+        dtau = np.array([c[1] for c in changes])
+        lag = self.joint.delay if self.joint.confident else 0.5 * (cfg.min_delay + cfg.max_delay)
+        dacc = np.empty_like(dtau)
+        for m, (s, d) in enumerate(zip(change_t, dtau, strict=True)):
+            k = min(int(np.searchsorted(t, s + lag)), len(t) - 1)
+            dacc[m] = _mass_inverse_times(float(q[k, 1]), d[0], d[1], self._p)
+        v = np.asarray(list(self._v)[i0:i1], dtype=np.float64)
+        u = np.asarray(list(self._u)[i0:i1], dtype=np.float64)
+        use_v = bool(cfg.use_velocity and np.isfinite(v).all())
+        use_u = bool(cfg.use_effort and np.isfinite(u).all())
+        n_poly = max(3, cfg.poly_degree + 1)
+        m = int(math.floor((cfg.max_delay - cfg.min_delay) / cfg.resolution + 1e-9)) + 1
+        rss, rss0, count = step_costs(t, q, v, u, use_v, use_u, stamp, change_t, dacc, dtau,
+                                      cfg.min_delay, cfg.resolution, m, half, n_poly)
+        curve, curve0, channels = chi2_curves(rss, rss0, count, n_poly)
+        return self.joint_estimator.add(curve, curve0, channels)
+
+
+def _pair(values) -> tuple[float, float]:
+    """Two floats of a velocity or effort (NaN where missing)."""
+    if values is None:
+        return (math.nan, math.nan)
+    try:
+        a, b = float(values[0]), float(values[1])
+    except (IndexError, TypeError, ValueError):
+        return (math.nan, math.nan)
+    return (a, b)
 
 
 def excitation_torques(steps: int, amplitude, seed: int = 0) -> np.ndarray:
@@ -402,7 +526,10 @@ def warm_up() -> None:
     for degree in (1, 2, 3):  # the signature _identify calls it with (n_poly given)
         candidate_costs(t, q, 0.0, 0.0, 0.1, 0.01, 0.015, 1.0, 0.0, ArmParameters().as_array(),
                         degree + 1)
+    one = np.ones((1, 2))
+    step_costs(t, q, q, q, True, True, 0.0, np.zeros(1), one, one, 0.0, 0.01, 5, 0.02, 3)
 
 
-__all__ = ["DelayIdentifier", "Identification", "IdentifierConfig", "candidate_costs",
+__all__ = ["DelayIdentifier", "Identification", "IdentifierConfig", "JointEstimate",
+           "candidate_costs",
            "excitation_torques", "pick_effect_instant", "warm_up"]
