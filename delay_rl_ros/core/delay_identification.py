@@ -65,8 +65,10 @@ from delay_rl_ros.core.envs.two_link_arm import TORQUE_LIMITS, VELOCITY_LIMIT, A
 from delay_rl_ros.core.joint_delay import (
     JointDelayEstimator,
     JointEstimate,
-    chi2_curves,
+    friction_regressors,
+    smoothed_velocity,
     step_costs,
+    step_terms,
 )
 
 N_JOINTS = 2
@@ -113,6 +115,9 @@ class IdentifierConfig:
     use_effort: bool = True
     """Fit the reported effort (measured current or torque, where finite): its change marks the
     effect instant directly."""
+    friction: bool = True
+    """Fit a Coulomb friction per joint (F ≥ 0) in the joint estimate: its step at each velocity
+    reversal is a kink of its own (core/joint_delay.py, ``friction_regressors``)."""
     jitter_tolerance: float = 0.015
     """A command's own kink (eq. I3) farther than this from stamp + the joint delay (and more
     than 3 standard errors) is taken for a spurious fit; the joint delay places it instead."""
@@ -236,6 +241,12 @@ def _mass_inverse_times(phi2: float, dtau1: float, dtau2: float,
     return (m22 * dtau1 - m12 * dtau2) / det, (m11 * dtau2 - m12 * dtau1) / det
 
 
+def _mass_inverse(phi2: float, p: np.ndarray) -> np.ndarray:
+    """M(φ2)⁻¹ of eq. 13 as a 2×2 array (columns: the response to a unit torque per joint)."""
+    return np.array([_mass_inverse_times(phi2, 1.0, 0.0, p),
+                     _mass_inverse_times(phi2, 0.0, 1.0, p)]).T
+
+
 @numba.njit(cache=True)
 def candidate_costs(t: np.ndarray, q: np.ndarray, stamp: float, min_delay: float,
                     max_delay: float, resolution: float, half_window: float,
@@ -300,9 +311,6 @@ class DelayIdentifier:
     an acceptable kink of its own is placed at ``stamp + d̂`` (reason ``joint``).
     """
 
-    HISTORY = 8
-    """Torque changes before the current one kept for the joint fit's windows."""
-
     def __init__(self, config: IdentifierConfig | None = None) -> None:
         self.config = cfg = config or IdentifierConfig()
         self._p = cfg.arm.as_array()
@@ -314,7 +322,11 @@ class DelayIdentifier:
         self._raw: tuple[float, float] | None = None
         self._unwrap = [0.0, 0.0]
         self._commands: deque[tuple[float, np.ndarray]] = deque()
-        self._changes: deque[tuple[float, np.ndarray]] = deque(maxlen=self.HISTORY)
+        # every torque change sent (stamp, Δτ), for the joint fit's windows, and the steps
+        # waiting for the states to cover the joint fit's (longer) windows
+        self._changes: deque[tuple[float, np.ndarray]] = deque()
+        self._joint_queue: deque[float] = deque()
+        self._last_sent = np.zeros(N_JOINTS)
         self._last_torque = np.zeros(N_JOINTS)
         self._last_effect = -math.inf
         self.joint_estimator = JointDelayEstimator(
@@ -332,6 +344,8 @@ class DelayIdentifier:
         ``forget_delay``."""
         self._commands.clear()
         self._changes.clear()
+        self._joint_queue.clear()
+        self._last_sent = np.zeros(N_JOINTS)
         self._last_torque = np.zeros(N_JOINTS)
         self._last_effect = -math.inf
         if forget_delay:
@@ -375,6 +389,11 @@ class DelayIdentifier:
         a = np.clip(np.asarray(torque, dtype=np.float64).ravel()[:N_JOINTS],
                     -self._limits, self._limits)
         self._commands.append((float(stamp), a))
+        if np.any(a != self._last_sent):
+            self._changes.append((float(stamp), a - self._last_sent))
+        self._last_sent = a
+        while self._changes and self._changes[0][0] < stamp - self.config.buffer_seconds:
+            self._changes.popleft()
 
     @property
     def pending(self) -> int:
@@ -384,13 +403,19 @@ class DelayIdentifier:
         """Identify every command whose candidates' windows the states now cover."""
         cfg = self.config
         out: list[Identification] = []
+        half, joint_half = self._half_windows()
         while self._commands:
             stamp, torque = self._commands[0]
-            half, joint_half = self._half_windows()
-            if self.latest_time < stamp + cfg.max_delay + max(half, joint_half):
+            if self.latest_time < stamp + cfg.max_delay + half:
                 break
             self._commands.popleft()
-            out.append(self._identify(stamp, torque, half, joint_half))
+            out.append(self._identify(stamp, torque, half))
+        while self._joint_queue:
+            stamp = self._joint_queue[0]
+            if self.latest_time < stamp + cfg.max_delay + joint_half:
+                break
+            self._joint_queue.popleft()
+            self._joint_step(stamp, joint_half)
         return out
 
     def _half_windows(self) -> tuple[float, float]:
@@ -400,37 +425,25 @@ class DelayIdentifier:
         spacing = (self._t[-1] - self._t[0]) / (len(self._t) - 1)
         return max(cfg.half_window, 3.0 * spacing), max(cfg.joint_window, 5.0 * spacing)
 
-    def _identify(self, stamp: float, torque: np.ndarray, half: float,
-                  joint_half: float) -> Identification:
+    def _identify(self, stamp: float, torque: np.ndarray, half: float) -> Identification:
         cfg = self.config
         dtau = torque - self._last_torque
         self._last_torque = torque
-        t_all = np.fromiter(self._t, dtype=np.float64)
-        lo = stamp + cfg.min_delay - max(half, joint_half)
-        i0 = int(np.searchsorted(t_all, lo))
-        i1 = int(np.searchsorted(t_all, stamp + cfg.max_delay + max(half, joint_half),
-                                 side="right"))
-        if i1 - i0 < cfg.poly_degree + 2:
+        t, q, _, _ = self._slice(stamp + cfg.min_delay - half, stamp + cfg.max_delay + half)
+        if len(t) < cfg.poly_degree + 2:
             return Identification(stamp, None, "no data")
-        q = np.asarray(list(self._q)[i0:i1], dtype=np.float64)
-        t = t_all[i0:i1]
         dacc = _mass_inverse_times(float(q[len(q) // 2, 1]), dtau[0], dtau[1], self._p)
         if math.hypot(*dacc) < cfg.min_accel_change:
             self.unchanged += 1
             return Identification(stamp, None, "no torque change")
-        self._changes.append((stamp, dtau))
-        span = min(5, len(t) - 1)
-        speed = np.abs(q[span:] - q[:-span]) / (t[span:] - t[:-span])[:, None]
-        if speed.max() >= 0.95 * cfg.velocity_limit:
+        if self._too_fast(t, q):
             self.rejected += 1
             return Identification(stamp, None, "velocity limit")
-        joint = self._joint_step(stamp, t, q, i0, i1, joint_half)
-        # its own kink (eq. I3), on the samples around its own candidates
-        k0 = int(np.searchsorted(t, stamp + cfg.min_delay - half))
-        k1 = int(np.searchsorted(t, stamp + cfg.max_delay + half, side="right"))
-        costs, costs0 = candidate_costs(t[k0:k1], q[k0:k1], stamp, cfg.min_delay,
-                                        cfg.max_delay, cfg.resolution, half, float(dtau[0]),
-                                        float(dtau[1]), self._p, cfg.poly_degree + 1)
+        self._joint_queue.append(stamp)
+        joint = self.joint
+        costs, costs0 = candidate_costs(t, q, stamp, cfg.min_delay, cfg.max_delay,
+                                        cfg.resolution, half, float(dtau[0]), float(dtau[1]),
+                                        self._p, cfg.poly_degree + 1)
         e, ratio = pick_effect_instant(costs, costs0, stamp + cfg.min_delay, cfg.resolution,
                                        self._last_effect, cfg.max_cost_ratio)
         if math.isfinite(e) and joint.confident:
@@ -453,37 +466,53 @@ class DelayIdentifier:
         self.rejected += 1
         return Identification(stamp, None, "rejected", ratio)
 
-    def _joint_step(self, stamp: float, t: np.ndarray, q: np.ndarray, i0: int, i1: int,
-                    half: float) -> JointEstimate:
-        """This step's χ² curve (eqs. J1, J2) into the joint estimate; the estimate after it."""
+    def _slice(self, lo: float, hi: float) -> tuple[np.ndarray, ...]:
+        """Times, positions, velocities and efforts of the states in [lo, hi]."""
+        t_all = np.fromiter(self._t, dtype=np.float64)
+        i0 = int(np.searchsorted(t_all, lo))
+        i1 = int(np.searchsorted(t_all, hi, side="right"))
+        rows = [np.asarray(list(buf)[i0:i1], dtype=np.float64).reshape(-1, N_JOINTS)
+                for buf in (self._q, self._v, self._u)]
+        return (t_all[i0:i1], *rows)
+
+    def _too_fast(self, t: np.ndarray, q: np.ndarray) -> bool:
+        """Near the plant's velocity limit somewhere in the window (no kink while clipped)."""
+        span = min(5, len(t) - 1)
+        if span < 1:
+            return False
+        speed = np.abs(q[span:] - q[:-span]) / (t[span:] - t[:-span])[:, None]
+        return bool(speed.max() >= 0.95 * self.config.velocity_limit)
+
+    def _joint_step(self, stamp: float, half: float) -> None:
+        """This step's cost (eqs. J1, J2) into the joint estimate."""
         cfg = self.config
-        # the torque changes whose response can fall in this step's windows: the history
-        # (this one included) and the commands already sent after it
-        changes = list(self._changes)
-        previous = self._last_torque
-        for s, a in self._commands:
-            if s > stamp + cfg.max_delay - cfg.min_delay + 2 * half:
-                break
-            if np.any(a != previous):
-                changes.append((s, a - previous))
-            previous = a
+        t, q, v, u = self._slice(stamp + cfg.min_delay - half, stamp + cfg.max_delay + half)
+        if len(t) < 10 or self._too_fast(t, q):
+            return
+        # the torque changes whose response can fall in this step's windows
+        reach = cfg.max_delay - cfg.min_delay + 2 * half
+        changes = [(s, d) for s, d in self._changes if abs(s - stamp) <= reach]
         change_t = np.array([c[0] for c in changes])
-        dtau = np.array([c[1] for c in changes])
+        dtau = np.array([c[1] for c in changes]).reshape(-1, N_JOINTS)
         lag = self.joint.delay if self.joint.confident else 0.5 * (cfg.min_delay + cfg.max_delay)
         dacc = np.empty_like(dtau)
         for m, (s, d) in enumerate(zip(change_t, dtau, strict=True)):
             k = min(int(np.searchsorted(t, s + lag)), len(t) - 1)
             dacc[m] = _mass_inverse_times(float(q[k, 1]), d[0], d[1], self._p)
-        v = np.asarray(list(self._v)[i0:i1], dtype=np.float64)
-        u = np.asarray(list(self._u)[i0:i1], dtype=np.float64)
         use_v = bool(cfg.use_velocity and np.isfinite(v).all())
         use_u = bool(cfg.use_effort and np.isfinite(u).all())
         n_poly = max(3, cfg.poly_degree + 1)
         m = int(math.floor((cfg.max_delay - cfg.min_delay) / cfg.resolution + 1e-9)) + 1
-        rss, rss0, count = step_costs(t, q, v, u, use_v, use_u, stamp, change_t, dacc, dtau,
-                                      cfg.min_delay, cfg.resolution, m, half, n_poly)
-        curve, curve0, channels = chi2_curves(rss, rss0, count, n_poly)
-        return self.joint_estimator.add(curve, curve0, channels)
+        if cfg.friction:
+            speed = v if np.isfinite(v).all() else smoothed_velocity(t, q)
+            friction = friction_regressors(t, speed, _mass_inverse(float(q[len(q) // 2, 1]),
+                                                                   self._p))
+        else:
+            friction = np.zeros((len(t), 2, 2, 2))
+        abc, count = step_costs(t, q, v, u, use_v, use_u, friction, stamp, change_t, dacc, dtau,
+                                cfg.min_delay, cfg.resolution, m, half, n_poly,
+                                float(np.median(np.diff(t))))
+        self.joint_estimator.add(step_terms(abc, count, n_poly))
 
 
 def _pair(values) -> tuple[float, float]:
@@ -527,7 +556,8 @@ def warm_up() -> None:
         candidate_costs(t, q, 0.0, 0.0, 0.1, 0.01, 0.015, 1.0, 0.0, ArmParameters().as_array(),
                         degree + 1)
     one = np.ones((1, 2))
-    step_costs(t, q, q, q, True, True, 0.0, np.zeros(1), one, one, 0.0, 0.01, 5, 0.02, 3)
+    step_costs(t, q, q, q, True, True, np.zeros((101, 2, 2, 2)), 0.0, np.zeros(1), one, one,
+               0.0, 0.01, 5, 0.02, 3, 0.002)
 
 
 __all__ = ["DelayIdentifier", "Identification", "IdentifierConfig", "JointEstimate",

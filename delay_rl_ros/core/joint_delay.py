@@ -10,12 +10,15 @@ polynomial (the smooth motion, degree p) plus the model's response to the change
 
     position  φ_j(t) = P_j(t) + Σ_m ½ Δφ̈_mj · max(0, t − e_m)²                        (J1)
     velocity  φ̇_j(t) = P_j(t) + Σ_m Δφ̈_mj · max(0, t − e_m)
-    effort    u_j(t)  = P_j(t) + g · Σ_m Δτ_mj · H(t − e_m)
+    effort    u_j(t)  = P_j(t) + g · Σ_m Δτ_mj · clip((t − e_m)/Δt, 0, 1)
 
 with ``Δφ̈_m = M(φ2)⁻¹ Δτ_m`` (eq. I1; changes before the window are polynomials there and
 absorbed by P, so p ≥ 2). Position and velocity responses have the model's amplitude (not
 fitted: a candidate without a kink must cost); effort, a measured current or torque in unknown
-units, has a gain ``g ≥ 0`` fitted per step (least squares, both joints). Velocity is used where
+units, has a gain ``g ≥ 0`` fitted per step (least squares, both joints). An effort sample at T
+is taken as the mean torque over the period before it (a current averaged by the drive; or
+ros2_control's read–update–write cycle, where a command written just after the read at T − Δt
+first shows at the read at T), hence the one-period ramp. Velocity is used where
 the hardware reports it (finite in the window), effort likewise: a change of measured effort
 marks the effect instant directly (the actuation echo the drive gives anyway). Per step and
 channel the residual sum of squares ``RSS_c(d)`` over the grid of candidates is scaled to
@@ -60,16 +63,85 @@ CHANNELS = ("position", "velocity", "effort")
 
 
 @numba.njit(cache=True)
+def _remove(x: np.ndarray, unit: np.ndarray, n: int) -> None:
+    """x −= (x·unit) unit (unit of norm 1)."""
+    dot = 0.0
+    for k in range(n):
+        dot += x[k] * unit[k]
+    for k in range(n):
+        x[k] -= dot * unit[k]
+
+
+@numba.njit(cache=True)
+def _dot_stacked(x: np.ndarray, z: np.ndarray, n: int) -> float:
+    total = 0.0
+    for j in range(2):
+        for k in range(n):
+            total += x[j, k] * z[j, k]
+    return total
+
+
+@numba.njit(cache=True)
+def _remove_stacked(x: np.ndarray, unit: np.ndarray, n: int) -> None:
+    """The same over both joints' samples at once: x, unit (2, n)."""
+    dot = _dot_stacked(x, unit, n)
+    for j in range(2):
+        for k in range(n):
+            x[j, k] -= dot * unit[j, k]
+
+
+def friction_regressors(t: np.ndarray, velocity: np.ndarray, minv: np.ndarray) -> np.ndarray:
+    """(n, 2, 2, 2): position [..., 0] and velocity [..., 1] response of joint j to a unit
+    Coulomb friction ``−sign(φ̇_l)`` of joint l: at each reversal of ``velocity`` (reported, or
+    estimated from the positions) the friction torque steps by ``∓2``, which acts like a torque
+    change (eq. J1) through ``minv`` = M⁻¹."""
+    n = t.size
+    out = np.zeros((n, 2, 2, 2))
+    for lj in range(2):
+        sign = np.sign(velocity[:, lj])
+        flips = np.flatnonzero(sign[1:] * sign[:-1] < 0)
+        for k in flips:
+            v0, v1 = velocity[k, lj], velocity[k + 1, lj]
+            c = t[k] + (t[k + 1] - t[k]) * v0 / (v0 - v1)  # linear interpolation of the zero
+            step = 2.0 * sign[k]  # −sign(v) goes from −sign[k] to +sign[k]
+            s = np.maximum(t - c, 0.0)
+            for j in range(2):
+                out[:, j, lj, 0] += 0.5 * minv[j, lj] * step * s * s
+                out[:, j, lj, 1] += minv[j, lj] * step * s
+    return out
+
+
+def smoothed_velocity(t: np.ndarray, q: np.ndarray, half_samples: int = 5) -> np.ndarray:
+    """Velocity from positions alone: the slope of a least-squares line over ±``half_samples``
+    samples (centred, so without lag; used only for its sign, by the friction regressors)."""
+    n = t.size
+    if n < 2 * half_samples + 1:
+        return np.gradient(q, t, axis=0) if n > 1 else np.zeros_like(q)
+    k = np.arange(-half_samples, half_samples + 1, dtype=np.float64)
+    spacing = float(np.median(np.diff(t)))
+    weights = k[::-1] / (float(k @ k) * spacing)
+    out = np.gradient(q, t, axis=0)
+    for j in range(q.shape[1]):
+        out[half_samples:n - half_samples, j] = np.convolve(q[:, j], weights, mode="valid")
+    return out
+
+
+@numba.njit(cache=True)
 def step_costs(t: np.ndarray, q: np.ndarray, v: np.ndarray, u: np.ndarray, use_v: bool,
-               use_u: bool, focus: float, change_t: np.ndarray, dacc: np.ndarray,
-               dtau: np.ndarray, first: float, resolution: float, m: int, half: float,
-               n_poly: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """RSS per channel with the responses of J1 (``rss``) and without (``rss0``), (m, 3), and
-    the window's sample count (m), for the candidates ``d = first + i·resolution``; inf where
-    the samples do not cover the window. ``change_t``: stamps of the torque changes near the
-    focus step (stamp ``focus``), ``dacc``/``dtau`` (n_changes, 2) their Δφ̈ and Δτ."""
-    rss = np.full((m, 3), np.inf)
-    rss0 = np.full((m, 3), np.inf)
+               use_u: bool, friction: np.ndarray, focus: float, change_t: np.ndarray,
+               dacc: np.ndarray, dtau: np.ndarray, first: float, resolution: float, m: int,
+               half: float, n_poly: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per candidate ``d = first + i·resolution`` and channel, ``(A, B, C)`` = ``(|y⊥|², y⊥·r⊥,
+    |r⊥|²)``, y the data, r the responses of J1, ⊥ the part outside the polynomial (and the
+    friction responses): the RSS at gain g is ``A − 2gB + g²C`` (m, 3, 3); and the window's
+    sample count (m). NaN where the samples do not cover the window. ``change_t``: stamps of
+    the torque changes near the focus step (stamp ``focus``), ``dacc``/``dtau``
+    (n_changes, 2) their Δφ̈ and Δτ;
+    ``friction`` (n, 2, 2, 2): the position and velocity responses of joint j to a unit Coulomb
+    friction of joint l (``friction_regressors``), fitted (least squares) as nuisances;
+    ``spacing``: the sample period Δt (the effort sample at T is the mean torque over
+    [T − Δt, T])."""
+    abc = np.full((m, 3, 3), np.nan)
     count = np.zeros(m)
     n_all = t.shape[0]
     for i in range(m):
@@ -107,17 +179,19 @@ def step_costs(t: np.ndarray, q: np.ndarray, v: np.ndarray, u: np.ndarray, use_v
                 basis[a, k] /= norm
         if degenerate:
             continue
-        y = np.empty(n)
-        r = np.empty(n)
+        y = np.empty((2, n))
+        r = np.empty((2, n))
+        fa = np.empty((2, 2, n))  # friction regressors: [friction of joint l, joint, sample]
         for c in range(3):
             if (c == 1 and not use_v) or (c == 2 and not use_u):
                 continue
             data = q if c == 0 else (v if c == 1 else u)
-            total, total0, cross, rr = 0.0, 0.0, 0.0, 0.0
             for j in range(2):
                 for k in range(n):
-                    y[k] = data[lo + k, j] - data[lo, j]
-                    r[k] = 0.0
+                    y[j, k] = data[lo + k, j] - data[lo, j]
+                    r[j, k] = 0.0
+                    for lj in range(2):
+                        fa[lj, j, k] = friction[lo + k, j, lj, c] if c < 2 else 0.0
                 for mm in range(change_t.shape[0]):
                     em = change_t[mm] + d
                     if em <= t[lo] or em >= t[hi - 1]:
@@ -126,69 +200,115 @@ def step_costs(t: np.ndarray, q: np.ndarray, v: np.ndarray, u: np.ndarray, use_v
                         s = t[lo + k] - em
                         if s > 0.0:
                             if c == 0:
-                                r[k] += 0.5 * dacc[mm, j] * s * s
+                                r[j, k] += 0.5 * dacc[mm, j] * s * s
                             elif c == 1:
-                                r[k] += dacc[mm, j] * s
-                            else:
-                                r[k] += dtau[mm, j]
-                for a in range(n_poly):  # project both out of the polynomial
-                    dy, dr = 0.0, 0.0
-                    for k in range(n):
-                        dy += basis[a, k] * y[k]
-                        dr += basis[a, k] * r[k]
-                    for k in range(n):
-                        y[k] -= dy * basis[a, k]
-                        r[k] -= dr * basis[a, k]
-                for k in range(n):
-                    total0 += y[k] * y[k]
-                    total += (y[k] - r[k]) * (y[k] - r[k])
-                    cross += y[k] * r[k]
-                    rr += r[k] * r[k]
-            rss0[i, c] = total0
-            if c == 2:  # effort: fitted gain g >= 0
-                rss[i, c] = total0 - cross * cross / rr if (cross > 0.0 and rr > 0.0) else total0
-            else:
-                rss[i, c] = total
-    return rss, rss0, count
+                                r[j, k] += dacc[mm, j] * s
+                        if c == 2:  # the sample after e_m shows the change in proportion
+                            r[j, k] += dtau[mm, j] * min(1.0, max(0.0, s / spacing))
+                for a in range(n_poly):  # project everything out of the polynomial
+                    _remove(y[j], basis[a], n)
+                    _remove(r[j], basis[a], n)
+                    _remove(fa[0, j], basis[a], n)
+                    _remove(fa[1, j], basis[a], n)
+            if c < 2:  # and out of the friction responses (both joints at once)
+                for lj in range(2):
+                    if lj == 1:
+                        _remove_stacked(fa[1], fa[0], n)
+                    norm = math.sqrt(_dot_stacked(fa[lj], fa[lj], n))
+                    if norm < 1e-12:
+                        continue
+                    for j in range(2):
+                        for k in range(n):
+                            fa[lj, j, k] /= norm
+                    _remove_stacked(y, fa[lj], n)
+                    _remove_stacked(r, fa[lj], n)
+            abc[i, c, 0] = _dot_stacked(y, y, n)
+            abc[i, c, 1] = _dot_stacked(y, r, n)
+            abc[i, c, 2] = _dot_stacked(r, r, n)
+    return abc, count
 
 
-def chi2_curves(rss: np.ndarray, rss0: np.ndarray, count: np.ndarray,
-                n_poly: int) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
-    """Eq. (J2): one step's costs with and without the responses, in χ² units, and the
-    channels that contributed."""
+@dataclass(frozen=True)
+class StepTerms:
+    """One step's cost (eq. J2) over the candidates as a quadratic in the common gain g:
+    ``C_k(d, g) = q0 − 2g·q1 + g²·q2 + effort``; ``zero``: the same fit without any response."""
+
+    q0: np.ndarray
+    q1: np.ndarray
+    q2: np.ndarray
+    effort: np.ndarray
+    zero: np.ndarray
+    channels: tuple[str, ...]
+
+    def at(self, gain: float) -> np.ndarray:
+        return self.q0 - 2.0 * gain * self.q1 + gain * gain * self.q2 + self.effort
+
+
+def step_terms(abc: np.ndarray, count: np.ndarray, n_poly: int) -> StepTerms:
+    """Eq. (J2): ``step_costs``'s sums scaled to χ² units by each channel's own noise (the
+    smallest residual variance over the candidates, at the step's best gain)."""
+    m = count.size
     dof = 2.0 * (count - n_poly)
-    ok = count > n_poly
-    curve = np.zeros(rss.shape[0])
-    curve0 = np.zeros(rss.shape[0])
+    ok = (count > n_poly) & np.isfinite(abc[:, 0, 0])
+    terms = {name: np.zeros(m) for name in ("q0", "q1", "q2", "effort", "zero")}
     used = []
     nominal = float(np.median(dof[ok])) if ok.any() else 0.0
     for c, name in enumerate(CHANNELS):
-        finite = ok & np.isfinite(rss[:, c])
+        finite = ok & np.isfinite(abc[:, c, 0])
         if not finite.any():
             continue
+        a, b, cc = (np.where(finite, abc[:, c, x], 0.0) for x in range(3))
         with np.errstate(divide="ignore", invalid="ignore"):
-            per_dof = np.where(finite, rss[:, c] / dof, np.inf)
-            per_dof0 = np.where(finite, rss0[:, c] / dof, np.inf)
-        s2 = float(np.min(per_dof))
-        if not s2 > 0:
-            s2 = max(float(np.min(per_dof0)), 1e-30) * 1e-6  # noise-free: a fit near exact
-        curve += per_dof * nominal / s2
-        curve0 += per_dof0 * nominal / s2
+            best = np.where((b > 0) & (cc > 0), a - b * b / cc, a)
+            scale = np.where(finite, nominal / dof, 0.0)
+        s2 = float(np.min((best * scale)[finite])) / nominal if nominal > 0 else 0.0
+        if not s2 > 0:  # noise-free: a fit near exact
+            s2 = max(float(np.min((a * scale)[finite])) / max(nominal, 1.0), 1e-30) * 1e-6
+        scale = scale / s2
+        terms["zero"] += a * scale
+        if name == "effort":  # its own gain per step (unknown units), g >= 0
+            terms["effort"] += best * scale
+        else:
+            terms["q0"] += a * scale
+            terms["q1"] += b * scale
+            terms["q2"] += cc * scale
         used.append(name)
-    curve[~ok] = np.inf
-    curve0[~ok] = np.inf
-    return curve, curve0, tuple(used)
+    for value in terms.values():
+        value[~ok] = np.inf if value is terms["q0"] or value is terms["zero"] else 0.0
+    return StepTerms(**terms, channels=tuple(used))
+
+
+@numba.njit(cache=True)
+def _resampled_sums(draws: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Σ_k rows[draws[b, k]] per resample b (a loop, not BLAS: a multi-threaded matrix product
+    on a loaded 2-core machine took 10× longer)."""
+    out = np.zeros((draws.shape[0], rows.shape[1]))
+    for b in range(draws.shape[0]):
+        for k in range(draws.shape[1]):
+            row = rows[draws[b, k]]
+            for c in range(rows.shape[1]):
+                out[b, c] += row[c]
+    return out
 
 
 def refined_minimum(values: np.ndarray) -> float:
     """Index of the minimum of ``values``, refined between grid points by a parabola."""
-    i = int(np.argmin(values))
-    if 0 < i < values.size - 1:
-        a, b, c = values[i - 1], values[i], values[i + 1]
-        curvature = a - 2.0 * b + c
-        if np.isfinite(curvature) and curvature > 0:
-            return i + 0.5 * float((a - c) / curvature)
-    return float(i)
+    return float(refined_minima(values[None, :])[0])
+
+
+def refined_minima(rows: np.ndarray) -> np.ndarray:
+    """``refined_minimum`` of every row."""
+    i = np.argmin(rows, axis=1)
+    inner = (i > 0) & (i < rows.shape[1] - 1)
+    r = np.arange(rows.shape[0])
+    a = rows[r, np.maximum(i - 1, 0)]
+    b = rows[r, i]
+    c = rows[r, np.minimum(i + 1, rows.shape[1] - 1)]
+    curvature = a - 2.0 * b + c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shift = np.where(inner & np.isfinite(curvature) & (curvature > 0),
+                         0.5 * (a - c) / curvature, 0.0)
+    return i + shift
 
 
 @dataclass(frozen=True)
@@ -220,65 +340,89 @@ NO_ESTIMATE = JointEstimate(math.nan, math.nan, (math.nan, math.nan), 0, 0,
                             "no torque steps yet")
 
 
+GAIN_RANGE = (0.5, 2.0)
+"""Bounds of the common gain g of the kinematic responses (a model inertia off by up to 2×)."""
+BOOTSTRAP_SPAN = 0.025
+"""Half-width (s) of the candidates around d̂ a bootstrap resample is refitted over."""
+
+
 class JointDelayEstimator:
-    """The sliding set of steps' χ² curves (J2) in, the joint estimate (J3) out."""
+    """The sliding set of steps' costs (J2) in, the joint estimate (J3) out.
+
+    ``fit_gain``: the position and velocity responses share one gain g (≥ 0, within
+    ``GAIN_RANGE``), fitted with d: a wrong inertia scales every step's response alike and would
+    otherwise bias d̂. The bootstrap refits d at the fitted g."""
 
     def __init__(self, first: float, resolution: float, max_steps: int = 80,
                  min_steps: int = 10, max_uncertainty: float = 0.005,
                  outlier_chi2: float = 25.0, min_gain: float = 25.0, bootstrap: int = 200,
-                 seed: int = 0) -> None:
+                 fit_gain: bool = True, seed: int = 0) -> None:
         self.first, self.resolution = float(first), float(resolution)
         self.min_steps, self.max_uncertainty = int(min_steps), float(max_uncertainty)
         self.outlier_chi2, self.min_gain = float(outlier_chi2), float(min_gain)
-        self.bootstrap = int(bootstrap)
+        self.bootstrap, self.fit_gain = int(bootstrap), bool(fit_gain)
         self._rng = np.random.default_rng(seed)
-        self._curves: deque[tuple[np.ndarray, np.ndarray, tuple[str, ...]]] = deque(
-            maxlen=int(max_steps))
+        self._steps: deque[StepTerms] = deque(maxlen=int(max_steps))
         self.latest = NO_ESTIMATE
+        self.gain = 1.0
+        """The fitted common gain of the latest estimate."""
 
     def clear(self) -> None:
-        self._curves.clear()
+        self._steps.clear()
         self.latest = NO_ESTIMATE
 
-    def add(self, curve: np.ndarray, curve0: np.ndarray, channels: tuple[str, ...]
-            ) -> JointEstimate:
-        """One step's curves; returns (and keeps as ``latest``) the new joint estimate."""
-        if np.isfinite(curve).any():
-            self._curves.append((curve, curve0, channels))
-        self.latest = self._estimate()
+    def add(self, terms: StepTerms) -> JointEstimate:
+        """One step's terms; returns (and keeps as ``latest``) the new joint estimate. A step
+        whose data do not cover every candidate's window is left out (it would narrow the
+        searched range for all the others)."""
+        if np.isfinite(terms.q0).all() and np.isfinite(terms.zero).all():
+            self._steps.append(terms)
+            self.latest = self._estimate()
         return self.latest
 
     def _delay_at(self, index: float) -> float:
         return self.first + index * self.resolution
 
+    def _profile(self, q0, q1, q2, e) -> tuple[np.ndarray, np.ndarray]:
+        """S(d) at the best common gain g(d), and g(d) (rows: sets of steps)."""
+        if self.fit_gain:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                g = np.clip(np.where(q2 > 0, q1 / q2, 1.0), *GAIN_RANGE)
+        else:
+            g = np.ones_like(q0)
+        return q0 - 2.0 * g * q1 + g * g * q2 + e, g
+
     def _estimate(self) -> JointEstimate:
-        offered = len(self._curves)
+        offered = len(self._steps)
         if offered == 0:
             return NO_ESTIMATE
-        c = np.array([x[0] for x in self._curves])
-        c0 = np.array([x[1] for x in self._curves])
-        columns = np.all(np.isfinite(c), axis=0) & np.all(np.isfinite(c0), axis=0)
+        parts = np.array([[s.q0, s.q1, s.q2, s.effort, s.zero] for s in self._steps])
+        columns = np.all(np.isfinite(parts), axis=(0, 1))
         if not columns.any():
             return JointEstimate(math.nan, math.nan, (math.nan, math.nan), 0, offered,
                                  "no candidate delay covered by every step's data")
-        c = np.where(columns, c, np.inf)
-        c0 = np.where(columns, c0, np.inf)
-        shifted = c - np.min(c, axis=1, keepdims=True)  # each step's own minimum at 0
+        parts[:, :, ~columns] = 0.0
+        parts[:, 0, ~columns] = np.inf
         keep = np.ones(offered, dtype=bool)
         for _ in range(2):  # fit, drop the steps inconsistent with it, fit again
-            i = int(np.argmin(shifted[keep].sum(axis=0)))
-            keep_next = shifted[:, i] <= self.outlier_chi2
+            total, g = self._profile(*parts[keep, :4].sum(axis=0))
+            i = int(np.argmin(total))
+            each = parts[:, 0] - 2 * g[i] * parts[:, 1] + g[i] ** 2 * parts[:, 2] + parts[:, 3]
+            keep_next = each[:, i] - np.min(each, axis=1) <= self.outlier_chi2
             if keep_next.sum() < 2 or np.array_equal(keep_next, keep):
                 break
             keep = keep_next
         used = int(keep.sum())
-        index = refined_minimum(c[keep].sum(axis=0))
+        total, g = self._profile(*parts[keep, :4].sum(axis=0))
+        index = refined_minimum(total)
         delay = self._delay_at(index)
         i = int(round(index))
-        gain = float((c0[keep, i] - c[keep, i]).sum())
+        self.gain = float(g[i])
+        gain = float(parts[keep, 4, i].sum() - total[i])
         channels = tuple(ch for ch in CHANNELS
-                         if any(ch in x[2] for k, x in zip(keep, self._curves, strict=True) if k))
-        lo_b, hi_b, stderr = self._bootstrap(c[keep])
+                         if any(ch in s.channels for k, s in zip(keep, self._steps, strict=True)
+                                if k))
+        lo_b, hi_b, stderr = self._bootstrap(parts[keep], i)
         finite = np.flatnonzero(columns)
         if used < self.min_steps:
             why = (f"only {used} informative torque steps of {offered} (need "
@@ -290,29 +434,33 @@ class JointDelayEstimator:
             why = (f"the best delay {delay * 1e3:.1f} ms is at the edge of the searched range "
                    f"[{self._delay_at(finite[0]) * 1e3:.0f}, "
                    f"{self._delay_at(finite[-1]) * 1e3:.0f}] ms: widen it")
-        elif max(hi_b - delay, delay - lo_b) > self.max_uncertainty:
+        elif not max(hi_b - delay, delay - lo_b) <= self.max_uncertainty:
             why = (f"too uncertain: 95 % interval [{lo_b * 1e3:.1f}, {hi_b * 1e3:.1f}] ms "
                    f"around {delay * 1e3:.1f} ms is wider than ±{self.max_uncertainty * 1e3:g} "
                    f"ms ({used} steps): excite longer or with larger steps")
         else:
-            return JointEstimate(delay, stderr, (lo_b, hi_b), used, offered, None, channels)
+            why = None
         return JointEstimate(delay, stderr, (lo_b, hi_b), used, offered, why, channels)
 
-    def _bootstrap(self, curves: np.ndarray) -> tuple[float, float, float]:
-        """95 % interval and standard error of d̂ over resamples of the steps."""
-        n = curves.shape[0]
+    def _bootstrap(self, parts: np.ndarray, around: int) -> tuple[float, float, float]:
+        """95 % interval and standard error of d̂ over resamples of the steps (each refitted
+        within ``BOOTSTRAP_SPAN`` of the full fit's grid index ``around``: a resample's optimum
+        farther out makes the interval too wide to accept anyway)."""
+        n = parts.shape[0]
         if self.bootstrap < 2 or n < 2:
             return math.nan, math.nan, math.nan
+        span = int(round(BOOTSTRAP_SPAN / self.resolution))
+        lo, hi = max(0, around - span), min(parts.shape[2], around + span + 1)
         draws = self._rng.integers(0, n, (self.bootstrap, n))
-        weights = np.zeros((self.bootstrap, n))
-        np.add.at(weights, (np.arange(self.bootstrap)[:, None], draws), 1.0)
-        finite = np.isfinite(curves).all(axis=0)
-        totals = np.full((self.bootstrap, curves.shape[1]), np.inf)
-        totals[:, finite] = weights @ curves[:, finite]
-        delays = np.array([self._delay_at(refined_minimum(row)) for row in totals])
-        lo, hi = np.percentile(delays, (2.5, 97.5))
-        return float(lo), float(hi), float(np.std(delays))
+        rows = np.ascontiguousarray(parts[:, :4, lo:hi]).reshape(n, -1)
+        sums = _resampled_sums(draws, rows).reshape(self.bootstrap, 4, hi - lo)
+        totals, _ = self._profile(*(sums[:, x] for x in range(4)))
+        delays = self._delay_at(lo + refined_minima(totals))
+        low, high = np.percentile(delays, (2.5, 97.5))
+        return float(low), float(high), float(np.std(delays))
 
 
-__all__ = ["CHANNELS", "JointDelayEstimator", "JointEstimate", "NO_ESTIMATE", "chi2_curves",
-           "refined_minimum", "step_costs"]
+__all__ = ["CHANNELS", "GAIN_RANGE", "JointDelayEstimator", "JointEstimate", "NO_ESTIMATE",
+           "StepTerms", "friction_regressors", "refined_minima", "refined_minimum",
+           "smoothed_velocity",
+           "step_costs", "step_terms"]
