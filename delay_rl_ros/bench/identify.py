@@ -1,5 +1,12 @@
 """Accuracy of the delay identified from joint states (``delay_source: identify``), offline.
 
+Two sweeps. ``sensors`` (the MuJoCo arm of bench/mujoco_arm.py, a plant that is not our model,
+behind a 36 ms command-path latency, ``delay-rl identify``'s excitation): the error of the joint
+delay estimate (core/joint_delay.py) against position noise, encoder quantization, Coulomb
+friction, motor lag and the channels reported, one factor at a time around the goal case (12-bit
+encoder + 1 mrad noise at 500 Hz, positions only). ``plant_core`` (below): per-command
+identification on the simulator's own plant.
+
 The plant core the simulator node runs (``core.plant.EventDrivenPlant``, the arm of eq. 13) is
 driven by random commands from the 5×5 torque grid every h = 0.05 s (an exploring learner),
 each taking effect ``d_k = max(0, d + U(−J, J))`` after its stamp; joint positions are sampled at
@@ -102,7 +109,7 @@ def summarize_run(run: dict, window: int = 21) -> dict:
     }
 
 
-def run(quick: bool = False) -> dict:
+def run_plant_core(quick: bool = False) -> dict:
     commands = 200 if quick else 600
     cases = []
     t0 = time.perf_counter()
@@ -165,8 +172,8 @@ def simulate_mujoco(latency: float, sensors, steps: int = 121, friction: float =
     truth = latency + motor_lag
     applied = dict(plant.applied)
     return {"results": results, "joint": joint, "truth": truth, "applied": applied,
-            "changed": int(np.sum(np.any(np.diff(np.vstack([np.zeros(2), torques]), axis=0)
-                                         != 0, axis=1)))}
+            "changed": int(np.sum(np.any(np.diff(np.vstack([np.zeros(2), torques, np.zeros(2)]),
+                                                 axis=0) != 0, axis=1)))}
 
 
 def summarize_mujoco(run: dict) -> dict:
@@ -196,3 +203,83 @@ def summarize_mujoco(run: dict) -> dict:
         out["channels"] = list(final.channels)
         out["ci_covers_truth"] = bool(final.ci95[0] <= truth <= final.ci95[1])
     return out
+
+
+SENSOR_LATENCY = 0.036
+BASELINE = {"noise_rad": 1e-3, "bits": 12, "friction_nm": 0.0, "motor_lag_s": 0.0,
+            "channels": "position"}
+"""The goal case: a 12-bit encoder, 1 mrad position noise, 500 Hz, positions only."""
+GOAL_MEDIAN_MS = 3.0
+GOAL_USED_SHARE = 0.8
+CHANNEL_SETS = {"position": {"velocity": False, "effort": False},
+                "position+velocity": {"velocity": True, "effort": False},
+                "position+effort": {"velocity": False, "effort": True}}
+VELOCITY_NOISE = 0.005  # [rad/s]
+EFFORT_NOISE = 0.01  # [N·m]
+
+
+def sensor_cases() -> list[dict]:
+    """One factor at a time around ``BASELINE``, plus a noise-free reference."""
+    cases = [dict(BASELINE, noise_rad=0.0, bits=0, factor="reference")]
+    cases += [dict(BASELINE, noise_rad=v, factor="noise") for v in (0.0, 2.5e-4, 5e-4, 1e-3, 2e-3)]
+    cases += [dict(BASELINE, bits=b, factor="bits") for b in (10, 11, 13, 14)]
+    cases += [dict(BASELINE, friction_nm=f, factor="friction") for f in (0.02, 0.05, 0.1)]
+    cases += [dict(BASELINE, motor_lag_s=lag, factor="motor_lag") for lag in (0.004, 0.008, 0.016)]
+    cases += [dict(BASELINE, channels=c, factor="channels") for c in CHANNEL_SETS
+              if c != "position"]
+    cases += [dict(BASELINE, factor="learner_grid")]
+    return cases
+
+
+def run_sensor_case(case: dict, seeds, steps: int) -> dict:
+    from delay_rl_ros.bench.mujoco_arm import SensorModel
+
+    chans = CHANNEL_SETS[case["channels"]]
+    sensors = SensorModel(rate=500.0, position_noise=case["noise_rad"], bits=case["bits"],
+                          velocity=chans["velocity"], velocity_noise=VELOCITY_NOISE,
+                          effort=chans["effort"], effort_noise=EFFORT_NOISE)
+    errors, used, placed, confident, covered = [], [], [], [], []
+    for seed in seeds:
+        run = simulate_mujoco(SENSOR_LATENCY, sensors, steps, friction=case["friction_nm"],
+                              motor_lag=case["motor_lag_s"], seed=seed,
+                              excitation="grid" if case["factor"] == "learner_grid"
+                              else "identify")
+        errors += [abs(j.delay - run["truth"]) for j in run["joint"] if j.confident]
+        s = summarize_mujoco(run)
+        used.append(s["steps_used_share"])
+        placed.append(s["placed_share_of_changes"])
+        confident.append(s["confident_share"])
+        covered.append(s.get("ci_covers_truth", False))
+    err = np.array(errors)
+    return case | {
+        "runs": len(seeds), "steps_per_run": steps,
+        "error_ms_median": float(np.median(err) * 1e3) if err.size else None,
+        "error_ms_p95": float(np.percentile(err, 95) * 1e3) if err.size else None,
+        "steps_used_share": float(np.mean(used)),
+        "placed_share_of_changes": float(np.mean(placed)),
+        "confident_share": float(np.mean(confident)),
+        "final_ci_covers_truth": float(np.mean(covered)),
+    }
+
+
+def run_sensors(quick: bool = False) -> dict:
+    seeds = range(1) if quick else range(3)
+    steps = 121  # 6 s of `delay-rl identify`'s default excitation, as in the report
+    t0 = time.perf_counter()
+    cases = [run_sensor_case(c, seeds, steps) for c in sensor_cases()]
+    base = next(c for c in cases if c["factor"] == "noise" and c["noise_rad"] == 1e-3)
+    met = (base["error_ms_median"] is not None and base["error_ms_median"] <= GOAL_MEDIAN_MS
+           and base["steps_used_share"] >= GOAL_USED_SHARE)
+    return {"latency_s": SENSOR_LATENCY, "rate_hz": 500.0, "h_s": 0.05,
+            "truth": "latency + motor lag (the equivalent dead time)",
+            "velocity_noise_rad_s": VELOCITY_NOISE, "effort_noise_nm": EFFORT_NOISE,
+            "cases": cases,
+            "goal": {"case": "12 bit + 1 mrad, 500 Hz, positions only",
+                     "median_ms_max": GOAL_MEDIAN_MS, "used_share_min": GOAL_USED_SHARE,
+                     "median_ms": base["error_ms_median"],
+                     "used_share": base["steps_used_share"], "met": bool(met)},
+            "seconds": time.perf_counter() - t0}
+
+
+def run(quick: bool = False) -> dict:
+    return {"sensors": run_sensors(quick), "plant_core": run_plant_core(quick)}

@@ -39,13 +39,17 @@ their 2.5–97.5 percentiles. Resampling whole steps keeps what a curvature-base
 miss: model error shared within a step and steps that disagree.
 
 It refuses rather than guesses (``JointEstimate.refusal``): fewer than ``min_steps`` steps
-used; the modelled responses do not explain the data (``Σ_k C⁰_k(d̂) − S(d̂) < min_gain``,
-C⁰ the same fit without any response: commands that never acted); the optimum at an edge of
-the searched range; a 95 % interval wider than ±``max_uncertainty``.
+used, or fewer than ``min_used_share`` (70 %) of those offered (the steps disagree: a delay
+outside the searched range aliases onto other steps' changes); the modelled responses do not
+explain the data (``Σ_k C⁰_k(d̂) − S(d̂) < min_gain``, C⁰ the same fit without any response:
+commands that never acted); the optimum at an edge of the searched range; a 95 % interval
+wider than ±``max_uncertainty``.
 
 With a first-order motor lag ``τ_m`` the lagged torque has the impulse of a step delayed by
 ``τ_m``: positions and velocities identify the equivalent dead time ``T_d + τ_m`` (what the
-effective action of eq. 9 needs); the effort channel's step fit sits at ``T_d + τ_m ln 2``.
+effective action of eq. 9 needs); the effort channel's step fit sits near ``T_d + τ_m ln 2``
+(where the lagged torque is half-way), so with effort reported a motor lag biases the estimate
+early by up to ~0.3 τ_m.
 
 ROS-free; the per-step cost is a numba kernel.
 """
@@ -356,11 +360,12 @@ class JointDelayEstimator:
     def __init__(self, first: float, resolution: float, max_steps: int = 80,
                  min_steps: int = 10, max_uncertainty: float = 0.005,
                  outlier_chi2: float = 25.0, min_gain: float = 25.0, bootstrap: int = 200,
-                 fit_gain: bool = True, seed: int = 0) -> None:
+                 fit_gain: bool = True, min_used_share: float = 0.7, seed: int = 0) -> None:
         self.first, self.resolution = float(first), float(resolution)
         self.min_steps, self.max_uncertainty = int(min_steps), float(max_uncertainty)
         self.outlier_chi2, self.min_gain = float(outlier_chi2), float(min_gain)
         self.bootstrap, self.fit_gain = int(bootstrap), bool(fit_gain)
+        self.min_used_share = float(min_used_share)
         self._rng = np.random.default_rng(seed)
         self._steps: deque[StepTerms] = deque(maxlen=int(max_steps))
         self.latest = NO_ESTIMATE
@@ -427,6 +432,10 @@ class JointDelayEstimator:
         if used < self.min_steps:
             why = (f"only {used} informative torque steps of {offered} (need "
                    f"{self.min_steps}): excite longer or with larger steps")
+        elif used < self.min_used_share * offered:
+            why = (f"the torque steps disagree: only {used} of {offered} are consistent with "
+                   f"one delay ({delay * 1e3:.1f} ms); is the delay outside the searched range, "
+                   f"or is the arm disturbed?")
         elif gain < self.min_gain:
             why = (f"the torque steps do not show in the joint states (the modelled responses "
                    f"explain Δχ² = {gain:.0f} < {self.min_gain:g}): are the commands applied?")
