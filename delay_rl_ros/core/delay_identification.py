@@ -105,9 +105,10 @@ class IdentifierConfig:
     """W of the joint estimate's fit (core/joint_delay.py, eq. J1); at least 5 sample periods."""
     joint_steps: int = 80
     """Torque steps in the joint estimate's sliding set (4 s at h = 0.05 s)."""
-    min_joint_steps: int = 10
-    """Fewer steps used than this: the joint estimate refuses."""
-    max_uncertainty: float = 0.005
+    min_joint_steps: int = 20
+    """Fewer steps used than this: the joint estimate refuses (a bootstrap over fewer steps
+    understates the spread)."""
+    max_uncertainty: float = 0.004
     """The joint estimate refuses while its 95 % interval is wider than ± this (s)."""
     use_velocity: bool = True
     """Fit the reported velocities too (where finite). Switch off for heavily filtered ones:
@@ -118,6 +119,10 @@ class IdentifierConfig:
     friction: bool = True
     """Fit a Coulomb friction per joint (F ≥ 0) in the joint estimate: its step at each velocity
     reversal is a kink of its own (core/joint_delay.py, ``friction_regressors``)."""
+    sure_cost_ratio: float = 0.05
+    """Before the joint estimate is confident, a command's own kink is taken only if it cuts
+    the residual variance to this fraction or less (noise-free data; under noise a kink passing
+    ``max_cost_ratio`` can be spurious)."""
     jitter_tolerance: float = 0.015
     """A command's own kink (eq. I3) farther than this from stamp + the joint delay (and more
     than 3 standard errors) is taken for a spurious fit; the joint delay places it instead."""
@@ -133,7 +138,7 @@ class IdentifierConfig:
         if not (math.isfinite(self.min_delay) and 0 <= self.min_delay < self.max_delay):
             raise ValueError(f"identify min_delay must be in [0, max_delay), got "
                              f"{self.min_delay!r}")
-        for name in ("joint_window", "max_uncertainty", "jitter_tolerance"):
+        for name in ("joint_window", "max_uncertainty", "jitter_tolerance", "sure_cost_ratio"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"identify {name} must be > 0, got {v!r}")
@@ -446,10 +451,16 @@ class DelayIdentifier:
                                         self._p, cfg.poly_degree + 1)
         e, ratio = pick_effect_instant(costs, costs0, stamp + cfg.min_delay, cfg.resolution,
                                        self._last_effect, cfg.max_cost_ratio)
-        if math.isfinite(e) and joint.confident:
-            tolerance = max(cfg.jitter_tolerance, 3.0 * joint.stderr)
-            if abs(e - stamp - joint.delay) > tolerance:
-                e = math.nan  # a spurious kink: far from where every other step acts
+        # its own kink counts where it agrees with a confident joint estimate, or, before there
+        # is one, where it is beyond doubt: under noise a kink passing the test can be spurious
+        if math.isfinite(e):
+            if joint.confident:
+                agrees = abs(e - stamp - joint.delay) <= max(cfg.jitter_tolerance,
+                                                             3.0 * joint.stderr)
+            else:
+                agrees = ratio <= cfg.sure_cost_ratio
+            if not agrees:
+                e = math.nan
         if math.isfinite(e):
             self.identified += 1
             e = min(max(e, stamp + cfg.min_delay), stamp + cfg.max_delay)

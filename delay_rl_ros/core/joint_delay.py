@@ -31,19 +31,22 @@ joint estimate minimises the sum over the sliding set of the last ``joint_steps`
 
     d̂ = argmin_d S(d),   S(d) = Σ_k C_k(d)                                              (J3)
 
-refined between grid points by a parabola. Steps inconsistent with it (``C_k(d̂) − min C_k >
-outlier_chi2``: a friction reversal, a contact, a window disturbed otherwise) are left out and
-d̂ is fitted again. The uncertainty is a bootstrap over steps (``bootstrap`` resamples of the
-set, each refitted by J3): the standard error is their standard deviation, the 95 % interval
-their 2.5–97.5 percentiles. Resampling whole steps keeps what a curvature-based error would
-miss: model error shared within a step and steps that disagree.
+refined between grid points by a parabola. It starts from the minimum of the truncated sum
+``Σ_k min(C_k(d) − min C_k, outlier_chi2)`` (each step at its own best gain), so that a minority
+of disturbed steps cannot pull it; steps inconsistent with the fit (``C_k(d̂) − min C_k >
+outlier_chi2`` and their own minimum farther than ``outlier_distance`` from d̂: a friction
+reversal, a contact, a window disturbed otherwise) are left out and d̂ is fitted again. The
+uncertainty is a bootstrap over steps (``bootstrap`` resamples of the set, each refitted by
+J3): the standard error is their standard deviation, the 95 % interval their 2.5–97.5
+percentiles. Resampling whole steps keeps what a curvature-based error would miss: model error
+shared within a step and steps that disagree.
 
-It refuses rather than guesses (``JointEstimate.refusal``): fewer than ``min_steps`` steps
-used, or fewer than ``min_used_share`` (70 %) of those offered (the steps disagree: a delay
-outside the searched range aliases onto other steps' changes); the modelled responses do not
-explain the data (``Σ_k C⁰_k(d̂) − S(d̂) < min_gain``, C⁰ the same fit without any response:
-commands that never acted); the optimum at an edge of the searched range; a 95 % interval
-wider than ±``max_uncertainty``.
+It refuses rather than guesses (``JointEstimate.refusal``), checked in this order: the
+modelled responses do not explain the data (``Σ_k C⁰_k(d̂) − S(d̂) < min_gain``, C⁰ the same
+fit without any response: commands that never acted); fewer than ``min_used_share`` (70 %) of
+the steps offered are used (they disagree: a delay outside the searched range aliases onto
+other steps' changes); fewer than ``min_steps`` used; the optimum at an edge of the searched
+range; a 95 % interval wider than ±``max_uncertainty``.
 
 With a first-order motor lag ``τ_m`` the lagged torque has the impulse of a step delayed by
 ``τ_m``: positions and velocities identify the equivalent dead time ``T_d + τ_m`` (what the
@@ -64,6 +67,10 @@ import numba
 import numpy as np
 
 CHANNELS = ("position", "velocity", "effort")
+NOISE_FLOOR = (1e-5, 1e-4, 1e-4)
+"""The smallest noise σ̂_c taken per channel (rad, rad/s, N·m; below a 20-bit encoder's
+quantization): without noise a fit is near exact, and the model's own small error would
+otherwise count as thousands of σ."""
 
 
 @numba.njit(cache=True)
@@ -266,9 +273,7 @@ def step_terms(abc: np.ndarray, count: np.ndarray, n_poly: int) -> StepTerms:
             best = np.where((b > 0) & (cc > 0), a - b * b / cc, a)
             scale = np.where(finite, nominal / dof, 0.0)
         s2 = float(np.min((best * scale)[finite])) / nominal if nominal > 0 else 0.0
-        if not s2 > 0:  # noise-free: a fit near exact
-            s2 = max(float(np.min((a * scale)[finite])) / max(nominal, 1.0), 1e-30) * 1e-6
-        scale = scale / s2
+        scale = scale / max(s2, NOISE_FLOOR[c] ** 2)
         terms["zero"] += a * scale
         if name == "effort":  # its own gain per step (unknown units), g >= 0
             terms["effort"] += best * scale
@@ -360,12 +365,14 @@ class JointDelayEstimator:
     def __init__(self, first: float, resolution: float, max_steps: int = 80,
                  min_steps: int = 10, max_uncertainty: float = 0.005,
                  outlier_chi2: float = 25.0, min_gain: float = 25.0, bootstrap: int = 200,
-                 fit_gain: bool = True, min_used_share: float = 0.7, seed: int = 0) -> None:
+                 fit_gain: bool = True, min_used_share: float = 0.7,
+                 outlier_distance: float = 0.005, seed: int = 0) -> None:
         self.first, self.resolution = float(first), float(resolution)
         self.min_steps, self.max_uncertainty = int(min_steps), float(max_uncertainty)
         self.outlier_chi2, self.min_gain = float(outlier_chi2), float(min_gain)
         self.bootstrap, self.fit_gain = int(bootstrap), bool(fit_gain)
         self.min_used_share = float(min_used_share)
+        self.outlier_distance = float(outlier_distance)
         self._rng = np.random.default_rng(seed)
         self._steps: deque[StepTerms] = deque(maxlen=int(max_steps))
         self.latest = NO_ESTIMATE
@@ -408,12 +415,20 @@ class JointDelayEstimator:
                                  "no candidate delay covered by every step's data")
         parts[:, :, ~columns] = 0.0
         parts[:, 0, ~columns] = np.inf
-        keep = np.ones(offered, dtype=bool)
+        # a robust start: each step's cost at its own best gain, truncated at outlier_chi2
+        # (a minority of disturbed steps, however sharp, cannot pull the start to them)
+        own, _ = self._profile(*(parts[:, x] for x in range(4)))
+        own -= np.min(own, axis=1, keepdims=True)
+        i = int(np.argmin(np.minimum(own, self.outlier_chi2).sum(axis=0)))
+        keep = self._consistent(own, i)
         for _ in range(2):  # fit, drop the steps inconsistent with it, fit again
+            if keep.sum() < 2:
+                keep[:] = True
+                break
             total, g = self._profile(*parts[keep, :4].sum(axis=0))
             i = int(np.argmin(total))
             each = parts[:, 0] - 2 * g[i] * parts[:, 1] + g[i] ** 2 * parts[:, 2] + parts[:, 3]
-            keep_next = each[:, i] - np.min(each, axis=1) <= self.outlier_chi2
+            keep_next = self._consistent(each - np.min(each, axis=1, keepdims=True), i)
             if keep_next.sum() < 2 or np.array_equal(keep_next, keep):
                 break
             keep = keep_next
@@ -429,16 +444,16 @@ class JointDelayEstimator:
                                 if k))
         lo_b, hi_b, stderr = self._bootstrap(parts[keep], i)
         finite = np.flatnonzero(columns)
-        if used < self.min_steps:
-            why = (f"only {used} informative torque steps of {offered} (need "
-                   f"{self.min_steps}): excite longer or with larger steps")
+        if gain < self.min_gain:
+            why = (f"the torque steps do not show in the joint states (the modelled responses "
+                   f"explain Δχ² = {gain:.0f} < {self.min_gain:g}): are the commands applied?")
         elif used < self.min_used_share * offered:
             why = (f"the torque steps disagree: only {used} of {offered} are consistent with "
                    f"one delay ({delay * 1e3:.1f} ms); is the delay outside the searched range, "
                    f"or is the arm disturbed?")
-        elif gain < self.min_gain:
-            why = (f"the torque steps do not show in the joint states (the modelled responses "
-                   f"explain Δχ² = {gain:.0f} < {self.min_gain:g}): are the commands applied?")
+        elif used < self.min_steps:
+            why = (f"only {used} informative torque steps of {offered} (need "
+                   f"{self.min_steps}): excite longer or with larger steps")
         elif not finite[0] < i < finite[-1]:
             why = (f"the best delay {delay * 1e3:.1f} ms is at the edge of the searched range "
                    f"[{self._delay_at(finite[0]) * 1e3:.0f}, "
@@ -450,6 +465,13 @@ class JointDelayEstimator:
         else:
             why = None
         return JointEstimate(delay, stderr, (lo_b, hi_b), used, offered, why, channels)
+
+    def _consistent(self, shifted: np.ndarray, i: int) -> np.ndarray:
+        """Steps consistent with candidate i: within ``outlier_chi2`` of their own minimum
+        there, or with their own minimum within ``outlier_distance`` of it (without noise the
+        model's own small error alone would exceed any χ² threshold)."""
+        near = np.abs(np.argmin(shifted, axis=1) - i) * self.resolution <= self.outlier_distance
+        return (shifted[:, i] <= self.outlier_chi2) | near
 
     def _bootstrap(self, parts: np.ndarray, around: int) -> tuple[float, float, float]:
         """95 % interval and standard error of d̂ over resamples of the steps (each refitted
