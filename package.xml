@@ -37,7 +37,8 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ros2launch</exec_depend>
   <!-- pip only (no rosdep keys): mcap, gymnasium, rosbags, mcap-ros2-support (tests), ray
-       (optional: the Ray backend of experiment and sweep, imported only when asked for);
+       (optional: the Ray backend of experiment and sweep, imported only when asked for), mujoco
+       (tests and `delay-rl bench identify`: a plant that is not our own model);
        `pip install -r requirements.txt`. test/test_dependencies.py keeps this file, setup.py
        and requirements.txt in step with the imports. -->
 

@@ -48,6 +48,7 @@ DEPENDENCIES = {
     "gymnasium": (None, "gymnasium"),
     "rosbags": (None, "rosbags"),
     "ray": (None, "ray"),
+    "mujoco": (None, "mujoco"),
 }
 # package.xml entries no module imports, and why they are there.
 NOT_IMPORTED = {

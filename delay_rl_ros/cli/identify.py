@@ -2,12 +2,14 @@
 
 Sends a short, safe excitation to a ros2_control arm — small torque steps ``±amplitude`` per
 joint in zero-impulse pairs, one per control period, on ``effort_controller/commands`` — reads
-``joint_states`` (any rate), identifies the effect instant of every step from the positions
-exactly as ``learner_node`` does with ``delay_source: identify`` (``core.delay_identification``)
-and reports the control delay: from the stamp of the state a command answers to the instant it
-acts at the joints. Ends with zero torque (also on Ctrl-C and on an abort). Aborts with zero
-torque when a joint gets faster than ``--max-speed``. Exit 0: identified; 1: too few steps
-identified or aborted; 2: bad arguments.
+``joint_states`` (any rate), identifies the control delay exactly as ``learner_node`` does with
+``delay_source: identify`` (``core.delay_identification``: one delay fitted jointly to all the
+steps from the positions, and from the velocities and efforts where ``joint_states`` carries
+them, ``core.joint_delay``) and reports it with its uncertainty: from the stamp of the state a
+command answers to the instant it acts at the joints. It refuses, saying why, rather than guess
+(too few informative steps, too uncertain, steps that disagree). Ends with zero torque (also on
+Ctrl-C and on an abort). Aborts with zero torque when a joint gets faster than ``--max-speed``.
+Exit 0: identified; 1: refused (no confident joint estimate) or aborted; 2: bad arguments.
 """
 
 from __future__ import annotations
@@ -59,6 +61,11 @@ def register(subparsers) -> None:
     p.add_argument("--timeout", type=float, default=20.0,
                    help="seconds to wait for the first joint state (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the step signs (default 0)")
+    p.add_argument("--ignore-velocity", action="store_true",
+                   help="do not fit joint_states.velocity (a filtered velocity lags)")
+    p.add_argument("--ignore-effort", action="store_true",
+                   help="do not fit joint_states.effort (when it echoes the command rather than "
+                        "measuring the drive's current or torque)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--ros-args", nargs=argparse.REMAINDER, default=[], dest="ros_args",
                    help="ROS arguments (remapping, e.g. -r joint_states:=/arm/joint_states)")
@@ -83,17 +90,19 @@ def _check(args) -> IdentifierConfig:
     except ValueError as exc:
         raise ValueError(f"--arm: {exc}") from None
     return IdentifierConfig(max_delay=args.max_delay, torque_limits=tuple(limits), arm=arm,
-                            velocity_limit=math.inf)
+                            velocity_limit=math.inf, use_velocity=not args.ignore_velocity,
+                            use_effort=not args.ignore_effort)
 
 
-def summary(results, sent: int, aborted: str | None) -> dict:
+def summary(results, sent: int, aborted: str | None, joint=None) -> dict:
     delays = np.array([r.delay for r in results if r.effect_time is not None])
     reasons: dict[str, int] = {}
     for r in results:
         reasons[r.reason] = reasons.get(r.reason, 0) + 1
     out = {"commands_sent": sent, "resolved": len(results), "identified": int(delays.size),
            "reasons": reasons, "aborted": aborted,
-           "commands": [[r.stamp, r.effect_time] for r in results]}
+           "commands": [[r.stamp, r.effect_time] for r in results],
+           "joint": joint.as_dict() if joint is not None else None}
     if delays.size:
         out |= {"delay_ms_median": float(np.median(delays) * 1e3),
                 "delay_ms_p5": float(np.percentile(delays, 5) * 1e3),
@@ -134,6 +143,8 @@ def run(args) -> int:
             q = (float(msg.position[i]), float(msg.position[j]))
         except (ValueError, IndexError):
             return  # not our joints, or malformed: ignored
+        extra = [(float(a[i]), float(a[j])) if len(a) > max(i, j) else None
+                 for a in (msg.velocity, msg.effort)]  # NaN or missing: not fitted
         t = stamp_to_seconds(msg.header.stamp)
         if not all(map(math.isfinite, q)):
             return
@@ -147,7 +158,7 @@ def run(args) -> int:
                 send((0.0, 0.0))
                 state["end"] = t
         state["last"] = (t, q)
-        ident.add_state(t, *q)
+        ident.add_state(t, *q, *extra)
         results.extend(ident.poll())
         if state["end"] is None and sampler.offer(int(round(t * 1e9))).control:
             if state["sent"] < steps:
@@ -179,20 +190,26 @@ def run(args) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    report = summary(results, state["sent"], state["aborted"])
+    joint = ident.joint
+    report = summary(results, state["sent"], state["aborted"], joint)
     if args.json:
         print(json.dumps(report, indent=2))
-    elif report["identified"]:
-        print(f"identified control delay: {report['delay_ms_median']:.1f} ms (median of "
-              f"{report['identified']} of {report['commands_sent']} torque steps; p5-p95 "
-              f"{report['delay_ms_p5']:.1f}-{report['delay_ms_p95']:.1f} ms), from the stamp "
-              f"of a joint state to the effect of the command answering it")
+    elif joint.confident:
+        print(f"identified control delay: {joint.delay * 1e3:.1f} ms ± {joint.stderr * 1e3:.1f} "
+              f"(standard error; 95 % interval {joint.ci95[0] * 1e3:.1f}-"
+              f"{joint.ci95[1] * 1e3:.1f} ms), fitted jointly to {joint.steps_used} of "
+              f"{joint.steps_offered} torque steps from {', '.join(joint.channels)}; from the "
+              f"stamp of a joint state to the effect of the command answering it")
     if report["aborted"]:
         print(f"delay-rl identify: aborted: {report['aborted']}; torque zeroed")
         return 1
+    if not joint.confident:
+        print(f"delay-rl identify: no delay identified: {joint.refusal} ({report['identified']} "
+              f"of {report['commands_sent']} steps placed; try a larger --amplitude, a longer "
+              f"--duration or a higher joint_states rate)")
+        return 1
     if report["identified"] < MIN_IDENTIFIED:
         print(f"delay-rl identify: only {report['identified']} of {report['commands_sent']} "
-              f"steps identified (reasons: {report['reasons']}); try a larger --amplitude, a "
-              f"longer --duration or a higher joint_states rate")
+              f"steps identified (reasons: {report['reasons']}); try a longer --duration")
         return 1
     return 0

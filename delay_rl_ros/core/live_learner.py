@@ -300,12 +300,16 @@ class LiveLearner:
                              self._command_of(command_stamp), key)
         return True
 
-    def measurement(self, stamp: float, joint_state) -> list[Identification]:
-        """A joint state at any rate (``identify``): positions to the identifier; the commands
-        it resolved are placed as echoes would place them, and returned."""
+    def measurement(self, stamp: float, joint_state, velocity=None,
+                    effort=None) -> list[Identification]:
+        """A joint state at any rate (``identify``): positions (and a *measured* velocity and
+        effort, where the hardware reports them: not a velocity estimated from the positions)
+        to the identifier; the commands it resolved are placed as echoes would place them, and
+        returned."""
         if self.identifier is None:
             return []
-        self.identifier.add_state(stamp, float(joint_state[0]), float(joint_state[1]))
+        self.identifier.add_state(stamp, float(joint_state[0]), float(joint_state[1]),
+                                  velocity, effort)
         results = self.identifier.poll()
         for res in results:
             self._effect_known(res.stamp, res.effect_time, sample_unsent=True)
