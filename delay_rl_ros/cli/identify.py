@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 
 import numpy as np
@@ -201,15 +202,17 @@ def run(args) -> int:
               f"{joint.steps_offered} torque steps from {', '.join(joint.channels)}; from the "
               f"stamp of a joint state to the effect of the command answering it")
     if report["aborted"]:
-        print(f"delay-rl identify: aborted: {report['aborted']}; torque zeroed")
+        print(f"delay-rl identify: aborted: {report['aborted']}; torque zeroed",
+              file=sys.stderr)
         return 1
     if not joint.confident:
         print(f"delay-rl identify: no delay identified: {joint.refusal} ({report['identified']} "
               f"of {report['commands_sent']} steps placed; try a larger --amplitude, a longer "
-              f"--duration or a higher joint_states rate)")
+              f"--duration or a higher joint_states rate)", file=sys.stderr)
         return 1
     if report["identified"] < MIN_IDENTIFIED:
         print(f"delay-rl identify: only {report['identified']} of {report['commands_sent']} "
-              f"steps identified (reasons: {report['reasons']}); try a longer --duration")
+              f"steps identified (reasons: {report['reasons']}); try a longer --duration",
+              file=sys.stderr)
         return 1
     return 0

@@ -31,7 +31,9 @@ joint estimate minimises the sum over the sliding set of the last ``joint_steps`
 
     d̂ = argmin_d S(d),   S(d) = Σ_k C_k(d)                                              (J3)
 
-refined between grid points by a parabola. It starts from the minimum of the truncated sum
+refined between grid points by a parabola. Only steps whose modelled response improves their own fit
+somewhere (by ``STEP_SHOWS_CHI2``) are used: a command that did not act cannot say where one
+acts. It starts from the minimum of the truncated sum
 ``Σ_k min(C_k(d) − min C_k, outlier_chi2)`` (each step at its own best gain), so that a minority
 of disturbed steps cannot pull it; steps inconsistent with the fit (``C_k(d̂) − min C_k >
 outlier_chi2`` and their own minimum farther than ``outlier_distance`` from d̂: a friction
@@ -351,6 +353,9 @@ NO_ESTIMATE = JointEstimate(math.nan, math.nan, (math.nan, math.nan), 0, 0,
 
 GAIN_RANGE = (0.5, 2.0)
 """Bounds of the common gain g of the kinematic responses (a model inertia off by up to 2×)."""
+STEP_SHOWS_CHI2 = 9.0
+"""A step is used only if its modelled response improves its own fit somewhere by this much
+(χ² units: 3 σ)."""
 BOOTSTRAP_SPAN = 0.025
 """Half-width (s) of the candidates around d̂ a bootstrap resample is refitted over."""
 
@@ -418,9 +423,13 @@ class JointDelayEstimator:
         # a robust start: each step's cost at its own best gain, truncated at outlier_chi2
         # (a minority of disturbed steps, however sharp, cannot pull the start to them)
         own, _ = self._profile(*(parts[:, x] for x in range(4)))
+        # a step whose modelled response improves its fit nowhere shows no response at all
+        # (a command that did not act, a drive that was off): it cannot say where one is
+        shows = np.max(parts[:, 4] - own, axis=1) >= STEP_SHOWS_CHI2
         own -= np.min(own, axis=1, keepdims=True)
-        i = int(np.argmin(np.minimum(own, self.outlier_chi2).sum(axis=0)))
-        keep = self._consistent(own, i)
+        i = int(np.argmin(np.minimum(own[shows], self.outlier_chi2).sum(axis=0))) \
+            if shows.any() else int(np.argmin(own.sum(axis=0)))
+        keep = self._consistent(own, i) & shows
         for _ in range(2):  # fit, drop the steps inconsistent with it, fit again
             if keep.sum() < 2:
                 keep[:] = True
@@ -428,7 +437,7 @@ class JointDelayEstimator:
             total, g = self._profile(*parts[keep, :4].sum(axis=0))
             i = int(np.argmin(total))
             each = parts[:, 0] - 2 * g[i] * parts[:, 1] + g[i] ** 2 * parts[:, 2] + parts[:, 3]
-            keep_next = self._consistent(each - np.min(each, axis=1, keepdims=True), i)
+            keep_next = self._consistent(each - np.min(each, axis=1, keepdims=True), i) & shows
             if keep_next.sum() < 2 or np.array_equal(keep_next, keep):
                 break
             keep = keep_next
