@@ -45,7 +45,7 @@ shared within a step and steps that disagree.
 
 It refuses rather than guesses (``JointEstimate.refusal``), checked in this order: the
 modelled responses do not explain the data (``Σ_k C⁰_k(d̂) − S(d̂) < min_gain``, C⁰ the same
-fit without any response: commands that never acted); fewer than ``min_used_share`` (70 %) of
+fit without any response: commands that never acted); fewer than ``min_used_share`` (60 %) of
 the steps offered are used (they disagree: a delay outside the searched range aliases onto
 other steps' changes); fewer than ``min_steps`` used; the optimum at an edge of the searched
 range; a 95 % interval wider than ±``max_uncertainty``.
@@ -69,8 +69,8 @@ import numba
 import numpy as np
 
 CHANNELS = ("position", "velocity", "effort")
-NOISE_FLOOR = (1e-5, 1e-4, 1e-4)
-"""The smallest noise σ̂_c taken per channel (rad, rad/s, N·m; below a 20-bit encoder's
+NOISE_FLOOR = (1e-4, 1e-3, 1e-3)
+"""The smallest noise σ̂_c taken per channel (rad, rad/s, N·m; about a 16-bit encoder's
 quantization): without noise a fit is near exact, and the model's own small error would
 otherwise count as thousands of σ."""
 
@@ -370,7 +370,7 @@ class JointDelayEstimator:
     def __init__(self, first: float, resolution: float, max_steps: int = 80,
                  min_steps: int = 10, max_uncertainty: float = 0.005,
                  outlier_chi2: float = 25.0, min_gain: float = 25.0, bootstrap: int = 200,
-                 fit_gain: bool = True, min_used_share: float = 0.7,
+                 fit_gain: bool = True, min_used_share: float = 0.6,
                  outlier_distance: float = 0.005, seed: int = 0) -> None:
         self.first, self.resolution = float(first), float(resolution)
         self.min_steps, self.max_uncertainty = int(min_steps), float(max_uncertainty)
