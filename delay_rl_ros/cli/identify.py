@@ -9,7 +9,8 @@ them, ``core.joint_delay``) and reports it with its uncertainty: from the stamp 
 command answers to the instant it acts at the joints. It refuses, saying why, rather than guess
 (too few informative steps, too uncertain, steps that disagree). Ends with zero torque (also on
 Ctrl-C and on an abort). Aborts with zero torque when a joint gets faster than ``--max-speed``.
-Exit 0: identified; 1: refused (no confident joint estimate) or aborted; 2: bad arguments.
+Exit 0: identified (a confident joint estimate, or >= 80 % of the steps each by a kink of its own
+beyond doubt, as noise-free states give); 1: refused or aborted; 2: bad arguments.
 """
 
 from __future__ import annotations
@@ -193,6 +194,8 @@ def run(args) -> int:
         rclpy.try_shutdown(context=context)
     joint = ident.joint
     report = summary(results, state["sent"], state["aborted"], joint)
+    own = report["reasons"].get("identified", 0)  # each by a kink of its own, beyond doubt
+    per_command = not joint.confident and own >= max(MIN_IDENTIFIED, 0.8 * state["sent"])
     if args.json:
         print(json.dumps(report, indent=2))
     elif joint.confident:
@@ -201,18 +204,19 @@ def run(args) -> int:
               f"{joint.ci95[1] * 1e3:.1f} ms), fitted jointly to {joint.steps_used} of "
               f"{joint.steps_offered} torque steps from {', '.join(joint.channels)}; from the "
               f"stamp of a joint state to the effect of the command answering it")
+    elif per_command:
+        print(f"identified control delay: {report['delay_ms_median']:.1f} ms (median of "
+              f"{report['identified']} of {report['commands_sent']} torque steps, each by its "
+              f"own kink; p5-p95 {report['delay_ms_p5']:.1f}-{report['delay_ms_p95']:.1f} ms), "
+              f"from the stamp of a joint state to the effect of the command answering it; "
+              f"no single delay: {joint.refusal}")
     if report["aborted"]:
         print(f"delay-rl identify: aborted: {report['aborted']}; torque zeroed",
               file=sys.stderr)
         return 1
-    if not joint.confident:
+    if not (joint.confident or per_command):
         print(f"delay-rl identify: no delay identified: {joint.refusal} ({report['identified']} "
               f"of {report['commands_sent']} steps placed; try a larger --amplitude, a longer "
               f"--duration or a higher joint_states rate)", file=sys.stderr)
-        return 1
-    if report["identified"] < MIN_IDENTIFIED:
-        print(f"delay-rl identify: only {report['identified']} of {report['commands_sent']} "
-              f"steps identified (reasons: {report['reasons']}); try a longer --duration",
-              file=sys.stderr)
         return 1
     return 0

@@ -458,8 +458,8 @@ class JointDelayEstimator:
                    f"explain Δχ² = {gain:.0f} < {self.min_gain:g}): are the commands applied?")
         elif used < self.min_used_share * offered:
             why = (f"the torque steps disagree: only {used} of {offered} are consistent with "
-                   f"one delay ({delay * 1e3:.1f} ms); is the delay outside the searched range, "
-                   f"or is the arm disturbed?")
+                   f"one delay ({delay * 1e3:.1f} ms): does it vary, is it outside the searched "
+                   f"range, or is the arm disturbed?")
         elif used < self.min_steps:
             why = (f"only {used} informative torque steps of {offered} (need "
                    f"{self.min_steps}): excite longer or with larger steps")
