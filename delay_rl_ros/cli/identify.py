@@ -162,6 +162,8 @@ def run(args) -> int:
         state["last"] = (t, q)
         ident.add_state(t, *q, *extra)
         results.extend(ident.poll())
+        if state["sent"] == 0 and pub.get_subscription_count() == 0:
+            return  # nobody listens yet: steps sent now would arrive late, in a burst
         if state["end"] is None and sampler.offer(int(round(t * 1e9))).control:
             if state["sent"] < steps:
                 tau = torques[state["sent"]]
@@ -182,6 +184,10 @@ def run(args) -> int:
             executor.spin_once(timeout_sec=0.01)
             if state["first"] is None and time.monotonic() - start > args.timeout:
                 raise ValueError(f"no joint_states within --timeout {args.timeout} s")
+            if (state["sent"] == 0 and state["first"] is not None
+                    and time.monotonic() - state["first"] > args.timeout):
+                raise ValueError(f"nothing subscribes to {pub.topic_name} within --timeout "
+                                 f"{args.timeout} s")
             if state["end"] is not None and (ident.pending == 0 or state["aborted"]):
                 break
             if state["end"] is not None and state["last"][0] > state["end"] + 1.0:
@@ -199,7 +205,7 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(report, indent=2))
     elif joint.confident:
-        print(f"identified control delay: {joint.delay * 1e3:.1f} ms ± {joint.stderr * 1e3:.1f} "
+        print(f"identified control delay: {joint.delay * 1e3:.1f} ms ± {joint.stderr * 1e3:.2f} "
               f"(standard error; 95 % interval {joint.ci95[0] * 1e3:.1f}-"
               f"{joint.ci95[1] * 1e3:.1f} ms), fitted jointly to {joint.steps_used} of "
               f"{joint.steps_offered} torque steps from {', '.join(joint.channels)}; from the "
