@@ -212,7 +212,7 @@ def run(args) -> int:
               f"stamp of a joint state to the effect of the command answering it")
     elif per_command:
         print(f"identified control delay: {report['delay_ms_median']:.1f} ms (median of "
-              f"{report['identified']} of {report['commands_sent']} torque steps, each by its "
+              f"{report['identified']} of {report['resolved']} commands, each by its "
               f"own kink; p5-p95 {report['delay_ms_p5']:.1f}-{report['delay_ms_p95']:.1f} ms), "
               f"from the stamp of a joint state to the effect of the command answering it; "
               f"no single delay: {joint.refusal}")
