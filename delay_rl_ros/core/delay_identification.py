@@ -1,8 +1,18 @@
 """The control delay identified from the joint states alone (``delay_source: identify``).
 
-About 400 lines: one method. The derivation and assumptions below, the numba cost kernel (eq. I3),
-the rule that picks the minimum and the online ``DelayIdentifier`` are read and tested together;
-separating the cost from the rule that reads it would split one idea.
+About 580 lines: one method. The derivation and assumptions below, the numba cost kernel (eq. I3),
+the rule that picks the minimum and the online ``DelayIdentifier`` (which also feeds the joint
+estimate of core/joint_delay.py and decides, per command, between its own kink and the joint
+delay) are read and tested together; separating the cost from the rule that reads it would split
+one idea.
+
+Two layers. Per command (eqs. I1–I3 below): exact without noise and it follows jitter, but a
+real encoder's noise hides one step's kink. Jointly (core/joint_delay.py, eqs. J1–J3): one delay
+fitted to the last ``joint_steps`` torque steps, with a bootstrap uncertainty or a refusal. A
+command's own kink is used when it agrees with a confident joint estimate (within
+``jitter_tolerance`` and 3 standard errors) or, before there is one, when it is beyond doubt
+(``J ≤ sure_cost_ratio · J₀``); otherwise a confident joint estimate places it at
+``t_k + d̂`` (reason ``joint``), and without one it is not placed (``rejected``).
 
 A real arm behind ros2_control does not say when a command took effect. It shows it: at the
 effect instant ``e_k`` of command k the torque steps from ``a_{k−1}`` to ``a_k`` and, for rigid

@@ -1,5 +1,8 @@
 """One control delay estimated jointly from many torque steps, with its uncertainty.
 
+About 500 lines: the model of the responses (the numba kernel), their scaling to χ² units and
+the estimator that sums, fits, rejects and bootstraps them are one estimate, read together.
+
 One torque step's kink in the joint positions is below the noise of a real encoder (a 0.3 Nm
 step moves a joint ~0.5 mrad in 25 ms; a 12-bit encoder quantizes to 1.5 mrad). The delay
 barely changes from step to step, so it is estimated from many at once. For a candidate common
