@@ -113,6 +113,9 @@ class IdentifierConfig:
     buffer_seconds: float = 1.0
     joint_window: float = 0.08
     """W of the joint estimate's fit (core/joint_delay.py, eq. J1); at least 5 sample periods."""
+    joint_resolution: float = 0.001
+    """Grid step of the joint estimate's candidate delays (refined below it by a parabola; the
+    summed cost is smooth, and the grid sets its cost: ~3 ms of computing per step at 1 ms)."""
     joint_steps: int = 80
     """Torque steps in the joint estimate's sliding set (4 s at h = 0.05 s)."""
     min_joint_steps: int = 20
@@ -148,7 +151,8 @@ class IdentifierConfig:
         if not (math.isfinite(self.min_delay) and 0 <= self.min_delay < self.max_delay):
             raise ValueError(f"identify min_delay must be in [0, max_delay), got "
                              f"{self.min_delay!r}")
-        for name in ("joint_window", "max_uncertainty", "jitter_tolerance", "sure_cost_ratio"):
+        for name in ("joint_window", "joint_resolution", "max_uncertainty", "jitter_tolerance",
+                     "sure_cost_ratio"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"identify {name} must be > 0, got {v!r}")
@@ -345,7 +349,7 @@ class DelayIdentifier:
         self._last_torque = np.zeros(N_JOINTS)
         self._last_effect = -math.inf
         self.joint_estimator = JointDelayEstimator(
-            cfg.min_delay, cfg.resolution, cfg.joint_steps, cfg.min_joint_steps,
+            cfg.min_delay, cfg.joint_resolution, cfg.joint_steps, cfg.min_joint_steps,
             cfg.max_uncertainty)
         self.identified = 0
         self.rejected = 0
@@ -523,15 +527,19 @@ class DelayIdentifier:
         use_v = bool(cfg.use_velocity and np.isfinite(v).all())
         use_u = bool(cfg.use_effort and np.isfinite(u).all())
         n_poly = max(3, cfg.poly_degree + 1)
-        m = int(math.floor((cfg.max_delay - cfg.min_delay) / cfg.resolution + 1e-9)) + 1
+        m = int(math.floor((cfg.max_delay - cfg.min_delay) / cfg.joint_resolution + 1e-9)) + 1
         if cfg.friction:
-            speed = v if np.isfinite(v).all() else smoothed_velocity(t, q)
+            reported = bool(np.isfinite(v).all())
+            speed = v if reported else smoothed_velocity(t, q)
+            # a reversal counts beyond half the velocity's sample-to-sample noise (chosen on the
+            # MuJoCo sweep: a wider band misplaced real reversals, none made spurious ones)
+            deadband = 0.5 * float(np.std(np.diff(speed, axis=0))) / math.sqrt(2.0)
             friction = friction_regressors(t, speed, _mass_inverse(float(q[len(q) // 2, 1]),
-                                                                   self._p))
+                                                                   self._p), deadband)
         else:
             friction = np.zeros((len(t), 2, 2, 2))
         abc, count = step_costs(t, q, v, u, use_v, use_u, friction, stamp, change_t, dacc, dtau,
-                                cfg.min_delay, cfg.resolution, m, half, n_poly,
+                                cfg.min_delay, cfg.joint_resolution, m, half, n_poly,
                                 float(np.median(np.diff(t))))
         self.joint_estimator.add(step_terms(abc, count, n_poly))
 

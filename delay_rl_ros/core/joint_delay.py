@@ -106,24 +106,31 @@ def _remove_stacked(x: np.ndarray, unit: np.ndarray, n: int) -> None:
             x[j, k] -= dot * unit[j, k]
 
 
-def friction_regressors(t: np.ndarray, velocity: np.ndarray, minv: np.ndarray) -> np.ndarray:
+def friction_regressors(t: np.ndarray, velocity: np.ndarray, minv: np.ndarray,
+                        deadband: float = 0.0) -> np.ndarray:
     """(n, 2, 2, 2): position [..., 0] and velocity [..., 1] response of joint j to a unit
     Coulomb friction ``−sign(φ̇_l)`` of joint l: at each reversal of ``velocity`` (reported, or
     estimated from the positions) the friction torque steps by ``∓2``, which acts like a torque
-    change (eq. J1) through ``minv`` = M⁻¹."""
+    change (eq. J1) through ``minv`` = M⁻¹. A reversal counts once the velocity has left
+    ±``deadband`` on the other side (noise near zero would otherwise make many); it is placed
+    at the last zero crossing before that."""
     n = t.size
     out = np.zeros((n, 2, 2, 2))
     for lj in range(2):
-        sign = np.sign(velocity[:, lj])
-        flips = np.flatnonzero(sign[1:] * sign[:-1] < 0)
-        for k in flips:
-            v0, v1 = velocity[k, lj], velocity[k + 1, lj]
-            c = t[k] + (t[k + 1] - t[k]) * v0 / (v0 - v1)  # linear interpolation of the zero
-            step = 2.0 * sign[k]  # −sign(v) goes from −sign[k] to +sign[k]
-            s = np.maximum(t - c, 0.0)
-            for j in range(2):
-                out[:, j, lj, 0] += 0.5 * minv[j, lj] * step * s * s
-                out[:, j, lj, 1] += minv[j, lj] * step * s
+        v = velocity[:, lj]
+        state, last_zero = 0.0, t[0]
+        for k in range(1, n):
+            if v[k - 1] * v[k] < 0:
+                last_zero = t[k - 1] + (t[k] - t[k - 1]) * v[k - 1] / (v[k - 1] - v[k])
+            sign = 1.0 if v[k] > deadband else (-1.0 if v[k] < -deadband else 0.0)
+            if sign == 0.0 or sign == state:
+                continue
+            if state != 0.0:  # −sign(v) goes from state to −state: a step of −2·sign
+                s = np.maximum(t - last_zero, 0.0)
+                for j in range(2):
+                    out[:, j, lj, 0] += 0.5 * minv[j, lj] * (-2.0 * sign) * s * s
+                    out[:, j, lj, 1] += minv[j, lj] * (-2.0 * sign) * s
+            state = sign
     return out
 
 
@@ -383,12 +390,14 @@ class JointDelayEstimator:
         self.outlier_distance = float(outlier_distance)
         self._rng = np.random.default_rng(seed)
         self._steps: deque[StepTerms] = deque(maxlen=int(max_steps))
+        self._parts: np.ndarray | None = None  # the steps' terms stacked, oldest first
         self.latest = NO_ESTIMATE
         self.gain = 1.0
         """The fitted common gain of the latest estimate."""
 
     def clear(self) -> None:
         self._steps.clear()
+        self._parts = None
         self.latest = NO_ESTIMATE
 
     def add(self, terms: StepTerms) -> JointEstimate:
@@ -396,7 +405,13 @@ class JointDelayEstimator:
         whose data do not cover every candidate's window is left out (it would narrow the
         searched range for all the others)."""
         if np.isfinite(terms.q0).all() and np.isfinite(terms.zero).all():
+            row = np.array([[terms.q0, terms.q1, terms.q2, terms.effort, terms.zero]])
+            full = len(self._steps) == self._steps.maxlen
             self._steps.append(terms)
+            if self._parts is None:
+                self._parts = row
+            else:
+                self._parts = np.concatenate([self._parts[1:] if full else self._parts, row])
             self.latest = self._estimate()
         return self.latest
 
@@ -416,13 +431,8 @@ class JointDelayEstimator:
         offered = len(self._steps)
         if offered == 0:
             return NO_ESTIMATE
-        parts = np.array([[s.q0, s.q1, s.q2, s.effort, s.zero] for s in self._steps])
-        columns = np.all(np.isfinite(parts), axis=(0, 1))
-        if not columns.any():
-            return JointEstimate(math.nan, math.nan, (math.nan, math.nan), 0, offered,
-                                 "no candidate delay covered by every step's data")
-        parts[:, :, ~columns] = 0.0
-        parts[:, 0, ~columns] = np.inf
+        parts = self._parts  # every step's terms are finite (``add``)
+        columns = np.ones(parts.shape[2], dtype=bool)
         # a robust start: each step's cost at its own best gain, truncated at outlier_chi2
         # (a minority of disturbed steps, however sharp, cannot pull the start to them)
         own, _ = self._profile(*(parts[:, x] for x in range(4)))
