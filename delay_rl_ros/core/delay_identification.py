@@ -1,8 +1,18 @@
 """The control delay identified from the joint states alone (``delay_source: identify``).
 
-About 400 lines: one method. The derivation and assumptions below, the numba cost kernel (eq. I3),
-the rule that picks the minimum and the online ``DelayIdentifier`` are read and tested together;
-separating the cost from the rule that reads it would split one idea.
+About 580 lines: one method. The derivation and assumptions below, the numba cost kernel (eq. I3),
+the rule that picks the minimum and the online ``DelayIdentifier`` (which also feeds the joint
+estimate of core/joint_delay.py and decides, per command, between its own kink and the joint
+delay) are read and tested together; separating the cost from the rule that reads it would split
+one idea.
+
+Two layers. Per command (eqs. I1–I3 below): exact without noise and it follows jitter, but a
+real encoder's noise hides one step's kink. Jointly (core/joint_delay.py, eqs. J1–J3): one delay
+fitted to the last ``joint_steps`` torque steps, with a bootstrap uncertainty or a refusal. A
+command's own kink is used when it agrees with a confident joint estimate (within
+``jitter_tolerance`` and 3 standard errors) or, before there is one, when it is beyond doubt
+(``J ≤ sure_cost_ratio · J₀``); otherwise a confident joint estimate places it at
+``t_k + d̂`` (reason ``joint``), and without one it is not placed (``rejected``).
 
 A real arm behind ros2_control does not say when a command took effect. It shows it: at the
 effect instant ``e_k`` of command k the torque steps from ``a_{k−1}`` to ``a_k`` and, for rigid
@@ -62,6 +72,14 @@ import numba
 import numpy as np
 
 from delay_rl_ros.core.envs.two_link_arm import TORQUE_LIMITS, VELOCITY_LIMIT, ArmParameters
+from delay_rl_ros.core.joint_delay import (
+    JointDelayEstimator,
+    JointEstimate,
+    friction_regressors,
+    smoothed_velocity,
+    step_costs,
+    step_terms,
+)
 
 N_JOINTS = 2
 NEAR_BEST = 2.0
@@ -93,6 +111,34 @@ class IdentifierConfig:
     of it are not identified (no kink while clipped). ``inf`` for an arm without one."""
     arm: ArmParameters = field(default_factory=ArmParameters)
     buffer_seconds: float = 1.0
+    joint_window: float = 0.08
+    """W of the joint estimate's fit (core/joint_delay.py, eq. J1); at least 5 sample periods."""
+    joint_resolution: float = 0.001
+    """Grid step of the joint estimate's candidate delays (refined below it by a parabola; the
+    summed cost is smooth, and the grid sets its cost: ~3 ms of computing per step at 1 ms)."""
+    joint_steps: int = 80
+    """Torque steps in the joint estimate's sliding set (4 s at h = 0.05 s)."""
+    min_joint_steps: int = 20
+    """Fewer steps used than this: the joint estimate refuses (a bootstrap over fewer steps
+    understates the spread)."""
+    max_uncertainty: float = 0.004
+    """The joint estimate refuses while its 95 % interval is wider than ± this (s)."""
+    use_velocity: bool = True
+    """Fit the reported velocities too (where finite). Switch off for heavily filtered ones:
+    a filter's lag would bias the delay."""
+    use_effort: bool = True
+    """Fit the reported effort (measured current or torque, where finite): its change marks the
+    effect instant directly."""
+    friction: bool = True
+    """Fit a Coulomb friction per joint (F ≥ 0) in the joint estimate: its step at each velocity
+    reversal is a kink of its own (core/joint_delay.py, ``friction_regressors``)."""
+    sure_cost_ratio: float = 0.05
+    """Before the joint estimate is confident, a command's own kink is taken only if it cuts
+    the residual variance to this fraction or less (noise-free data; under noise a kink passing
+    ``max_cost_ratio`` can be spurious)."""
+    jitter_tolerance: float = 0.015
+    """A command's own kink (eq. I3) farther than this from stamp + the joint delay (and more
+    than 3 standard errors) is taken for a spurious fit; the joint delay places it instead."""
 
     def __post_init__(self) -> None:
         if not self.velocity_limit > 0:
@@ -105,8 +151,17 @@ class IdentifierConfig:
         if not (math.isfinite(self.min_delay) and 0 <= self.min_delay < self.max_delay):
             raise ValueError(f"identify min_delay must be in [0, max_delay), got "
                              f"{self.min_delay!r}")
-        if self.buffer_seconds < self.max_delay + 2 * self.half_window:
-            raise ValueError("identify buffer_seconds must cover max_delay + 2 half_window")
+        for name in ("joint_window", "joint_resolution", "max_uncertainty", "jitter_tolerance",
+                     "sure_cost_ratio"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"identify {name} must be > 0, got {v!r}")
+        if not 2 <= self.min_joint_steps <= self.joint_steps:
+            raise ValueError(f"identify min_joint_steps must be in [2, joint_steps "
+                             f"{self.joint_steps}], got {self.min_joint_steps!r}")
+        if self.buffer_seconds < self.max_delay + 2 * max(self.half_window, self.joint_window):
+            raise ValueError("identify buffer_seconds must cover max_delay + 2 half_window "
+                             "(and 2 joint_window)")
         if self.poly_degree not in (1, 2, 3):
             raise ValueError(f"identify poly_degree must be 1, 2 or 3, got {self.poly_degree!r}")
         if len(self.torque_limits) != N_JOINTS or not all(v > 0 for v in self.torque_limits):
@@ -122,9 +177,12 @@ class Identification:
     effect_time: float | None
     """Identified ``ê_k`` (None: not identified)."""
     reason: str = "identified"
-    """``identified``, ``no torque change``, ``rejected`` (cost ratio), ``velocity limit`` or
-    ``no data``."""
+    """``identified`` (its own kink, eq. I3), ``joint`` (stamp + the joint delay estimate,
+    core/joint_delay.py), ``no torque change``, ``rejected`` (no kink of its own and no
+    confident joint estimate), ``velocity limit`` or ``no data``."""
     cost_ratio: float = math.nan
+    uncertainty: float = math.nan
+    """Standard error of ``effect_time`` (s) where the joint estimate gave it."""
 
     @property
     def delay(self) -> float | None:
@@ -202,6 +260,12 @@ def _mass_inverse_times(phi2: float, dtau1: float, dtau2: float,
     return (m22 * dtau1 - m12 * dtau2) / det, (m11 * dtau2 - m12 * dtau1) / det
 
 
+def _mass_inverse(phi2: float, p: np.ndarray) -> np.ndarray:
+    """M(φ2)⁻¹ of eq. 13 as a 2×2 array (columns: the response to a unit torque per joint)."""
+    return np.array([_mass_inverse_times(phi2, 1.0, 0.0, p),
+                     _mass_inverse_times(phi2, 0.0, 1.0, p)]).T
+
+
 @numba.njit(cache=True)
 def candidate_costs(t: np.ndarray, q: np.ndarray, stamp: float, min_delay: float,
                     max_delay: float, resolution: float, half_window: float,
@@ -258,38 +322,66 @@ def pick_effect_instant(costs: np.ndarray, costs0: np.ndarray, first: float, res
 class DelayIdentifier:
     """Joint states and sent commands in, identified effect instants out, in command order.
 
-    ``add_state(t, φ1, φ2)`` for every joint state (any rate), ``add_command(stamp, torque)`` for
+    ``add_state(t, φ1, φ2[, velocity, effort])`` for every joint state (any rate; velocity and
+    effort: 2 values each, NaN where the hardware has none), ``add_command(stamp, torque)`` for
     every command sent (``stamp``: the observation it answers), ``poll()`` returns the commands
-    whose window of candidates the states now cover, oldest first.
+    whose window of candidates the states now cover, oldest first. Every torque step also feeds
+    the joint estimate (``joint``, core/joint_delay.py); once it is confident, a command without
+    an acceptable kink of its own is placed at ``stamp + d̂`` (reason ``joint``).
     """
 
     def __init__(self, config: IdentifierConfig | None = None) -> None:
-        self.config = config or IdentifierConfig()
-        self._p = self.config.arm.as_array()
-        self._limits = np.asarray(self.config.torque_limits, dtype=np.float64)
+        self.config = cfg = config or IdentifierConfig()
+        self._p = cfg.arm.as_array()
+        self._limits = np.asarray(cfg.torque_limits, dtype=np.float64)
         self._t: deque[float] = deque()
         self._q: deque[tuple[float, float]] = deque()
+        self._v: deque[tuple[float, float]] = deque()
+        self._u: deque[tuple[float, float]] = deque()
         self._raw: tuple[float, float] | None = None
         self._unwrap = [0.0, 0.0]
         self._commands: deque[tuple[float, np.ndarray]] = deque()
+        # every torque change sent (stamp, Δτ), for the joint fit's windows, and the steps
+        # waiting for the states to cover the joint fit's (longer) windows
+        self._changes: deque[tuple[float, np.ndarray]] = deque()
+        self._joint_queue: deque[float] = deque()
+        self._last_sent = np.zeros(N_JOINTS)
         self._last_torque = np.zeros(N_JOINTS)
         self._last_effect = -math.inf
+        self.joint_estimator = JointDelayEstimator(
+            cfg.min_delay, cfg.joint_resolution, cfg.joint_steps, cfg.min_joint_steps,
+            cfg.max_uncertainty)
         self.identified = 0
         self.rejected = 0
         self.unchanged = 0
+        self.from_joint = 0
+        """Of ``identified``: placed by the joint estimate."""
 
-    def reset(self) -> None:
-        """Forget pending commands and the torque history (a new episode / after a gap)."""
+    def reset(self, forget_delay: bool = False) -> None:
+        """Forget pending commands and the torque history (a new episode / after a gap); the
+        joint estimate's steps stay (the delay does not change with the episode) unless
+        ``forget_delay``."""
         self._commands.clear()
+        self._changes.clear()
+        self._joint_queue.clear()
+        self._last_sent = np.zeros(N_JOINTS)
         self._last_torque = np.zeros(N_JOINTS)
         self._last_effect = -math.inf
+        if forget_delay:
+            self.joint_estimator.clear()
+
+    @property
+    def joint(self) -> JointEstimate:
+        """The latest joint delay estimate (``refusal`` says why it is not confident)."""
+        return self.joint_estimator.latest
 
     @property
     def latest_time(self) -> float:
         return self._t[-1] if self._t else -math.inf
 
-    def add_state(self, t: float, phi1: float, phi2: float) -> None:
-        """A measured joint position at ``t`` (wrapped angles are unwrapped here)."""
+    def add_state(self, t: float, phi1: float, phi2: float, velocity=None,
+                  effort=None) -> None:
+        """A measured joint state at ``t`` (wrapped angles are unwrapped here)."""
         if self._t and t <= self._t[-1]:
             return  # out of order or repeated: the fit needs ascending times
         if self._raw is not None:
@@ -302,16 +394,25 @@ class DelayIdentifier:
         self._raw = (phi1, phi2)
         self._t.append(float(t))
         self._q.append((phi1 + self._unwrap[0], phi2 + self._unwrap[1]))
+        self._v.append(_pair(velocity))
+        self._u.append(_pair(effort))
         horizon = t - self.config.buffer_seconds
         while self._t[0] < horizon:
             self._t.popleft()
             self._q.popleft()
+            self._v.popleft()
+            self._u.popleft()
 
     def add_command(self, stamp: float, torque) -> None:
         """Command computed from the observation at ``stamp``; the plant clamps it to limits."""
         a = np.clip(np.asarray(torque, dtype=np.float64).ravel()[:N_JOINTS],
                     -self._limits, self._limits)
         self._commands.append((float(stamp), a))
+        if np.any(a != self._last_sent):
+            self._changes.append((float(stamp), a - self._last_sent))
+        self._last_sent = a
+        while self._changes and self._changes[0][0] < stamp - self.config.buffer_seconds:
+            self._changes.popleft()
 
     @property
     def pending(self) -> int:
@@ -321,56 +422,137 @@ class DelayIdentifier:
         """Identify every command whose candidates' windows the states now cover."""
         cfg = self.config
         out: list[Identification] = []
+        half, joint_half = self._half_windows()
         while self._commands:
             stamp, torque = self._commands[0]
-            half = self._half_window()
             if self.latest_time < stamp + cfg.max_delay + half:
                 break
             self._commands.popleft()
             out.append(self._identify(stamp, torque, half))
+        while self._joint_queue:
+            stamp = self._joint_queue[0]
+            if self.latest_time < stamp + cfg.max_delay + joint_half:
+                break
+            self._joint_queue.popleft()
+            self._joint_step(stamp, joint_half)
         return out
 
-    def _half_window(self) -> float:
+    def _half_windows(self) -> tuple[float, float]:
+        cfg = self.config
         if len(self._t) < 2:
-            return self.config.half_window
+            return cfg.half_window, cfg.joint_window
         spacing = (self._t[-1] - self._t[0]) / (len(self._t) - 1)
-        return max(self.config.half_window, 3.0 * spacing)
+        return max(cfg.half_window, 3.0 * spacing), max(cfg.joint_window, 5.0 * spacing)
 
     def _identify(self, stamp: float, torque: np.ndarray, half: float) -> Identification:
         cfg = self.config
         dtau = torque - self._last_torque
         self._last_torque = torque
-        lo = stamp + cfg.min_delay - half
-        t = np.fromiter(self._t, dtype=np.float64)
-        i0 = int(np.searchsorted(t, lo))
-        i1 = int(np.searchsorted(t, stamp + cfg.max_delay + half, side="right"))
-        if i1 - i0 < cfg.poly_degree + 2:
+        t, q, _, _ = self._slice(stamp + cfg.min_delay - half, stamp + cfg.max_delay + half)
+        if len(t) < cfg.poly_degree + 2:
             return Identification(stamp, None, "no data")
-        q = np.asarray(list(self._q)[i0:i1], dtype=np.float64)
-        t = t[i0:i1]
         dacc = _mass_inverse_times(float(q[len(q) // 2, 1]), dtau[0], dtau[1], self._p)
         if math.hypot(*dacc) < cfg.min_accel_change:
             self.unchanged += 1
             return Identification(stamp, None, "no torque change")
-        span = min(5, len(t) - 1)
-        speed = np.abs(q[span:] - q[:-span]) / (t[span:] - t[:-span])[:, None]
-        if speed.max() >= 0.95 * cfg.velocity_limit:
+        if self._too_fast(t, q):
             self.rejected += 1
             return Identification(stamp, None, "velocity limit")
+        self._joint_queue.append(stamp)
+        joint = self.joint
         costs, costs0 = candidate_costs(t, q, stamp, cfg.min_delay, cfg.max_delay,
                                         cfg.resolution, half, float(dtau[0]), float(dtau[1]),
                                         self._p, cfg.poly_degree + 1)
         e, ratio = pick_effect_instant(costs, costs0, stamp + cfg.min_delay, cfg.resolution,
                                        self._last_effect, cfg.max_cost_ratio)
-        if not math.isfinite(e):
-            if math.isnan(ratio):
-                return Identification(stamp, None, "no data")
-            self.rejected += 1
-            return Identification(stamp, None, "rejected", ratio)
-        self.identified += 1
-        e = min(max(e, stamp + cfg.min_delay), stamp + cfg.max_delay)
-        self._last_effect = e
-        return Identification(stamp, e, "identified", ratio)
+        # its own kink counts where it agrees with a confident joint estimate, or, before there
+        # is one, where it is beyond doubt: under noise a kink passing the test can be spurious
+        if math.isfinite(e):
+            if joint.confident:
+                agrees = abs(e - stamp - joint.delay) <= max(cfg.jitter_tolerance,
+                                                             3.0 * joint.stderr)
+            else:
+                agrees = ratio <= cfg.sure_cost_ratio
+            if not agrees:
+                e = math.nan
+        if math.isfinite(e):
+            self.identified += 1
+            e = min(max(e, stamp + cfg.min_delay), stamp + cfg.max_delay)
+            self._last_effect = e
+            return Identification(stamp, e, "identified", ratio)
+        if joint.confident:
+            self.identified += 1
+            self.from_joint += 1
+            e = stamp + joint.delay
+            self._last_effect = max(self._last_effect, e)
+            return Identification(stamp, e, "joint", ratio, joint.stderr)
+        if math.isnan(ratio):
+            return Identification(stamp, None, "no data")
+        self.rejected += 1
+        return Identification(stamp, None, "rejected", ratio)
+
+    def _slice(self, lo: float, hi: float) -> tuple[np.ndarray, ...]:
+        """Times, positions, velocities and efforts of the states in [lo, hi]."""
+        t_all = np.fromiter(self._t, dtype=np.float64)
+        i0 = int(np.searchsorted(t_all, lo))
+        i1 = int(np.searchsorted(t_all, hi, side="right"))
+        rows = [np.asarray(list(buf)[i0:i1], dtype=np.float64).reshape(-1, N_JOINTS)
+                for buf in (self._q, self._v, self._u)]
+        return (t_all[i0:i1], *rows)
+
+    def _too_fast(self, t: np.ndarray, q: np.ndarray) -> bool:
+        """Near the plant's velocity limit somewhere in the window (no kink while clipped)."""
+        span = min(5, len(t) - 1)
+        if span < 1:
+            return False
+        speed = np.abs(q[span:] - q[:-span]) / (t[span:] - t[:-span])[:, None]
+        return bool(speed.max() >= 0.95 * self.config.velocity_limit)
+
+    def _joint_step(self, stamp: float, half: float) -> None:
+        """This step's cost (eqs. J1, J2) into the joint estimate."""
+        cfg = self.config
+        t, q, v, u = self._slice(stamp + cfg.min_delay - half, stamp + cfg.max_delay + half)
+        if len(t) < 10 or self._too_fast(t, q):
+            return
+        # the torque changes whose response can fall in this step's windows
+        reach = cfg.max_delay - cfg.min_delay + 2 * half
+        changes = [(s, d) for s, d in self._changes if abs(s - stamp) <= reach]
+        change_t = np.array([c[0] for c in changes])
+        dtau = np.array([c[1] for c in changes]).reshape(-1, N_JOINTS)
+        lag = self.joint.delay if self.joint.confident else 0.5 * (cfg.min_delay + cfg.max_delay)
+        dacc = np.empty_like(dtau)
+        for m, (s, d) in enumerate(zip(change_t, dtau, strict=True)):
+            k = min(int(np.searchsorted(t, s + lag)), len(t) - 1)
+            dacc[m] = _mass_inverse_times(float(q[k, 1]), d[0], d[1], self._p)
+        use_v = bool(cfg.use_velocity and np.isfinite(v).all())
+        use_u = bool(cfg.use_effort and np.isfinite(u).all())
+        n_poly = max(3, cfg.poly_degree + 1)
+        m = int(math.floor((cfg.max_delay - cfg.min_delay) / cfg.joint_resolution + 1e-9)) + 1
+        if cfg.friction:
+            reported = bool(np.isfinite(v).all())
+            speed = v if reported else smoothed_velocity(t, q)
+            # a reversal counts beyond half the velocity's sample-to-sample noise (chosen on the
+            # MuJoCo sweep: a wider band misplaced real reversals, none made spurious ones)
+            deadband = 0.5 * float(np.std(np.diff(speed, axis=0))) / math.sqrt(2.0)
+            friction = friction_regressors(t, speed, _mass_inverse(float(q[len(q) // 2, 1]),
+                                                                   self._p), deadband)
+        else:
+            friction = np.zeros((len(t), 2, 2, 2))
+        abc, count = step_costs(t, q, v, u, use_v, use_u, friction, stamp, change_t, dacc, dtau,
+                                cfg.min_delay, cfg.joint_resolution, m, half, n_poly,
+                                float(np.median(np.diff(t))))
+        self.joint_estimator.add(step_terms(abc, count, n_poly))
+
+
+def _pair(values) -> tuple[float, float]:
+    """Two floats of a velocity or effort (NaN where missing)."""
+    if values is None:
+        return (math.nan, math.nan)
+    try:
+        a, b = float(values[0]), float(values[1])
+    except (IndexError, TypeError, ValueError):
+        return (math.nan, math.nan)
+    return (a, b)
 
 
 def excitation_torques(steps: int, amplitude, seed: int = 0) -> np.ndarray:
@@ -402,7 +584,11 @@ def warm_up() -> None:
     for degree in (1, 2, 3):  # the signature _identify calls it with (n_poly given)
         candidate_costs(t, q, 0.0, 0.0, 0.1, 0.01, 0.015, 1.0, 0.0, ArmParameters().as_array(),
                         degree + 1)
+    one = np.ones((1, 2))
+    step_costs(t, q, q, q, True, True, np.zeros((101, 2, 2, 2)), 0.0, np.zeros(1), one, one,
+               0.0, 0.01, 5, 0.02, 3, 0.002)
 
 
-__all__ = ["DelayIdentifier", "Identification", "IdentifierConfig", "candidate_costs",
+__all__ = ["DelayIdentifier", "Identification", "IdentifierConfig", "JointEstimate",
+           "candidate_costs",
            "excitation_torques", "pick_effect_instant", "warm_up"]
