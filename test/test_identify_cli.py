@@ -61,3 +61,39 @@ def test_bad_amplitude_is_a_one_line_error():
                           timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "--amplitude" in proc.stderr
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_stop_signal_ends_identify_with_zero_torque(ros, signame):
+    """Issue 19: rclpy's own SIGINT handler shut the context down before identify's last
+    command could go out, so Ctrl-C left the excitation's last step on the arm."""
+    import os
+    import signal
+    import time
+
+    from std_msgs.msg import Float64MultiArray
+
+    arrays = []
+    ros.node.create_subscription(Float64MultiArray, "effort_controller/commands",
+                                 lambda m: arrays.append((time.monotonic(), list(m.data))), 1000)
+    ros.start("delay_rl_ros.nodes.sim_node", ["-p", "hardware_profile:=ros2_control"])
+    proc = subprocess.Popen([sys.executable, "-m", "delay_rl_ros.cli.main", "identify",
+                             "--duration", "30"], env=ros.env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        ros.wait_for(lambda: sum(d != [0.0, 0.0] for _, d in arrays) > 5, 60,
+                     "identify's torque steps")
+        t_signal = time.monotonic()
+        os.kill(proc.pid, getattr(signal, signame))
+        ros.wait_for(lambda: proc.poll() is not None, 20, "identify to stop")
+        ros.spin_for(0.2)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    _out, err = proc.communicate()
+    assert proc.returncode == 128 + getattr(signal, signame), err
+    after = [(t, d) for t, d in arrays if t >= t_signal]
+    assert after and after[-1][1] == [0.0, 0.0]
+    zero_at = next(t for t, d in after if d == [0.0, 0.0])
+    assert zero_at - t_signal < 0.1
+    assert "torque zeroed" in err

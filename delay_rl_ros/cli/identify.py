@@ -19,15 +19,11 @@ import argparse
 import json
 import math
 import sys
-import time
 
 import numpy as np
 
-from delay_rl_ros.core.control_sampler import ControlSampler
 from delay_rl_ros.core.delay_identification import (
-    DelayIdentifier,
     IdentifierConfig,
-    excitation_torques,
     warm_up,
 )
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters
@@ -96,112 +92,35 @@ def _check(args) -> IdentifierConfig:
                             use_effort=not args.ignore_effort)
 
 
-def summary(results, sent: int, aborted: str | None, joint=None) -> dict:
-    delays = np.array([r.delay for r in results if r.effect_time is not None])
-    reasons: dict[str, int] = {}
-    for r in results:
-        reasons[r.reason] = reasons.get(r.reason, 0) + 1
-    out = {"commands_sent": sent, "resolved": len(results), "identified": int(delays.size),
-           "reasons": reasons, "aborted": aborted,
-           "commands": [[r.stamp, r.effect_time] for r in results],
-           "joint": joint.as_dict() if joint is not None else None}
-    if delays.size:
-        out |= {"delay_ms_median": float(np.median(delays) * 1e3),
-                "delay_ms_p5": float(np.percentile(delays, 5) * 1e3),
-                "delay_ms_p95": float(np.percentile(delays, 95) * 1e3)}
-    return out
-
-
 def run(args) -> int:
     config = _check(args)
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from delay_rl_ros.nodes.common import sensor_qos, stamp_to_seconds
+    from delay_rl_ros.core.identify_run import IdentifyPlan
+    from delay_rl_ros.nodes.common import run_node
+    from delay_rl_ros.nodes.identify_node import IdentifyNode
 
     warm_up()  # the jitted scan, before the first step goes out (not in the middle of the run)
-    ident = DelayIdentifier(config)
-    sampler = ControlSampler(int(round(args.control_period * 1e9)))
-    steps = max(2, int(args.duration / args.control_period))
-    torques = excitation_torques(steps, args.amplitude, args.seed)
-    state = {"sent": 0, "aborted": None, "end": None, "last": None, "first": None}
-    results = []
-    context = Context()
-    rclpy.init(args=["delay-rl-identify", "--ros-args", *args.ros_args], context=context)
-    node = Node("delay_identify", context=context)
-    pub = node.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
+    plan = IdentifyPlan(joint_names=tuple(args.joint_names), duration=args.duration,
+                        control_period=args.control_period, amplitude=tuple(args.amplitude),
+                        max_speed=args.max_speed, seed=args.seed)
+    nodes: list[IdentifyNode] = []
 
-    def send(tau) -> None:
-        pub.publish(Float64MultiArray(data=[float(v) for v in tau]))
+    def make_node() -> IdentifyNode:
+        nodes.append(IdentifyNode(plan, config, args.timeout))
+        return nodes[-1]
 
-    def on_state(msg: JointState) -> None:
-        names = list(msg.name)
-        try:
-            i, j = (names.index(n) for n in args.joint_names) if names else (0, 1)
-            q = (float(msg.position[i]), float(msg.position[j]))
-        except (ValueError, IndexError):
-            return  # not our joints, or malformed: ignored
-        extra = [(float(a[i]), float(a[j])) if len(a) > max(i, j) else None
-                 for a in (msg.velocity, msg.effort)]  # NaN or missing: not fitted
-        t = stamp_to_seconds(msg.header.stamp)
-        if not all(map(math.isfinite, q)):
-            return
-        if state["first"] is None:
-            state["first"] = time.monotonic()
-        last = state["last"]
-        if last is not None and t > last[0]:
-            speed = max(abs(q[0] - last[1][0]), abs(q[1] - last[1][1])) / (t - last[0])
-            if speed > args.max_speed and state["aborted"] is None and state["end"] is None:
-                state["aborted"] = f"joint speed {speed:.2f} rad/s > --max-speed {args.max_speed}"
-                send((0.0, 0.0))
-                state["end"] = t
-        state["last"] = (t, q)
-        ident.add_state(t, *q, *extra)
-        results.extend(ident.poll())
-        if state["sent"] == 0 and pub.get_subscription_count() == 0:
-            return  # nobody listens yet: steps sent now would arrive late, in a burst
-        if state["end"] is None and sampler.offer(int(round(t * 1e9))).control:
-            if state["sent"] < steps:
-                tau = torques[state["sent"]]
-                send(tau)
-                ident.add_command(t, tau)
-                state["sent"] += 1
-            else:
-                send((0.0, 0.0))
-                ident.add_command(t, (0.0, 0.0))
-                state["end"] = t
-
-    node.create_subscription(JointState, "joint_states", on_state, sensor_qos(1000))
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    start = time.monotonic()
-    try:
-        while rclpy.ok(context=context):
-            executor.spin_once(timeout_sec=0.01)
-            if state["first"] is None and time.monotonic() - start > args.timeout:
-                raise ValueError(f"no joint_states within --timeout {args.timeout} s")
-            if (state["sent"] == 0 and state["first"] is not None
-                    and time.monotonic() - state["first"] > args.timeout):
-                raise ValueError(f"nothing subscribes to {pub.topic_name} within --timeout "
-                                 f"{args.timeout} s")
-            if state["end"] is not None and (ident.pending == 0 or state["aborted"]):
-                break
-            if state["end"] is not None and state["last"][0] > state["end"] + 1.0:
-                break  # the states stopped covering the last commands' windows
-    finally:
-        send((0.0, 0.0))
-        executor.spin_once(timeout_sec=0.05)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    joint = ident.joint
-    report = summary(results, state["sent"], state["aborted"], joint)
+    code = run_node(make_node, ["delay-rl-identify", "--ros-args", *args.ros_args])
+    if not nodes or nodes[0].report is None or nodes[0].fatal_error:
+        return code or 2
+    node = nodes[0]
+    if node.stop_signal is not None:
+        print(f"delay-rl identify: stopped by signal {node.stop_signal}; torque zeroed",
+              file=sys.stderr)
+        return 128 + node.stop_signal
+    report = node.report
+    joint = node.run.ident.joint
+    sent = report["commands_sent"]
     own = report["reasons"].get("identified", 0)  # each by a kink of its own, beyond doubt
-    per_command = not joint.confident and own >= max(MIN_IDENTIFIED, 0.8 * state["sent"])
+    per_command = not joint.confident and own >= max(MIN_IDENTIFIED, 0.8 * sent)
     if args.json:
         print(json.dumps(report, indent=2))
     elif joint.confident:

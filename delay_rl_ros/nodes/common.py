@@ -134,10 +134,13 @@ def run_node(make_node: Callable[[], DelayRlNode], args: list[str] | None = None
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.close()
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            signals.restore()
     if node is not None and node.fatal_error:  # stopped itself (disk full, corrupt bag)
         print(f"error: {' '.join(str(node.fatal_error).split())}", file=sys.stderr)
         return node.fatal_exit_code
@@ -161,9 +164,17 @@ class _StopSignals:
         # threads that libraries started at import time (OpenBLAS) do not block them: a signal
         # the kernel hands to one of those reaches this handler in the main thread instead
         # (at its next wake-up, within a timer period), never the default action
-        for signum in STOP_SIGNALS:
-            signal.signal(signum, self._handler)
+        self._previous = {signum: signal.signal(signum, self._handler)
+                          for signum in STOP_SIGNALS}
         threading.Thread(target=self._wait, name="stop-signals", daemon=True).start()
+
+    def restore(self) -> None:
+        """The process's signal handling as it was (a CLI that ran a node goes on)."""
+        with self._lock:
+            self._node, self._pending = None, -1  # a late signal finds no node to stop
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, set(STOP_SIGNALS))
 
     def _wait(self) -> None:
         self._stop(signal.sigwait(set(STOP_SIGNALS)))
@@ -173,6 +184,9 @@ class _StopSignals:
 
     def _stop(self, signum: int) -> None:
         with self._lock:
+            if self._pending == -1:  # restored: a late signal goes to the process again
+                os.kill(os.getpid(), signum)  # (this thread no longer waits for it)
+                return
             first, self._pending = self._pending is None, signum
             node = self._node
         if node is not None:
