@@ -13,6 +13,8 @@
     identify_max_delay: 0.15    # identify: longest control delay searched for (s)
     identify_half_window: 0.025 # identify: half-width of the fit (s; < h − 2·jitter)
     identify_max_cost_ratio: 0.5 # identify: accept a fit if the torque step cuts the residual variance to this
+    identify_use_velocity: true # identify: fit joint_states.velocity where the hardware measures it
+    identify_use_effort: true   # identify: fit joint_states.effort (measured current/torque)
     identify_arm: [0.4, 1.25, 0.8, 0.066, 0.043, 0.2, 0.2, 0.08, 0.02]  # l1 m1 m2 I1 I2 c1 c2 b1 b2: the arm model
     echo_timeout: 0.5           # a command not echoed within this counts as lost (s)
     delay_window: 21            # samples in the running median of the control delay

@@ -267,14 +267,14 @@ def _state_lookup(run: RunStreams):
     rows: dict[int, int] = {}
     for i, stamp in enumerate(run.js_stamp.tolist()):
         rows.setdefault(stamp, i)
-    x = run.js_x
+    x, effort = run.js_x, run.js_effort
 
     def state_of(stamp_ns: int):
         i = rows.get(stamp_ns)
         if i is None:
             return None
         row = x[i].tolist()
-        return names, row[:2], row[2:]
+        return names, row[:2], row[2:], effort[i].tolist()
     return state_of
 
 

@@ -236,14 +236,14 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
             late = bool(late_joint_states) and rng.random() < late_joint_states
             late_count += late
             emit("/joint_states", arrive + (NS // 10 if late else 0), data, t_ns)
-            push(arrive, 0, "observe", (t_ns, x.copy()))
+            push(arrive, 0, "observe", (t_ns, x.copy(), torque.copy()))
             push(t_ns + h_ns, 1, "tick")
             k += 1
         elif kind == "observe":
-            stamp_ns, xs = payload
+            stamp_ns, xs, effort = payload
             clock[0] = t_ns
             c0 = time.perf_counter()
-            loop.state(stamp_ns, joint, xs[:2].tolist(), xs[2:].tolist())
+            loop.state(stamp_ns, joint, xs[:2].tolist(), xs[2:].tolist(), effort.tolist())
             learner_s += time.perf_counter() - c0
             publish_outbox(clock[0])
         elif kind == "effect":

@@ -49,8 +49,8 @@ def register(subparsers) -> None:
                    metavar=("J1", "J2"), help="the arm's torque limits, Nm (default 1.5 1.0)")
     p.add_argument("--joint-names", nargs=2, default=("joint1", "joint2"), metavar=("J1", "J2"),
                    help="joint names in joint_states, in the controller's joints order")
-    p.add_argument("--max-delay", type=float, default=0.15,
-                   help="longest delay searched for, s (default 0.15)")
+    p.add_argument("--max-delay", type=float, default=IdentifierConfig.max_delay,
+                   help=f"longest delay searched for, s (default {IdentifierConfig.max_delay})")
     p.add_argument("--max-speed", type=float, default=3.0,
                    help="abort (zero torque) above this joint speed, rad/s (default 3)")
     p.add_argument("--arm", type=float, nargs=len(ARM_FIELDS), default=ARM_FIELDS_DEFAULT,

@@ -78,9 +78,7 @@ class IdentifyRun:
             return None  # not our joints, or malformed: ignored
         n = len(self.plan.joint_names)
         q = tuple(float(v) for v in x[:n])
-        order = self.reader._order
-        extra = [tuple(float(a[i]) for i in order) if len(a) >= n else None
-                 for a in (velocity, effort)]  # NaN or missing: not fitted
+        extra = [self.reader.pick(a) for a in (velocity, effort)]  # NaN or missing: not fitted
         out = None
         last = self._last_q
         if last is not None and stamp > last[0]:

@@ -89,6 +89,14 @@ class JointStateReader:
                 raise InputError(f"joint_states value beyond ±{MAX_ABS_STATE:g}")
         return x
 
+    def pick(self, values: Sequence[float]) -> tuple[float, ...] | None:
+        """Another per-joint array of the last state read (``effort``) in ``joint_names``
+        order; None where it has not one entry per joint or is not finite (not reported)."""
+        if len(values) != len(self._seen or self.joint_names):
+            return None
+        out = tuple(float(values[k]) for k in self._order)
+        return out if all(math.isfinite(v) for v in out) else None
+
     @staticmethod
     def _positions_checked(q1: float, q2: float, v1: float, v2: float
                            ) -> tuple[float, float, float, float]:

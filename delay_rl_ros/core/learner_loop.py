@@ -194,7 +194,8 @@ class LearnerLoop:
 
     # ------------------------------------------------------------------ joint states
     def state(self, stamp_ns: int, names: Sequence[str], position: Sequence[float],
-              velocity: Sequence[float], recorded: Sequence[int] | None = None) -> None:
+              velocity: Sequence[float], effort: Sequence[float] = (),
+              recorded: Sequence[int] | None = None) -> None:
         """One joint-state message (``recorded``: a journal STATE entry's fields a..e)."""
         t0 = self.io.perf() if recorded is None else 0.0
         self._mark()
@@ -207,9 +208,10 @@ class LearnerLoop:
             now_ns = int(recorded[1])
         # the entry goes first: what the state causes (a disarm) is journaled after it
         at = self.journal.add(journal.STATE, int(stamp_ns), now_ns, journal.NO_ACTION)
-        self._state(stamp_ns, names, position, velocity, now_ns, at, recorded, t0)
+        self._state(stamp_ns, names, position, velocity, effort, now_ns, at, recorded, t0)
 
-    def _state(self, stamp_ns, names, position, velocity, now_ns, at, recorded, t0) -> None:
+    def _state(self, stamp_ns, names, position, velocity, effort, now_ns, at, recorded,
+               t0) -> None:
         learner, out = self.learner, self.out
         stamp = ns_to_seconds(stamp_ns)
         try:
@@ -242,12 +244,12 @@ class LearnerLoop:
                 self._updated(learner.interrupt())
         if self.waiting_reset or not self.armed:
             return
-        identify = learner.identifier is not None
-        if identify:  # every state, whatever the rate: the identifier wants them all
-            for res in learner.measurement(stamp, raw):
-                if res.effect_time is not None:
-                    out.identified.append((round(res.stamp * NS), round(res.effect_time * NS)))
+        # identify: every state, whatever the rate, goes to the identifier — after the
+        # command at a control instant (its fit of a torque step costs milliseconds)
+        measured = (raw, effort) if learner.identifier is not None else None
         if not sample.control:
+            if measured is not None:
+                self._identify(stamp, *measured)
             return
         override = int(recorded[2]) if recorded is not None and recorded[2] >= 0 else None
         try:
@@ -263,6 +265,8 @@ class LearnerLoop:
                 f" periods) before {stamp:.3f}: episode interrupted, no update across the gap "
                 f"({learner.interrupted_episodes} so far)")
         if decision.episode_over:  # s_T only bootstraps the last update: nothing is sent
+            if measured is not None:
+                self._identify(stamp, *measured)
             end_ns = self.io.node_clock_ns() if recorded is None else int(recorded[3])
             self.journal.fill(at, journal.EPISODE_END, end_ns)
             self._end_episode(ns_to_seconds(end_ns))
@@ -280,7 +284,17 @@ class LearnerLoop:
         sent = ns_to_seconds(sent_ns)
         learner.command_sent(stamp, sent - compute_ns * 1e-9, sent)
         self.observations += 1
+        if measured is not None:
+            self._identify(stamp, *measured)
         self._updated(learner.process(sent))
+
+    def _identify(self, stamp: float, x, effort) -> None:
+        """A state to the delay identification: positions as reported, the velocity only where
+        the hardware measured it (not estimated), the effort where it is reported."""
+        velocity = x[2:] if all(math.isfinite(v) for v in x[2:]) else None
+        for res in self.learner.measurement(stamp, x, velocity, self.reader.pick(effort)):
+            if res.effect_time is not None:
+                self.out.identified.append((round(res.stamp * NS), round(res.effect_time * NS)))
 
     def _check_limits(self, x) -> None:
         """Position and speed limits on every accepted state: a violation disarms."""
@@ -447,11 +461,12 @@ class ReplayResult:
 
 
 def replay(loop: LearnerLoop, entries: np.ndarray,
-           state_of: Callable[[int], tuple[Sequence[str], Sequence[float], Sequence[float]] | None]
+           state_of: Callable[[int], tuple[Sequence[str], Sequence[float], Sequence[float],
+                                           Sequence[float]] | None]
            ) -> ReplayResult:
     """Feed a journal's entries (``journal.join_messages``) to ``loop`` (built with ``io``
     None): the same calls with the recorded clock readings. ``state_of(stamp_ns)`` gives the
-    recorded joint state (names, position, velocity), or None if the bag lacks it."""
+    recorded joint state (names, position, velocity, effort), or None if the bag lacks it."""
     res = ReplayResult()
     out = loop.out
     for row in np.asarray(entries, np.int64).tolist():

@@ -37,6 +37,7 @@ from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST, read_yaml
 # LearnerConfig (core/live_learner.py); this table only names them as ROS parameters.
 _CONFIG = LearnerConfig
 _LOOP = LoopConfig
+_IDENT = IdentifierConfig
 ARM_FIELDS = ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")
 ARM_FIELDS_DEFAULT = tuple(float(getattr(ArmParameters(), f)) for f in ARM_FIELDS)
 
@@ -58,11 +59,21 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
                           (0.0, 100.0)),
     "actuation_latency": (_CONFIG.actuation_latency,
                           "added to the estimated delay without echo (s)", (0.0, 10.0)),
-    "identify_max_delay": (0.15, "identify: longest control delay searched for (s)", (1e-3, 10.0)),
-    "identify_half_window": (0.025, "identify: half-width of the fit around an effect instant "
-                                    "(s; keep below h − 2·jitter)", (1e-3, 1.0)),
-    "identify_max_cost_ratio": (0.5, "identify: accept a fit only if the torque step cuts the "
-                                     "residual variance to this fraction", (0.0, 1.0)),
+    "identify_max_delay": (_IDENT.max_delay, "identify: longest control delay searched for (s)",
+                           (1e-3, 10.0)),
+    "identify_half_window": (_IDENT.half_window, "identify: half-width of the fit around an "
+                                                 "effect instant (s; keep below h − 2·jitter)",
+                             (1e-3, 1.0)),
+    "identify_max_cost_ratio": (_IDENT.max_cost_ratio, "identify: accept a fit only if the "
+                                                       "torque step cuts the residual variance "
+                                                       "to this fraction", (0.0, 1.0)),
+    "identify_use_velocity": (_IDENT.use_velocity, "identify: also fit joint_states.velocity "
+                                                   "where the hardware measures it (not where "
+                                                   "it is estimated from the positions)"),
+    "identify_use_effort": (_IDENT.use_effort, "identify: also fit joint_states.effort (a "
+                                               "drive's measured current or torque: the "
+                                               "actuation echo it is); false where effort only "
+                                               "echoes the command"),
     "identify_arm": (list(ARM_FIELDS_DEFAULT), "identify: the arm model [l1, m1, m2, I1, I2, c1, "
                                                "c2, b1, b2] (SI) whose inertia scales the step"),
     "echo_timeout": (_CONFIG.echo_timeout,
@@ -281,12 +292,14 @@ def identifier_config(params: dict[str, Any]) -> IdentifierConfig:
     if len(arm) != len(ARM_FIELDS):
         raise ValueError(f"identify_arm must be {len(ARM_FIELDS)} numbers "
                          f"[{', '.join(ARM_FIELDS)}], got {arm}")
-    max_delay = float(params.get("identify_max_delay", 0.15))
-    half = float(params.get("identify_half_window", 0.025))
+    p = LEARNER_DEFAULTS | dict(params)
+    max_delay = float(p["identify_max_delay"])
+    half = float(p["identify_half_window"])
     return IdentifierConfig(
         max_delay=max_delay, half_window=half,
-        max_cost_ratio=float(params.get("identify_max_cost_ratio", 0.5)),
-        torque_limits=tuple(float(v) for v in params["torque_limits"]),
+        max_cost_ratio=float(p["identify_max_cost_ratio"]),
+        use_velocity=bool(p["identify_use_velocity"]), use_effort=bool(p["identify_use_effort"]),
+        torque_limits=tuple(float(v) for v in p["torque_limits"]),
         arm=_arm_model(arm),
         buffer_seconds=max(1.0, max_delay + 4 * half))
 

@@ -164,7 +164,8 @@ class LearnerNode(DelayRlNode):
 
     def _on_joint_state(self, msg: JointState) -> None:
         s = msg.header.stamp
-        self.loop.state(s.sec * NS + s.nanosec, msg.name, msg.position, msg.velocity)
+        self.loop.state(s.sec * NS + s.nanosec, msg.name, msg.position, msg.velocity,
+                        msg.effort)
         self._publish_outbox()
 
     def _on_echo(self, msg: TimeReference) -> None:
