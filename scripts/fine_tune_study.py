@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from delay_rl_ros.bench.plants import REAL_ARM
+from delay_rl_ros.bench.speed.plants import REAL_ARM
 from delay_rl_ros.core.checkpoint import save_checkpoint
 from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.core.plants import PAPER_ARM_MODEL, make_engine

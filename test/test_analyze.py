@@ -31,7 +31,7 @@ from delay_rl_ros.analysis import (
 )
 from delay_rl_ros.analysis.analyze import FIGURES, analyze_bag, format_summary
 from delay_rl_ros.bag import open_bag
-from delay_rl_ros.bench.bags import simulate_stack
+from delay_rl_ros.bench.speed.bags import simulate_stack
 from delay_rl_ros.cli.main import main as cli_main
 
 PNG = b"\x89PNG\r\n\x1a\n"

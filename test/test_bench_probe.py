@@ -4,7 +4,7 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import TimeReference
 
-from delay_rl_ros.bench.live import echo_stamps
+from delay_rl_ros.bench.speed.live import echo_stamps
 
 
 @pytest.mark.parametrize("frame_id", ["", "a", "abc", "abcd", "sim_node/frame"])

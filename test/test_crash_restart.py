@@ -1,8 +1,8 @@
 """Crash and restart (issue 9): each node of the running loop SIGKILLed in turn and restarted.
 
-Short versions of ``delay-rl bench faults`` (``delay_rl_ros/bench/faults.py``): every restart
-resumes the loop, the learner from its checkpoint (at most one checkpoint period lost), a
-restarted sim ends the learner's episode as interrupted (at real-time factor 5 its /clock
+Short versions of ``delay-rl bench faults`` (``delay_rl_ros/bench/robustness/faults.py``): every
+restart resumes the loop, the learner from its checkpoint (at most one checkpoint period lost),
+a restarted sim ends the learner's episode as interrupted (at real-time factor 5 its /clock
 starts behind the old one: the learner resets its timing instead of going deaf), the recorder's
 second bag goes on, and every node stops cleanly at the end.
 """
@@ -14,7 +14,7 @@ import json
 import pytest
 import rclpy
 
-from delay_rl_ros.bench.faults import crash_restart
+from delay_rl_ros.bench.robustness.faults import crash_restart
 
 pytestmark = pytest.mark.dds
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from delay_rl_ros.bench.identify import simulate, summarize_run
+from delay_rl_ros.bench.speed.identify import simulate, summarize_run
 from delay_rl_ros.core.delay_identification import DelayIdentifier, IdentifierConfig
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm
 

@@ -1,13 +1,13 @@
 """Fuzzing every topic every node subscribes to (issue 9), the short run of ``delay-rl bench
-faults`` (``delay_rl_ros/bench/fuzzing.py``): random and adversarial messages at the running
-stack; no node dies, every bad message is counted, weights and states stay finite and within
-limits, the bag stays readable."""
+fuzz_messages`` (``delay_rl_ros/bench/robustness/fuzz_messages.py``): random and adversarial
+messages at the running stack; no node dies, every bad message is counted, weights and states
+stay finite and within limits, the bag stays readable."""
 
 from __future__ import annotations
 
 import pytest
 
-from delay_rl_ros.bench.fuzzing import fuzz
+from delay_rl_ros.bench.robustness.fuzz_messages import fuzz
 
 pytestmark = pytest.mark.dds
 

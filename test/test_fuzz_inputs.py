@@ -1,11 +1,11 @@
-"""A short, fixed-seed run of the CLI input fuzzer (``delay_rl_ros.bench.fuzz``; the long run
-is ``delay-rl bench fuzz``): damaged bags, YAML params files, checkpoints and figure CSVs
-given to every command that reads them end in exit 0 or exit 2 with one line, never a
-traceback, and no input file is written over."""
+"""A short, fixed-seed run of the CLI input fuzzer (``delay_rl_ros.bench.robustness.fuzz_inputs``;
+the long run is ``delay-rl bench fuzz``): damaged bags, YAML params files, checkpoints and
+figure CSVs given to every command that reads them end in exit 0 or exit 2 with one line, never
+a traceback, and no input file is written over."""
 
 from __future__ import annotations
 
-from delay_rl_ros.bench.fuzz import _mutate_bytes, fuzz
+from delay_rl_ros.bench.robustness.fuzz_inputs import _mutate_bytes, fuzz
 
 
 def test_damage_is_reproducible_and_varied():

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from delay_rl_ros.bench.identify import simulate_mujoco
 from delay_rl_ros.bench.mujoco_arm import MujocoArm, SensorModel
+from delay_rl_ros.bench.speed.identify import simulate_mujoco
 from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm
 from delay_rl_ros.core.joint_delay import JointDelayEstimator, StepTerms
 

@@ -29,7 +29,7 @@ from std_msgs.msg import Float64
 from delay_rl_ros.analysis import RunTopics, encode_joint_state, encode_time_reference
 from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
 from delay_rl_ros.bag import open_bag
-from delay_rl_ros.bench.bags import simulate_stack
+from delay_rl_ros.bench.speed.bags import simulate_stack
 from delay_rl_ros.core.checkpoint import load_checkpoint
 from delay_rl_ros.core.learner_parameters import (
     LEARNER_DEFAULTS,

@@ -182,7 +182,7 @@ def test_the_core_imports_without_mujoco():
 
 
 def test_bench_suite_times_both_engines_per_control_step():
-    from delay_rl_ros.bench import plants
+    from delay_rl_ros.bench.speed import plants
     from delay_rl_ros.cli.bench import available_suites
 
     assert "plants" in available_suites()

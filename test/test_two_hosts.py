@@ -2,7 +2,7 @@
 
 sim + recorder in one network namespace, delay node + learner in another, DDS over UDPv4 only.
 Skipped, with the reason, where network namespaces cannot be made (not root, no ``ip``).
-Everything is judged from the recorder's bag: see ``delay_rl_ros.bench.two_hosts``.
+Everything is judged from the recorder's bag: see ``delay_rl_ros.bench.robustness.two_hosts``.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import subprocess
 
 import pytest
 
-from delay_rl_ros.bench.two_hosts import NetnsUnavailableError, TwoHosts, stack_run
+from delay_rl_ros.bench.robustness.two_hosts import NetnsUnavailableError, TwoHosts, stack_run
 
 pytestmark = pytest.mark.dds
 

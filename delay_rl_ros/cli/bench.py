@@ -11,9 +11,13 @@ from pathlib import Path
 
 from delay_rl_ros.cli.main import UsageError
 
-SUITES = ("core", "experiments", "backends", "train", "delay_node", "sim_node", "live", "recorder",
-          "bags", "soak", "reliability", "two_hosts", "fuzz", "faults", "identify", "hardware",
-          "plants", "foxglove")
+#: suite name → module: ``speed`` (figures with targets), ``robustness`` (soaks, faults, fuzzing)
+SUITES = {name: f"delay_rl_ros.bench.speed.{name}" for name in (
+    "core", "experiments", "backends", "train", "delay_node", "sim_node", "live", "recorder",
+    "bags", "identify", "hardware", "plants", "foxglove")} | {
+    name: f"delay_rl_ros.bench.robustness.{module}" for name, module in (
+        ("soak", "soak"), ("reliability", "reliability"), ("two_hosts", "two_hosts"),
+        ("faults", "faults"), ("fuzz", "fuzz_inputs"), ("fuzz_messages", "fuzz_messages"))}
 
 
 def machine() -> dict:
@@ -32,8 +36,7 @@ def machine() -> dict:
 
 
 def available_suites() -> list[str]:
-    here = Path(__file__).resolve().parents[1] / "bench"
-    return [s for s in SUITES if (here / f"{s}.py").is_file()]
+    return list(SUITES)
 
 
 def register(subparsers) -> None:
@@ -56,7 +59,7 @@ def run(args) -> int:
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "suites": {}}
     for name in suites:
         t0 = time.perf_counter()
-        result = importlib.import_module(f"delay_rl_ros.bench.{name}").run(quick=args.quick)
+        result = importlib.import_module(SUITES[name]).run(quick=args.quick)
         report["suites"][name] = result | {"suite_seconds": time.perf_counter() - t0}
     text = json.dumps(report, indent=2)
     print(text)

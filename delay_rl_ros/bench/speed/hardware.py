@@ -23,7 +23,7 @@ import numpy as np
 import psutil
 from sensor_msgs.msg import TimeReference
 
-from delay_rl_ros.bench.live import _diag_of, _Probe, echo_stamps
+from delay_rl_ros.bench.speed.live import _diag_of, _Probe, echo_stamps
 from delay_rl_ros.bench.stats import summarize
 from delay_rl_ros.bringup.node_processes import Processes
 from delay_rl_ros.graph import NodeSpec, config_dir

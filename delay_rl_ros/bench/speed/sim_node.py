@@ -7,7 +7,7 @@ its own process on an isolated DDS domain:
   deadline, busy-wait margin, SCHED_FIFO priority 50 when permitted),
 * ``sim_node`` with ``thread_priority:=0`` (normal scheduling),
 * the baseline: a minimal node publishing a JointState from ``create_timer(h)`` on the executor,
-  the usual rclpy way (``python -m delay_rl_ros.bench.sim_node --timer-baseline H``).
+  the usual rclpy way (``python -m delay_rl_ros.bench.speed.sim_node --timer-baseline H``).
 
 Send side: ``|period − h|`` of the real publish instants (sim_node: its own histogram, reported in
 /diagnostics; baseline: the wall-clock stamp it puts in each message). Receive side: the same of
@@ -34,7 +34,7 @@ from delay_rl_ros.ros_env import isolated_ros_env
 H_PAPER = 0.05
 H_FAST = 0.002
 REQUIRED_P99_US = 1000.0
-MODULE = "delay_rl_ros.bench.sim_node"
+MODULE = "delay_rl_ros.bench.speed.sim_node"
 
 
 def _stats_us(dev_ns: np.ndarray) -> dict[str, float]:

@@ -14,7 +14,7 @@ Three measurements, each in the same run as its baseline:
   (quick ≈ 20 s, full 10 min); the recorder's RSS is sampled every second (start/end/max and
   the growth over the second half), and losses counted as above.
 
-``python -m delay_rl_ros.bench.recorder publish ...`` is the publisher process (internal).
+``python -m delay_rl_ros.bench.speed.recorder publish ...`` is the publisher process (internal).
 """
 
 from __future__ import annotations
@@ -192,7 +192,7 @@ def live_run(rate: float, duration: float, commands: bool, rss_every: float | No
              *[x for kv in recorder_params for x in ("-p", kv)]],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         pub = spawn(
-            [sys.executable, "-m", "delay_rl_ros.bench.recorder", "publish", "--rate",
+            [sys.executable, "-m", "delay_rl_ros.bench.speed.recorder", "publish", "--rate",
              str(rate), "--duration", str(duration)] + (["--commands"] if commands else []),
             env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         subscribed, done = threading.Event(), threading.Event()

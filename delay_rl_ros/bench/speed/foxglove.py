@@ -21,7 +21,7 @@ import time
 
 import psutil
 
-from delay_rl_ros.bench.live import closed_loop_run
+from delay_rl_ros.bench.speed.live import closed_loop_run
 from delay_rl_ros.bench.stats import load_average
 from delay_rl_ros.graph import NodeSpec, config_dir
 
@@ -108,7 +108,7 @@ def _row(result: dict) -> dict:
 def with_view(period: float, seconds: float) -> dict:
     """The loop at ``period`` with a foxglove_node and a connected, reading client."""
     port = _free_port()
-    client = subprocess.Popen([sys.executable, "-m", "delay_rl_ros.bench.foxglove",
+    client = subprocess.Popen([sys.executable, "-m", "delay_rl_ros.bench.speed.foxglove",
                                f"ws://127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
     started = time.monotonic()
     cpu_percent = float("nan")

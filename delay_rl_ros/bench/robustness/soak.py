@@ -28,7 +28,7 @@ import psutil
 
 from delay_rl_ros.analysis.cdr import header_stamp_ns
 from delay_rl_ros.bag import open_bag
-from delay_rl_ros.bench.live import _diag_of, _Probe
+from delay_rl_ros.bench.speed.live import _diag_of, _Probe
 from delay_rl_ros.bench.stats import load_average
 from delay_rl_ros.bringup.node_processes import Processes
 from delay_rl_ros.graph import NodeSpec, config_dir

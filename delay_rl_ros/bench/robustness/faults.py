@@ -7,8 +7,8 @@ loop resumed and how fast (first echo after the restart), the longest silence in
 joint states the loop left unanswered, what the learner lost (updates since its last checkpoint,
 the checkpoint's age at the kill) and what the recorder's bags miss of the states the probe saw.
 
-Fuzzing (``fuzz``): ``delay_rl_ros.bench.fuzzing`` publishes random and adversarial messages
-at the running stack; see there.
+Fuzzing (``fuzz_messages``): ``delay_rl_ros.bench.robustness.fuzz_messages`` publishes
+random and adversarial messages at the running stack; see there.
 """
 
 from __future__ import annotations
@@ -168,7 +168,7 @@ def crash_restart(real_time_factor: float = 1.0, kills: tuple[str, ...] = KILL_O
 
 def run(quick: bool = False) -> dict:
     """``delay-rl bench faults``: crash-restart at real-time factor 1 and 5, then fuzzing."""
-    from delay_rl_ros.bench.fuzzing import fuzz
+    from delay_rl_ros.bench.robustness.fuzz_messages import fuzz
 
     report: dict = {}
     for rtf in (1.0, 5.0):

@@ -5,7 +5,8 @@ but they make one table (docs/RELIABILITY.md) and share its row helpers; a group
 module of its own when it grows.
 
 Every row is measured when the suite runs (``delay-rl bench reliability``; ``python -m
-delay_rl_ros.bench.reliability --markdown`` prints the table for docs/RELIABILITY.md). Rows:
+delay_rl_ros.bench.robustness.reliability --markdown`` prints the table for
+docs/RELIABILITY.md). Rows:
 
 * bad messages and run-time parameters handed to nodes built in-process (no DDS);
 * damaged bag files given to ``delay-rl bag`` (in subprocesses, as a user runs it);
@@ -298,7 +299,7 @@ def live_rows(run_seconds: float = 6.0) -> list[Row]:
                          "wait_for_subscribers": 3}),
     }
     rows: list[Row] = []
-    from delay_rl_ros.bench.live import _diag_of, _Probe
+    from delay_rl_ros.bench.speed.live import _diag_of, _Probe
     probe = _Probe(int(env["ROS_DOMAIN_ID"]))
     try:
         for spec in specs.values():
@@ -359,7 +360,7 @@ def live_rows(run_seconds: float = 6.0) -> list[Row]:
 
 def link_rows() -> list[Row]:
     """A 2 s cut of the link between two hosts (network namespaces), if they can be made."""
-    from delay_rl_ros.bench.two_hosts import NetnsUnavailableError, TwoHosts, stack_run
+    from delay_rl_ros.bench.robustness.two_hosts import NetnsUnavailableError, TwoHosts, stack_run
 
     fault = ("network link cut for 2 s (sim + recorder on one host, delay node + learner on "
              "the other)")
