@@ -1,6 +1,7 @@
-"""TD(λ) agents under control delay: SARSA(λ), Q(λ), dSARSA(λ), dQ(λ), augmented-state SARSA(λ).
+"""TD(λ) agents under control delay: SARSA(λ), Q(λ), dSARSA(λ), dQ(λ), augmented-state SARSA(λ)
+and the hybrid dSARSA(λ)+hyb.
 
-All of them are one ``TDAgent`` with a ``Method``:
+All but the hybrid are one ``TDAgent`` with a ``Method``:
 
 * the *family* picks the bootstrap of eq. (8): SARSA uses ``Q(s_{k+1}, â_{k+1})``, Q uses
   ``max_a Q(s_{k+1}, a)``; the Q family cuts traces after an exploratory selection (Watkins);
@@ -8,7 +9,9 @@ All of them are one ``TDAgent`` with a ``Method``:
   on the plant (eq. 7 or 9) instead of the action ``a_k`` just chosen; ``Method.update_action``
   tells the caller which of the two to pass;
 * ``+aug`` marks SARSA(λ) on the augmented state ``(s, a_{k−1}, …, a_{k−⌈τ⌉})`` (Katsikopoulos &
-  Engelbrecht 2003); the caller builds the augmented state with ``AugmentedState``.
+  Engelbrecht 2003); the caller builds the augmented state with ``AugmentedState``;
+* ``+hyb`` marks the hybrid (``HybridAgent``, after dSARSA only): dSARSA(λ)'s memoryless Q plus
+  an augmented-state residual, see ``HybridAgent``. It takes the augmented state like ``+aug``.
 
 Selection stays memoryless: ε-greedy (eq. 5) over the action grid at ``s_k``.
 """
@@ -30,17 +33,20 @@ from delay_rl_ros.core.td import (
     trace_capacity,
 )
 
-_METHOD_RE = re.compile(r"^(d?)(SARSA|Q)\(([0-9]*\.?[0-9]+)\)(\+aug)?$")
+_METHOD_RE = re.compile(r"^(d?)(SARSA|Q)\(([0-9]*\.?[0-9]+)\)(\+aug|\+hyb)?$")
 
 
 @dataclass(frozen=True)
 class Method:
-    """A learning method as the paper names it: ``dSARSA(0.8)``, ``dQ(0)``, ``SARSA(0.92)+aug``."""
+    """A learning method as the paper names it: ``dSARSA(0.8)``, ``dQ(0)``, ``SARSA(0.92)+aug``,
+    or the hybrid ``dSARSA(0.92)+hyb`` (``augmented`` is True for it too: it reads the
+    augmented state)."""
 
     family: str  # "SARSA" or "Q"
     delay_aware: bool
     lam: float
     augmented: bool = False
+    hybrid: bool = False
 
     @classmethod
     def parse(cls, name: str) -> Method:
@@ -48,22 +54,27 @@ class Method:
         if m is None:
             raise ValueError(
                 f"unknown method {name!r}: expected e.g. 'dSARSA(0.8)', 'SARSA(0.8)', 'dQ(0)', "
-                "'Q(0.8)', 'dQ(0.8)' or 'SARSA(0.92)+aug'")
-        d, family, lam, aug = m.groups()
-        if aug and (d or family != "SARSA"):
+                "'Q(0.8)', 'dQ(0.8)', 'SARSA(0.92)+aug' or 'dSARSA(0.92)+hyb'")
+        d, family, lam, suffix = m.groups()
+        if suffix == "+aug" and (d or family != "SARSA"):
             raise ValueError(f"unknown method {name!r}: '+aug' applies to SARSA(λ) only")
-        return cls(family, bool(d), float(lam), bool(aug))
+        if suffix == "+hyb" and not (d and family == "SARSA"):
+            raise ValueError(f"unknown method {name!r}: '+hyb' applies to dSARSA(λ) only")
+        return cls(family, bool(d), float(lam), bool(suffix), suffix == "+hyb")
 
     def __post_init__(self) -> None:
         if self.family not in ("SARSA", "Q"):
             raise ValueError(f"method family must be 'SARSA' or 'Q', got {self.family!r}")
         if not 0.0 <= self.lam <= 1.0:
             raise ValueError(f"lambda must be in [0, 1], got {self.lam}")
+        if self.hybrid and not (self.augmented and self.delay_aware and self.family == "SARSA"):
+            raise ValueError("the hybrid is dSARSA(λ) on the augmented state: it needs "
+                             "family 'SARSA', delay_aware and augmented")
 
     @property
     def name(self) -> str:
         prefix = "d" if self.delay_aware else ""
-        suffix = "+aug" if self.augmented else ""
+        suffix = "+hyb" if self.hybrid else "+aug" if self.augmented else ""
         return f"{prefix}{self.family}({self.lam:g}){suffix}"
 
     @property
@@ -142,12 +153,14 @@ class TDAgent:
         return self.q.value(next_state, next_action)
 
     def learn(self, state, action, reward: float, next_state, next_action,
-              terminal: bool = False, next_exploratory: bool = False) -> float:
+              terminal: bool = False, next_exploratory: bool = False,
+              selected=None) -> float:
         """One update of eq. (8) with replacing traces (eq. 3); returns the TD error δ.
 
         ``action``/``next_action`` are ``a_k``/``a_{k+1}`` for SARSA and Q, ``â_k``/``â_{k+1}``
         for dSARSA and dQ (``method.update_action``); ``next_action`` is unused by the Q family
         and when ``terminal``. ``next_exploratory`` cuts the Q family's traces (Watkins).
+        ``selected`` (``(a_k, a_{k+1})`` as chosen) is read by ``HybridAgent`` only.
         """
         if not math.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
@@ -208,6 +221,76 @@ class TDAgent:
         self.updates = int(updates)
         self.rng.bit_generator.state = rng.state
         self.traces.clear()
+
+
+class HybridAgent(TDAgent):
+    """dSARSA(λ)+hyb: ``Q(i, a) = Q_m(s, a) + Q_r(i, a)`` with ``i = (s, a_{k−1}, …, a_{k−m})``.
+
+    * ``Q_m = w·φ(s, a)`` is dSARSA(λ)'s memoryless Q, learned exactly as dSARSA(λ) learns it:
+      eq. (8) on the effective pair ``(s_k, â_k)``, target ``r + γ·Q_m(s_{k+1}, â_{k+1})``.
+    * ``Q_r = w·φ(i, a)`` is a residual on the augmented state (the coding of ``+aug``),
+      learned by SARSA(λ) on the augmented MDP for the *sum*:
+      ``δ_r = r + γ·Q(i_{k+1}, a_{k+1}) − Q(i_k, a_k)`` with the selected actions; only Q_r's
+      weights move by it.
+    * The policy is ε-greedy on the sum over the grid. While ``Q_r`` is 0 (at first) it is
+      dSARSA(λ)'s policy, hence its early speed; the sum is fitted to the Bellman equation of
+      the augmented MDP, where ``(i, a)`` is Markov, hence the augmented learner's asymptote.
+
+    ``q`` is a ``HybridTileQ`` (both codings hash into one weight table: the same memory as
+    the other methods). Each part has its own traces; a step is two calls of the one TD
+    kernel, ``Q_r``'s first, every value read before either (``core.runs.arm`` does the same).
+    ``learn`` needs ``selected = (a_k, a_{k+1})`` besides the effective actions.
+    """
+
+    def __init__(self, q, method: Method | str, alpha: float, gamma: float, epsilon: float,
+                 seed: int | None = None, trace_cutoff: float = 0.01) -> None:
+        super().__init__(q, method, alpha, gamma, epsilon, seed, trace_cutoff)
+        if not self.method.hybrid:
+            raise ValueError(f"HybridAgent needs a '+hyb' method, got {self.method.name}")
+        if not hasattr(q, "memoryless"):
+            raise ValueError("HybridAgent needs a HybridTileQ (q_functions)")
+        self.memoryless_traces = EligibilityTraces(q.weights.size, self.traces.index.size)
+
+    def learn(self, state, action, reward: float, next_state, next_action,
+              terminal: bool = False, next_exploratory: bool = False,
+              selected=None) -> float:
+        """One hybrid step: ``state``/``next_state`` are augmented (``i_k``, ``i_{k+1}``),
+        ``action``/``next_action`` the effective ``â_k``/``â_{k+1}``, ``selected`` the chosen
+        ``(a_k, a_{k+1})``. Returns the sum's TD error ``δ_r``."""
+        if not math.isfinite(reward):
+            raise ValueError(f"reward must be finite, got {reward}")
+        if selected is None:
+            raise ValueError("the hybrid's update needs the selected actions (a_k, a_{k+1})")
+        q, mem = self.q, self.q.memoryless
+        s = q.memoryless_state(state)
+        a_k, a_next = selected
+        offset = mem.value(s, a_k)  # Q_m(s_k, a_k): the memoryless part of the pair's sum
+        boot_sum = 0.0 if terminal else q.value(next_state, a_next)
+        boot_m = 0.0 if terminal else mem.value(q.memoryless_state(next_state), next_action)
+        args = (bool(terminal), self.gamma, self.step_size, self.decay, self.trace_cutoff, False)
+        t = self.traces
+        delta = td_lambda_update(q.weights, t.index, t.value, t.ends, t.slot_of,
+                                 q.augmented.features(state, a_k), float(reward) - offset,
+                                 boot_sum, *args)
+        t = self.memoryless_traces
+        td_lambda_update(q.weights, t.index, t.value, t.ends, t.slot_of,
+                         mem.features(s, action), float(reward), boot_m, *args)
+        self.updates += 1
+        return float(delta)
+
+    def end_episode(self) -> None:
+        super().end_episode()
+        self.memoryless_traces.clear()
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.memoryless_traces.clear()
+
+
+def make_agent(q, method: Method | str, **kwargs) -> TDAgent:
+    """The agent for ``method``: ``HybridAgent`` for '+hyb', else ``TDAgent`` (same arguments)."""
+    m = Method.parse(method) if isinstance(method, str) else method
+    return (HybridAgent if m.hybrid else TDAgent)(q, m, **kwargs)
 
 
 class AugmentedState:

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from delay_rl_ros.core.agents import Method, TDAgent, check_rate
+from delay_rl_ros.core.agents import Method, check_rate, make_agent
 from delay_rl_ros.core.delay_identification import IdentifierConfig
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
@@ -41,7 +41,7 @@ ARM_FIELDS_DEFAULT = tuple(float(getattr(ArmParameters(), f)) for f in ARM_FIELD
 
 LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "algorithm": ("dSARSA(0.92)", "paper name: dSARSA(λ), SARSA(λ), dQ(λ), dQ(0), Q(λ), "
-                                  "SARSA(λ)+aug"),
+                                  "SARSA(λ)+aug, dSARSA(λ)+hyb (the hybrid)"),
     "alpha": (0.4, "learning rate α (per tiling: α/16)"),
     "gamma": (0.98, "discount γ"),
     "epsilon": (0.05, "ε of the ε-greedy policy"),
@@ -78,7 +78,7 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "train": (_CONFIG.train, "false: greedy policy (ε = 0), no updates; the checkpoint is "
                               "only read"),
     "augment_steps": (_CONFIG.augment_steps,
-                      "previous actions in the augmented state (+aug methods)"),
+                      "previous actions in the augmented state (+aug and +hyb methods)"),
     "state_widths": ("pi", "tile widths: pi (π/10 rad, π rad/s) or paper (1/12 rad, 1/6 rad/s)"),
     "table_size": (2**22, "weights in the tile-coding hash table"),
     "joint_names": (["joint1", "joint2"], "joint order of states and commands"),
@@ -307,10 +307,11 @@ def build_learner(params: dict[str, Any]) -> LiveLearner:
     config = learner_config(params)
     aug_m = config.augment_steps if method.augmented else 0
     q = paper_arm_q(aug_m, STATE_WIDTHS[params["state_widths"]],
-                    table_size=int(params["table_size"]), action_grid=learner_torque_grid(params))
-    agent = TDAgent(q, method, alpha=params["alpha"], gamma=params["gamma"],
-                    epsilon=params["epsilon"],
-                    seed=None if params["seed"] < 0 else params["seed"])
+                    table_size=int(params["table_size"]), action_grid=learner_torque_grid(params),
+                    hybrid=method.hybrid)
+    agent = make_agent(q, method, alpha=params["alpha"], gamma=params["gamma"],
+                       epsilon=params["epsilon"],
+                       seed=None if params["seed"] < 0 else params["seed"])
     return LiveLearner(agent, config)
 
 

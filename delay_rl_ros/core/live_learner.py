@@ -371,7 +371,7 @@ class LiveLearner:
             a0 = self._update_action(s0, s1.stamp)
             a1 = self._update_action(s1, s2.stamp)
             self.agent.learn(s0.state, a0, s0.reward, s1.state, a1,
-                             next_exploratory=s1.explored)
+                             next_exploratory=s1.explored, selected=(s0.action, s1.action))
             self.steps.popleft()
             self.update_count += 1
             self.last_updates.append(s0)
@@ -422,7 +422,8 @@ class LiveLearner:
                 last = len(self.steps) == 2
                 a1 = self._update_action(s1, s1.stamp + self.config.h)
                 self.agent.learn(s0.state, a0, s0.reward, s1.state, a1,
-                                 terminal=terminal and last, next_exploratory=s1.explored)
+                                 terminal=terminal and last, next_exploratory=s1.explored,
+                                 selected=(s0.action, s1.action))
                 self.steps.popleft()
                 self.update_count += 1
                 self.last_updates.append(s0)

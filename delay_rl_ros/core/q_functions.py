@@ -1,6 +1,7 @@
 """Action-value functions as sparse linear maps: a table for grid worlds, tile coding for arms.
 
-Both expose the same small protocol used by ``TDAgent`` and by the offline loops:
+Both (and ``HybridTileQ``, two tile codings summed) expose the same small protocol used by
+``TDAgent`` and by the offline loops:
 ``weights`` (flat float64), ``n_active`` (features per pair), ``n_actions`` (discrete grid),
 ``features(state, action)`` and ``grid_values(state)``.
 """
@@ -144,3 +145,52 @@ class TileCodedQ:
 
     def value(self, state, action) -> float:
         return float(q_value(self.weights, self.features(state, action)))
+
+
+class HybridTileQ:
+    """The hybrid's Q (``agents.HybridAgent``): ``Q(i, a) = Q_m(s, a) + Q_r(i, a)``.
+
+    ``memoryless`` codes ``(s, a)``, ``augmented`` codes ``(i, a)`` with ``i`` the augmented
+    state ``(s, a_{k−1}, …)`` whose first ``memoryless.state_dims`` values are ``s``. Both hash
+    into one weight table (``weights``, shared); their different dimension counts keep their
+    tiles apart but for hash collisions. States given to this class are augmented.
+    """
+
+    def __init__(self, memoryless: TileCodedQ, augmented: TileCodedQ) -> None:
+        if augmented.state_dims <= memoryless.state_dims:
+            raise ValueError("the augmented coding must have more state dimensions "
+                             f"({augmented.state_dims}) than the memoryless one "
+                             f"({memoryless.state_dims})")
+        if (augmented.weights.size != memoryless.weights.size
+                or augmented.n_active != memoryless.n_active
+                or not np.array_equal(augmented.action_grid, memoryless.action_grid)):
+            raise ValueError("the two codings need the same table size, tilings and grid")
+        augmented.weights = memoryless.weights
+        self.memoryless = memoryless
+        self.augmented = augmented
+        self.weights = memoryless.weights
+        self.n_active = memoryless.n_active  # per coding: each part's step size is α / n_active
+        self.action_grid = memoryless.action_grid
+        self.n_actions = memoryless.n_actions
+        self.state_dims = augmented.state_dims
+        self.action_dims = augmented.action_dims
+
+    def memoryless_state(self, state) -> np.ndarray:
+        """``s`` of the augmented state ``i`` (a one-line error for a wrong length)."""
+        i = self.augmented._state(state)
+        return i[:self.memoryless.state_dims]
+
+    def features(self, state, action) -> np.ndarray:
+        """Active features of the sum: the memoryless ones of ``(s, a)``, then the augmented
+        ones of ``(i, a)`` (``Q = Σ w`` over them)."""
+        return np.concatenate([self.memoryless.features(self.memoryless_state(state), action),
+                               self.augmented.features(state, action)])
+
+    def grid_values(self, state) -> np.ndarray:
+        """Q(i, a) = Q_m(s, a) + Q_r(i, a) for every grid action (the policy's scores)."""
+        return (self.memoryless.grid_values(self.memoryless_state(state))
+                + self.augmented.grid_values(state))
+
+    def value(self, state, action) -> float:
+        return (self.memoryless.value(self.memoryless_state(state), action)
+                + self.augmented.value(state, action))

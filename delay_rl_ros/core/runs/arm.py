@@ -1,6 +1,6 @@
 """Whole two-link-arm learning runs (paper Sec. IV-B), jitted: environment + tile-coded agent.
 
-About 420 lines: ``arm_run`` is the whole learning run as one jitted loop (so a run never leaves
+About 530 lines: ``arm_run`` is the whole learning run as one jitted loop (so a run never leaves
 machine code), and the small ``@njit`` helpers above it and ``run_arm``'s Python set-up and result
 packing are only its parts; the dynamics, TD update and tile coding it calls are their own modules.
 
@@ -25,6 +25,11 @@ Episodes end by time limit: the last update bootstraps from the state at the lim
 limit is not a terminal state of the task). Under the ``absorbing`` goal protocol
 (``two_link_arm.GOAL_PROTOCOLS``) a step that ends in the goal region also ends the episode, as a
 terminal update without bootstrap.
+
+The hybrid (``dSARSA(λ)+hyb``, ``agents.HybridAgent``) runs in the same loop: its policy scores
+are the memoryless coding's ``Q_m(s, a)`` plus the augmented one's ``Q_r(i, a)``, and each step
+makes its two updates in the agent's order (``Q_r`` on the selected pair with the sum's error,
+then ``Q_m`` on the effective pair as dSARSA(λ) does).
 
 ``count_tiles`` keeps the set of distinct tiles the updates touched (``tile_coding`` census), so
 a run can report how many weights it used and how many of its tiles share one.
@@ -51,8 +56,19 @@ from delay_rl_ros.core.envs.two_link_arm import (
     is_absorbing,
     torque_grid,
 )
-from delay_rl_ros.core.q_functions import TileCodedQ, tile_q_features, tile_q_grid_values
-from delay_rl_ros.core.td import clear_traces, epsilon_greedy, td_lambda_update, trace_capacity
+from delay_rl_ros.core.q_functions import (
+    HybridTileQ,
+    TileCodedQ,
+    tile_q_features,
+    tile_q_grid_values,
+)
+from delay_rl_ros.core.td import (
+    clear_traces,
+    epsilon_greedy,
+    q_value,
+    td_lambda_update,
+    trace_capacity,
+)
 from delay_rl_ros.core.tile_coding import TILE_ID_MASK, census_add, census_new, census_stats
 
 EFFECTIVE_MEASURED = 0
@@ -150,11 +166,23 @@ def _draw_delay(delay, jitter, delay_samples):
 
 
 @numba.njit(cache=True)
+def _add_memoryless_scores(weights, obs, m_coding, grid_scaled, n_tilings, mask, state_buf,
+                           grid_feat, values_m, values):
+    """Hybrid: ``values`` (Q_r(i, a) per grid action) += Q_m(s, a), s = obs[:4]; the
+    memoryless features stay in ``grid_feat``. ``m_coding`` = (inv_widths, periods, wrap)."""
+    inv_widths, periods, wrap = m_coding
+    tile_q_grid_values(weights, obs[:4], inv_widths, periods, wrap, grid_scaled, n_tilings, mask,
+                       state_buf, grid_feat, values_m)
+    for a in range(values.shape[0]):
+        values[a] += values_m[a]
+
+
+@numba.njit(cache=True)
 def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, jitter,
             effective_mode, off_policy, delay_aware, aug_m, lam, alpha, gamma, epsilon,
             inv_widths, periods, wrap_tiles, grid, grid_scaled, n_tilings, mask, weights,
             trace_cap, seed, goal_angle, goal_velocity, delay_samples, delay_trace, absorbing,
-            count_tiles, trace):
+            count_tiles, trace, hybrid, m_coding, m_grid_scaled):
     """Learn for ``n_episodes`` episodes; returns (per-episode returns, mean measured delay,
     per-episode steps, tile census table, distinct tiles).
 
@@ -163,7 +191,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     is drawn from; ``delay_trace`` receives the first ``len(delay_trace)`` delays drawn.
     ``absorbing``: the goal region ends an episode as terminal. ``count_tiles``: fill the
     census (else it stays empty). ``trace`` (rows × 9, may have 0 rows): the first steps as
-    ``episode, k, action index, x_{k+1} (4), r_{k+1}, terminal``.
+    ``episode, k, action index, x_{k+1} (4), r_{k+1}, terminal``. ``hybrid``: the weights
+    also hold the memoryless coding ``m_coding`` = (inv_widths, periods, wrap tiles) of
+    ``(s, a)`` (``m_grid_scaled``: its grid), and the other coding arguments are the augmented
+    one's (module docstring).
     """
     np.random.seed(seed)
     n_actions = grid.shape[0]
@@ -199,6 +230,18 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     lengths = np.zeros(n_episodes, dtype=np.int64)
     keys = np.zeros(n_tilings, dtype=np.int64)
     act = np.zeros(2)
+    # the hybrid's memoryless part: its traces, the features of (s_k, a_k) and of the grid
+    index_m = np.full(trace_cap if hybrid else 1, -1, dtype=np.int64)
+    value_m = np.zeros(index_m.shape[0])
+    count_m = np.zeros(2, dtype=np.int64)
+    slot_of_m = np.full(weights.shape[0] if hybrid else 1, -1, dtype=np.int32)
+    feat_r = np.zeros(n_tilings, dtype=np.int64)  # hybrid: Q_r's features of (i_k, a_k)
+    feat_sel_m = np.zeros(n_tilings, dtype=np.int64)  # hybrid: Q_m's features of (s_k, a_k)
+    grid_feat_m = np.zeros((n_actions, n_tilings), dtype=np.int64)
+    values_m = np.zeros(n_actions)
+    state_buf_m = np.zeros(4)
+    point_buf_m = np.zeros(6)
+    keys_r = np.zeros(n_tilings, dtype=np.int64)
     census = census_new(1 << 16 if count_tiles else 1)
     n_tiles = 0
     trace_row = 0
@@ -213,6 +256,8 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
 
     for ep in range(n_episodes):
         clear_traces(index, count, slot_of)
+        if hybrid:
+            clear_traces(index_m, count_m, slot_of_m)
         x = start_states[ep].copy()
         current[:] = 0.0
         pend_n = 0
@@ -221,6 +266,9 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         _observe(x, hist, 0, aug_m, obs)
         tile_q_grid_values(weights, obs, inv_widths, periods, wrap_tiles, grid_scaled, n_tilings,
                            mask, state_buf, grid_feat, values)
+        if hybrid:
+            _add_memoryless_scores(weights, obs, m_coding, m_grid_scaled, n_tilings, mask,
+                                   state_buf_m, grid_feat_m, values_m, values)
         a, _ = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
         hist[0, 0] = grid[a, 0]
         hist[0, 1] = grid[a, 1]
@@ -234,13 +282,24 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         delay_sum += d
         delay_count += 1
         m, pend_n = _step_segments(0.0, h, pend_time, pend_torque, pend_n, current, seg_t, seg_d)
-        if delay_aware:
+        if hybrid:
+            _effective(effective_mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
+            tile_q_features(obs[:4], a_eff, m_coding[0], m_coding[1], m_coding[2], n_tilings,
+                            mask, point_buf_m, feat)
+            feat_r[:] = grid_feat[a]
+            feat_sel_m[:] = grid_feat_m[a]
+        elif delay_aware:
             _effective(effective_mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
             tile_q_features(obs, a_eff, inv_widths, periods, wrap_tiles, n_tilings, mask,
                             point_buf, feat)
         else:
             feat[:] = grid_feat[a]
-        if count_tiles:
+        if count_tiles and hybrid:
+            _tile_ids(obs[:4], a_eff, m_coding[0], m_coding[1], m_coding[2], n_tilings,
+                      point_buf_m, keys)
+            _tile_ids(obs, grid_row(grid, a, act), inv_widths, periods, wrap_tiles, n_tilings,
+                      point_buf, keys_r)
+        elif count_tiles:
             _tile_ids(obs, a_eff if delay_aware else grid_row(grid, a, act), inv_widths, periods,
                       wrap_tiles, n_tilings, point_buf, keys)
         for k in range(episode_steps):
@@ -258,7 +317,16 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                 trace_row += 1
             if count_tiles:
                 census, n_tiles = census_add(census, n_tiles, keys)
+                if hybrid:
+                    census, n_tiles = census_add(census, n_tiles, keys_r)
             if terminal:  # absorbing goal: no bootstrap, traces cleared, episode over
+                if hybrid:
+                    offset = q_value(weights, feat_sel_m)
+                    td_lambda_update(weights, index, value, count, slot_of, feat_r, r - offset,
+                                     0.0, True, gamma, step_size, decay, 0.01, True)
+                    td_lambda_update(weights, index_m, value_m, count_m, slot_of_m, feat, r,
+                                     0.0, True, gamma, step_size, decay, 0.01, True)
+                    break
                 td_lambda_update(weights, index, value, count, slot_of, feat, r, 0.0, True,
                                  gamma, step_size, decay, 0.01, True)
                 break
@@ -266,6 +334,9 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             _observe(x, hist, k + 1, aug_m, obs_next)
             tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_scaled,
                                n_tilings, mask, state_buf, grid_feat, values)
+            if hybrid:
+                _add_memoryless_scores(weights, obs_next, m_coding, m_grid_scaled, n_tilings,
+                                       mask, state_buf_m, grid_feat_m, values_m, values)
             a, explored = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
             L = hist.shape[0]
             hist[(k + 1) % L, 0] = grid[a, 0]
@@ -285,6 +356,14 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             # bootstrap value of step k+1's pair, then update step k
             if off_policy:
                 bootstrap = values.max()
+            elif hybrid:  # Q_m(s_{k+1}, â_{k+1}), dSARSA(λ)'s bootstrap
+                _effective(effective_mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac,
+                           a_eff_next)
+                tile_q_features(obs_next[:4], a_eff_next, m_coding[0], m_coding[1], m_coding[2],
+                                n_tilings, mask, point_buf_m, feat_next)
+                bootstrap = 0.0
+                for i in range(n_tilings):
+                    bootstrap += weights[feat_next[i]]
             elif delay_aware:
                 _effective(effective_mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac,
                            a_eff_next)
@@ -297,8 +376,18 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                 feat_next[:] = grid_feat[a]
                 bootstrap = values[a]
             last = k == episode_steps - 1
-            td_lambda_update(weights, index, value, count, slot_of, feat, r, bootstrap, False,
-                             gamma, step_size, decay, 0.01, (off_policy and explored) or last)
+            if hybrid:  # Q_r with the sum's error on the selected pair, then Q_m (HybridAgent)
+                offset = q_value(weights, feat_sel_m)
+                td_lambda_update(weights, index, value, count, slot_of, feat_r, r - offset,
+                                 values[a], False, gamma, step_size, decay, 0.01, last)
+                td_lambda_update(weights, index_m, value_m, count_m, slot_of_m, feat, r,
+                                 bootstrap, False, gamma, step_size, decay, 0.01, last)
+                feat_r[:] = grid_feat[a]
+                feat_sel_m[:] = grid_feat_m[a]
+            else:
+                td_lambda_update(weights, index, value, count, slot_of, feat, r, bootstrap,
+                                 False, gamma, step_size, decay, 0.01,
+                                 (off_policy and explored) or last)
             if off_policy and delay_aware:
                 _effective(effective_mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac,
                            a_eff_next)
@@ -307,7 +396,12 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             elif off_policy:
                 feat_next[:] = grid_feat[a]
             feat[:] = feat_next
-            if count_tiles:
+            if count_tiles and hybrid:
+                _tile_ids(obs_next[:4], a_eff_next, m_coding[0], m_coding[1], m_coding[2],
+                          n_tilings, point_buf_m, keys)
+                _tile_ids(obs_next, grid_row(grid, a, act), inv_widths, periods, wrap_tiles,
+                          n_tilings, point_buf, keys_r)
+            elif count_tiles:
                 _tile_ids(obs_next, a_eff_next if delay_aware else grid_row(grid, a, act),
                           inv_widths, periods, wrap_tiles, n_tilings, point_buf, keys)
         returns[ep] = total
@@ -322,14 +416,21 @@ STATE_WIDTHS = {"pi": (math.pi / 10, math.pi / 10, math.pi, math.pi),
 
 def paper_arm_q(aug_m: int = 0, state_widths=(math.pi / 10, math.pi / 10, math.pi, math.pi),
                 n_tilings: int = 16, table_size: int = 2**22,
-                action_grid: np.ndarray | None = None) -> TileCodedQ:
+                action_grid: np.ndarray | None = None,
+                hybrid: bool = False) -> TileCodedQ | HybridTileQ:
     """The paper's tile coding (Sec. IV-B): 16 tilings, 1 Nm action tiles, 5×5 torque grid.
 
     State tile widths default to π/10 rad and π rad/s (the group's later code); the paper's text
     reads 1/12 rad and 1/6 rad/s — ``docs/RESULTS.md`` compares both. Angles wrap at 2π.
     Augmented-state SARSA adds 1 Nm tiles for each previous torque. ``action_grid`` replaces
-    the paper's 5×5 grid over ±1.5 Nm × ±1 Nm (another arm's torque range).
+    the paper's 5×5 grid over ±1.5 Nm × ±1 Nm (another arm's torque range). ``hybrid``: the
+    hybrid's ``HybridTileQ``, the memoryless coding plus the ``aug_m`` one (>= 1) in one table.
     """
+    if hybrid:
+        if aug_m < 1:
+            raise ValueError(f"the hybrid needs >= 1 previous action in its state, got {aug_m}")
+        return HybridTileQ(paper_arm_q(0, state_widths, n_tilings, table_size, action_grid),
+                           paper_arm_q(aug_m, state_widths, n_tilings, table_size, action_grid))
     widths = list(state_widths) + [1.0, 1.0] * aug_m
     periods = [TWO_PI, TWO_PI, 0.0, 0.0] + [0.0, 0.0] * aug_m
     grid = torque_grid() if action_grid is None else action_grid
@@ -383,13 +484,19 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
     absorbing = is_absorbing(goal_protocol)
     if aug_m is None or not m.augmented:
         aug_m = int(math.ceil(delay_steps - 1e-12)) if m.augmented else 0
+        if m.hybrid:
+            aug_m = max(1, aug_m)  # the hybrid's residual always sees a_{k−1}
     samples = np.zeros(0) if delay_samples is None else np.ascontiguousarray(
         delay_samples, dtype=np.float64).ravel()
     if samples.size and not (np.all(np.isfinite(samples)) and samples.min() >= 0):
         raise ValueError("delay_samples must be finite and >= 0")
     if q is None:
-        q = paper_arm_q(aug_m, state_widths, table_size=table_size)
-    c = q.coder
+        q = paper_arm_q(aug_m, state_widths, table_size=table_size, hybrid=m.hybrid)
+    if m.hybrid != isinstance(q, HybridTileQ):
+        raise ValueError(f"{m.name} needs {'a HybridTileQ' if m.hybrid else 'a TileCodedQ'}")
+    q_main = q.augmented if m.hybrid else q  # the coding of the loop's main arguments
+    q_mem = q.memoryless if m.hybrid else q
+    c, cm = q_main.coder, q_mem.coder
     steps = int(round(episode_seconds / h))
     rng = np.random.default_rng(seed)
     starts = random_start_states(n_episodes, rng)
@@ -404,10 +511,10 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
         starts, (n + f) * h, float(jitter), mode, m.off_policy, m.delay_aware, aug_m, m.lam,
         float(alpha) if learn else 0.0, float(gamma), float(epsilon) if learn else 0.0,
         c.inv_widths, c.periods, c.wrap_tiles,
-        q.action_grid, q.grid_scaled, c.n_tilings, c.mask, q.weights, cap,
+        q.action_grid, q_main.grid_scaled, c.n_tilings, c.mask, q.weights, cap,
         int(rng.integers(2**31)), float(goal[0]), float(goal[1]), samples,
         np.zeros(0) if delay_trace is None else delay_trace, absorbing, bool(count_tiles),
-        trace)
+        trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles), q_mem.grid_scaled)
     if info is not None:
         info["steps"] = int(lengths.sum())
         info["episode_steps"] = lengths

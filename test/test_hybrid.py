@@ -1,0 +1,206 @@
+"""The hybrid learner dSARSA(λ)+hyb (issue 20 item 4): name, Q, update, jitted run, live learner.
+
+* ``Method.parse`` knows '+hyb' (dSARSA only) and ``make_agent``/``build_learner`` build a
+  ``HybridAgent`` on a ``HybridTileQ``;
+* its Q is the sum of the memoryless and the augmented coding; one step moves both parts;
+* the jitted arm run equals an independent step-by-step Python loop of ``HybridAgent`` +
+  ``DelayedTwoLinkArmEnv`` (the same random stream: numba's generator is numpy's MT19937);
+* the live learner feeds it and replays it bit for bit, and learn-from-bag rebuilds it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from delay_rl_ros.analysis.learn_from_bag import learn_from_bag, load_learner_parameters
+from delay_rl_ros.bench.bags import simulate_stack
+from delay_rl_ros.core.agents import AugmentedState, HybridAgent, Method, TDAgent, make_agent
+from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.learner_parameters import build_learner
+from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
+from delay_rl_ros.core.q_functions import HybridTileQ
+from delay_rl_ros.core.runs.arm import paper_arm_q, random_start_states, run_arm
+from delay_rl_ros.core.td import epsilon_greedy
+
+HYB = "dSARSA(0.92)+hyb"
+H = 0.05
+TAU = 0.74
+
+
+def _agent(table_size=2**16, seed=0) -> HybridAgent:
+    q = paper_arm_q(1, table_size=table_size, hybrid=True)
+    return make_agent(q, HYB, alpha=0.4, gamma=0.98, epsilon=0.05, seed=seed)
+
+
+def test_the_method_parses_and_only_after_dsarsa():
+    m = Method.parse(HYB)
+    assert (m.hybrid, m.augmented, m.delay_aware, m.family, m.lam) == (True, True, True,
+                                                                       "SARSA", 0.92)
+    assert m.name == HYB and m.update_action == "effective"
+    assert not Method.parse("SARSA(0.92)+aug").hybrid
+    for bad in ("SARSA(0.92)+hyb", "dQ(0.8)+hyb", "Q(0)+hyb"):
+        with pytest.raises(ValueError, match="'\\+hyb' applies to dSARSA"):
+            Method.parse(bad)
+    assert isinstance(_agent(), HybridAgent)
+    assert type(make_agent(paper_arm_q(table_size=2**10), "dSARSA(0.92)", alpha=0.4,
+                           gamma=0.98, epsilon=0.05)) is TDAgent
+    with pytest.raises(ValueError, match="previous action"):
+        paper_arm_q(0, table_size=2**10, hybrid=True)
+
+
+def test_q_is_the_sum_of_the_memoryless_and_the_augmented_coding():
+    q = paper_arm_q(1, table_size=2**12, hybrid=True)
+    assert isinstance(q, HybridTileQ) and q.augmented.weights is q.weights
+    q.weights[:] = np.random.default_rng(0).normal(size=q.weights.size)
+    i = np.array([0.3, -1.2, 0.5, -0.1, 0.75, -0.5])  # (s, a_{k−1})
+    a = np.array([-1.5, 1.0])
+    mem, aug = q.memoryless, q.augmented
+    expected = mem.value(i[:4], a) + aug.value(i, a)
+    assert q.value(i, a) == pytest.approx(expected, abs=1e-12)
+    feats = q.features(i, a)
+    assert feats.size == 32 and q.weights[feats].sum() == pytest.approx(expected, abs=1e-12)
+    np.testing.assert_allclose(q.grid_values(i),
+                               mem.grid_values(i[:4]) + aug.grid_values(i), atol=1e-12)
+    # the previous action matters only to the augmented part
+    j = i.copy()
+    j[4:] = (-0.75, 0.5)
+    assert mem.value(j[:4], a) == mem.value(i[:4], a) and aug.value(j, a) != aug.value(i, a)
+
+
+def test_one_update_moves_both_codings():
+    agent = _agent()
+    q = agent.q
+    i0, i1 = np.array([0.2, 0.1, 0.0, 0.0, 0.75, 0.0]), np.array([0.21, 0.1, 0.1, 0.0, 0.0, 0.5])
+    a0, a1 = q.action_grid[7], q.action_grid[12]
+    eff0 = TAU * i0[4:] + (1 - TAU) * a0
+    eff1 = TAU * a0 + (1 - TAU) * a1
+    mem_feats = q.memoryless.features(i0[:4], eff0)
+    aug_feats = q.augmented.features(i0, a0)
+    delta = agent.learn(i0, eff0, 1.0, i1, eff1, selected=(a0, a1))
+    assert delta == pytest.approx(1.0)  # all weights were 0
+    step = 0.4 / 16
+    np.testing.assert_allclose(q.weights[aug_feats], step * 1.0)  # Q_r by the sum's error
+    np.testing.assert_allclose(q.weights[mem_feats], step * 1.0)  # Q_m by dSARSA's error
+    assert len(agent.traces) == 16 and len(agent.memoryless_traces) == 16
+    with pytest.raises(ValueError, match="selected actions"):
+        agent.learn(i0, eff0, 1.0, i1, eff1)
+    agent.end_episode()
+    assert len(agent.traces) == len(agent.memoryless_traces) == 0
+
+
+WIDE = (1.0, 2.0)  # a goal region a nearly random policy reaches within a few steps
+
+
+def _python_hybrid_run(seed: int, n_episodes: int, episode_seconds: float, table_size: int,
+                       goal_protocol: str, goal: tuple[float, float]):
+    """The jitted run's protocol step by step through the public API (constant τ, eq. 9)."""
+    rng = np.random.default_rng(seed)
+    starts = random_start_states(n_episodes, rng)
+    draws = np.random.RandomState(int(rng.integers(2**31)))  # = numba's np.random stream
+    agent = _agent(table_size)
+    q, grid = agent.q, agent.q.action_grid
+    f = (TAU * H) / H  # the jitted run's nominal fraction
+    env = DelayedTwoLinkArmEnv(delay_steps=TAU, episode_seconds=episode_seconds,
+                               goal=goal_protocol, goal_angle=goal[0], goal_velocity=goal[1])
+    returns = []
+
+    def select(state):
+        return epsilon_greedy(q.grid_values(state), 0.05, draws.random_sample(),
+                              draws.random_sample())[0]
+
+    for ep in range(n_episodes):
+        agent.end_episode()
+        x, _ = env.reset(options={"state": starts[ep]})
+        aug = AugmentedState(TAU, np.zeros(2))
+        chosen = [np.zeros(2)]  # a_{−1} = 0: the arm starts unactuated
+        i = aug.state(x)
+        a = select(i)
+        aug.push(grid[a])
+        chosen.append(grid[a])
+        total = 0.0
+        for k in range(env.episode_steps):
+            x, r, terminated, _, _ = env.step(grid[a])
+            total += r
+            if terminated:  # absorbing goal: no successor, no selection
+                eff = f * chosen[k] + (1.0 - f) * chosen[k + 1]
+                agent.learn(i, eff, r, i, eff, terminal=True, selected=(grid[a], grid[a]))
+                break
+            i_next = aug.state(x)
+            a_next = select(i_next)
+            aug.push(grid[a_next])
+            chosen.append(grid[a_next])
+            eff = f * chosen[k] + (1.0 - f) * chosen[k + 1]
+            eff_next = f * chosen[k + 1] + (1.0 - f) * chosen[k + 2]
+            agent.learn(i, eff, r, i_next, eff_next, selected=(grid[a], grid[a_next]))
+            i, a = i_next, a_next
+        returns.append(total)
+    return np.array(returns), q.weights
+
+
+@pytest.mark.parametrize("goal_protocol, goal, episodes", [("hold", (0.17, 0.2), 10),
+                                                          ("absorbing", WIDE, 40)])
+def test_the_jitted_arm_run_equals_the_hybrid_agent_step_by_step(goal_protocol, goal, episodes):
+    kwargs = dict(seed=5, n_episodes=episodes, episode_seconds=1.0, table_size=2**14,
+                  goal_protocol=goal_protocol, goal=goal)
+    ref_returns, ref_weights = _python_hybrid_run(**kwargs)
+    info = {}
+    returns, _, q = run_arm(HYB, delay_steps=TAU, effective="constant", info=info,
+                            count_tiles=True, **kwargs)
+    assert isinstance(q, HybridTileQ)
+    if goal_protocol == "absorbing":
+        assert (info["episode_steps"] < 20).sum() >= 3, "the test needs terminal updates"
+    np.testing.assert_array_equal(returns, ref_returns)
+    assert np.count_nonzero(ref_weights) > 500
+    np.testing.assert_allclose(q.weights, ref_weights, rtol=1e-9, atol=1e-12)
+    # the census counts the tiles of both codings: more than 16 per step of one pair
+    assert info["tiles"]["distinct_tiles"] > 16 * info["steps"] * 1.2
+    with pytest.raises(ValueError, match="HybridTileQ"):
+        run_arm(HYB, delay_steps=TAU, n_episodes=1, q=paper_arm_q(1, table_size=2**10))
+
+
+def _drive(learner, env, episodes, actions=None):
+    log = []
+    for ep in range(episodes):
+        x, _ = env.reset(seed=ep)
+        t = 0.0
+        while True:
+            d = learner.observe(t, x, action_index=None if actions is None else actions[len(log)])
+            log.append(d.action_index)
+            if d.episode_over:
+                learner.finish_episode(now=t)
+                break
+            learner.command_sent(d.stamp, receipt=t + 1e-4, sent=t + 2e-4)
+            x, _, _, _, info = env.step(d.torque)
+            learner.echo(d.stamp, d.stamp + info["command_delay"])
+            learner.process(now=t + H)
+            t = info["t"]
+    return log
+
+
+def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly():
+    def learner(seed):
+        return LiveLearner(_agent(seed=seed), LearnerConfig(h=H, episode_steps=12))
+
+    def env():
+        return DelayedTwoLinkArmEnv(delay_steps=TAU, jitter=0.004, episode_seconds=0.6, seed=5)
+
+    live = learner(11)
+    actions = _drive(live, env(), 3)
+    replay = learner(999)
+    _drive(replay, env(), 3, actions)
+    assert live.update_count == replay.update_count == 3 * 12
+    np.testing.assert_array_equal(live.agent.q.weights, replay.agent.q.weights)
+    assert live.augment is not None and live.augment.m == 1
+
+
+def test_build_learner_and_learn_from_bag_rebuild_the_hybrid(tmp_path):
+    params = {"algorithm": HYB, "table_size": 2**16}
+    built = build_learner(load_learner_parameters(overrides=params | {"seed": 1})[0])
+    assert isinstance(built.agent, HybridAgent) and isinstance(built.agent.q, HybridTileQ)
+    sim = simulate_stack(tmp_path / "run", 20.0, params=params, seed=13)
+    learner, report = learn_from_bag(tmp_path / "run",
+                                     load_learner_parameters(overrides=params | {"seed": 13})[0],
+                                     tmp_path / "out.ckpt")
+    np.testing.assert_array_equal(learner.agent.q.weights, sim.learner.agent.q.weights)
+    assert report.updates == sim.learner.agent.updates > 300
