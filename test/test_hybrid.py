@@ -204,3 +204,26 @@ def test_build_learner_and_learn_from_bag_rebuild_the_hybrid(tmp_path):
                                      tmp_path / "out.ckpt")
     np.testing.assert_array_equal(learner.agent.q.weights, sim.learner.agent.q.weights)
     assert report.updates == sim.learner.agent.updates > 300
+
+
+
+def test_train_arm_trains_the_hybrid_and_the_live_learner_resumes_it(tmp_path):
+    from delay_rl_ros.core.checkpoint import save_checkpoint
+    from delay_rl_ros.experiments.delays import DelayDistribution
+    from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
+
+    params = load_learner_parameters(overrides={"algorithm": HYB, "table_size": 2**14})[0]
+    delays = DelayDistribution(TAU * H)
+    spec = TrainSpec(params, delays, episodes=200, seed=1, eval_episodes=5)
+    result, trained = train_run(spec)
+    assert isinstance(trained.agent, HybridAgent) and np.any(trained.agent.q.weights != 0)
+    ckpt = tmp_path / "h.ckpt"
+    save_checkpoint(ckpt, checkpoint_of(trained, spec, result))
+    from delay_rl_ros.analysis.learn_from_bag import resume_learner
+
+    live = build_learner(params)
+    resume_learner(live, ckpt)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        i = np.concatenate([rng.uniform(-3, 3, 4), live.grid[rng.integers(25)]])
+        np.testing.assert_array_equal(trained.agent.q.grid_values(i), live.agent.q.grid_values(i))

@@ -4,6 +4,11 @@ Targets (issue 2): select over 25 actions + update with 16 tilings ≤ 50 µs me
 through the public Python API; the tile-coded arm, environment + agent, ≥ 100,000 steps/s per
 core. The baseline, measured in the same run, is the same arm learning driven step by step
 through the Python API (``DelayedTwoLinkArmEnv`` + ``TDAgent``), i.e. without the jitted loop.
+
+``arm_methods_jitted`` (issue 20): the jitted arm run of the hybrid ``dSARSA(0.92)+hyb`` beside
+dSARSA(0.92) and SARSA(0.92)+aug, repeats interleaved so that the load of other jobs falls on
+all three alike; per wall second and per CPU second of this process (= per core on a shared
+machine). Target for the hybrid: >= 60,000 steps/s per core.
 """
 
 from __future__ import annotations
@@ -80,16 +85,44 @@ def jitted_steps_per_second(episodes: int, repeats: int) -> dict:
             "steps_per_repeat": episodes * 60}
 
 
+ARM_METHODS = ("dSARSA(0.92)", "SARSA(0.92)+aug", "dSARSA(0.92)+hyb")
+
+
+def method_steps_per_second(methods, episodes: int, repeats: int) -> dict:
+    """Per method: time per agent+environment step of each repeat (``summarize``: median, p99)
+    and the steps/s they mean, by wall clock and by this process's CPU time."""
+    wall = {m: [] for m in methods}
+    cpu = {m: [] for m in methods}
+    for rep in range(repeats):
+        for m in methods:
+            info: dict = {}
+            t0, c0 = time.perf_counter(), time.process_time()
+            run_arm(m, delay_steps=0.74, n_episodes=episodes, seed=rep, info=info)
+            wall[m].append((time.perf_counter() - t0) / info["steps"])
+            cpu[m].append((time.process_time() - c0) / info["steps"])
+    out = {}
+    for m in methods:
+        w, c = summarize(wall[m], "us"), summarize(cpu[m], "us")
+        out[m] = {"us_per_step_wall": w, "us_per_step_cpu": c,
+                  "steps_per_s_wall_median": 1e6 / w["median"],
+                  "steps_per_s_wall_p99": 1e6 / w["p99"],
+                  "steps_per_s_cpu_median": 1e6 / c["median"],
+                  "steps_per_s_cpu_p99": 1e6 / c["p99"]}
+    return out
+
+
 def run(quick: bool = False) -> dict:
     compile_s = warmup()
     n = 2_000 if quick else 20_000
     latency = select_and_update_latency(n)
     jitted = jitted_steps_per_second(100 if quick else 1000, 3 if quick else 7)
     baseline = python_api_steps_per_second(3_000 if quick else 20_000)
+    methods = method_steps_per_second(ARM_METHODS, 100 if quick else 1000, 3 if quick else 15)
     return {
         "warmup_seconds": compile_s,
         "select_plus_dsarsa_update": latency | {"target_median_us": 50, "target_p99_us": 200},
         "arm_env_plus_agent_jitted": jitted | {"target": 100_000},
         "arm_env_plus_agent_python_api_baseline": {"unit": "steps/s", "value": baseline},
         "speedup_over_python_api": jitted["median"] / baseline,
+        "arm_methods_jitted": methods | {"target_hybrid_steps_per_s_per_core": 60_000},
     }
