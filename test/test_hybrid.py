@@ -227,3 +227,25 @@ def test_train_arm_trains_the_hybrid_and_the_live_learner_resumes_it(tmp_path):
     for _ in range(50):
         i = np.concatenate([rng.uniform(-3, 3, 4), live.grid[rng.integers(25)]])
         np.testing.assert_array_equal(trained.agent.q.grid_values(i), live.agent.q.grid_values(i))
+
+
+def test_grid_features_equal_the_point_features_on_any_grid_order():
+    """The grid evaluation (the hybrid's speed: precomputed action coordinates, the first
+    action dimension hashed once per run of rows sharing it) gives the point-by-point
+    features for any order of the grid's rows."""
+    from delay_rl_ros.core.tile_coding import TileCoder, grid_coordinates, grid_features
+
+    rng = np.random.default_rng(3)
+    coder = TileCoder([0.3, 0.3, 3.0, 3.0, 1.0, 1.0, 1.0, 1.0], 16, 2**20,
+                      [2 * np.pi, 2 * np.pi, 0, 0, 0, 0, 0, 0])
+    grid = paper_arm_q(table_size=2**10).action_grid
+    out = np.empty((25, 16), dtype=np.int64)
+    for order in (np.arange(25), rng.permutation(25)):
+        g = grid[order]
+        coords = grid_coordinates(g * coder.inv_widths[6:], 6, 16, coder.wrap_tiles)
+        for _ in range(20):
+            i = np.concatenate([rng.uniform(-4, 4, 4), g[rng.integers(25)]])
+            grid_features(coder.scale(np.concatenate([i, g[0]]))[:6], coder.wrap_tiles, coords,
+                          16, coder.mask, out)
+            for a in range(25):
+                np.testing.assert_array_equal(out[a], coder.features(np.concatenate([i, g[a]])))

@@ -12,7 +12,13 @@ import numba
 import numpy as np
 
 from delay_rl_ros.core.td import q_value
-from delay_rl_ros.core.tile_coding import TileCoder, grid_features, scale_point, tile_features
+from delay_rl_ros.core.tile_coding import (
+    TileCoder,
+    grid_coordinates,
+    grid_features,
+    scale_point,
+    tile_features,
+)
 
 
 class TabularQ:
@@ -53,13 +59,14 @@ class TabularQ:
 
 
 @numba.njit(cache=True)
-def tile_q_grid_values(weights, state, inv_widths, periods, wrap_tiles, grid_scaled,
+def tile_q_grid_values(weights, state, inv_widths, periods, wrap_tiles, grid_coords,
                        n_tilings, mask, state_buf, feat_buf, out) -> None:
-    """Q(state, a) for every grid action into ``out`` (feature indices left in ``feat_buf``)."""
+    """Q(state, a) for every grid action into ``out`` (feature indices left in ``feat_buf``);
+    ``grid_coords`` is the grid's ``tile_coding.grid_coordinates``."""
     n_state = state.shape[0]
     scale_point(state, inv_widths[:n_state], periods[:n_state], state_buf)
-    grid_features(state_buf, wrap_tiles, grid_scaled, n_tilings, mask, feat_buf)
-    for a in range(grid_scaled.shape[0]):
+    grid_features(state_buf, wrap_tiles, grid_coords, n_tilings, mask, feat_buf)
+    for a in range(grid_coords.shape[1]):
         out[a] = q_value(weights, feat_buf[a])
 
 
@@ -109,6 +116,8 @@ class TileCodedQ:
         self.action_grid = grid
         self.n_actions = grid.shape[0]
         self.grid_scaled = grid * self.coder.inv_widths[self.state_dims:]
+        self.grid_coords = grid_coordinates(self.grid_scaled, self.state_dims,
+                                            self.coder.n_tilings, self.coder.wrap_tiles)
         # Tiles are the sum of n_tilings weights: spread the initial value over them.
         self.weights = np.full(self.coder.table_size, float(initial_value) / self.n_active)
         self._state_buf = np.empty(self.state_dims)
@@ -139,7 +148,7 @@ class TileCodedQ:
         """Q(state, a) for every grid action."""
         c = self.coder
         tile_q_grid_values(self.weights, self._state(state), c.inv_widths, c.periods,
-                           c.wrap_tiles, self.grid_scaled, c.n_tilings, c.mask,
+                           c.wrap_tiles, self.grid_coords, c.n_tilings, c.mask,
                            self._state_buf, self._grid_feat, self._values)
         return self._values.copy()
 

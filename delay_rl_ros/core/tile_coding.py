@@ -61,23 +61,46 @@ def tile_features(scaled: np.ndarray, wrap_tiles: np.ndarray, n_tilings: int, ma
 
 
 @numba.njit(cache=True)
-def grid_features(state_scaled: np.ndarray, wrap_tiles: np.ndarray, grid_scaled: np.ndarray,
+def grid_coordinates(grid_scaled: np.ndarray, n_state: int, n_tilings: int,
+                     wrap_tiles: np.ndarray) -> np.ndarray:
+    """Integer tile coordinates of every grid action in every tiling: ``[t, a, j]``.
+
+    They do not depend on the state, so a Q function computes them once (``grid_features``).
+    ``grid_scaled`` is the grid divided by the action tile widths; action dimension ``j`` is
+    dimension ``n_state + j`` of the coded point.
+    """
+    n_actions, action_dims = grid_scaled.shape
+    out = np.empty((n_tilings, n_actions, action_dims), dtype=np.int64)
+    for t in range(n_tilings):
+        for a in range(n_actions):
+            for j in range(action_dims):
+                dim = n_state + j
+                out[t, a, j] = _coordinate(grid_scaled[a, j], t, dim, n_tilings, wrap_tiles[dim])
+    return out
+
+
+@numba.njit(cache=True)
+def grid_features(state_scaled: np.ndarray, wrap_tiles: np.ndarray, grid_coords: np.ndarray,
                   n_tilings: int, mask: int, out: np.ndarray) -> None:
     """Feature indices of (state, a) for every grid action a: ``out[a, t]``.
 
     Identical to ``tile_features`` on the concatenated point, but the state part of each
-    tiling's hash is computed once instead of once per action.
+    tiling's hash is computed once instead of once per action, the action coordinates come
+    precomputed (``grid_coordinates``), and the first action dimension's part is hashed once
+    per run of grid rows sharing it (5 times instead of 25 on the row-major 5×5 grid).
     """
     n_state = state_scaled.shape[0]
     for t in range(n_tilings):
         h_state = _mix(np.uint64(t + 1) * _GOLDEN)
         for j in range(n_state):
             h_state = _extend(h_state, _coordinate(state_scaled[j], t, j, n_tilings, wrap_tiles[j]))
-        for a in range(grid_scaled.shape[0]):
-            h = h_state
-            for j in range(grid_scaled.shape[1]):
-                dim = n_state + j
-                h = _extend(h, _coordinate(grid_scaled[a, j], t, dim, n_tilings, wrap_tiles[dim]))
+        h_first = h_state
+        for a in range(grid_coords.shape[1]):
+            if a == 0 or grid_coords[t, a, 0] != grid_coords[t, a - 1, 0]:
+                h_first = _extend(h_state, grid_coords[t, a, 0])
+            h = h_first
+            for j in range(1, grid_coords.shape[2]):
+                h = _extend(h, grid_coords[t, a, j])
             out[a, t] = np.int64(h & np.uint64(mask))
 
 

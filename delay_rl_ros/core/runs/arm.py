@@ -166,12 +166,12 @@ def _draw_delay(delay, jitter, delay_samples):
 
 
 @numba.njit(cache=True)
-def _add_memoryless_scores(weights, obs, m_coding, grid_scaled, n_tilings, mask, state_buf,
+def _add_memoryless_scores(weights, obs, m_coding, grid_coords, n_tilings, mask, state_buf,
                            grid_feat, values_m, values):
     """Hybrid: ``values`` (Q_r(i, a) per grid action) += Q_m(s, a), s = obs[:4]; the
     memoryless features stay in ``grid_feat``. ``m_coding`` = (inv_widths, periods, wrap)."""
     inv_widths, periods, wrap = m_coding
-    tile_q_grid_values(weights, obs[:4], inv_widths, periods, wrap, grid_scaled, n_tilings, mask,
+    tile_q_grid_values(weights, obs[:4], inv_widths, periods, wrap, grid_coords, n_tilings, mask,
                        state_buf, grid_feat, values_m)
     for a in range(values.shape[0]):
         values[a] += values_m[a]
@@ -180,9 +180,9 @@ def _add_memoryless_scores(weights, obs, m_coding, grid_scaled, n_tilings, mask,
 @numba.njit(cache=True)
 def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, jitter,
             effective_mode, off_policy, delay_aware, aug_m, lam, alpha, gamma, epsilon,
-            inv_widths, periods, wrap_tiles, grid, grid_scaled, n_tilings, mask, weights,
+            inv_widths, periods, wrap_tiles, grid, grid_coords, n_tilings, mask, weights,
             trace_cap, seed, goal_angle, goal_velocity, delay_samples, delay_trace, absorbing,
-            count_tiles, trace, hybrid, m_coding, m_grid_scaled):
+            count_tiles, trace, hybrid, m_coding, m_grid_coords):
     """Learn for ``n_episodes`` episodes; returns (per-episode returns, mean measured delay,
     per-episode steps, tile census table, distinct tiles).
 
@@ -193,7 +193,7 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     census (else it stays empty). ``trace`` (rows × 9, may have 0 rows): the first steps as
     ``episode, k, action index, x_{k+1} (4), r_{k+1}, terminal``. ``hybrid``: the weights
     also hold the memoryless coding ``m_coding`` = (inv_widths, periods, wrap tiles) of
-    ``(s, a)`` (``m_grid_scaled``: its grid), and the other coding arguments are the augmented
+    ``(s, a)`` (``m_grid_coords``: its grid's), and the other coding arguments are the augmented
     one's (module docstring).
     """
     np.random.seed(seed)
@@ -264,10 +264,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         total = 0.0
         # step 0: select, issue, segments, effective action, features of the updated pair
         _observe(x, hist, 0, aug_m, obs)
-        tile_q_grid_values(weights, obs, inv_widths, periods, wrap_tiles, grid_scaled, n_tilings,
+        tile_q_grid_values(weights, obs, inv_widths, periods, wrap_tiles, grid_coords, n_tilings,
                            mask, state_buf, grid_feat, values)
         if hybrid:
-            _add_memoryless_scores(weights, obs, m_coding, m_grid_scaled, n_tilings, mask,
+            _add_memoryless_scores(weights, obs, m_coding, m_grid_coords, n_tilings, mask,
                                    state_buf_m, grid_feat_m, values_m, values)
         a, _ = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
         hist[0, 0] = grid[a, 0]
@@ -332,10 +332,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                 break
             # select a_{k+1} at s_{k+1} and issue it
             _observe(x, hist, k + 1, aug_m, obs_next)
-            tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_scaled,
+            tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_coords,
                                n_tilings, mask, state_buf, grid_feat, values)
             if hybrid:
-                _add_memoryless_scores(weights, obs_next, m_coding, m_grid_scaled, n_tilings,
+                _add_memoryless_scores(weights, obs_next, m_coding, m_grid_coords, n_tilings,
                                        mask, state_buf_m, grid_feat_m, values_m, values)
             a, explored = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
             L = hist.shape[0]
@@ -511,10 +511,10 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
         starts, (n + f) * h, float(jitter), mode, m.off_policy, m.delay_aware, aug_m, m.lam,
         float(alpha) if learn else 0.0, float(gamma), float(epsilon) if learn else 0.0,
         c.inv_widths, c.periods, c.wrap_tiles,
-        q.action_grid, q_main.grid_scaled, c.n_tilings, c.mask, q.weights, cap,
+        q.action_grid, q_main.grid_coords, c.n_tilings, c.mask, q.weights, cap,
         int(rng.integers(2**31)), float(goal[0]), float(goal[1]), samples,
         np.zeros(0) if delay_trace is None else delay_trace, absorbing, bool(count_tiles),
-        trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles), q_mem.grid_scaled)
+        trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles), q_mem.grid_coords)
     if info is not None:
         info["steps"] = int(lengths.sum())
         info["episode_steps"] = lengths
