@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from delay_rl_ros.bench.stats import summarize
+from delay_rl_ros.bench.stats import load_average, summarize
 from delay_rl_ros.core.agents import TDAgent
 from delay_rl_ros.core.effective_action import effective_action
 from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
@@ -93,6 +93,7 @@ def method_steps_per_second(methods, episodes: int, repeats: int) -> dict:
     and the steps/s they mean, by wall clock and by this process's CPU time."""
     wall = {m: [] for m in methods}
     cpu = {m: [] for m in methods}
+    load_before = load_average()
     for rep in range(repeats):
         for m in methods:
             info: dict = {}
@@ -100,7 +101,7 @@ def method_steps_per_second(methods, episodes: int, repeats: int) -> dict:
             run_arm(m, delay_steps=0.74, n_episodes=episodes, seed=rep, info=info)
             wall[m].append((time.perf_counter() - t0) / info["steps"])
             cpu[m].append((time.process_time() - c0) / info["steps"])
-    out = {}
+    out: dict = {"load_average_before": load_before, "load_average_after": load_average()}
     for m in methods:
         w, c = summarize(wall[m], "us"), summarize(cpu[m], "us")
         out[m] = {"us_per_step_wall": w, "us_per_step_cpu": c,
