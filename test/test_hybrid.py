@@ -249,3 +249,27 @@ def test_grid_features_equal_the_point_features_on_any_grid_order():
                           16, coder.mask, out)
             for a in range(25):
                 np.testing.assert_array_equal(out[a], coder.features(np.concatenate([i, g[a]])))
+
+
+def test_the_committed_hybrid_runs_recompute_the_published_numbers():
+    """docs/RESULTS.md's hybrid tables come from docs/results/hybrid/*.npz (a sample)."""
+    import importlib.util
+    from pathlib import Path
+
+    from scipy import stats
+
+    path = Path(__file__).resolve().parents[1] / "docs/results/hybrid/hybrid_table.py"
+    spec = importlib.util.spec_from_file_location("hybrid_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    hold, absorbing = table.load("hold"), table.load("absorbing")
+    assert {b.shape for b in hold.values()} == {(10, 200)}
+    assert table.final(hold[HYB]).mean() == pytest.approx(90.0, abs=0.05)
+    assert table.auc(hold[table.AUG]).mean() == pytest.approx(382.0, abs=0.05)
+    assert table.episodes_to_zero(hold[HYB]) == 2900
+    assert table.episodes_to_zero(absorbing[table.AUG]) == 14700
+    assert table.final(absorbing[HYB]).mean() == pytest.approx(56.1, abs=0.05)
+    p = stats.ttest_ind(table.final(absorbing[HYB]), table.final(absorbing[table.AUG]),
+                        equal_var=False).pvalue
+    assert p == pytest.approx(0.003, abs=0.0005)
+    assert table.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])

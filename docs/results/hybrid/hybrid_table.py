@@ -3,6 +3,8 @@
     python docs/results/hybrid/hybrid_table.py pack OUT/fig7.csv OUT/fig7.json PROTOCOL
         -> docs/results/hybrid/hybrid_PROTOCOL.npz (each run's mean return per 100 episodes,
            its seed, steps and tile census; the CSV itself is not committed)
+    python docs/results/hybrid/hybrid_table.py pack OUT/fig7.csv OUT/fig7.json hold --name probe_a
+        -> docs/results/hybrid/hybrid_probe_a.npz (an exploratory probe: summarised, not tested)
     python docs/results/hybrid/hybrid_table.py table [--png FILE]
         -> the markdown tables of RESULTS.md and a JSON summary (hybrid_table.json), from the
            committed .npz files only
@@ -33,7 +35,7 @@ HYB, DS, AUG = "dSARSA(0.92)+hyb", "dSARSA(0.92)", "SARSA(0.92)+aug"
 ARMS = (HYB, DS, AUG)
 
 
-def pack(csv_path: Path, json_path: Path, protocol: str) -> Path:
+def pack(csv_path: Path, json_path: Path, protocol: str, name: str | None = None) -> Path:
     meta = json.loads(json_path.read_text())
     returns: dict[tuple[str, int], dict[int, float]] = {}
     with open(csv_path, newline="") as f:
@@ -62,9 +64,11 @@ def pack(csv_path: Path, json_path: Path, protocol: str) -> Path:
                                                   for r in runs])
         out[f"{key}__distinct_tiles"] = np.array([info[r]["tiles"]["distinct_tiles"]
                                                   for r in runs], dtype=np.int64)
-    dest = HERE / f"hybrid_{protocol}.npz"
+    cfg = meta["config"]
+    dest = HERE / f"hybrid_{name or protocol}.npz"
     np.savez_compressed(dest, protocol=protocol, block=BLOCK, date=meta["date"],
-                        complete=bool(meta["complete"]), **out)
+                        complete=bool(meta["complete"]), alpha=cfg["alphas"],
+                        table_size=cfg["table_size"], base_seed=cfg["seed"], **out)
     return dest
 
 
@@ -73,7 +77,10 @@ def _key(method: str) -> str:
 
 
 def load(protocol: str) -> dict[str, np.ndarray] | None:
-    path = HERE / f"hybrid_{protocol}.npz"
+    return load_file(HERE / f"hybrid_{protocol}.npz")
+
+
+def load_file(path: Path) -> dict[str, np.ndarray] | None:
     if not path.exists():
         return None
     z = np.load(path)
@@ -222,11 +229,12 @@ def main() -> None:
     pk.add_argument("csv", type=Path)
     pk.add_argument("json", type=Path)
     pk.add_argument("protocol", choices=("hold", "absorbing"))
+    pk.add_argument("--name", help="output stem instead of the protocol (probes)")
     tb = sub.add_parser("table")
     tb.add_argument("--png", type=Path)
     args = p.parse_args()
     if args.cmd == "pack":
-        print(pack(args.csv, args.json, args.protocol))
+        print(pack(args.csv, args.json, args.protocol, args.name))
         return
     present = [(proto, arms) for proto in ("hold", "absorbing")
                if (arms := load(proto)) is not None and all(m in arms for m in ARMS)]
@@ -234,8 +242,26 @@ def main() -> None:
     tests = [t for r in results for t in r["tests"]]
     for t, adj in zip(tests, holm([t["p"] for t in tests]), strict=True):
         t["p_holm"] = adj
+    probes = []
+    for path in sorted(HERE.glob("hybrid_probe_*.npz")):
+        z = np.load(path)
+        for m, b in load_file(path).items():
+            probes.append({"probe": path.stem, "protocol": str(z["protocol"]), "method": m,
+                           "alpha": z["alpha"].tolist(), "table_size": int(z["table_size"]),
+                           "runs": int(b.shape[0]), "auc": auc(b).tolist(),
+                           "final": final(b).tolist(), "episodes_to_0": episodes_to_zero(b)})
     print(markdown(results))
-    (HERE / "hybrid_table.json").write_text(json.dumps(results, indent=1) + "\n")
+    if probes:
+        print("| probe | method | α | table | runs | AUC | final | episodes to 0 |")
+        print("|---|---|---|---|---|---|---|---|")
+        for pr in probes:
+            a, f = np.array(pr["auc"]), np.array(pr["final"])
+            print(f"| {pr['probe']} ({pr['protocol']}) | {pr['method']} | {pr['alpha']} | "
+                  f"2^{int(math.log2(pr['table_size']))} | {pr['runs']} | "
+                  f"{a.mean():.1f} ± {a.std(ddof=1):.1f} | {f.mean():.1f} ± {f.std(ddof=1):.1f} | "
+                  f"{_fmt(pr['episodes_to_0'], 0)} |")
+    (HERE / "hybrid_table.json").write_text(
+        json.dumps({"comparisons": results, "probes": probes}, indent=1) + "\n")
     if args.png:
         figure(present, args.png)
 
