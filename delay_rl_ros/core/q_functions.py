@@ -1,6 +1,7 @@
 """Action-value functions as sparse linear maps: a table for grid worlds, tile coding for arms.
 
-Both expose the same small protocol used by ``TDAgent`` and by the offline loops:
+Both (and ``HybridTileQ``, two tile codings summed) expose the same small protocol used by
+``TDAgent`` and by the offline loops:
 ``weights`` (flat float64), ``n_active`` (features per pair), ``n_actions`` (discrete grid),
 ``features(state, action)`` and ``grid_values(state)``.
 """
@@ -11,7 +12,13 @@ import numba
 import numpy as np
 
 from delay_rl_ros.core.td import q_value
-from delay_rl_ros.core.tile_coding import TileCoder, grid_features, scale_point, tile_features
+from delay_rl_ros.core.tile_coding import (
+    TileCoder,
+    grid_coordinates,
+    grid_features,
+    scale_point,
+    tile_features,
+)
 
 
 class TabularQ:
@@ -52,13 +59,14 @@ class TabularQ:
 
 
 @numba.njit(cache=True)
-def tile_q_grid_values(weights, state, inv_widths, periods, wrap_tiles, grid_scaled,
+def tile_q_grid_values(weights, state, inv_widths, periods, wrap_tiles, grid_coords,
                        n_tilings, mask, state_buf, feat_buf, out) -> None:
-    """Q(state, a) for every grid action into ``out`` (feature indices left in ``feat_buf``)."""
+    """Q(state, a) for every grid action into ``out`` (feature indices left in ``feat_buf``);
+    ``grid_coords`` is the grid's ``tile_coding.grid_coordinates``."""
     n_state = state.shape[0]
     scale_point(state, inv_widths[:n_state], periods[:n_state], state_buf)
-    grid_features(state_buf, wrap_tiles, grid_scaled, n_tilings, mask, feat_buf)
-    for a in range(grid_scaled.shape[0]):
+    grid_features(state_buf, wrap_tiles, grid_coords, n_tilings, mask, feat_buf)
+    for a in range(grid_coords.shape[1]):
         out[a] = q_value(weights, feat_buf[a])
 
 
@@ -108,6 +116,8 @@ class TileCodedQ:
         self.action_grid = grid
         self.n_actions = grid.shape[0]
         self.grid_scaled = grid * self.coder.inv_widths[self.state_dims:]
+        self.grid_coords = grid_coordinates(self.grid_scaled, self.state_dims,
+                                            self.coder.n_tilings, self.coder.wrap_tiles)
         # Tiles are the sum of n_tilings weights: spread the initial value over them.
         self.weights = np.full(self.coder.table_size, float(initial_value) / self.n_active)
         self._state_buf = np.empty(self.state_dims)
@@ -138,9 +148,58 @@ class TileCodedQ:
         """Q(state, a) for every grid action."""
         c = self.coder
         tile_q_grid_values(self.weights, self._state(state), c.inv_widths, c.periods,
-                           c.wrap_tiles, self.grid_scaled, c.n_tilings, c.mask,
+                           c.wrap_tiles, self.grid_coords, c.n_tilings, c.mask,
                            self._state_buf, self._grid_feat, self._values)
         return self._values.copy()
 
     def value(self, state, action) -> float:
         return float(q_value(self.weights, self.features(state, action)))
+
+
+class HybridTileQ:
+    """The hybrid's Q (``agents.HybridAgent``): ``Q(i, a) = Q_m(s, a) + Q_r(i, a)``.
+
+    ``memoryless`` codes ``(s, a)``, ``augmented`` codes ``(i, a)`` with ``i`` the augmented
+    state ``(s, a_{k−1}, …)`` whose first ``memoryless.state_dims`` values are ``s``. Both hash
+    into one weight table (``weights``, shared); their different dimension counts keep their
+    tiles apart but for hash collisions. States given to this class are augmented.
+    """
+
+    def __init__(self, memoryless: TileCodedQ, augmented: TileCodedQ) -> None:
+        if augmented.state_dims <= memoryless.state_dims:
+            raise ValueError("the augmented coding must have more state dimensions "
+                             f"({augmented.state_dims}) than the memoryless one "
+                             f"({memoryless.state_dims})")
+        if (augmented.weights.size != memoryless.weights.size
+                or augmented.n_active != memoryless.n_active
+                or not np.array_equal(augmented.action_grid, memoryless.action_grid)):
+            raise ValueError("the two codings need the same table size, tilings and grid")
+        augmented.weights = memoryless.weights
+        self.memoryless = memoryless
+        self.augmented = augmented
+        self.weights = memoryless.weights
+        self.n_active = memoryless.n_active  # per coding: each part's step size is α / n_active
+        self.action_grid = memoryless.action_grid
+        self.n_actions = memoryless.n_actions
+        self.state_dims = augmented.state_dims
+        self.action_dims = augmented.action_dims
+
+    def memoryless_state(self, state) -> np.ndarray:
+        """``s`` of the augmented state ``i`` (a one-line error for a wrong length)."""
+        i = self.augmented._state(state)
+        return i[:self.memoryless.state_dims]
+
+    def features(self, state, action) -> np.ndarray:
+        """Active features of the sum: the memoryless ones of ``(s, a)``, then the augmented
+        ones of ``(i, a)`` (``Q = Σ w`` over them)."""
+        return np.concatenate([self.memoryless.features(self.memoryless_state(state), action),
+                               self.augmented.features(state, action)])
+
+    def grid_values(self, state) -> np.ndarray:
+        """Q(i, a) = Q_m(s, a) + Q_r(i, a) for every grid action (the policy's scores)."""
+        return (self.memoryless.grid_values(self.memoryless_state(state))
+                + self.augmented.grid_values(state))
+
+    def value(self, state, action) -> float:
+        return (self.memoryless.value(self.memoryless_state(state), action)
+                + self.augmented.value(state, action))

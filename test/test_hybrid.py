@@ -1,0 +1,275 @@
+"""The hybrid learner dSARSA(λ)+hyb (issue 20 item 4): name, Q, update, jitted run, live learner.
+
+* ``Method.parse`` knows '+hyb' (dSARSA only) and ``make_agent``/``build_learner`` build a
+  ``HybridAgent`` on a ``HybridTileQ``;
+* its Q is the sum of the memoryless and the augmented coding; one step moves both parts;
+* the jitted arm run equals an independent step-by-step Python loop of ``HybridAgent`` +
+  ``DelayedTwoLinkArmEnv`` (the same random stream: numba's generator is numpy's MT19937);
+* the live learner feeds it and replays it bit for bit, and learn-from-bag rebuilds it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
+from delay_rl_ros.bench.speed.bags import simulate_stack
+from delay_rl_ros.core.agents import AugmentedState, HybridAgent, Method, TDAgent, make_agent
+from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
+from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
+from delay_rl_ros.core.q_functions import HybridTileQ
+from delay_rl_ros.core.runs.arm import paper_arm_q, random_start_states, run_arm
+from delay_rl_ros.core.td import epsilon_greedy
+
+HYB = "dSARSA(0.92)+hyb"
+H = 0.05
+TAU = 0.74
+
+
+def _agent(table_size=2**16, seed=0) -> HybridAgent:
+    q = paper_arm_q(1, table_size=table_size, hybrid=True)
+    return make_agent(q, HYB, alpha=0.4, gamma=0.98, epsilon=0.05, seed=seed)
+
+
+def test_the_method_parses_and_only_after_dsarsa():
+    m = Method.parse(HYB)
+    assert (m.hybrid, m.augmented, m.delay_aware, m.family, m.lam) == (True, True, True,
+                                                                       "SARSA", 0.92)
+    assert m.name == HYB and m.update_action == "effective"
+    assert not Method.parse("SARSA(0.92)+aug").hybrid
+    for bad in ("SARSA(0.92)+hyb", "dQ(0.8)+hyb", "Q(0)+hyb"):
+        with pytest.raises(ValueError, match="'\\+hyb' applies to dSARSA"):
+            Method.parse(bad)
+    assert isinstance(_agent(), HybridAgent)
+    assert type(make_agent(paper_arm_q(table_size=2**10), "dSARSA(0.92)", alpha=0.4,
+                           gamma=0.98, epsilon=0.05)) is TDAgent
+    with pytest.raises(ValueError, match="previous action"):
+        paper_arm_q(0, table_size=2**10, hybrid=True)
+
+
+def test_q_is_the_sum_of_the_memoryless_and_the_augmented_coding():
+    q = paper_arm_q(1, table_size=2**12, hybrid=True)
+    assert isinstance(q, HybridTileQ) and q.augmented.weights is q.weights
+    q.weights[:] = np.random.default_rng(0).normal(size=q.weights.size)
+    i = np.array([0.3, -1.2, 0.5, -0.1, 0.75, -0.5])  # (s, a_{k−1})
+    a = np.array([-1.5, 1.0])
+    mem, aug = q.memoryless, q.augmented
+    expected = mem.value(i[:4], a) + aug.value(i, a)
+    assert q.value(i, a) == pytest.approx(expected, abs=1e-12)
+    feats = q.features(i, a)
+    assert feats.size == 32 and q.weights[feats].sum() == pytest.approx(expected, abs=1e-12)
+    np.testing.assert_allclose(q.grid_values(i),
+                               mem.grid_values(i[:4]) + aug.grid_values(i), atol=1e-12)
+    # the previous action matters only to the augmented part
+    j = i.copy()
+    j[4:] = (-0.75, 0.5)
+    assert mem.value(j[:4], a) == mem.value(i[:4], a) and aug.value(j, a) != aug.value(i, a)
+
+
+def test_one_update_moves_both_codings():
+    agent = _agent()
+    q = agent.q
+    i0, i1 = np.array([0.2, 0.1, 0.0, 0.0, 0.75, 0.0]), np.array([0.21, 0.1, 0.1, 0.0, 0.0, 0.5])
+    a0, a1 = q.action_grid[7], q.action_grid[12]
+    eff0 = TAU * i0[4:] + (1 - TAU) * a0
+    eff1 = TAU * a0 + (1 - TAU) * a1
+    mem_feats = q.memoryless.features(i0[:4], eff0)
+    aug_feats = q.augmented.features(i0, a0)
+    delta = agent.learn(i0, eff0, 1.0, i1, eff1, selected=(a0, a1))
+    assert delta == pytest.approx(1.0)  # all weights were 0
+    step = 0.4 / 16
+    np.testing.assert_allclose(q.weights[aug_feats], step * 1.0)  # Q_r by the sum's error
+    np.testing.assert_allclose(q.weights[mem_feats], step * 1.0)  # Q_m by dSARSA's error
+    assert len(agent.traces) == 16 and len(agent.memoryless_traces) == 16
+    with pytest.raises(ValueError, match="selected actions"):
+        agent.learn(i0, eff0, 1.0, i1, eff1)
+    agent.end_episode()
+    assert len(agent.traces) == len(agent.memoryless_traces) == 0
+
+
+WIDE = (1.0, 2.0)  # a goal region a nearly random policy reaches within a few steps
+
+
+def _python_hybrid_run(seed: int, n_episodes: int, episode_seconds: float, table_size: int,
+                       goal_protocol: str, goal: tuple[float, float]):
+    """The jitted run's protocol step by step through the public API (constant τ, eq. 9)."""
+    rng = np.random.default_rng(seed)
+    starts = random_start_states(n_episodes, rng)
+    draws = np.random.RandomState(int(rng.integers(2**31)))  # = numba's np.random stream
+    agent = _agent(table_size)
+    q, grid = agent.q, agent.q.action_grid
+    f = (TAU * H) / H  # the jitted run's nominal fraction
+    env = DelayedTwoLinkArmEnv(delay_steps=TAU, episode_seconds=episode_seconds,
+                               goal=goal_protocol, goal_angle=goal[0], goal_velocity=goal[1])
+    returns = []
+
+    def select(state):
+        return epsilon_greedy(q.grid_values(state), 0.05, draws.random_sample(),
+                              draws.random_sample())[0]
+
+    for ep in range(n_episodes):
+        agent.end_episode()
+        x, _ = env.reset(options={"state": starts[ep]})
+        aug = AugmentedState(TAU, np.zeros(2))
+        chosen = [np.zeros(2)]  # a_{−1} = 0: the arm starts unactuated
+        i = aug.state(x)
+        a = select(i)
+        aug.push(grid[a])
+        chosen.append(grid[a])
+        total = 0.0
+        for k in range(env.episode_steps):
+            x, r, terminated, _, _ = env.step(grid[a])
+            total += r
+            if terminated:  # absorbing goal: no successor, no selection
+                eff = f * chosen[k] + (1.0 - f) * chosen[k + 1]
+                agent.learn(i, eff, r, i, eff, terminal=True, selected=(grid[a], grid[a]))
+                break
+            i_next = aug.state(x)
+            a_next = select(i_next)
+            aug.push(grid[a_next])
+            chosen.append(grid[a_next])
+            eff = f * chosen[k] + (1.0 - f) * chosen[k + 1]
+            eff_next = f * chosen[k + 1] + (1.0 - f) * chosen[k + 2]
+            agent.learn(i, eff, r, i_next, eff_next, selected=(grid[a], grid[a_next]))
+            i, a = i_next, a_next
+        returns.append(total)
+    return np.array(returns), q.weights
+
+
+@pytest.mark.parametrize("goal_protocol, goal, episodes", [("hold", (0.17, 0.2), 10),
+                                                          ("absorbing", WIDE, 40)])
+def test_the_jitted_arm_run_equals_the_hybrid_agent_step_by_step(goal_protocol, goal, episodes):
+    kwargs = dict(seed=5, n_episodes=episodes, episode_seconds=1.0, table_size=2**14,
+                  goal_protocol=goal_protocol, goal=goal)
+    ref_returns, ref_weights = _python_hybrid_run(**kwargs)
+    info = {}
+    returns, _, q = run_arm(HYB, delay_steps=TAU, effective="constant", info=info,
+                            count_tiles=True, **kwargs)
+    assert isinstance(q, HybridTileQ)
+    if goal_protocol == "absorbing":
+        assert (info["episode_steps"] < 20).sum() >= 3, "the test needs terminal updates"
+    np.testing.assert_array_equal(returns, ref_returns)
+    assert np.count_nonzero(ref_weights) > 500
+    np.testing.assert_allclose(q.weights, ref_weights, rtol=1e-9, atol=1e-12)
+    # the census counts the tiles of both codings: more than 16 per step of one pair
+    assert info["tiles"]["distinct_tiles"] > 16 * info["steps"] * 1.2
+    with pytest.raises(ValueError, match="HybridTileQ"):
+        run_arm(HYB, delay_steps=TAU, n_episodes=1, q=paper_arm_q(1, table_size=2**10))
+
+
+def _drive(learner, env, episodes, actions=None):
+    log = []
+    for ep in range(episodes):
+        x, _ = env.reset(seed=ep)
+        t = 0.0
+        while True:
+            d = learner.observe(t, x, action_index=None if actions is None else actions[len(log)])
+            log.append(d.action_index)
+            if d.episode_over:
+                learner.finish_episode(now=t)
+                break
+            learner.command_sent(d.stamp, receipt=t + 1e-4, sent=t + 2e-4)
+            x, _, _, _, info = env.step(d.torque)
+            learner.echo(d.stamp, d.stamp + info["command_delay"])
+            learner.process(now=t + H)
+            t = info["t"]
+    return log
+
+
+def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly():
+    def learner(seed):
+        return LiveLearner(_agent(seed=seed), LearnerConfig(h=H, episode_steps=12))
+
+    def env():
+        return DelayedTwoLinkArmEnv(delay_steps=TAU, jitter=0.004, episode_seconds=0.6, seed=5)
+
+    live = learner(11)
+    actions = _drive(live, env(), 3)
+    replay = learner(999)
+    _drive(replay, env(), 3, actions)
+    assert live.update_count == replay.update_count == 3 * 12
+    np.testing.assert_array_equal(live.agent.q.weights, replay.agent.q.weights)
+    assert live.augment is not None and live.augment.m == 1
+
+
+def test_build_learner_and_learn_from_bag_rebuild_the_hybrid(tmp_path):
+    params = {"algorithm": HYB, "table_size": 2**16}
+    built = build_learner(load_learner_parameters(overrides=params | {"seed": 1})[0])
+    assert isinstance(built.agent, HybridAgent) and isinstance(built.agent.q, HybridTileQ)
+    sim = simulate_stack(tmp_path / "run", 20.0, params=params, seed=13)
+    learner, report = learn_from_bag(tmp_path / "run",
+                                     load_learner_parameters(overrides=params | {"seed": 13})[0],
+                                     tmp_path / "out.ckpt")
+    np.testing.assert_array_equal(learner.agent.q.weights, sim.learner.agent.q.weights)
+    assert report.updates == sim.learner.agent.updates > 300
+
+
+
+def test_train_arm_trains_the_hybrid_and_the_live_learner_resumes_it(tmp_path):
+    from delay_rl_ros.core.checkpoint import save_checkpoint
+    from delay_rl_ros.experiments.delays import DelayDistribution
+    from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
+
+    params = load_learner_parameters(overrides={"algorithm": HYB, "table_size": 2**14})[0]
+    delays = DelayDistribution(TAU * H)
+    spec = TrainSpec(params, delays, episodes=200, seed=1, eval_episodes=5)
+    result, trained = train_run(spec)
+    assert isinstance(trained.agent, HybridAgent) and np.any(trained.agent.q.weights != 0)
+    ckpt = tmp_path / "h.ckpt"
+    save_checkpoint(ckpt, checkpoint_of(trained, spec, result))
+    from delay_rl_ros.analysis.learn_from_bag import resume_learner
+
+    live = build_learner(params)
+    resume_learner(live, ckpt)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        i = np.concatenate([rng.uniform(-3, 3, 4), live.grid[rng.integers(25)]])
+        np.testing.assert_array_equal(trained.agent.q.grid_values(i), live.agent.q.grid_values(i))
+
+
+def test_grid_features_equal_the_point_features_on_any_grid_order():
+    """The grid evaluation (the hybrid's speed: precomputed action coordinates, the first
+    action dimension hashed once per run of rows sharing it) gives the point-by-point
+    features for any order of the grid's rows."""
+    from delay_rl_ros.core.tile_coding import TileCoder, grid_coordinates, grid_features
+
+    rng = np.random.default_rng(3)
+    coder = TileCoder([0.3, 0.3, 3.0, 3.0, 1.0, 1.0, 1.0, 1.0], 16, 2**20,
+                      [2 * np.pi, 2 * np.pi, 0, 0, 0, 0, 0, 0])
+    grid = paper_arm_q(table_size=2**10).action_grid
+    out = np.empty((25, 16), dtype=np.int64)
+    for order in (np.arange(25), rng.permutation(25)):
+        g = grid[order]
+        coords = grid_coordinates(g * coder.inv_widths[6:], 6, 16, coder.wrap_tiles)
+        for _ in range(20):
+            i = np.concatenate([rng.uniform(-4, 4, 4), g[rng.integers(25)]])
+            grid_features(coder.scale(np.concatenate([i, g[0]]))[:6], coder.wrap_tiles, coords,
+                          16, coder.mask, out)
+            for a in range(25):
+                np.testing.assert_array_equal(out[a], coder.features(np.concatenate([i, g[a]])))
+
+
+def test_the_committed_hybrid_runs_recompute_the_published_numbers():
+    """docs/RESULTS.md's hybrid tables come from docs/results/hybrid/*.npz (a sample)."""
+    import importlib.util
+    from pathlib import Path
+
+    from scipy import stats
+
+    path = Path(__file__).resolve().parents[1] / "docs/results/hybrid/hybrid_table.py"
+    spec = importlib.util.spec_from_file_location("hybrid_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    hold, absorbing = table.load("hold"), table.load("absorbing")
+    assert {b.shape for b in hold.values()} == {(10, 200)}
+    assert table.final(hold[HYB]).mean() == pytest.approx(90.0, abs=0.05)
+    assert table.auc(hold[table.AUG]).mean() == pytest.approx(382.0, abs=0.05)
+    assert table.episodes_to_zero(hold[HYB]) == 2900
+    assert table.episodes_to_zero(absorbing[table.AUG]) == 14700
+    assert table.final(absorbing[HYB]).mean() == pytest.approx(56.1, abs=0.05)
+    p = stats.ttest_ind(table.final(absorbing[HYB]), table.final(absorbing[table.AUG]),
+                        equal_var=False).pvalue
+    assert p == pytest.approx(0.003, abs=0.0005)
+    assert table.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
