@@ -50,4 +50,5 @@
     # Safety (docs/REAL_ARM.md): a violation commands zero torque and disarms until ~/arm
     # position_limits: [-3.0, 3.0, -2.5, 2.5]  # [low, high] per joint (rad); default: none
     max_speed: 0.0              # |joint velocity| limit (rad/s); 0 = none
+    rearm_after_silence: false  # false: a silence of state_timeout disarms until ~/arm
     diagnostics_period: 1.0     # wall s between /diagnostics messages (0: only on news)

@@ -142,7 +142,8 @@ def closed_loop_graph(delay: float = PAPER_DELAY, jitter: float = 0.0,
                   "type": "sensor_msgs/msg/JointState", "delay": float(delay),
                   "jitter": float(jitter), "seed": seed} | sim_time),
         NodeSpec("learner_node", "learner_node", cfg / "learner_node.yaml",
-                 {"algorithm": algorithm, "seed": seed} | sim_time | (learner_parameters or {}),
+                 {"algorithm": algorithm, "seed": seed, "rearm_after_silence": True} | sim_time
+                 | (learner_parameters or {}),  # a restarted sim: learning goes on
                  {"command": "command_undelayed"}),
     ]
     if record:

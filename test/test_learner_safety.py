@@ -5,8 +5,9 @@ Over real DDS, in real processes: the sim in its ros2_control profile (it holds 
 command, as JointGroupEffortController does) and a learner commanding it through
 ``effort_controller/commands``. The probe records when each array reaches the plant's topic;
 each case must show a zero array within 100 ms of its event (for a silence: of
-``state_timeout`` after the last state). The ROS-free parts (the outbox's zero torque at an
-episode's end, limits, the journal of a disarm) are tested on the loop directly.
+``state_timeout`` after the last state), and no other command until re-armed (a silence
+disarms: ``rearm_after_silence`` is false by default). The ROS-free parts (the outbox's zero
+torque at an episode's end, limits, the journal of a disarm) are tested on the loop directly.
 """
 
 from __future__ import annotations
@@ -76,17 +77,33 @@ def test_zero_torque_within_100_ms_of_every_way_out(ros, event):
         t_stop = time.monotonic()
         ros.spin_for(0.05)  # states already on the way
         t_event = max([t_stop] + [s for s in probe.states if s <= t_stop + 0.05]) + STATE_TIMEOUT
+    # a signal: the zero comes after it; a silence: the zero may come a little before our
+    # estimate of its instant (the processes' clocks and schedules differ)
+    since = t_event if event.startswith("SIG") else t_event - 0.05
     try:
         deadline = time.monotonic() + 5  # (wait_for would fail on the process stopped on purpose)
-        while probe.zero_after(t_event - 0.05) is None and time.monotonic() < deadline:
+        while probe.zero_after(since) is None and time.monotonic() < deadline:
             ros.spin_for(0.01)
-        latency = probe.zero_after(t_event - 0.05) - t_event
+        latency = probe.zero_after(since) - t_event
         assert latency < 0.1, f"zero torque {latency * 1e3:.0f} ms after {event}"
         ros.spin_for(0.5)
-        zero_at = probe.zero_after(t_event - 0.05)
+        zero_at = probe.zero_after(since)
         assert probe.nonzero_after(zero_at) == [], "commanded again after the stop"
         if event.startswith("SIG"):
             assert learner.proc.wait(10) == 0, learner.log()[-2000:]
+        if event == "sim stopped":  # states again: the learner stays disarmed until re-armed
+            os.kill(sim.proc.pid, signal.SIGCONT)
+            t_back = time.monotonic()
+            ros.wait_for(lambda: len([s for s in probe.states if s > t_back]) > 20, 10,
+                         "states again")
+            ros.spin_for(0.5)
+            assert probe.nonzero_after(zero_at) == [], "commanded again before re-armed"
+            arm = ros.node.create_client(SetBool, "learner_node/arm")
+            ros.wait_for(arm.service_is_ready, 10, "the arm service")
+            future = arm.call_async(SetBool.Request(data=True))
+            ros.wait_for(future.done, 10, "the arm service's answer")
+            t_armed = time.monotonic()
+            ros.wait_for(lambda: len(probe.nonzero_after(t_armed)) > 5, 10, "commands again")
     finally:
         if event == "sim stopped":
             os.kill(sim.proc.pid, signal.SIGCONT)

@@ -50,7 +50,7 @@ EPISODE_END = -2   # the state ended the episode: nothing sent, the episode fini
 RESET_DONE, RESET_FAILED, RESET_GIVEN_UP, RESET_UNAVAILABLE = range(1, 5)
 PARAMETER_CODES = {"alpha": 1, "epsilon": 2, "train": 3}
 PARAMETER_NAMES = {v: k for k, v in PARAMETER_CODES.items()}
-DISARM_REASONS = ("service", "estop", "position_limit", "speed_limit", "error")
+DISARM_REASONS = ("service", "estop", "position_limit", "speed_limit", "error", "silence")
 
 
 def float_bits(value: float) -> int:

@@ -73,6 +73,7 @@ class LoopConfig:
     max_speed: float = 0.0         # rad/s on any joint; 0: none
     estimate_velocity: bool = False  # missing/NaN velocities estimated from the positions
     continuous_joints: Sequence[str] = ()  # wrapped to (-π, π]
+    rearm_after_silence: bool = False  # False: a silence disarms until ``arm`` (a real arm)
 
     def __post_init__(self) -> None:
         for name in ("state_timeout", "reset_timeout"):
@@ -384,18 +385,24 @@ class LearnerLoop:
                 self._mark()
                 self.journal.add(journal.SILENCE)
                 self.silence()
-                self.out.errors.append(f"no joint_states for {silent:.1f} s (state_timeout "
-                                       f"{self.config.state_timeout:g} s): zero torque")
+                self.out.errors.append(
+                    f"no joint_states for {silent:.1f} s (state_timeout "
+                    f"{self.config.state_timeout:g} s): zero torque"
+                    + ("" if self.config.rearm_after_silence else ", disarmed until ~/arm"))
         else:
             self._silence_handled = False
         if self.waiting_reset and wall > self._reset_deadline:
             self.reset_result(journal.RESET_GIVEN_UP)
 
     def silence(self) -> None:
-        """No state for ``state_timeout``: end the episode now, not when states come back."""
+        """No state for ``state_timeout``: end the episode now, not when states come back;
+        zero torque, and (unless ``rearm_after_silence``) disarmed until re-armed."""
         if self.learner.steps:
             self._updated(self.learner.interrupt())
         self.out.zero_torque = True
+        if not self.config.rearm_after_silence and self.armed:
+            self.armed = False
+            self.disarm_reason = f"silence: no joint_states for {self.config.state_timeout:g} s"
 
     def clock_jumped(self, delta_ns: int) -> None:
         """The node clock jumped back (a restarted simulator's /clock): a new time line."""

@@ -135,6 +135,10 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "continuous_joints": (STRING_LIST, "joints whose positions come unwrapped (ros2_control's "
                                        "continuous joints): wrapped to (-π, π] before tile "
                                        "coding and the goal test"),
+    "rearm_after_silence": (_LOOP.rearm_after_silence,
+                            "safety: false (a real arm): a silence of state_timeout disarms "
+                            "until ~/arm; true (a simulator that restarts): learning resumes "
+                            "when states come back"),
     "position_limits": (FLOAT_LIST,
                         "safety: [low, high] per joint (rad, joint_names order); a state outside "
                         "commands zero torque and disarms until ~/arm; empty: no limit"),
@@ -330,6 +334,7 @@ def loop_config(params: dict[str, Any]) -> LoopConfig:
                       position_limits=tuple(params.get("position_limits") or ()),
                       estimate_velocity=bool(params.get("estimate_velocity", False)),
                       continuous_joints=tuple(params.get("continuous_joints") or ()),
+                      rearm_after_silence=bool(params.get("rearm_after_silence", False)),
                       max_speed=float(params.get("max_speed", 0.0)))
 
 

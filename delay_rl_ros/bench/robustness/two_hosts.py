@@ -136,7 +136,8 @@ def stack_run(hosts: TwoHosts | None, seconds: float, cut_at: float | None = Non
                   "type": "sensor_msgs/msg/JointState", "delay": delay}),
         NodeSpec("learner_node", "learner_node", cfg / "learner_node.yaml",
                  {"seed": 1, "reset_service": "", "checkpoint_period": 0.0,
-                  "control_period": h}, {"command": "command_undelayed"}),
+                  "control_period": h, "rearm_after_silence": True},  # a cut link heals
+                 {"command": "command_undelayed"}),
         NodeSpec("sim_node", "sim_node", cfg / "sim_node.yaml",
                  {"publish_period": h, "command_timeout": command_timeout, "seed": 1,
                   "wait_for_subscribers": 2}),
