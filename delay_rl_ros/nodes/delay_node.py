@@ -26,7 +26,7 @@ dropped_overflow, dropped_malformed, publish_errors, the queue depth and the rel
 (actual − scheduled send time) p50/p99/max [s] over the last 1000 releases.
 """
 
-# A little over 400 lines: one node whose receive callback, release thread (or re-armed timer) and
+# A little under 400 lines: one node whose receive callback, release thread (or re-armed timer) and
 # clock-jump handling share one queue under one condition variable, so they stay in one class; the
 # schedule itself (delay, jitter, order, drops) is ROS-free in ``core.delay_queue``.
 # (A comment, not the docstring: the docstring is the node's --help.)
@@ -43,13 +43,15 @@ from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
 from rclpy.duration import Duration
 
 from delay_rl_ros.core.delay_queue import (
+    PARAMETERS,
+    RUNTIME_VALIDATORS,
     DelayQueue,
     LatenessStats,
     WakeMargin,
+    positive_seconds,
     seconds_to_ns,
     validate_delay,
     validate_max_queue,
-    validate_probability,
     validate_seed,
 )
 from delay_rl_ros.nodes.common import (
@@ -66,52 +68,6 @@ from delay_rl_ros.nodes.common import (
 CDR_HEADER_BYTES = 4
 #: A DDS reception stamp older than this (system clock stepped?) is ignored for the receipt time.
 MAX_RECEIPT_AGE_NS = 1_000_000_000
-
-# name → (default, description); the ones in RUNTIME_VALIDATORS may change at run time
-PARAMETERS: dict[str, tuple[Any, str]] = {
-    "input_topic": ("input", "Topic to relay from (relative: remappable)."),
-    "output_topic": ("output", "Topic to relay to (relative: remappable)."),
-    "type": ("", "Explicit message type, e.g. 'sensor_msgs/msg/JointState', used when no "
-             "publisher exists yet; empty = take it from the input topic's publishers."),
-    "delay": (0.0, "Mean added delay [s] >= 0; settable at run time (applies to messages "
-              "received afterwards)."),
-    "jitter": (0.0, "Jitter half-width [s] >= 0: each message waits delay + U(-jitter, "
-               "+jitter), clipped at >= 0; settable at run time."),
-    "drop_probability": (0.0, "Probability in [0, 1] that a received message is dropped; "
-                         "settable at run time."),
-    "keep_order": (True, "True: a message never leaves before its predecessor (jitter "
-                   "delays, never reorders). False: jitter may reorder."),
-    "max_queue": (1000, "Messages held at most; when full, a new message evicts the OLDEST "
-                  "held one (counted as dropped_overflow)."),
-    "seed": (-1, "Seed of the jitter/drop random draws (-1: random from the OS)."),
-    "use_wall_clock": (False, "Schedule on the steady wall clock instead of the node clock "
-                       "(which follows /clock under use_sim_time)."),
-    "release_thread": (True, "Release from a dedicated thread sleeping until each message is "
-                       "due (sub-ms precise) when the schedule clock is the wall/system clock; "
-                       "false, or use_sim_time, uses a re-armed ROS timer on the node clock."),
-    "release_spin_max": (0.001, "Release thread: wake up to this much [s] before a message "
-                         "is due and yield-spin the rest; the margin adapts to the measured "
-                         "wake-up lateness (p90), this caps it. 0 = never spin."),
-    "qos_depth": (10, "KEEP_LAST depth of the input subscription and output publisher."),
-    "discovery_period": (0.2, "Seconds between looks for a publisher on input_topic while "
-                         "none has been found."),
-    "diagnostics_period": (1.0, "Seconds between /diagnostics messages (0 disables)."),
-}
-
-RUNTIME_VALIDATORS = {
-    "delay": lambda v: validate_delay(v, "delay"),
-    "jitter": lambda v: validate_delay(v, "jitter"),
-    "drop_probability": lambda v: validate_probability(v, "drop_probability"),
-}
-
-
-def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
-    value = validate_delay(value, name)
-    if not (value >= 0.0 if allow_zero else value > 0.0):
-        raise ValueError(f"parameter '{name}' must be {'>= 0' if allow_zero else '> 0'}, "
-                         f"got {value!r}")
-    return value
-
 
 class DelayNode(RelayNode):
     """Raw relay ``input_topic`` → ``output_topic`` through a DelayQueue."""
@@ -131,8 +87,9 @@ class DelayNode(RelayNode):
             except ValueError as exc:
                 raise ValueError(f"parameter 'type': {exc}") from None
         self._depth = validate_max_queue(p["qos_depth"], "qos_depth")
-        discovery_period = _positive("discovery_period", p["discovery_period"])
-        diag_period = _positive("diagnostics_period", p["diagnostics_period"], allow_zero=True)
+        discovery_period = positive_seconds("discovery_period", p["discovery_period"])
+        diag_period = positive_seconds("diagnostics_period", p["diagnostics_period"],
+                                       allow_zero=True)
         self._queue: DelayQueue[bytes] = DelayQueue(
             delay=p["delay"], jitter=p["jitter"], drop_probability=p["drop_probability"],
             max_queue=validate_max_queue(p["max_queue"]), keep_order=p["keep_order"],
