@@ -51,4 +51,5 @@
     # position_limits: [-3.0, 3.0, -2.5, 2.5]  # [low, high] per joint (rad); default: none
     max_speed: 0.0              # |joint velocity| limit (rad/s); 0 = none
     rearm_after_silence: false  # false: a silence of state_timeout disarms until ~/arm
+    max_torque_step: 0.0        # Nm a command may change per control step (slew limit); 0 = none
     diagnostics_period: 1.0     # wall s between /diagnostics messages (0: only on news)

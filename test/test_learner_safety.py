@@ -198,3 +198,27 @@ def test_a_position_limit_disarms_until_rearmed_and_the_replay_agrees():
     assert res.commands == 7 and not again.armed
     np.testing.assert_array_equal(again.learner.agent.q.weights, loop.learner.agent.q.weights)
     assert again.learner.interrupted_episodes == loop.learner.interrupted_episodes == 2
+
+
+def test_a_torque_slew_limit_bounds_each_step_and_the_limited_torque_is_learned():
+    sent: list[np.ndarray] = []
+    p, _ = load_learner_parameters(overrides={"seed": 3, "table_size": 4096, "reset_service": "",
+                                              "epsilon": 1.0, "max_torque_step": 0.4})
+    clock = _Io()
+    io = clock.io()
+    grid = build_loop(p, None).learner.grid
+    io.send = lambda s, a, limited=None: sent.append(grid[a] if limited is None else limited)
+    loop = build_loop(p, io)
+    for k in range(40):
+        _feed(loop, clock, k, [0.3, -0.2, 0.0, 0.0])
+    steps = np.diff(np.vstack([np.zeros(2), *sent]), axis=0)
+    assert len(sent) == 40 and np.abs(steps).max() <= 0.4 + 1e-12
+    assert any(not np.any(np.all(grid == s, axis=1)) for s in sent)  # some were limited
+    np.testing.assert_array_equal(loop.learner.steps[-1].action, sent[-1])  # what acted
+    # the journal replays it: the same limits, the same learning
+    entries, _ = journal.join_messages([np.frombuffer(loop.journal.take(), np.int64)])
+    again = build_loop(p, None)
+    x = (("joint1", "joint2"), [0.3, -0.2], [0.0, 0.0])
+    replay(again, entries, lambda _stamp: x)
+    np.testing.assert_array_equal(again.learner.agent.q.weights, loop.learner.agent.q.weights)
+    np.testing.assert_array_equal(again.learner.steps[-1].action, sent[-1])

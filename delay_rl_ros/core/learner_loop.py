@@ -74,6 +74,7 @@ class LoopConfig:
     estimate_velocity: bool = False  # missing/NaN velocities estimated from the positions
     continuous_joints: Sequence[str] = ()  # wrapped to (-π, π]
     rearm_after_silence: bool = False  # False: a silence disarms until ``arm`` (a real arm)
+    max_torque_step: float = 0.0   # Nm a joint's command may change per control step; 0: any
 
     def __post_init__(self) -> None:
         for name in ("state_timeout", "reset_timeout"):
@@ -90,6 +91,9 @@ class LoopConfig:
         if not (math.isfinite(self.max_speed) and self.max_speed >= 0):
             raise ValueError(f"max_speed must be >= 0 (0: no limit), got {self.max_speed}")
         self.continuous = continuous_flags(self.joint_names, self.continuous_joints)
+        if not (math.isfinite(self.max_torque_step) and self.max_torque_step >= 0):
+            raise ValueError(f"max_torque_step must be >= 0 (0: no limit), got "
+                             f"{self.max_torque_step}")
 
 
 @dataclass
@@ -121,7 +125,7 @@ class LoopIO:
     """The loop's outside world: clocks (ns) and the command output."""
 
     node_clock_ns: Callable[[], int]
-    send: Callable[[int, int], None]           # (stamp ns, action index)
+    send: Callable[..., None]  # (stamp ns, action index[, the torque sent, when limited])
     wall: Callable[[], float] = time.monotonic
     perf: Callable[[], float] = time.perf_counter
 
@@ -154,6 +158,7 @@ class LearnerLoop:
         self.last_state_wall: float | None = None
         self._silence_handled = False
         self.compute_times: list[float] = []
+        self._last_torque = np.zeros(len(cfg.joint_names))  # what acts now (slew limit)
 
     # ------------------------------------------------------------------ clocks
     def _check_now_ns(self, stamp_ns: int) -> int:
@@ -272,8 +277,12 @@ class LearnerLoop:
             self.journal.fill(at, journal.EPISODE_END, end_ns)
             self._end_episode(ns_to_seconds(end_ns))
             return
+        limited = self._slew_limited(decision.torque)
         if recorded is None:
-            self.io.send(stamp_ns, decision.action_index)
+            if limited is None:
+                self.io.send(stamp_ns, decision.action_index)
+            else:
+                self.io.send(stamp_ns, decision.action_index, limited)
             compute_ns = round((self.io.perf() - t0) * NS)
             sent_ns = self._clock_seen_ns = self.io.node_clock_ns()
             self.compute_times.append(compute_ns * 1e-9)
@@ -288,6 +297,18 @@ class LearnerLoop:
         if measured is not None:
             self._identify(stamp, *measured)
         self._updated(learner.process(sent))
+
+    def _slew_limited(self, torque: np.ndarray) -> np.ndarray | None:
+        """``torque`` within ``max_torque_step`` of the last command (None: unchanged)."""
+        step = self.config.max_torque_step
+        if step > 0:
+            limited = np.clip(torque, self._last_torque - step, self._last_torque + step)
+            if not np.array_equal(limited, torque):
+                self.learner.limit_last_action(limited)
+                self._last_torque = limited
+                return limited
+        self._last_torque = torque
+        return None
 
     def _identify(self, stamp: float, x, effort) -> None:
         """A state to the delay identification: positions as reported, the velocity only where
@@ -347,6 +368,7 @@ class LearnerLoop:
         self._updated(learner.finish_episode(now))
         out.episodes.append((learner.episode, float(ret), int(goal)))
         out.zero_torque = True  # the arm rests while the reset runs (or the next episode waits)
+        self._last_torque = np.zeros_like(self._last_torque)
         if learner.identifier is not None:
             learner.identifier.reset()  # the reset zeroes the torque: a fresh history
         if self.filter is not None and self.config.reset:
@@ -400,6 +422,7 @@ class LearnerLoop:
         if self.learner.steps:
             self._updated(self.learner.interrupt())
         self.out.zero_torque = True
+        self._last_torque = np.zeros_like(self._last_torque)
         if not self.config.rearm_after_silence and self.armed:
             self.armed = False
             self.disarm_reason = f"silence: no joint_states for {self.config.state_timeout:g} s"
@@ -450,6 +473,7 @@ class LearnerLoop:
         if self.learner.steps:
             self._updated(self.learner.interrupt())
         self.out.zero_torque = True
+        self._last_torque = np.zeros_like(self._last_torque)
         self.out.errors.append(f"disarmed ({reason}): {detail}; zero torque until re-armed")
 
 

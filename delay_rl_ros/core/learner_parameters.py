@@ -139,6 +139,10 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
                             "safety: false (a real arm): a silence of state_timeout disarms "
                             "until ~/arm; true (a simulator that restarts): learning resumes "
                             "when states come back"),
+    "max_torque_step": (_LOOP.max_torque_step, "safety: Nm a joint's command may change from "
+                                               "one control step to the next (a slew limit; "
+                                               "the torque sent is what is learned); 0: none",
+                        (0.0, 1e3)),
     "position_limits": (FLOAT_LIST,
                         "safety: [low, high] per joint (rad, joint_names order); a state outside "
                         "commands zero torque and disarms until ~/arm; empty: no limit"),
@@ -335,6 +339,7 @@ def loop_config(params: dict[str, Any]) -> LoopConfig:
                       estimate_velocity=bool(params.get("estimate_velocity", False)),
                       continuous_joints=tuple(params.get("continuous_joints") or ()),
                       rearm_after_silence=bool(params.get("rearm_after_silence", False)),
+                      max_torque_step=float(params.get("max_torque_step", 0.0)),
                       max_speed=float(params.get("max_speed", 0.0)))
 
 

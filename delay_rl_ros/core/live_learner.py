@@ -245,6 +245,14 @@ class LiveLearner:
         return Decision(float(stamp), int(action_index), torque, over, self.episode_return,
                         interrupted)
 
+    def limit_last_action(self, torque: np.ndarray) -> None:
+        """The last observation's command was limited (a torque slew limit): the torque sent,
+        not the one selected, is what acts (the effective action, the augmented state)."""
+        step = self.steps[-1]
+        step.action = np.asarray(torque, dtype=np.float64).copy()
+        if self.augment is not None and self.augment.m:
+            self.augment._past[-1] = step.action.copy()
+
     def command_sent(self, stamp: float, receipt: float, sent: float) -> None:
         """The command of observation ``stamp`` left the learner at ``sent`` (learner clock):
         its ``DelaySource`` makes its effect instant known (now, or by an echo later)."""

@@ -195,9 +195,11 @@ class LearnerNode(DelayRlNode):
         self._publish_outbox()
 
     # ------------------------------------------------------------------ outputs
-    def _send(self, stamp_ns: int, action_index: int) -> None:
-        """The command of the observation stamped ``stamp_ns``: grid action ``action_index``."""
-        self._publish_effort(_time(stamp_ns), self._grid_efforts[action_index])
+    def _send(self, stamp_ns: int, action_index: int, limited=None) -> None:
+        """The command of the observation stamped ``stamp_ns``: grid action ``action_index``
+        (``limited``: the torque the slew limit lets through instead)."""
+        self._publish_effort(_time(stamp_ns), self._grid_efforts[action_index] if limited is None
+                             else array("d", limited))
 
     def _publish_effort(self, stamp: Time, effort: array) -> None:
         self._command_msg.header.stamp = stamp
