@@ -13,7 +13,6 @@ import dataclasses
 import os
 import re
 import signal
-import struct
 import subprocess
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
-from delay_rl_ros.analysis.cdr import header_stamp_ns
+from delay_rl_ros.analysis.cdr import CdrError, header_stamp_ns
 from delay_rl_ros.bringup.node_processes import executable_command
 from delay_rl_ros.bringup.probe import ProbeNode
 from delay_rl_ros.bringup.session import START_ORDER
@@ -66,7 +65,7 @@ class Probe(ProbeNode):
     def _on_state(self, data: bytes) -> None:
         try:
             self.states.append((time.monotonic(), _stamp(data)))
-        except (struct.error, IndexError):  # a fuzzer's random bytes
+        except CdrError:  # a fuzzer's random bytes
             pass
 
     def _on_diag(self, m) -> None:

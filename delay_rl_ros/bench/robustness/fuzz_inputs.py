@@ -28,7 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 SAMPLE_BAG = REPO / "bags" / "sample" / "run"
 LEARNER_YAML = REPO / "config" / "learner_node.yaml"
 

@@ -37,7 +37,7 @@ import numpy as np
 from delay_rl_ros.bench.stats import load_average
 
 Row = dict[str, str]
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def _row(fault: str, action: str, outcome: str, lost: str) -> Row:
