@@ -116,7 +116,7 @@ def _issue(k, h, a, grid, hist, pend_time, pend_torque, ints, flts, delay, jitte
 def _begin_episode(qpos, qvel, continuous, ints, flts, hist, pend_time, pend_torque, current,
                    seg_t, seg_d, obs, point_buf, state_buf, grid_feat, values, feat, a_eff,
                    index, count, slot_of, weights, inv_widths, periods, wrap_tiles, grid,
-                   grid_scaled, n_tilings, mask, epsilon, h, delay, jitter, delay_samples,
+                   grid_coords, n_tilings, mask, epsilon, h, delay, jitter, delay_samples,
                    delay_trace, mode, n_frac, f_frac, delay_aware, aug_m):
     """Step 0 of an episode: select a_0 at s_0, issue it, step 0's segments and the features
     of the pair step 0 updates (``arm_run``'s episode start)."""
@@ -125,7 +125,7 @@ def _begin_episode(qpos, qvel, continuous, ints, flts, hist, pend_time, pend_tor
     ints[_PEND] = 0
     ints[_K] = 0
     _observe_n(qpos, qvel, continuous, hist, 0, aug_m, obs)
-    tile_q_grid_values(weights, obs, inv_widths, periods, wrap_tiles, grid_scaled, n_tilings,
+    tile_q_grid_values(weights, obs, inv_widths, periods, wrap_tiles, grid_coords, n_tilings,
                        mask, state_buf, grid_feat, values)
     a, _ = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
     ints[_A] = a
@@ -147,7 +147,7 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
                 episode_steps, ints, flts, hist, pend_time, pend_torque, current, seg_t, seg_d,
                 obs_next, point_buf, state_buf, grid_feat, values, feat, feat_next, a_eff_next,
                 index, value, count, slot_of, weights, inv_widths, periods, wrap_tiles, grid,
-                grid_scaled, n_tilings, mask, epsilon, gamma, step_size, decay, h, delay,
+                grid_coords, n_tilings, mask, epsilon, gamma, step_size, decay, h, delay,
                 jitter, delay_samples, delay_trace, mode, n_frac, f_frac, off_policy,
                 delay_aware, aug_m):
     """After step k's physics: reward r_{k+1} (eq. 14 around the goal pose), and unless the
@@ -162,7 +162,7 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
         td_lambda_update(weights, index, value, count, slot_of, feat, r, 0.0, True,
                          gamma, step_size, decay, 0.01, True)
         return r, True, 0
-    tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_scaled,
+    tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_coords,
                        n_tilings, mask, state_buf, grid_feat, values)
     a, explored = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
     ints[_A] = a
@@ -380,7 +380,7 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
     nominal = nominal_arrays(engine) if randomize and engine.name == "mujoco" else None
     original = engine.knobs
     stepper = stepper_for(engine)
-    tail = (c.inv_widths, c.periods, c.wrap_tiles, grid, q.grid_scaled, c.n_tilings, c.mask)
+    tail = (c.inv_widths, c.periods, c.wrap_tiles, grid, q.grid_coords, c.n_tilings, c.mask)
 
     for ep in range(n_episodes):
         if randomize:
