@@ -142,8 +142,15 @@ def test_learner_parameters_from_a_yaml_file_take_effect(ros, tmp_path):
     assert "SARSA(0.5)" in proc.log()
 
 
+@pytest.mark.slow
 def test_accelerated_run_shows_learning(ros):
     """120 s at real-time factor 5 with 0.037 s delay: 200 episodes of 3 s.
+
+    A long run (two minutes of the suite's twelve), so a benchmark-class test: ``pytest -m
+    slow``. In CI the live learner's learning is covered without it: the recorded-run test
+    (test_bringup) shows it is bit for bit the learning the journal replays offline, and the
+    offline runs' learning is tested by test_runs / test_experiments. Offline, shorter live runs
+    (60-100 episodes) show "last 20 % above the first 20 %" in only 18-23 of 24 seeds.
 
     The paper's goal region needs ~2000 episodes before the first goal visits (docs/RESULTS.md),
     so this run uses a wider region (0.6 rad, 1.5 rad/s) and a fixed start at rest at

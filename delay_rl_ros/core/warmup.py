@@ -33,8 +33,18 @@ def warmup() -> float:
     tab = TDAgent(TabularQ(2, 2), "dQ(0)", alpha=0.1, gamma=0.9, epsilon=0.1, seed=0)
     tab.learn(0, 1, -1.0, 1, 0)
     effective_action([[0.0, 0.0], [1.0, 1.0]], 1, 0.74)
-    for method in ("dSARSA(0.92)", "SARSA(0.92)+aug", "dQ(0.92)"):
-        run_arm(method, delay_steps=0.74, n_episodes=1, episode_seconds=0.1, table_size=2**12)
+    for method in ("dSARSA(0.92)", "SARSA(0.92)+aug", "dQ(0.92)", "dSARSA(0.92)+hyb"):
+        for effective in ("measured", "constant"):
+            run_arm(method, delay_steps=0.74, n_episodes=1, episode_seconds=0.1,
+                    table_size=2**12, effective=effective)
+    # the plant-engine runs (train arm --plant) and the plant knobs' integrator
+    from delay_rl_ros.core.plants import PlantKnobs, make_engine
+    from delay_rl_ros.core.runs.plant_arm import run_plant_arm
+
+    run_plant_arm("dSARSA(0.92)", make_engine("analytic"), delay_steps=0.5, n_episodes=1,
+                  episode_seconds=0.1)
+    make_engine("analytic", knobs=PlantKnobs(coulomb_friction=0.01, motor_lag=0.01)).step(
+        np.zeros(4), np.zeros(2), 0.05, np.zeros(2))
     run_wmaze(LARGE_WMAZE, "dSARSA(0.8)", 0.1, n_steps=100, eval_every=100)
     warm_up_identification()
     return time.perf_counter() - t0
