@@ -185,8 +185,9 @@ def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path, busy
         effective = _stamps(reader, "/learner/effective_action")
         zeros = _stamps(reader, "/command_undelayed", stops=True)
     first = min(states)
-    # zero torque at every episode's end and at the learner's shutdown (issue 19)
-    assert zeros and max(zeros) > max(commands)
+    # zero torque at every episode's end and at the learner's shutdown (issue 19; under
+    # use_sim_time its node-clock stamp can equal the last state's, /clock's resolution)
+    assert zeros and max(zeros) >= max(commands)
     # the learner answered the run's first state, and the bag has it all from there
     assert min(commands) == min(delayed) == min(echoed) == min(effective) == first
     assert set(commands) <= set(states) and len(commands) > 50
