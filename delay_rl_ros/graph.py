@@ -111,6 +111,13 @@ def real_arm_graph(params_file: str | Path | None = None, namespace: str = "",
     return nodes
 
 
+#: KEEP_LAST depth of the command path (the learner's writer, the delay node's reader and
+#: writer): a reliable keep-last writer overwrites what a starved reader has not acknowledged
+#: once this many newer commands exist (10 lost 16 commands of a recorded run with both cores
+#: busy, 2026-12-18).
+COMMAND_HISTORY = 100
+
+
 def closed_loop_graph(delay: float = PAPER_DELAY, jitter: float = 0.0,
                       real_time_factor: float = 1.0,
                       algorithm: str = "dSARSA(0.92)", record: str | None = None,
@@ -140,7 +147,9 @@ def closed_loop_graph(delay: float = PAPER_DELAY, jitter: float = 0.0,
         NodeSpec("delay_node", "cmd_delay", None,
                  {"input_topic": "command_undelayed", "output_topic": "command",
                   "type": "sensor_msgs/msg/JointState", "delay": float(delay),
-                  "jitter": float(jitter), "seed": seed} | sim_time),
+                  "jitter": float(jitter), "seed": seed,
+                  # 1 s of commands at 5x: a relay starved of CPU loses none of them
+                  "qos_depth": COMMAND_HISTORY} | sim_time),
         NodeSpec("learner_node", "learner_node", cfg / "learner_node.yaml",
                  {"algorithm": algorithm, "seed": seed, "rearm_after_silence": True} | sim_time
                  | (learner_parameters or {}),  # a restarted sim: learning goes on

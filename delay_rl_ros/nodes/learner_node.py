@@ -53,6 +53,7 @@ from delay_rl_ros.core.learner_parameters import (
     loop_config,
     warm_up,
 )
+from delay_rl_ros.graph import COMMAND_HISTORY
 from delay_rl_ros.nodes.common import (
     DelayRlNode,
     apply_realtime,
@@ -101,7 +102,8 @@ class LearnerNode(DelayRlNode):
         self._ros2_control_msg = Float64MultiArray()
         self._reported = (0, 0, 0, 0)  # drops, interrupts, reset timeouts, clock resets
 
-        self.command_pub = self.create_publisher(JointState, "command", 10)
+        # a deep history: a starved reliable reader (the delay node) loses no command
+        self.command_pub = self.create_publisher(JointState, "command", COMMAND_HISTORY)
         self.ros2_control_pub = (self.create_publisher(Float64MultiArray,
                                                        "effort_controller/commands", 10)
                                  if p["publish_ros2_control"] else None)
