@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -162,3 +163,28 @@ def closed_loop_graph(delay: float = PAPER_DELAY, jitter: float = 0.0,
         nodes.append(NodeSpec("foxglove_node", "foxglove_node", cfg / "foxglove_node.yaml",
                               dict(foxglove)))
     return nodes
+
+
+def launch_description(arguments: dict[str, tuple[str, str]],
+                       make_graph: Callable[[dict[str, str]], list[NodeSpec]]):
+    """A launch file's ``LaunchDescription``: ``arguments`` (name → (default, description))
+    declared, and one ``launch_ros`` Node per ``NodeSpec`` of ``make_graph(values)``, with
+    ``values`` the arguments as given. The launch files only choose their graph (``launch`` is
+    imported here, when a launch file runs, never by the package otherwise)."""
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    def nodes(context):
+        values = {name: LaunchConfiguration(name).perform(context) for name in arguments}
+        return [Node(package=PACKAGE, executable=spec.executable, name=spec.name,
+                     namespace=spec.namespace, output="screen",
+                     parameters=([str(spec.params_file)] if spec.params_file else [])
+                     + [spec.parameters],
+                     remappings=list(spec.remappings.items()))
+                for spec in make_graph(values)]
+
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=default, description=doc)
+         for name, (default, doc) in arguments.items()] + [OpaqueFunction(function=nodes)])

@@ -7,12 +7,7 @@ a delay_node on the command path and learner_node, plus recorder_node when ``rec
 and foxglove_node (the live view on ws://127.0.0.1:PORT) when ``foxglove_port`` is.
 """
 
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
-from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
-
-from delay_rl_ros.graph import PACKAGE, closed_loop_graph
+from delay_rl_ros.graph import closed_loop_graph, launch_description
 
 ARGUMENTS = {
     "delay": ("0.037", "command-path delay (s)"),
@@ -25,24 +20,13 @@ ARGUMENTS = {
 }
 
 
-def _nodes(context):
-    value = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
-    graph = closed_loop_graph(
+def _graph(value: dict[str, str]):
+    return closed_loop_graph(
         delay=float(value["delay"]), jitter=float(value["jitter"]),
         real_time_factor=float(value["real_time_factor"]), algorithm=value["algorithm"],
         record=value["record"] or None, seed=int(value["seed"]),
         foxglove={"port": int(value["foxglove_port"])} if value["foxglove_port"] else None)
-    return [
-        Node(package=PACKAGE, executable=spec.executable, name=spec.name, output="screen",
-             parameters=([str(spec.params_file)] if spec.params_file else [])
-             + [spec.parameters],
-             remappings=list(spec.remappings.items()))
-        for spec in graph
-    ]
 
 
-def generate_launch_description() -> LaunchDescription:
-    return LaunchDescription(
-        [DeclareLaunchArgument(name, default_value=default, description=doc)
-         for name, (default, doc) in ARGUMENTS.items()]
-        + [OpaqueFunction(function=_nodes)])
+def generate_launch_description():
+    return launch_description(ARGUMENTS, _graph)

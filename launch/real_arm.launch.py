@@ -11,12 +11,9 @@ Start the controller manager (and its controllers) yourself, with the drives' ow
 watchdog on (docs/REAL_ARM.md, "What no software can do").
 """
 
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
-from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+import dataclasses
 
-from delay_rl_ros.graph import PACKAGE, config_dir, real_arm_graph
+from delay_rl_ros.graph import config_dir, launch_description, real_arm_graph
 
 ARGUMENTS = {
     "params_file": (str(config_dir() / "real_arm.yaml"),
@@ -39,8 +36,7 @@ def _true(text: str) -> bool:
     return text.lower() == "true"
 
 
-def _nodes(context):
-    value = {name: LaunchConfiguration(name).perform(context) for name in ARGUMENTS}
+def _graph(value: dict[str, str]):
     graph = real_arm_graph(
         params_file=value["params_file"], namespace=value["namespace"],
         command_topic=value["command_topic"], joint_states_topic=value["joint_states_topic"],
@@ -49,18 +45,9 @@ def _nodes(context):
     extra = {"checkpoint": value["checkpoint"]} if value["checkpoint"] else {}
     if value["train"]:
         extra["train"] = _true(value["train"])
-    return [
-        Node(package=PACKAGE, executable=spec.executable, name=spec.name,
-             namespace=spec.namespace, output="screen",
-             parameters=([str(spec.params_file)] if spec.params_file else [])
-             + [spec.parameters | (extra if spec.name == "learner_node" else {})],
-             remappings=list(spec.remappings.items()))
-        for spec in graph
-    ]
+    return [dataclasses.replace(spec, parameters=spec.parameters | extra)
+            if spec.name == "learner_node" else spec for spec in graph]
 
 
-def generate_launch_description() -> LaunchDescription:
-    return LaunchDescription(
-        [DeclareLaunchArgument(name, default_value=default, description=doc)
-         for name, (default, doc) in ARGUMENTS.items()]
-        + [OpaqueFunction(function=_nodes)])
+def generate_launch_description():
+    return launch_description(ARGUMENTS, _graph)
