@@ -101,7 +101,7 @@ class _ExecutorThatFails:
 
 @pytest.mark.parametrize("after_shutdown", [True, False])
 def test_run_node_ends_quietly_on_the_shutdown_race_only(monkeypatch, after_shutdown):
-    from delay_rl_ros.nodes import common
+    from delay_rl_ros.nodes.common import process as common
 
     monkeypatch.setattr(_ExecutorThatFails, "shut_down_first", after_shutdown)
     monkeypatch.setattr(common, "SingleThreadedExecutor", _ExecutorThatFails)

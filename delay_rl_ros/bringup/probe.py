@@ -2,7 +2,7 @@
 
 The in-process observers of a running stack — bringup's ``Monitor``, the fault benchmarks'
 ``bench.stack.Probe``, ``bench live``'s probe — are this plus their subscriptions. It lives
-here, beside the ``Monitor`` that started it, and not in ``nodes/common.py``: that module is the
+here, beside the ``Monitor`` that started it, and not in ``nodes/common/``: that package is the
 plumbing of the node executables (and imports rclpy at import time), while a probe is a helper
 for the driver process (a command, a benchmark, a test) that watches those nodes from outside.
 rclpy is imported only when a probe is made, so importing ``delay_rl_ros.bringup`` needs no ROS.
