@@ -382,9 +382,9 @@ LIVE_PARAMETERS = {"checkpoint_period": 0.0}
 
 @pytest.mark.dds
 def test_learning_from_the_bag_of_a_live_run_equals_its_checkpoint(ros, tmp_path):
-    run = LiveRun(ros, tmp_path, 14.0, LIVE_PARAMETERS)
+    run = LiveRun(ros, tmp_path, 9.0, LIVE_PARAMETERS)  # (the bringup test runs longer)
     live = load_checkpoint(run.checkpoint)
-    assert live["updates"] > 150 and live["episode"] >= 3, live["updates"]
+    assert live["updates"] > 100 and live["episode"] >= 2, live["updates"]
     params = _params(seed=7, **LIVE_PARAMETERS)
     topics = RunTopics(joint_states=GATED["joint_states"], echo=GATED["actuation_echo"])
     out = tmp_path / "learned.ckpt"

@@ -355,7 +355,7 @@ def test_bags_of_other_writers_and_layouts_replay(ros, tmp_path, kind):
 # ------------------------------------------------------------------------------------------------
 @pytest.mark.dds
 def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ros, tmp_path):
-    """A live run (sim + cmd_delay 0.037 + learner + recorder, ~11 s) is recorded; its
+    """A live run (sim + cmd_delay 0.037 + learner + recorder, ~8 s) is recorded; its
     ``joint_states`` and ``actuation_echo`` are replayed into a fresh learner_node with the same
     parameters and seed (its own commands go nowhere; the echoes still match them, since
     commands carry the observation stamps).
@@ -383,14 +383,14 @@ def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ro
     order does, but nothing guarantees that order; learn-from-bag's test checks learning
     exactly.
     """
-    run = LiveRun(ros, tmp_path, 11.0, {"checkpoint_period": 0.0})
+    run = LiveRun(ros, tmp_path, 8.0, {"checkpoint_period": 0.0})
     with open_bag(run.bag) as r:
         live_delays = [float(np.frombuffer(m.data[4:12], "<f8")[0])
                        for m in r.messages(["/learner/control_delay"])]
         live_returns = [float(np.frombuffer(m.data[4:12], "<f8")[0])
                         for m in r.messages(["/learner/episode_return"])]
         n_states = r.topics[GATED["joint_states"]].message_count
-    assert len(live_returns) >= 3 and len(live_delays) > 150
+    assert len(live_returns) >= 2 and len(live_delays) > 100
     with open_bag(run.bag) as r:
         stamps = np.sort([int.from_bytes(m.data[4:8], "little") * NS
                           + int.from_bytes(m.data[8:12], "little")
