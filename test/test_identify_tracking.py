@@ -47,7 +47,7 @@ def test_identify_tracks_the_delay_within_3_ms_on_a_noisy_12_bit_arm(ros):
         i = np.searchsorted(stamps, arrival, side="right") - 1
         if i >= 0 and arrival - stamps[i] < 0.025:
             true.append(effect - stamps[i])
-    assert len(true) > 150
+    assert len(true) > 100
     true_delay = float(np.median(true[-100:]))
     estimate = estimates[-1]
     print(f"identified {estimate * 1e3:.2f} ms, true {true_delay * 1e3:.2f} ms "

@@ -131,7 +131,7 @@ class _StopSignals:
     def __init__(self) -> None:
         self._node: DelayRlNode | None = None
         self._pending: int | None = None
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         # blocked here, before rclpy.init: every thread started later inherits the mask, so
         # the kernel hands these signals to the sigwait thread alone
         signal.pthread_sigmask(signal.SIG_BLOCK, set(STOP_SIGNALS))
@@ -157,12 +157,17 @@ class _StopSignals:
         self._stop(signum)
 
     def _stop(self, signum: int) -> None:
+        # the main thread may take a signal (this handler) while it holds the lock itself:
+        # an RLock, and nothing that signals again while holding it
         with self._lock:
-            if self._pending == -1:  # restored: a late signal goes to the process again
-                os.kill(os.getpid(), signum)  # (this thread no longer waits for it)
-                return
-            first, self._pending = self._pending is None, signum
-            node = self._node
+            restored = self._pending == -1
+            if not restored:
+                first, self._pending = self._pending is None, signum
+                node = self._node
+        if restored:  # a late signal (a second one, or after run_node): the process's again
+            if threading.current_thread() is not threading.main_thread():
+                os.kill(os.getpid(), signum)  # (this thread waits for none any more)
+            return  # (the main thread: restore() is putting the old handlers back; exit follows)
         if node is not None:
             if first:
                 node.request_stop(signum)
