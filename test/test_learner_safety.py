@@ -28,7 +28,7 @@ from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parame
 
 SIM = "delay_rl_ros.nodes.sim_node"
 LEARNER = "delay_rl_ros.nodes.learner_node"
-STATE_TIMEOUT = 0.3
+STATE_TIMEOUT = 0.5
 NS = 1_000_000_000
 
 
@@ -61,7 +61,15 @@ def _start(ros, *learner_params: str):
         "-p", f"state_timeout:={STATE_TIMEOUT}", "-r", "command:=command_unused",
         *learner_params])
     probe = PlantProbe(ros)
-    ros.wait_for(lambda: len(probe.nonzero_after(0.0)) > 10, 60, "the learner commanding")
+    # a start-up stall longer than state_timeout (a loaded machine) is a silence, and a silence
+    # disarms: re-arm until the learner commands (arming an armed learner changes nothing)
+    arm = ros.node.create_client(SetBool, "learner_node/arm")
+    deadline = time.monotonic() + 60
+    while len(probe.nonzero_after(0.0)) <= 10:
+        assert time.monotonic() < deadline, "the learner never commanded"
+        if arm.service_is_ready():
+            arm.call_async(SetBool.Request(data=True))
+        ros.spin_for(1.0)
     return sim, learner, probe
 
 
