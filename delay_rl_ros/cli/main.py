@@ -22,6 +22,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "learn_from_bag",
     "train",
     "sim_to_live",
+    "sim_to_real",
     "analyze",
     "bench",
     "identify",

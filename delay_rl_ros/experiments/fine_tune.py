@@ -23,10 +23,12 @@ from typing import Any
 import numpy as np
 
 from delay_rl_ros.core.checkpoint import checkpoint_state, resume_learner, save_checkpoint
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 from delay_rl_ros.core.journal import RESET_DONE
 from delay_rl_ros.core.learner_loop import NS, LoopIO
 from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
 from delay_rl_ros.core.plant import EventDrivenPlant
+from delay_rl_ros.core.plants.knobs import SensorKnobs, SensorModel
 
 
 @dataclass
@@ -36,6 +38,8 @@ class FineTuneResult:
 
     returns: np.ndarray
     goal_steps: np.ndarray
+    end_seconds: np.ndarray
+    """Plant time at each episode's end, s from the session's start (return against minutes)."""
     updates_before: int
     updates_after: int
     weights_before: np.ndarray
@@ -53,12 +57,16 @@ class FineTuneResult:
 
 
 def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seconds: float,
-              engine, *, delay: float = 0.037, jitter: float = 0.0, seed: int = 0,
-              save_to: str | Path | None = None) -> FineTuneResult:
+              engine, *, delay: float = PAPER_DELAY, jitter: float = 0.0, seed: int = 0,
+              save_to: str | Path | None = None, sensors: SensorKnobs | None = None,
+              max_episodes: int = 0) -> FineTuneResult:
     """Run the learner (``params``: learner_node parameters over the defaults, e.g.
     ``{"train": True, "epsilon": 0.02}``) resumed from ``checkpoint`` (None: fresh weights)
-    for ``seconds`` of plant time on ``engine`` (a two-joint ``PlantEngine``); ``save_to``:
-    write the learner's checkpoint there at the end (as the node does at shutdown)."""
+    for ``seconds`` of plant time on ``engine`` (a two-joint ``PlantEngine``), or until
+    ``max_episodes`` episodes ended (0: no limit); ``sensors``: what the encoders report
+    (noise, quantization; None: the true state), drawn from their own random stream so that
+    every policy run with the same ``seed`` sees the same start states; ``save_to``: write the
+    learner's checkpoint there at the end (as the node does at shutdown)."""
     p, _ = load_learner_parameters(overrides={"seed": seed} | dict(params or {}))
     clock = [1_000_000_000 * NS]
     sent: list[tuple[int, int]] = []
@@ -72,6 +80,8 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
     weights_before = learner.agent.q.weights.copy()
     updates_before, episode_before = learner.agent.updates, learner.episode
     rng = np.random.default_rng(seed + 1)
+    sensor = (SensorModel(sensors, np.random.default_rng(seed + 2), engine.continuous)
+              if sensors is not None else None)
     h_ns = round(learner.config.h * NS)
     names = list(p["joint_names"])
     t0 = clock[0]
@@ -90,6 +100,7 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
 
     returns: list[float] = []
     goals: list[int] = []
+    ends: list[float] = []
 
     def publish() -> None:
         out = loop.out
@@ -103,6 +114,7 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
         for _episode, ret, goal in out.episodes:
             returns.append(ret)
             goals.append(goal)
+            ends.append((clock[0] - t0) / NS)
         if out.reset:
             plant.reset(clock[0], start())
             loop.reset_result(RESET_DONE)
@@ -114,10 +126,13 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
         t_ns, _prio, _c, kind, payload = heapq.heappop(events)
         clock[0] = max(clock[0], t_ns)
         if kind == "tick":
-            if t_ns > end:
+            if t_ns > end or (max_episodes and len(returns) >= max_episodes):
                 continue
             s = plant.advance_to(t_ns)
-            loop.state(t_ns, names, s.x[:2].tolist(), s.x[2:].tolist())
+            if sensor is None:
+                loop.state(t_ns, names, s.x[:2].tolist(), s.x[2:].tolist())
+            else:
+                loop.state(t_ns, names, *sensor.measure(s.x[:2], s.positions, s.x[2:]))
             push(t_ns + h_ns, 2, "tick")
         else:  # the command acts now, and its echo reaches the learner
             stamp, torque = payload
@@ -126,7 +141,8 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
         publish()
     if save_to is not None:
         save_checkpoint(Path(save_to), checkpoint_state(learner))
-    return FineTuneResult(np.array(returns), np.array(goals, dtype=int), updates_before,
+    return FineTuneResult(np.array(returns), np.array(goals, dtype=int), np.array(ends),
+                          updates_before,
                           learner.agent.updates, weights_before,
                           learner.agent.q.weights.copy(), episode_before, learner.episode,
                           time.perf_counter() - wall0, seconds)

@@ -21,16 +21,13 @@ from delay_rl_ros.bench.stats import load_average, summarize
 from delay_rl_ros.core.envs.two_link_arm import DEFAULT_H, TORQUE_LIMITS
 from delay_rl_ros.core.plants import (
     PAPER_ARM_MODEL,
+    REAL_ARM,
     VERTICAL_ARM_MODEL,
-    PlantKnobs,
     make_engine,
 )
 
 TARGET = 10_000
 """mujoco control steps per second per core (issue 22)."""
-REAL_ARM = PlantKnobs(mass_scale=1.2, damping_scale=1.5, coulomb_friction=0.05, armature=0.01,
-                      motor_lag=0.008)
-"""A plausible "real arm" for the knob rows (payload, friction, armature, an 8 ms lag)."""
 
 
 def _torques(rng: np.random.Generator, n: int, limits: np.ndarray) -> np.ndarray:

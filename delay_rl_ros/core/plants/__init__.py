@@ -22,6 +22,8 @@ import numpy as np
 from delay_rl_ros.core.envs.two_link_arm import DEFAULT_MAX_SUBSTEP, ArmParameters
 from delay_rl_ros.core.plants.analytic import AnalyticEngine
 from delay_rl_ros.core.plants.knobs import (
+    REAL_ARM,
+    REAL_ARM_SENSORS,
     VELOCITY_OUTPUTS,
     PlantKnobs,
     SensorKnobs,
@@ -115,6 +117,8 @@ def make_engine(plant: str = "analytic", model: str = "", joints: tuple[str, ...
 __all__ = [
     "PAPER_ARM_MODEL",
     "PLANTS",
+    "REAL_ARM",
+    "REAL_ARM_SENSORS",
     "VELOCITY_OUTPUTS",
     "VERTICAL_ARM_MODEL",
     "AnalyticEngine",

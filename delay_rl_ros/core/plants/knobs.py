@@ -99,6 +99,17 @@ class SensorKnobs:
         return 2.0 * math.pi / 2**self.encoder_bits if self.encoder_bits else 0.0
 
 
+REAL_ARM = PlantKnobs(mass_scale=1.2, damping_scale=1.5, coulomb_friction=0.05, armature=0.01,
+                      motor_lag=0.008)
+"""A plausible "real arm" for the paper's arm (a 20 % payload, 1.5× damping, 0.05 N·m of
+friction, 0.01 kg·m² of rotor, an 8 ms motor): the benchmarks' knob rows, the fine-tuning
+study and the sim-to-real study (``experiments/sim_to_real.py``). Inside the default
+randomization ranges; plausible for a small arm, not measured on one."""
+REAL_ARM_SENSORS = SensorKnobs(position_noise=0.001, velocity_noise=0.02, encoder_bits=12)
+"""Its encoders: 1 mrad and 0.02 rad/s of Gaussian noise, positions in 12-bit counts
+(1.53 mrad), as the identification tests use."""
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
