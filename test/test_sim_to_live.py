@@ -38,10 +38,17 @@ def test_measure_train_deploy_end_to_end(tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["measured"]["n"] > 20 and summary["measured"]["median_s"] >= 0.037
-    (row,) = summary["deployments"]
-    assert row["live_episodes"] == 3 and row["live_error"] == ""
+    row, real = summary["deployments"]  # the policy on the model, then on the real arm
+    assert (row["plant"], real["plant"]) == ("model", "real arm")
+    for r_ in (row, real):
+        assert r_["live_episodes"] == 3 and r_["live_error"] == ""
+        assert r_["live_median_ms"] >= 37.0
     assert row["seed"] == 3 and (out / "checkpoints/dSARSA092_measured_seed3.ckpt").is_file()
-    assert row["live_median_ms"] >= 37.0
+    logs = out / "live/dSARSA092_measured_seed3_real_arm/logs/sim_node.log"
+    assert "(mujoco plant)" in logs.read_text() and "mass_scale=1.2" in logs.read_text()
+    assert "reality knobs: nominal" in (out / "live/dSARSA092_measured_seed3/logs/sim_node.log"
+                                        ).read_text()
+    assert "dSARSA(0.92) on the real arm @ measured" in summary["groups"]
     assert math.isfinite(row["offline_reference_mean_return"])  # what pool.py pools from
     assert set(summary["phases_s"]) == {"measure", "train", "deploy", "total"}
     assert (out / "sim_to_live.png").stat().st_size > 10_000

@@ -51,6 +51,11 @@ def register(subparsers) -> None:
     p.add_argument("--effective-action", choices=("measured", "median"),
                    help="the learner's effective_action, offline and live (default: the "
                         "learner's)")
+    p.add_argument("--real-arm", nargs="*", default=["dSARSA(0.92)"], metavar="METHOD",
+                   help="deploy these methods' policies a second time on the real arm: the "
+                        "MuJoCo paper arm with a payload, friction, an 8 ms motor and noisy "
+                        "12-bit encoders (core.plants.REAL_ARM), to show the model-to-arm gap "
+                        "(default: dSARSA(0.92); none: --real-arm with no method)")
     p.add_argument("--workers", type=int, default=2, help="training processes (default 2)")
     p.add_argument("--out", type=Path, default=Path("out/sim_to_live"), help="output folder")
     p.add_argument("--report-again", action="store_true",
@@ -71,6 +76,10 @@ def run(args) -> int:
 
     for m in args.methods:
         Method.parse(m)
+    for m in args.real_arm:
+        if m not in args.methods:
+            raise UsageError(f"--real-arm {m!r} is not one of --methods "
+                             f"({', '.join(args.methods)})")
     for name in ("seeds", "runs", "episodes", "live_episodes", "workers"):
         if getattr(args, name) < 1:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got "
@@ -88,7 +97,8 @@ def run(args) -> int:
     plan = Plan(args.out, tuple(args.methods), args.seeds, tuple(args.train_at), args.delay,
                 args.jitter, args.real_time_factor, args.measure_seconds, args.episodes,
                 args.live_episodes, args.eval_seed, args.workers, args.effective_action,
-                args.delay_from, runs=args.runs, first_seed=args.first_seed)
+                args.delay_from, runs=args.runs, first_seed=args.first_seed,
+                real_arm=tuple(args.real_arm))
     run_session(plan)
     print(f"figure: {args.out / 'sim_to_live.png'}; data: {args.out / 'summary.json'}, "
           f"{args.out / 'deployments.csv'}")

@@ -28,7 +28,7 @@ import csv
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -61,6 +61,13 @@ class Deployment:
     live_delays: list[float] = field(default_factory=list, repr=False)
     live_wall_seconds: float = 0.0
     live_error: str = ""
+    plant: str = "model"
+    """Where it was deployed: ``model`` (the simulator it was trained on) or ``real arm``
+    (``REAL_ARM_SIM``: the MuJoCo arm with the real-arm knobs and noisy encoders)."""
+
+    @property
+    def label(self) -> str:
+        return self.method + ("" if self.plant == "model" else f" on the {self.plant}")
 
     @property
     def live_median_s(self) -> float:
@@ -70,6 +77,7 @@ class Deployment:
         live = np.array(self.live_returns)
         off = np.array(self.offline_returns[:live.size]) if live.size else np.zeros(0)
         return {"method": self.method, "seed": self.seed, "train_at": self.train_at,
+                "plant": self.plant,
                 "rtf": self.rtf, "trained_median_ms": 1e3 * self.trained_median_s,
                 "live_median_ms": 1e3 * self.live_median_s, "live_episodes": int(live.size),
                 "live_mean_return": float(live.mean()) if live.size else float("nan"),
@@ -218,9 +226,22 @@ def train_delays(train_at: str, measured: DelayDistribution, nominal: float,
     return constant_delay(nominal, jitter)
 
 
+def real_arm_sim_parameters() -> dict:
+    """sim_node's parameters for "the real arm": the MuJoCo paper arm with ``REAL_ARM``'s
+    physics and ``REAL_ARM_SENSORS``' encoders (the sim-to-real study's plant, live)."""
+    from delay_rl_ros.core.plants import PAPER_ARM_MODEL, REAL_ARM, REAL_ARM_SENSORS
+
+    s = REAL_ARM_SENSORS
+    return {"plant": "mujoco", "model": PAPER_ARM_MODEL, **asdict(REAL_ARM),
+            "position_noise": s.position_noise, "velocity_noise": s.velocity_noise,
+            "encoder_bits": s.encoder_bits}
+
+
 def deploy(ckpt: Path, method: str, delay: float, jitter: float, rtf: float, episodes: int,
-           seed: int, out: Path, effective_action: str | None = None):
-    """The checkpoint live, greedy, for ``episodes`` episodes from sim seed ``seed``."""
+           seed: int, out: Path, effective_action: str | None = None,
+           sim_parameters: dict | None = None):
+    """The checkpoint live, greedy, for ``episodes`` episodes from sim seed ``seed``
+    (``sim_parameters``: the plant, e.g. ``real_arm_sim_parameters()``; None: the model)."""
     from delay_rl_ros.bringup import LoopError, run_loop, write_results
     from delay_rl_ros.graph import closed_loop_graph
 
@@ -228,7 +249,7 @@ def deploy(ckpt: Path, method: str, delay: float, jitter: float, rtf: float, epi
     if effective_action:
         learner["effective_action"] = effective_action
     graph = closed_loop_graph(delay, jitter, rtf, method, seed=seed, learner_parameters=learner,
-                              monitors=1)
+                              sim_parameters=sim_parameters, monitors=1)
     # wall limit: episodes × T / rtf, plus the resets, times 3 on a loaded machine
     limit = 30.0 + 3.0 * episodes * (3.0 / rtf + 0.05)
     loop = run_loop(graph, out, duration=limit, episodes=episodes)
@@ -261,6 +282,8 @@ class Plan:
     params: dict = field(default_factory=dict)
     runs: int = 1
     first_seed: int = 0  # policies are seeds first_seed .. first_seed + seeds - 1
+    real_arm: tuple[str, ...] = ()
+    """Methods whose policies are deployed a second time on the real arm (the gap)."""
 
 
 def run_session(plan: Plan) -> dict:
@@ -319,11 +342,15 @@ def run_session(plan: Plan) -> dict:
     t2 = time.monotonic()
     print(f"== deploy: {len(deployments)} x {plan.live_episodes} live greedy episodes "
           f"(sim seed {plan.eval_seed}: the same start states)")
+    deployments += [replace(d, plant="real arm") for d in deployments
+                    if d.method in plan.real_arm]
     for i, d in enumerate(deployments):
-        folder = out / "live" / Path(d.checkpoint).stem
+        real = d.plant != "model"
+        folder = out / "live" / (Path(d.checkpoint).stem + ("_real_arm" if real else ""))
         try:
             loop = deploy(Path(d.checkpoint), d.method, plan.delay, plan.jitter, plan.rtf,
-                          plan.live_episodes, plan.eval_seed, folder, plan.effective_action)
+                          plan.live_episodes, plan.eval_seed, folder, plan.effective_action,
+                          real_arm_sim_parameters() if real else None)
         except ValueError as exc:  # the loop did not come up: recorded, the others go on
             d.live_error = str(exc).splitlines()[0]
             print(f"  {i}: {d.live_error}")
@@ -357,7 +384,7 @@ def write_session(out: Path, plan: Plan, measured: DelayDistribution,
     groups: dict[tuple[str, str], list[Deployment]] = {}
     for d in deployments:
         if not d.live_error:
-            groups.setdefault((d.method, d.train_at), []).append(d)
+            groups.setdefault((d.label, d.train_at), []).append(d)
     ratios = {}
     for (method, train_at), ds in groups.items():
         pairs = [(np.array(d.live_returns), np.array(d.offline_returns)) for d in ds
@@ -396,13 +423,13 @@ def write_session(out: Path, plan: Plan, measured: DelayDistribution,
     with open(out / "deployments.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", "seed", "train_at", "rtf", "episode", "live_return",
-                    "live_goal_steps", "offline_return", "offline_return_at_measured"])
+                    "live_goal_steps", "offline_return", "offline_return_at_measured", "plant"])
         for d in deployments:
             for i, r in enumerate(d.live_returns):
                 g = d.live_goal_steps[i] if i < len(d.live_goal_steps) else ""
                 m = d.offline_measured_returns[i] if i < len(d.offline_measured_returns) else ""
                 w.writerow([d.method, d.seed, d.train_at, d.rtf, i, r, g, d.offline_returns[i],
-                            m])
+                            m, d.plant])
     plot_session(out / "sim_to_live.png", measured, deployments)
     print_table(rows, ratios, phases)
     return summary
@@ -414,11 +441,15 @@ def print_table(rows: list[dict], ratios: dict, phases: dict[str, float]) -> Non
           f"{'offline goal %':>14} {'offline@measured':>16}")
     for r in rows:
         at = f"{r['train_at'][:4]} {r['trained_median_ms']:.1f}ms"
-        print(f"{r['method']:15s} {r['seed']:4d} {at:>12} {r['live_median_ms']:8.1f}ms "
+        name = r["method"] + ("*" if r.get("plant", "model") != "model" else "")
+        print(f"{name:15s} {r['seed']:4d} {at:>12} {r['live_median_ms']:8.1f}ms "
               f"{r['live_episodes']:8d} {r['live_mean_return']:11.1f} {r['live_goal_pct']:11.0f} "
               f"{r['offline_mean_return']:14.1f} {r['offline_goal_pct']:14.0f} "
               f"{r['offline_at_measured_mean_return']:16.1f}"
               + (f"  ({r['live_error']})" if r["live_error"] else ""))
+    if any(r.get("plant", "model") != "model" for r in rows):
+        print("* deployed on the real arm: MuJoCo with a payload, friction, damping, an 8 ms "
+              "motor and noisy 12-bit encoders (its offline columns: the model)")
     print("(delays are medians; offline = greedy on the simulated arm at the delay trained at, "
           "offline@measured at the measured distribution, both from the live episodes' start "
           "states)")
@@ -449,7 +480,7 @@ def plot_session(path: Path, measured: DelayDistribution, deployments: list[Depl
             continue
         color = f"C{i}"
         ax1.plot(d.live_returns, "o-", ms=3, lw=0.8, color=color,
-                 label=f"{d.method} live (mean {np.mean(d.live_returns):.0f})")
+                 label=f"{d.label} live (mean {np.mean(d.live_returns):.0f})")
         off = d.offline_returns[:len(d.live_returns)]
         ax1.plot(off, "x", ms=4, color=color, alpha=0.6,
                  label=f"{d.method} offline, same starts (mean {np.mean(off):.0f})")
@@ -465,7 +496,7 @@ def plot_session(path: Path, measured: DelayDistribution, deployments: list[Depl
     for i, d in enumerate(deployments[:6]):
         if d.live_delays:
             ax2.hist(np.array(d.live_delays) * 1e3, bins=bins, density=True, histtype="step",
-                     color=f"C{i}", label=f"live, {d.method} (median "
+                     color=f"C{i}", label=f"live, {d.label} (median "
                      f"{d.live_median_s * 1e3:.1f} ms)")
     ax2.set_xlabel("control delay per command (ms, sim time)")
     ax2.set_ylabel("density")
@@ -490,7 +521,8 @@ def report_again(out: Path) -> dict:
                 plan_d["train_episodes"], plan_d["live_episodes"], plan_d["eval_seed"],
                 plan_d["workers"], plan_d["effective_action"],
                 Path(plan_d["delay_from"]) if plan_d.get("delay_from") else None,
-                plan_d.get("params", {}), plan_d.get("runs", 1), plan_d.get("first_seed", 0))
+                plan_d.get("params", {}), plan_d.get("runs", 1), plan_d.get("first_seed", 0),
+                tuple(plan_d.get("real_arm", ())))
     measured = delays_from(plan.delay_from or out / "measure" / "control_delay.csv")
     with open(out / "deployments.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -498,16 +530,19 @@ def report_again(out: Path) -> dict:
                                      if plan.effective_action else {})
     deployments = []
     for r in old["deployments"]:
-        key = (r["method"], str(r["seed"]), r["train_at"])
-        mine = [x for x in rows if (x["method"], x["seed"], x["train_at"]) == key]
+        plant = r.get("plant", "model")
+        key = (r["method"], str(r["seed"]), r["train_at"], plant)
+        mine = [x for x in rows
+                if (x["method"], x["seed"], x["train_at"], x.get("plant", "model")) == key]
         ckpt = out / "checkpoints" / f"{_slug(r['method'])}_{r['train_at']}_seed{r['seed']}.ckpt"
         d = Deployment(r["method"], r["seed"], r["train_at"], r["rtf"],
                        r["trained_median_ms"] / 1e3, str(ckpt), 0.0, 0.0,
-                       [float(x["offline_return"]) for x in mine])
+                       [float(x["offline_return"]) for x in mine], plant=plant)
         d.live_returns = [float(x["live_return"]) for x in mine]
         d.live_goal_steps = [float(x["live_goal_steps"]) for x in mine if x["live_goal_steps"]]
         d.live_error = r.get("live_error", "")
-        live_csv = out / "live" / ckpt.stem / "control_delay.csv"
+        live_csv = (out / "live" / (ckpt.stem + ("_real_arm" if plant != "model" else ""))
+                    / "control_delay.csv")
         if live_csv.exists():
             with open(live_csv, newline="") as f:
                 echoed = [float(x["delay_s"]) for x in csv.DictReader(f)

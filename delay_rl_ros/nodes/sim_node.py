@@ -49,6 +49,7 @@ from delay_rl_ros.core.plant import (
     torque_from_joint_state,
 )
 from delay_rl_ros.core.plants import SensorModel
+from delay_rl_ros.core.plants.knobs import describe_knobs
 from delay_rl_ros.core.sim_clock import (
     JitterStats,
     SimClock,
@@ -152,7 +153,8 @@ class SimNode(DelayRlNode):
             f"command_timeout={cfg.command_timeout if not cfg.ros2_control else 'none'} s, "
             f"real_time_factor={cfg.real_time_factor}, profile {cfg.hardware_profile}"
             f"{' (publishing /clock)' if self._clock_pub else ''}, start state "
-            f"{'random' if not cfg.start_state else list(cfg.start_state)}")
+            f"{'random' if not cfg.start_state else list(cfg.start_state)}; reality knobs: "
+            f"{describe_knobs(cfg.plant_knobs, cfg.sensor_knobs)}")
 
     def _begin_run(self) -> None:
         """Sim time, plant (at the start state) and tick schedule, starting now."""

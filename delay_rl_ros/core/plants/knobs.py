@@ -110,6 +110,14 @@ REAL_ARM_SENSORS = SensorKnobs(position_noise=0.001, velocity_noise=0.02, encode
 (1.53 mrad), as the identification tests use."""
 
 
+def describe_knobs(plant: PlantKnobs, sensors: SensorKnobs) -> str:
+    """The knobs that differ from the nominal model, as ``name=value`` (``nominal``: none)."""
+    changed = [f"{f.name}={getattr(k, f.name)}" for k, default in
+               ((plant, PlantKnobs()), (sensors, SensorKnobs()))
+               for f in dataclasses.fields(k) if getattr(k, f.name) != getattr(default, f.name)]
+    return ", ".join(changed) or "nominal"
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
