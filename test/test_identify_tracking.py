@@ -22,7 +22,19 @@ pytestmark = pytest.mark.dds
 LATENCY = 0.030
 
 
-def test_identify_tracks_the_delay_within_3_ms_on_a_noisy_12_bit_arm(ros):
+REAL_ARM_ON_MUJOCO = ["-p", "plant:=mujoco", "-p", "mass_scale:=1.2", "-p", "damping_scale:=1.5",
+                      "-p", "coulomb_friction:=0.05", "-p", "armature:=0.01"]
+"""``core.plants.REAL_ARM``'s physics on the MuJoCo paper arm: not the learner's model."""
+MOTOR_LAG = 0.008  # [s] REAL_ARM's motor: a first-order lag acts as ~its time constant of delay
+
+
+@pytest.mark.parametrize("plant, lag", [
+    ([], 0.0), pytest.param(REAL_ARM_ON_MUJOCO, 0.0, marks=pytest.mark.slow),
+    (REAL_ARM_ON_MUJOCO, MOTOR_LAG)],
+                         ids=["analytic", "mujoco_real_arm_no_lag", "mujoco_real_arm"])
+def test_identify_tracks_the_delay_within_3_ms_on_a_noisy_12_bit_arm(ros, plant, lag):
+    """With a motor lag the torque reaches the joints ~the lag's time constant after the
+    command is applied: identification sees that as delay, and the effective action needs it."""
     truth, commands, estimates = [], [], []
     ros.node.create_subscription(TimeReference, "sim/actuation_truth", lambda m: truth.append(
         (stamp_to_seconds(m.time_ref), stamp_to_seconds(m.header.stamp))), 5000)
@@ -33,7 +45,7 @@ def test_identify_tracks_the_delay_within_3_ms_on_a_noisy_12_bit_arm(ros):
     ros.start("delay_rl_ros.nodes.sim_node", [
         "-p", "hardware_profile:=ros2_control", "-p", f"actuation_latency:={LATENCY}",
         "-p", "position_noise:=0.001", "-p", "encoder_bits:=12", "-p", "seed:=4",
-        "-p", "start_state:=[0.3, -0.2, 0.0, 0.0]"])
+        "-p", "start_state:=[0.3, -0.2, 0.0, 0.0]", *plant, "-p", f"motor_lag:={lag}"])
     ros.start("delay_rl_ros.nodes.learner_node", [
         "-p", "delay_source:=identify", "-p", "publish_ros2_control:=true",
         "-p", "identify_use_velocity:=false", "-p", "identify_use_effort:=false",
@@ -51,6 +63,6 @@ def test_identify_tracks_the_delay_within_3_ms_on_a_noisy_12_bit_arm(ros):
     true_delay = float(np.median(true[-100:]))
     estimate = estimates[-1]
     print(f"identified {estimate * 1e3:.2f} ms, true {true_delay * 1e3:.2f} ms "
-          f"(median of the last 100 commands)")
-    assert estimate == pytest.approx(true_delay, abs=0.003), (estimate, true_delay)
+          f"(median of the last 100 commands) + motor lag {lag * 1e3:.0f} ms")
+    assert estimate == pytest.approx(true_delay + lag, abs=0.003), (estimate, true_delay, lag)
     assert true_delay > LATENCY
