@@ -1,9 +1,11 @@
-"""Learning works in ``delay_source: identify`` (issue 11 §3), over real DDS, with no echo:
-``delay-rl identify`` measures the command-path delay of the sim's ros2_control profile (a drive
-latency nobody tells the learner), ``train arm --delay-from`` its report trains a policy offline
-at the identified delays, and the
-policy, deployed greedily in a learner that identifies the delay itself, swings the live arm up
-into the goal."""
+"""Learning works in ``delay_source: identify`` (issue 11 §3), over real DDS, with no echo, on
+an arm that is not the learner's model (issue 22): the sim's ros2_control profile on the MuJoCo
+paper arm with ``core.plants.REAL_ARM``'s physics (payload, damping, friction, rotor, an 8 ms
+motor lag) and noisy 12-bit encoders. ``delay-rl identify`` measures the command-path delay (a
+drive latency nobody tells the learner, plus what the motor lag adds), ``train arm
+--delay-from`` its report trains a policy offline on the nominal model at the identified delays,
+and the policy, deployed greedily in a learner that identifies the delay itself, swings the
+live arm up into the goal."""
 
 from __future__ import annotations
 
@@ -23,6 +25,12 @@ from delay_rl_ros.experiments.train import TrainSpec, train
 pytestmark = pytest.mark.dds
 
 DRIVE_LATENCY = 0.035  # s, inside the plant; with transport the control delay is ≈ 0.74 h
+REAL_ARM = ["-p", "plant:=mujoco", "-p", "mass_scale:=1.2", "-p", "damping_scale:=1.5",
+            "-p", "coulomb_friction:=0.05", "-p", "armature:=0.01", "-p", "motor_lag:=0.008",
+            "-p", "position_noise:=0.001", "-p", "velocity_noise:=0.02",
+            "-p", "encoder_bits:=12"]
+"""``core.plants.REAL_ARM`` and ``REAL_ARM_SENSORS`` as sim_node parameters."""
+MOTOR_LAG = 0.008  # [s] identified as delay: the torque reaches the joints about this late
 # the absorbing goal (the paper's reading, docs/RESULTS.md): reaching the region ends the
 # episode, so "reached" is a clear live outcome; 20,000 episodes train in ~6 s here
 LAYOUT = {"table_size": 2**20, "end_on_goal": True}
@@ -44,7 +52,7 @@ def test_a_policy_trained_at_the_identified_delay_reaches_the_goal_live(ros, tmp
         m.status[0].name, {kv.key: kv.value for kv in m.status[0].values}), 50)
     ros.start("delay_rl_ros.nodes.sim_node",
               ["-p", "hardware_profile:=ros2_control", "-p",
-               f"actuation_latency:={DRIVE_LATENCY}", "-p", "seed:=4"])
+               f"actuation_latency:={DRIVE_LATENCY}", "-p", "seed:=4", *REAL_ARM])
     # 1. measure: the excitation command, as on a real arm before learning
     proc = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "identify",
                            "--duration", "3", "--json"], env=ros.env, capture_output=True,
@@ -53,7 +61,7 @@ def test_a_policy_trained_at_the_identified_delay_reaches_the_goal_live(ros, tmp
     report = tmp_path / "identify.json"
     report.write_text(proc.stdout)
     identified = json.loads(proc.stdout)["delay_ms_median"] / 1e3
-    assert DRIVE_LATENCY < identified < DRIVE_LATENCY + 0.010
+    assert DRIVE_LATENCY + MOTOR_LAG - 0.003 < identified < DRIVE_LATENCY + MOTOR_LAG + 0.010
     # 2. train offline at the identified delays (each simulated command draws one of the
     # identified steps' delays: `delay-rl train arm --delay-from identify.json`), with the live
     # learner's exact layout; the identified delays differ a little from run to run, and so
