@@ -56,6 +56,10 @@ def register(subparsers) -> None:
                         "MuJoCo paper arm with a payload, friction, an 8 ms motor and noisy "
                         "12-bit encoders (core.plants.REAL_ARM), to show the model-to-arm gap "
                         "(default: dSARSA(0.92); none: --real-arm with no method)")
+    p.add_argument("--goal", choices=("hold", "absorbing"), default="hold",
+                   help="goal protocol, offline and live (the learner's end_on_goal): hold = "
+                        "+100 per step in the goal region, absorbing = reaching it ends the "
+                        "episode (default hold)")
     p.add_argument("--workers", type=int, default=2, help="training processes (default 2)")
     p.add_argument("--out", type=Path, default=Path("out/sim_to_live"), help="output folder")
     p.add_argument("--report-again", action="store_true",
@@ -98,7 +102,8 @@ def run(args) -> int:
                 args.jitter, args.real_time_factor, args.measure_seconds, args.episodes,
                 args.live_episodes, args.eval_seed, args.workers, args.effective_action,
                 args.delay_from, runs=args.runs, first_seed=args.first_seed,
-                real_arm=tuple(args.real_arm))
+                real_arm=tuple(args.real_arm),
+                params={"end_on_goal": True} if args.goal == "absorbing" else {})
     run_session(plan)
     print(f"figure: {args.out / 'sim_to_live.png'}; data: {args.out / 'summary.json'}, "
           f"{args.out / 'deployments.csv'}")

@@ -239,13 +239,13 @@ def real_arm_sim_parameters() -> dict:
 
 def deploy(ckpt: Path, method: str, delay: float, jitter: float, rtf: float, episodes: int,
            seed: int, out: Path, effective_action: str | None = None,
-           sim_parameters: dict | None = None):
+           sim_parameters: dict | None = None, params: dict | None = None):
     """The checkpoint live, greedy, for ``episodes`` episodes from sim seed ``seed``
     (``sim_parameters``: the plant, e.g. ``real_arm_sim_parameters()``; None: the model)."""
     from delay_rl_ros.bringup import LoopError, run_loop, write_results
     from delay_rl_ros.graph import closed_loop_graph
 
-    learner = {"checkpoint": str(Path(ckpt).resolve()), "train": False}
+    learner = dict(params or {}) | {"checkpoint": str(Path(ckpt).resolve()), "train": False}
     if effective_action:
         learner["effective_action"] = effective_action
     graph = closed_loop_graph(delay, jitter, rtf, method, seed=seed, learner_parameters=learner,
@@ -350,7 +350,7 @@ def run_session(plan: Plan) -> dict:
         try:
             loop = deploy(Path(d.checkpoint), d.method, plan.delay, plan.jitter, plan.rtf,
                           plan.live_episodes, plan.eval_seed, folder, plan.effective_action,
-                          real_arm_sim_parameters() if real else None)
+                          real_arm_sim_parameters() if real else None, plan.params)
         except ValueError as exc:  # the loop did not come up: recorded, the others go on
             d.live_error = str(exc).splitlines()[0]
             print(f"  {i}: {d.live_error}")
