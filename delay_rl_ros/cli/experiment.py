@@ -4,10 +4,14 @@
   delay-rl experiment arm --figure 6|7|jitter|delay1.5 ...  two-link arm (Sec. IV-B)
   delay-rl experiment plot out/fig7.csv                     re-plot / summarize a CSV
   delay-rl experiment compare a/fig7.csv b/fig7.csv         block-wise Welch tests, panels
+  delay-rl experiment runs out/fig7.csv                     the CSV's compact per-run file
+  delay-rl experiment recompute docs/results/runs --out D   RESULTS.md's numbers from it
 
 Runs go in parallel over all cores; rows are appended to OUT/figN.csv as each run finishes, so
 Ctrl-C (exit 130) or SIGTERM (exit 143) keeps the finished runs (--resume continues). A complete
-experiment also writes OUT/figN.png and OUT/figN.json and prints a summary and a timing line.
+experiment also writes OUT/figN.png and OUT/figN.json and prints a summary and a timing line;
+every one (also an interrupted one) writes OUT/figN_runs.npz, each run's curve per 100 episodes,
+its final and census (docs/EXPERIMENTS.md, "Per-run data").
 --backend ray [--address HOST:PORT] runs every run as a Ray task (docs/CLUSTER.md).
 """
 
@@ -166,6 +170,27 @@ def register(subparsers) -> None:
     c.add_argument("--png", type=Path, help="write the panels side by side to this image")
     c.add_argument("--json", type=Path, help="write the tests to this JSON file")
     c.set_defaults(func=run_compare)
+    r = sub.add_parser("runs", help="write a figure CSV's compact per-run file (.npz)",
+                       description="Convert a figure CSV (and the figN.json beside it: seeds, "
+                                   "goal, census) into its per-run file: each run's curve per "
+                                   "100 episodes, its final and census (docs/EXPERIMENTS.md).")
+    r.add_argument("csv", type=Path, help="a figN.csv file")
+    r.add_argument("--out", type=Path, metavar="FILE",
+                   help="the per-run file to write (default: figN_runs.npz beside the CSV); "
+                        "an existing file is replaced only if it is a per-run file")
+    r.set_defaults(func=run_runs)
+    rc = sub.add_parser("recompute", help="recompute RESULTS.md's tables and figures from "
+                                          "committed per-run data",
+                        description="Recompute the tables and figures of docs/RESULTS.md from "
+                                    "the per-run files a manifest lists (docs/results/runs/"
+                                    "manifest.json); lists the entries without per-run data.")
+    rc.add_argument("manifest", type=Path, nargs="?", default=Path("docs/results/runs"),
+                    help="a manifest.json or the folder holding it (default docs/results/runs)")
+    rc.add_argument("--out", type=Path, default=Path("out/recompute"), metavar="DIR",
+                    help="folder for the recomputed tables (JSON) and figures (default "
+                         "out/recompute)")
+    rc.add_argument("--only", nargs="+", metavar="ID", help="only these manifest entries")
+    rc.set_defaults(func=run_recompute)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 
@@ -205,7 +230,7 @@ def run(args) -> int:
     print(cfg.title())
     print(text)
     print(f"wrote {outcome.csv_path}, {outcome.csv_path.with_suffix('.png')}, "
-          f"{outcome.csv_path.with_suffix('.json')}")
+          f"{outcome.csv_path.with_suffix('.json')}, {meta['runs_file']}")
     print(outcome.timing_line())
     return 0
 
@@ -261,4 +286,21 @@ def run_compare(args) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
         print(f"wrote {args.json}")
+    return 0
+
+
+def run_runs(args) -> int:
+    from delay_rl_ros.experiments.run_data import convert
+
+    path, data = convert(args.csv, args.out)
+    print(f"wrote {path}: {len(data)} runs of fig{data.figure}, "
+          f"{path.stat().st_size:,} bytes")
+    return 0
+
+
+def run_recompute(args) -> int:
+    from delay_rl_ros.experiments.recompute import recompute
+
+    text, _ = recompute(args.manifest, args.out, args.only)
+    print(text)
     return 0

@@ -27,8 +27,12 @@ def _pyplot():
 
 
 def plot_figure(figure: str, groups: list[Group], path: Path, title: str,
-                smooth: int = 1) -> Path:
-    """Write ``path`` (PNG) for ``figure`` from grouped results; returns the path."""
+                smooth: int = 1, episodes_per_point: int = 1) -> Path:
+    """Write ``path`` (PNG) for ``figure`` from grouped results; returns the path.
+
+    ``episodes_per_point``: arm curves of block means (per-run data, ``run_data``): ``smooth``
+    counts blocks, the label says episodes.
+    """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     names = labels(groups)
@@ -64,8 +68,8 @@ def plot_figure(figure: str, groups: list[Group], path: Path, title: str,
                 ax.plot(g.x, smoothed.mean(axis=0), label=names[g.key], lw=1.2)
         ax.set_xlabel("episode")
         ylabel = "return per episode"
-        if smooth > 1:
-            ylabel += f"\n(moving average over {smooth} episodes)"
+        if smooth * episodes_per_point > 1:
+            ylabel += f"\n(moving average over {smooth * episodes_per_point} episodes)"
         ax.set_ylabel(ylabel)
         if figure in BAND_FIGURES:
             lo, hi = min(len(g.runs) for g in groups), max(len(g.runs) for g in groups)

@@ -1,4 +1,5 @@
-"""After a run: the figure, the summary table and ``figN.json`` (settings, timing, seeds)."""
+"""After a run: the figure, the summary table, ``figN.json`` (settings, timing, seeds) and the
+compact per-run file ``figN_runs.npz`` (``run_data``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import time
 
 import numpy as np
 
+from delay_rl_ros.experiments import run_data
 from delay_rl_ros.experiments.plots import plot_figure
 from delay_rl_ros.experiments.results import group_results
 from delay_rl_ros.experiments.runner import Outcome, csv_columns
@@ -86,5 +88,9 @@ def finish(outcome: Outcome) -> tuple[str, dict]:
     tiles = tile_summary(outcome)
     if tiles:
         meta["tiles"] = tiles
+    if outcome.results:  # the compact per-run file, from the CSV as the converter makes it
+        runs_path = run_data.default_output(outcome.csv_path)
+        run_data.save(run_data.from_csv(outcome.csv_path, meta), runs_path)
+        meta["runs_file"] = runs_path.name
     write_json(outcome.csv_path.with_suffix(".json"), meta)
     return text, meta
