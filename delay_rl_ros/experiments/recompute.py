@@ -35,6 +35,7 @@ MANIFEST = "manifest.json"
 DEFAULT_BLOCK = 2000  # episodes per Welch-test block (experiment compare's default)
 DEFAULT_SMOOTH = 500  # episodes of the moving average for crossings and "≥ 0 at"
 REL_TOLERANCE = 1e-9  # "equal" to a committed number: within this relative difference
+REACH = 700  # claim (d): learning steps until the W-maze mean curve first reaches ≤ this
 
 
 def load_manifest(path: Path) -> tuple[Path, list[dict], list[dict]]:
@@ -48,7 +49,7 @@ def load_manifest(path: Path) -> tuple[Path, list[dict], list[dict]]:
     except OSError as exc:
         raise ValueError(f"{path}: cannot read the manifest ({exc.strerror or exc})") from None
     except ValueError as exc:
-        raise ValueError(f"{path}: not JSON ({exc})") from None
+        raise ValueError(f"{path}: not a JSON manifest ({exc})") from None
     entries = manifest.get("entries") if isinstance(manifest, dict) else None
     if not isinstance(entries, list) or not all(
             isinstance(e, dict) and isinstance(e.get("id"), str)
@@ -104,6 +105,12 @@ def zero_at(group: Group, smooth: int, step: int = run_data.BLOCK_EPISODES) -> i
     """First block end at which the ``smooth``-episode trailing mean of the mean curve ≥ 0."""
     mean = moving_average(group.curves, _steps("--smooth", smooth, step)).mean(axis=0)
     hit = np.flatnonzero(mean >= 0)
+    return int(group.x[hit[0]]) if hit.size else None
+
+
+def first_at_most(group: Group, level: float) -> int | None:
+    """W-maze: the first evaluation (learning steps) at which the mean curve is ≤ ``level``."""
+    hit = np.flatnonzero(group.curves.mean(axis=0) <= level)
     return int(group.x[hit[0]]) if hit.size else None
 
 
@@ -181,6 +188,12 @@ def recompute_entry(entry: dict, base: Path, out: Path) -> tuple[str, dict]:
         lines.append("  Holm-adjusted over these tests: " + ", ".join(
             f"{w['a']} vs {w['b']}: p = {w['p_holm']:.3g}" for w in summary["welch"]))
     smooth = DEFAULT_SMOOTH
+    if data.figure == "4":
+        reach = float(entry.get("reach", REACH))
+        result["first_at_most"] = {"level": reach, "steps": {
+            labels(groups)[g.key]: first_at_most(g, reach) for g in groups}}
+        lines.append(f"  learning steps until the mean curve first reaches ≤ {reach:g}: "
+                     + ", ".join(f"{k}: {v}" for k, v in result["first_at_most"]["steps"].items()))
     if data.kind == "arm":
         block = int(entry.get("block", DEFAULT_BLOCK))
         smooth = int(entry.get("smooth", DEFAULT_SMOOTH))
