@@ -91,7 +91,8 @@ def test_published_fig3_fig4_numbers_recompute_from_the_committed_runs(tmp_path)
 
 
 def test_the_manifest_lists_every_entry_without_data():
-    _, entries, elsewhere = recompute.load_manifest(RUNS)
+    _, entries, rest = recompute.load_manifest(RUNS)
+    elsewhere = rest["elsewhere"]
     for e in entries:
         for f in e["files"]:
             assert run_data.is_run_data(RUNS / f), f
@@ -197,3 +198,21 @@ def test_a_quick_experiment_writes_its_runs_and_recompute_equals_its_summary(tmp
     full = compare_groups(group_results(pairs), block=100, smooth=100)[0]["blocks"]
     for a, b in zip(full, entry["comparisons"][0]["blocks"], strict=True):
         assert b["mean_a"] == pytest.approx(a["mean_a"], abs=1e-12)
+
+
+def test_paired_differences_pair_runs_by_seed(tmp_path):
+    csv_path = write_arm_csv(tmp_path / "fig7.csv", synthetic(n=200, runs=3))
+    a = run_data.from_csv(csv_path)
+    a.runs["seed"] = np.array([7, 8, 9, 7, 8, 9])
+    b = run_data.from_csv(csv_path)
+    b.runs["seed"] = np.array([9, 8, 5, 9, 8, 5])  # seeds 8 and 9 in both
+    b.runs["final"] = b.runs["final"] - np.array([1.0, 3.0, 0.0, 2.0, 2.0, 0.0])
+    rows = recompute.paired_differences(a, b)
+    fa, fb = a.runs["final"], b.runs["final"]
+    # seed 8: run 1 of each; seed 9: a's run 2, b's run 0 (per method: rows 0-2, 3-5)
+    for row, off in zip(rows, (0, 3), strict=True):
+        d = np.array([fa[off + 1] - fb[off + 1], fa[off + 2] - fb[off]])
+        assert row["pairs"] == 2
+        assert row["mean"] == pytest.approx(d.mean(), abs=1e-12)
+        assert row["sd"] == pytest.approx(d.std(ddof=1), abs=1e-12)
+        assert row["t"] == pytest.approx(d.mean() / (d.std(ddof=1) / np.sqrt(2)), rel=1e-9)

@@ -38,9 +38,10 @@ REL_TOLERANCE = 1e-9  # "equal" to a committed number: within this relative diff
 REACH = 700  # claim (d): learning steps until the W-maze mean curve first reaches ≤ this
 
 
-def load_manifest(path: Path) -> tuple[Path, list[dict], list[dict]]:
-    """(folder of the per-run files, entries, "elsewhere": sections recomputed by other means)
-    of a manifest file or of a folder holding one."""
+def load_manifest(path: Path) -> tuple[Path, list[dict], dict]:
+    """(folder of the per-run files, entries, the rest: "elsewhere" = sections recomputed by
+    other means, "paired" = paired comparisons of two entries) of a manifest file or of a
+    folder holding one."""
     path = Path(path)
     if path.is_dir():
         path = path / MANIFEST
@@ -55,7 +56,38 @@ def load_manifest(path: Path) -> tuple[Path, list[dict], list[dict]]:
             isinstance(e, dict) and isinstance(e.get("id"), str)
             and isinstance(e.get("files", []), list) for e in entries):
         raise ValueError(f"{path}: expected {{\"entries\": [{{\"id\": ..., \"files\": [...]}}]}}")
-    return path.parent, entries, list(manifest.get("elsewhere", []))
+    paired = manifest.get("paired", [])
+    ids = {e["id"] for e in entries}
+    for p in paired:
+        if not (isinstance(p, dict) and p.get("a") in ids and p.get("b") in ids):
+            raise ValueError(f"{path}: a 'paired' item needs entries 'a' and 'b' of the "
+                             f"manifest, got {p!r}")
+    return path.parent, entries, {"elsewhere": list(manifest.get("elsewhere", [])),
+                                  "paired": paired}
+
+
+def paired_differences(a: run_data.RunData, b: run_data.RunData) -> list[dict]:
+    """Per method in both: final(a) − final(b) over the runs with the same seed (the goal and
+    the table size are not part of a run's seed), mean ± sd and the paired t-test."""
+    from scipy import stats as scipy_stats
+
+    out = []
+    for method in dict.fromkeys(a.runs["method"]):
+        fa = {int(s): f for m, s, f in zip(a.runs["method"], a.runs["seed"], a.runs["final"],
+                                           strict=True) if m == method and s >= 0}
+        fb = {int(s): f for m, s, f in zip(b.runs["method"], b.runs["seed"], b.runs["final"],
+                                           strict=True) if m == method and s >= 0}
+        seeds = [s for s in fa if s in fb]
+        if not seeds:
+            continue
+        d = np.array([fa[s] - fb[s] for s in seeds])
+        row = {"method": str(method), "pairs": len(seeds), "mean": float(d.mean()),
+               "sd": float(d.std(ddof=1)) if d.size > 1 else 0.0, "t": None, "p_value": None}
+        if d.size > 1:
+            t = scipy_stats.ttest_rel([fa[s] for s in seeds], [fb[s] for s in seeds])
+            row |= {"t": float(t.statistic), "p_value": float(t.pvalue)}
+        out.append(row)
+    return out
 
 
 def holm(p_values: list[float]) -> list[float]:
@@ -236,7 +268,8 @@ def recompute_entry(entry: dict, base: Path, out: Path) -> tuple[str, dict]:
 
 def recompute(manifest: Path, out: Path, only: list[str] | None = None) -> tuple[str, dict]:
     """All entries of ``manifest`` (or those in ``only``): text, and ``out/recompute.json``."""
-    base, entries, elsewhere = load_manifest(manifest)
+    base, entries, rest = load_manifest(manifest)
+    elsewhere = rest["elsewhere"]
     if only:
         unknown = sorted(set(only) - {e["id"] for e in entries})
         if unknown:
@@ -252,6 +285,20 @@ def recompute(manifest: Path, out: Path, only: list[str] | None = None) -> tuple
         texts.append(text)
         report["entries"].append(result)
         (out / f"{entry['id']}.json").write_text(json.dumps(result, indent=1) + "\n")
+    with_data = {e["id"]: e for e in entries if e.get("files")}
+    report["paired"] = []
+    for p in rest["paired"] if not only else []:
+        if p["a"] not in with_data or p["b"] not in with_data:
+            texts.append(f"paired {p['a']} − {p['b']}: not computable, no per-run data for "
+                         f"{' and '.join(x for x in (p['a'], p['b']) if x not in with_data)}")
+            continue
+        rows = paired_differences(*(run_data.join([run_data.load(base / f) for f in
+                                                   with_data[p[k]]["files"]]) for k in "ab"))
+        report["paired"].append({"a": p["a"], "b": p["b"], "differences": rows})
+        texts.append(f"paired final({p['a']}) − final({p['b']}), same seeds: " + "; ".join(
+            f"{r['method']} {r['mean']:+.1f} ± {r['sd']:.1f} ({r['pairs']} pairs, p = "
+            f"{r['p_value']:.2g})" if r["p_value"] is not None else
+            f"{r['method']} {r['mean']:+.1f} ({r['pairs']} pair)" for r in rows))
     report["without_per_run_data"] = [{"id": e["id"], "results": e.get("results"),
                                        "note": e.get("note")} for e in uncovered]
     if uncovered:
