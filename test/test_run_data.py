@@ -216,3 +216,26 @@ def test_paired_differences_pair_runs_by_seed(tmp_path):
         assert row["mean"] == pytest.approx(d.mean(), abs=1e-12)
         assert row["sd"] == pytest.approx(d.std(ddof=1), abs=1e-12)
         assert row["t"] == pytest.approx(d.mean() / (d.std(ddof=1) / np.sqrt(2)), rel=1e-9)
+
+
+def test_an_interrupted_experiment_writes_the_runs_it_kept(tmp_path):
+    from delay_rl_ros.experiments.report import finish
+    from delay_rl_ros.experiments.runner import Outcome
+    from delay_rl_ros.experiments.specs import build_config, build_jobs
+
+    cfg = build_config("arm", "7", quick=True, out=tmp_path, workers=1, goal="absorbing")
+    jobs = build_jobs(cfg)
+    rng = np.random.default_rng(0)
+    results = {j.index: JobResult(j.index, 0.1, returns=rng.normal(size=cfg.episodes),
+                                  steps=60 * cfg.episodes) for j in jobs[:2]}
+    csv_path = tmp_path / "fig7.csv"
+    with open(csv_path, "w") as f:  # finishing order: run 1 first
+        f.write(",".join(csv_columns("7")) + "\n")
+        for i in (1, 0):
+            f.write(format_rows("7", jobs[i], results[i]))
+    finish(Outcome(cfg, jobs, results, csv_path, False, 15, 1.0, 1))
+    data = run_data.load(tmp_path / "fig7_runs.npz")
+    assert data.settings["complete"] is False and len(data) == 2
+    assert list(data.runs["seed"]) == [jobs[1].seed, jobs[0].seed]
+    assert list(data.runs["goal"]) == ["absorbing"] * 2
+    assert data.runs["final"][1] == final_arm(results[0].returns)
