@@ -160,6 +160,29 @@ def test_bad_files_give_one_line_errors(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "not a per-run" in err
 
 
+def test_damaged_per_run_files_are_one_line_errors(tmp_path):
+    """Random damage (bit flips, cuts, zeroed or random blocks): a one-line ValueError."""
+    src = (RUNS / "fig4_runs.npz").read_bytes()
+    rng = np.random.default_rng(1)
+    path = tmp_path / "damaged.npz"
+    for i in range(120):
+        b = bytearray(src)
+        j = int(rng.integers(len(b)))
+        if i % 4 == 0:
+            b[j] ^= 1 << int(rng.integers(8))
+        elif i % 4 == 1:
+            b = b[:j]
+        elif i % 4 == 2:
+            b[j:j + 64] = bytes(len(b[j:j + 64]))
+        else:
+            b[j:j + 200] = rng.bytes(len(b[j:j + 200]))
+        path.write_bytes(bytes(b))
+        try:
+            run_data.load(path)
+        except ValueError as exc:
+            assert "\n" not in str(exc) and str(path) in str(exc)
+
+
 def test_the_converter_never_overwrites_an_input_or_a_foreign_file(tmp_path, capsys):
     csv_path = write_arm_csv(tmp_path / "fig7.csv", synthetic(n=200, runs=2))
     (tmp_path / "fig7.json").write_text('{"config": null, "runs": []}\n')

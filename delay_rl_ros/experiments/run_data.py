@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -201,22 +200,26 @@ def load(path: Path) -> RunData:
     try:
         with np.load(path, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not a per-run .npz file ({exc})") from None
+    except Exception as exc:  # noqa: BLE001 - any damage (zip, zlib, npy header) is bad input
+        raise ValueError(f"{path}: not a per-run .npz file ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())})") from None
     if "format" not in arrays or str(arrays["format"]) != FORMAT:
         raise ValueError(f"{path}: not a per-run file of format {FORMAT}")
     try:
         settings = json.loads(str(arrays["settings"]))
+        if not isinstance(settings, dict) or "figure" not in settings:
+            raise ValueError("settings without a figure")
         runs = {k[4:]: arrays[k] for k in arrays if k.startswith("run_")}
         census = {f: arrays[f"census_{f}"] for f in CENSUS_FIELDS}
         data = RunData(settings, runs, arrays["x"], arrays["curves"], census)
         n = len(runs["run"])
-        fields = (*STR_FIELDS, *FLOAT_FIELDS, *INT_FIELDS, "diverged")
-        if any(runs[f].shape != (n,) for f in fields) or data.curves.shape[0] != n \
-                or data.curves.shape[1] != len(data.x) or any(c.shape != (n,)
-                                                              for c in census.values()):
-            raise ValueError("arrays of unequal length")
-    except (KeyError, ValueError) as exc:
+        kinds = {**dict.fromkeys(STR_FIELDS, "U"), **dict.fromkeys(FLOAT_FIELDS, "f"),
+                 **dict.fromkeys(INT_FIELDS, "i"), "diverged": "b"}
+        if any(runs[f].shape != (n,) or runs[f].dtype.kind != k for f, k in kinds.items()) \
+                or data.curves.shape != (n, len(data.x)) or data.curves.dtype.kind != "f" \
+                or any(c.shape != (n,) or c.dtype.kind != "f" for c in census.values()):
+            raise ValueError("arrays of the wrong shape or type")
+    except (KeyError, ValueError, TypeError) as exc:
         raise ValueError(f"{path}: damaged per-run file ({exc})") from None
     return data
 
