@@ -262,3 +262,22 @@ def test_an_interrupted_experiment_writes_the_runs_it_kept(tmp_path):
     assert list(data.runs["seed"]) == [jobs[1].seed, jobs[0].seed]
     assert list(data.runs["goal"]) == ["absorbing"] * 2
     assert data.runs["final"][1] == final_arm(results[0].returns)
+
+
+def test_several_jsons_merge_the_census_of_a_resumed_run(tmp_path):
+    csv_path = write_arm_csv(tmp_path / "fig7.csv", synthetic(n=200, runs=1))
+    rec = {"method": "dSARSA(0.92)", "alpha": 0.4, "delay_steps": 0.74, "run": 0,
+           "jitter": 0.0, "effective": "measured", "seed": 5}
+    tiles = {"table_size": 64, "distinct_tiles": 10, "distinct_weights": 9,
+             "table_fill": 9 / 64, "collision_rate": 0.2}
+    first, resumed = tmp_path / "first.json", tmp_path / "fig7.json"
+    first.write_text(json.dumps({"config": {"goal": "absorbing"},
+                                 "runs": [rec | {"tiles": tiles}]}))
+    resumed.write_text(json.dumps({"config": {"goal": "absorbing"},
+                                   "runs": [rec | {"resumed": True}]}))
+    _, data = run_data.convert(csv_path, json_paths=[resumed, first])
+    assert data.runs["seed"][0] == 5 and data.census["distinct_weights"][0] == 9
+    assert data.runs["table_size"][0] == 64 and data.runs["goal"][0] == "absorbing"
+    assert np.isnan(data.census["distinct_weights"][1])  # the other run: no record
+    with pytest.raises(FileNotFoundError, match="--json"):
+        run_data.convert(csv_path, json_paths=[tmp_path / "none.json"])

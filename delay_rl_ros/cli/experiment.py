@@ -178,6 +178,10 @@ def register(subparsers) -> None:
     r.add_argument("--out", type=Path, metavar="FILE",
                    help="the per-run file to write (default: figN_runs.npz beside the CSV); "
                         "an existing file is replaced only if it is a per-run file")
+    r.add_argument("--json", type=Path, nargs="+", metavar="JSON",
+                   help="figN.json file(s) with the runs' seeds and census (default: the one "
+                        "beside the CSV); several are merged, e.g. a run's first JSON and its "
+                        "--resume's, which lacks the census of the runs it kept")
     r.set_defaults(func=run_runs)
     rc = sub.add_parser("recompute", help="recompute RESULTS.md's tables and figures from "
                                           "committed per-run data",
@@ -292,7 +296,7 @@ def run_compare(args) -> int:
 def run_runs(args) -> int:
     from delay_rl_ros.experiments.run_data import convert
 
-    path, data = convert(args.csv, args.out)
+    path, data = convert(args.csv, args.out, args.json)
     print(f"wrote {path}: {len(data)} runs of fig{data.figure}, "
           f"{path.stat().st_size:,} bytes")
     return 0

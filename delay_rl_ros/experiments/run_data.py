@@ -279,19 +279,45 @@ def default_output(csv_path: Path) -> Path:
     return Path(csv_path).with_name(Path(csv_path).stem + "_runs.npz")
 
 
-def convert(csv_path: Path, out: Path | None = None) -> tuple[Path, RunData]:
-    """``delay-rl experiment runs``: a figure CSV (and its figN.json) → its per-run file.
+def merge_metadata(metas: list[dict | None]) -> dict | None:
+    """Several figN.json of one CSV (e.g. a run's first JSON and its ``--resume``'s, which
+    lacks the census of the runs it kept): the first config, each run's record with the
+    census where any JSON has it."""
+    metas = [m for m in metas if m is not None]
+    if not metas:
+        return None
+    records: dict[tuple, dict] = {}
+    for m in metas:
+        for rec in m.get("runs", []):
+            old = records.get(_record_key(rec))
+            if old is None or (rec.get("tiles") and not old.get("tiles")):
+                records[_record_key(rec)] = rec
+    config = next((m["config"] for m in metas if m.get("config")), None)
+    return {"config": config, "complete": metas[0].get("complete"),
+            "runs": list(records.values())}
+
+
+def convert(csv_path: Path, out: Path | None = None,
+            json_paths: list[Path] | None = None) -> tuple[Path, RunData]:
+    """``delay-rl experiment runs``: a figure CSV and its figN.json (``json_paths``, default
+    the one beside the CSV) → its per-run file.
 
     Never overwrites an input or a file that is not a per-run file of this format.
     """
     csv_path = Path(csv_path)
     out = default_output(csv_path) if out is None else Path(out)
-    json_path = csv_path.with_suffix(".json")
+    if json_paths:  # named: each must exist; default: the JSON beside the CSV, if any
+        json_paths = [Path(p) for p in json_paths]
+        for p in json_paths:
+            if not p.is_file():
+                raise FileNotFoundError(f"--json {p}: no such file")
+    else:
+        json_paths = [csv_path.with_suffix(".json")]
     if out.suffix != ".npz":
         raise ValueError(f"{out}: the per-run file's name must end in .npz")
     if out.exists():
-        same = any(out.resolve() == p.resolve() for p in (csv_path, json_path) if p.exists())
+        same = any(out.resolve() == p.resolve() for p in (csv_path, *json_paths) if p.exists())
         if same or not is_run_data(out):
             raise ValueError(f"{out} exists and is not a per-run file: refusing to overwrite it")
-    data = from_csv(csv_path, read_metadata(json_path))
+    data = from_csv(csv_path, merge_metadata([read_metadata(p) for p in json_paths]))
     return save(data, out), data
