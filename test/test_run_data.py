@@ -8,8 +8,6 @@ experiment checks that the runner writes the file and that recompute equals its 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,11 +22,6 @@ from delay_rl_ros.experiments.specs import Job
 
 REPO = Path(__file__).resolve().parents[1]
 RUNS = REPO / "docs" / "results" / "runs"
-
-
-def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "experiment", *args],
-                          capture_output=True, text=True, timeout=timeout, cwd=REPO)
 
 
 def run_cli(capsys, *args: str) -> tuple[int, str]:
@@ -201,8 +194,14 @@ def test_the_converter_never_overwrites_an_input_or_a_foreign_file(tmp_path, cap
 
 
 def test_a_quick_experiment_writes_its_runs_and_recompute_equals_its_summary(tmp_path):
-    p = cli("arm", "--figure", "7", "--quick", "--workers", "1", "--out", str(tmp_path))
-    assert p.returncode == 0, p.stderr
+    from delay_rl_ros.experiments.report import finish
+    from delay_rl_ros.experiments.runner import run_experiment
+    from delay_rl_ros.experiments.specs import build_config
+
+    outcome = run_experiment(build_config("arm", "7", quick=True, out=tmp_path, workers=1),
+                             progress=False)
+    assert outcome.complete
+    finish(outcome)
     meta = json.loads((tmp_path / "fig7.json").read_text())
     assert meta["runs_file"] == "fig7_runs.npz"
     data = run_data.load(tmp_path / "fig7_runs.npz")
