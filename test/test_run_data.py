@@ -209,8 +209,13 @@ def test_a_quick_experiment_writes_its_runs_and_recompute_equals_its_summary(tmp
     assert list(data.runs["goal"]) == ["hold"] * len(meta["runs"])
     (tmp_path / "manifest.json").write_text(json.dumps({"entries": [
         {"id": "quick", "files": ["fig7_runs.npz"], "summary": "fig7.json", "block": 100,
-         "smooth": 100}]}))
-    _, report = recompute.recompute(tmp_path, tmp_path / "re")
+         "smooth": 100}, {"id": "later", "files": [], "results": "a table"}],
+        "paired": [{"a": "quick", "b": "later"}, {"a": "quick", "b": "quick"}]}))
+    text, report = recompute.recompute(tmp_path, tmp_path / "re")
+    assert [e["id"] for e in report["without_per_run_data"]] == ["later"]
+    assert "later: a table" in text and "paired quick − later: not computable" in text
+    (same,) = report["paired"]  # a file against itself: every difference 0
+    assert [(r["mean"], r["p_value"]) for r in same["differences"]] == [(0.0, 1.0)] * 2
     entry = report["entries"][0]
     assert entry["check"]["equal_exactly"], entry["check"]
     for ours, theirs in zip(entry["census"], meta["tiles"], strict=True):

@@ -20,6 +20,7 @@ Entries without per-run data are listed as such: nothing is left out silently.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,10 @@ def paired_differences(a: run_data.RunData, b: run_data.RunData) -> list[dict]:
         d = np.array([fa[s] - fb[s] for s in seeds])
         row = {"method": str(method), "pairs": len(seeds), "mean": float(d.mean()),
                "sd": float(d.std(ddof=1)) if d.size > 1 else 0.0, "t": None, "p_value": None}
-        if d.size > 1:
+        if d.size > 1 and d.std() == 0.0:  # constant differences: as stats.welch_ttest
+            row |= {"t": 0.0 if d[0] == 0 else math.copysign(math.inf, d[0]),
+                    "p_value": 1.0 if d[0] == 0 else 0.0}
+        elif d.size > 1:
             t = scipy_stats.ttest_rel([fa[s] for s in seeds], [fb[s] for s in seeds])
             row |= {"t": float(t.statistic), "p_value": float(t.pvalue)}
         out.append(row)
