@@ -195,7 +195,45 @@ def register(subparsers) -> None:
                          "out/recompute)")
     rc.add_argument("--only", nargs="+", metavar="ID", help="only these manifest entries")
     rc.set_defaults(func=run_recompute)
+    pj = sub.add_parser("projection", help="the hybrid's control: a trained augmented policy "
+                                           "acting without the previous action",
+                        description="Train SARSA(0.92)+aug and dSARSA(0.92) per seed, judge the "
+                                    "augmented policy greedy as trained, and its memoryless "
+                                    "projections (argmax_a of sum_b p(b) Q(s, b, a), p uniform "
+                                    "or the policy's own action frequencies), beside dSARSA, "
+                                    "from the same start states (experiments/projection.py).")
+    pj.add_argument("--policies", type=int, default=10, help="training seeds (default 10)")
+    pj.add_argument("--episodes", type=int, default=20000,
+                    help="training episodes per policy (default 20000)")
+    pj.add_argument("--eval-episodes", type=int, default=100,
+                    help="greedy episodes judging each policy (default 100)")
+    pj.add_argument("--goal", choices=("hold", "absorbing"), default="hold",
+                    help="goal protocol (default hold, where the gap is)")
+    pj.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    pj.add_argument("--out", type=Path, default=Path("out/projection"), metavar="DIR",
+                    help="folder for projection.json (default out/projection)")
+    pj.set_defaults(func=run_projection)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
+
+
+def run_projection(args) -> int:
+    from delay_rl_ros.cli.main import UsageError
+    from delay_rl_ros.experiments.projection import ProjectionPlan
+    from delay_rl_ros.experiments.projection import run_projection as run_control
+
+    for name in ("policies", "episodes", "eval_episodes", "workers"):
+        if getattr(args, name) < (2 if name == "policies" else 1):
+            raise UsageError(f"--{name.replace('_', '-')} must be >= "
+                             f"{2 if name == 'policies' else 1}, got {getattr(args, name)}")
+    s = run_control(ProjectionPlan(args.out, args.policies, args.episodes, args.eval_episodes,
+                                   args.goal, workers=args.workers))
+    for k, v in s["policies"].items():
+        print(f"{k:18s} greedy return {v['mean']:8.1f} ± {v['ci95']:.1f} (95 % CI, "
+              f"{len(v['per_policy'])} policies)")
+    for k, t in s["tests"].items():
+        print(f"Welch {k}: t = {t['t']:.2f}, p = {t['p_value']:.3g}")
+    print(f"data: {args.out / 'projection.json'}")
+    return 0
 
 
 def run(args) -> int:
