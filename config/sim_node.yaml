@@ -45,6 +45,10 @@
     # uniform in [-pi, pi), velocities 0 (the offline environment's convention).
     start_state: []
 
+    # Random starts when start_state is empty: uniform (angles in [-pi, pi), at rest) or model
+    # (plant mujoco: the model's home keyframe +- 0.1 rad at rest; the vertical arm hangs).
+    start_distribution: "uniform"
+
     # Seed of the random start states; -1 seeds from the OS.
     seed: -1
 

@@ -27,7 +27,9 @@ import numpy as np
 
 from delay_rl_ros.core.envs.two_link_arm import (
     GOAL_ANGLE,
+    GOAL_REWARD,
     GOAL_VELOCITY,
+    STEP_REWARD,
     TORQUE_LIMITS,
     TORQUE_STEPS,
     VELOCITY_LIMIT,
@@ -224,6 +226,22 @@ class ArmDescription:
                                            size=(n, self.n_joints))
         return x
 
+    def in_goal(self, x) -> bool:
+        """Whether the learner state ``x`` (positions, velocities, ...) is in the goal region
+        around the goal pose: the training runs' test (``plant_arm.in_goal_region``)."""
+        from delay_rl_ros.core.runs.plant_arm import in_goal_region
+
+        return bool(in_goal_region(np.asarray(x, dtype=np.float64),
+                                   np.asarray(self.goal_pose, dtype=np.float64),
+                                   np.asarray(self.continuous, dtype=np.bool_),
+                                   self.goal_angle, self.goal_velocity))
+
+    def goal_step(self, x, absorbing: bool) -> tuple[float, bool]:
+        """(reward, terminal) of a step ending in ``x``: eq. (14) around the goal pose, terminal
+        under the ``absorbing`` protocol (``two_link_arm.arm_goal_step`` around the pose 0)."""
+        inside = self.in_goal(x)
+        return (GOAL_REWARD if inside else STEP_REWARD), bool(absorbing and inside)
+
     def draw_knobs(self, rng: np.random.Generator, base: PlantKnobs | None = None
                    ) -> PlantKnobs:
         """One domain-randomization draw: each knob in ``randomize`` uniform in its range
@@ -232,10 +250,12 @@ class ArmDescription:
         return (base or PlantKnobs()).replace(**draws)
 
     def learner_overrides(self) -> dict[str, Any]:
-        """The learner_node parameters this description fixes (deploy with the same)."""
+        """The learner_node parameters this description fixes (deploy with the same);
+        ``goal_pose`` empty for the pose 0 (the parameter's default)."""
         return {"joint_names": list(self.joints), "torque_limits": list(self.torque_limits),
                 "torque_steps": self.torque_steps, "goal_angle": self.goal_angle,
-                "goal_velocity": self.goal_velocity}
+                "goal_velocity": self.goal_velocity,
+                "goal_pose": list(self.goal_pose) if any(self.goal_pose) else []}
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data (the YAML section's shape; what a checkpoint would carry)."""
@@ -368,7 +388,7 @@ class ArmDescription:
     @classmethod
     def from_learner_parameters(cls, params: dict[str, Any]) -> ArmDescription:
         """The paper's arm as the learner parameters set it up (joint names, torque grid,
-        goal region, ``state_widths``): what ``train arm`` on the analytic plant uses."""
+        goal pose and region, ``state_widths``): what ``train arm`` on the analytic plant uses."""
         from delay_rl_ros.core.runs.arm import STATE_WIDTHS
 
         widths = params.get("state_widths", "pi")
@@ -378,6 +398,8 @@ class ArmDescription:
                    torque_limits=tuple(float(v) for v in params["torque_limits"]),
                    torque_steps=params["torque_steps"], goal_angle=float(params["goal_angle"]),
                    goal_velocity=float(params["goal_velocity"]),
+                   goal_pose=tuple(float(v) for v in params.get("goal_pose") or ())
+                   or (0.0,) * len(params["joint_names"]),
                    tile_widths=() if widths == "pi" else STATE_WIDTHS[widths])
 
     def with_changes(self, **changes: Any) -> ArmDescription:

@@ -8,9 +8,12 @@ episode count, ``trained_for``, ``trained_offline``, ...). It is read with
 ``numpy.load(allow_pickle=False)`` and ``json.loads``: neither can run code.
 
 ``trained_for`` (``policy_metadata``) is what the weights mean: arm model, torque grid, h, goal
-protocol and region, joint names, table size, tile widths and method. ``resume_learner`` refuses
-a checkpoint whose ``trained_for`` differs from the learner's parameters with one line naming
-every difference (``check_compatible``).
+protocol, region and pose, joint names, table size, tile widths and method. ``resume_learner``
+refuses a checkpoint whose ``trained_for`` differs from the learner's parameters with one line
+naming every difference (``check_compatible``). A policy trained offline also records the arm
+it was trained on (``arm_metadata``: the description, plant, model file by name and content hash,
+domain randomization); the learner cannot see its plant, so a difference there is a note, never
+a refusal (``arm_notes``), and a resumed learner keeps the record in its own checkpoints.
 
 Checkpoints written before this format are pickles. They load only with ``trust_pickle=True``
 (``--trust-pickle`` on the command line, ``trust_pickle`` for the learner node): a pickle from
@@ -19,6 +22,7 @@ someone else can run any code when loaded (docs/RELIABILITY.md).
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import math
@@ -163,6 +167,8 @@ def policy_metadata(params: dict[str, Any]) -> dict[str, Any]:
         "h": float(params["control_period"]),
         "goal_protocol": "absorbing" if params["end_on_goal"] else "hold",
         "goal_region": [float(params["goal_angle"]), float(params["goal_velocity"])],
+        "goal_pose": [float(v) for v in params.get("goal_pose") or ()]
+        or [0.0] * len(params["joint_names"]),
         "joint_names": [str(n) for n in params["joint_names"]],
         "table_size": int(params["table_size"]),
         "state_widths": str(params["state_widths"]),
@@ -174,9 +180,68 @@ def policy_metadata(params: dict[str, Any]) -> dict[str, Any]:
 _PARAMETER_OF = {
     "method": "algorithm", "arm": "identify_arm", "torque_grid": "torque_limits/torque_steps",
     "h": "control_period", "goal_protocol": "end_on_goal",
-    "goal_region": "goal_angle/goal_velocity", "joint_names": "joint_names",
+    "goal_region": "goal_angle/goal_velocity", "goal_pose": "goal_pose",
+    "joint_names": "joint_names",
     "table_size": "table_size", "state_widths": "state_widths", "augment_steps": "augment_steps",
 }
+
+
+#: the ``trained_for`` entries of the arm a policy was trained on (``arm_metadata``)
+ARM_KEYS = ("arm_description", "plant", "model", "randomize")
+
+
+def model_identity(path: str | Path | None) -> dict[str, str] | None:
+    """A model file as a checkpoint names it: its file name and the SHA-256 of its content (not
+    its path: the same model elsewhere is the same model). None: no model file."""
+    if not path:
+        return None
+    path = Path(path)
+    return {"name": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
+def arm_metadata(description, plant: str = "analytic", model: str | Path | None = None,
+                 randomize: bool = False) -> dict[str, Any]:
+    """What ``trained_for`` records of the arm a policy was trained on: the ``ArmDescription``
+    (``as_dict``, its model by file name), the plant engine, the model file
+    (``model_identity``) and the domain randomization (on/off and, when on, its ranges)."""
+    desc = description.as_dict()
+    desc["model"] = Path(desc["model"]).name if desc.get("model") else ""
+    return {"arm_description": desc, "plant": str(plant), "model": model_identity(model),
+            "randomize": {"on": bool(randomize),
+                          "ranges": desc["randomize"] if randomize else {}}}
+
+
+def arm_notes(meta: dict[str, Any] | None, arm: dict[str, Any] | None) -> list[str]:
+    """The differences between the arm a checkpoint's ``trained_for`` was trained on and
+    ``arm`` (an ``arm_metadata``: where it runs now), one short line each; informational (a
+    policy trained on a model runs on the real arm). Nothing when either does not say."""
+    if not isinstance(meta, dict) or not arm:
+        return []
+    notes = []
+    for key in ARM_KEYS:
+        if key in meta and key in arm and not _same(meta[key], arm[key]):
+            was, now = meta[key], arm[key]
+            if key == "model":
+                was, now = ((m or {}).get("name", "none") + (f" sha256 {m['sha256'][:12]}"
+                                                            if m else "") for m in (was, now))
+            elif key == "arm_description" and isinstance(was, dict) and isinstance(now, dict):
+                fields = [k for k in now if k in was and not _same(was[k], now[k])]
+                was = {k: was[k] for k in fields}
+                now = {k: now[k] for k in fields}
+            notes.append(f"trained with {key} {_short(was)}, here {_short(now)}")
+    return notes
+
+
+def describe_arm(meta: dict[str, Any] | None) -> str:
+    """One line on the arm a ``trained_for`` was trained on ('' when it does not say)."""
+    if not isinstance(meta, dict) or "plant" not in meta:
+        return ""
+    model = meta.get("model") or {}
+    where = f" {model.get('name')} (sha256 {str(model.get('sha256', ''))[:12]})" if model else ""
+    goal = (meta.get("arm_description") or {}).get("goal", {}).get("pose")
+    rnd = (meta.get("randomize") or {}).get("on")
+    return (f"trained on plant {meta['plant']}{where}, goal pose {_short(goal)}, "
+            f"randomize {'on' if rnd else 'off'}")
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -209,12 +274,14 @@ def _short(value: Any) -> str:
 
 
 def check_compatible(meta: dict[str, Any] | None, params: dict[str, Any],
-                     where: str = "checkpoint") -> None:
+                     where: str = "checkpoint", arm: dict[str, Any] | None = None) -> list[str]:
     """Refuse (one-line ValueError naming every difference) a policy trained for something
     other than what the learner parameters ``params`` describe. ``meta`` is a checkpoint's
-    ``trained_for`` (None: an old checkpoint that does not say; nothing to compare)."""
+    ``trained_for`` (None: an old checkpoint that does not say; nothing to compare; an entry it
+    lacks is not compared). Returns ``arm_notes(meta, arm)``: the arm's differences, which
+    only inform (the plant, its model, the domain randomization)."""
     if meta is None:
-        return
+        return []
     if not isinstance(meta, dict):
         raise ValueError(f"{where}: trained_for is not a mapping")
     want = policy_metadata(params)
@@ -223,6 +290,7 @@ def check_compatible(meta: dict[str, Any] | None, params: dict[str, Any],
              for key, value in want.items() if key in meta and not _same(meta[key], value)]
     if diffs:
         raise ValueError(f"{where} was trained for another setup: {'; '.join(diffs)}")
+    return arm_notes(meta, arm)
 
 
 # ---------------------------------------------------------------------------- the learner
@@ -276,7 +344,7 @@ def checkpoint_state(learner, weights_out=None) -> dict:
     state = learner.agent.state_dict(weights_out) | {"episode": learner.episode}
     params = learner_parameters_of(learner)
     if params is not None:
-        state["trained_for"] = policy_metadata(params)
+        state["trained_for"] = policy_metadata(params) | (getattr(learner, "arm", None) or {})
     return state
 
 
@@ -284,7 +352,8 @@ def resume_learner(learner, path: str | Path, trust_pickle: bool | None = None) 
     """Start ``learner`` (a ``LiveLearner``) from the checkpoint at ``path``; the state read.
     A checkpoint trained for other parameters than the learner's (``check_compatible``) is
     refused in one line before anything is loaded. ``trust_pickle`` None: the learner
-    parameter of that name (false unless set)."""
+    parameter of that name (false unless set). The arm it was trained on (``ARM_KEYS``) goes
+    to ``learner.arm`` (its checkpoints keep saying it) unless the learner has its own."""
     path = Path(path)
     params = learner_parameters_of(learner)
     if trust_pickle is None:
@@ -294,6 +363,9 @@ def resume_learner(learner, path: str | Path, trust_pickle: bool | None = None) 
         check_compatible(_trained_for(state), params, f"checkpoint {path}")
     _load_into(path, learner.agent, state)
     learner.episode = int(state.get("episode", 0))
+    meta = _trained_for(state)
+    if isinstance(meta, dict) and not getattr(learner, "arm", None):
+        learner.arm = {k: meta[k] for k in ARM_KEYS if k in meta} or None
     return state
 
 

@@ -87,6 +87,9 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "goal_angle": (GOAL_ANGLE, "eq. (14) goal region: |φ1|, |φ2| below this (rad)", (0.0, 10.0)),
     "goal_velocity": (GOAL_VELOCITY, "eq. (14) goal region: |φ̇1|, |φ̇2| below this (rad/s)",
                       (0.0, 100.0)),
+    "goal_pose": (FLOAT_LIST, "centre of the goal region per joint (rad, joint_names order), "
+                              "e.g. a model's goal keyframe ([1.5708, 0]: the vertical arm "
+                              "upright); empty: the pose 0 (eq. 14)"),
     "end_on_goal": (_CONFIG.end_on_goal, "the absorbing goal protocol: +100 on reaching the goal "
                                          "region ends the episode as terminal (no bootstrap); "
                                          "false: hold (+100 per step in the region, episodes "
@@ -317,6 +320,11 @@ def learner_config(params: dict[str, Any]) -> LearnerConfig:
     h = params["control_period"]
     if not h > 0:  # also NaN; before the division below
         raise ValueError(f"control_period must be > 0, got {h}")
+    goal_pose = list(params.get("goal_pose") or ())
+    n = len(params["joint_names"])
+    if goal_pose and len(goal_pose) != n:
+        raise ValueError(f"goal_pose must be empty (the pose 0) or {n} angles, one per joint "
+                         f"of joint_names, got {goal_pose}")
     return LearnerConfig(
         identify=identifier_config(params),
         h=h, delay_source=params["delay_source"],
@@ -326,7 +334,8 @@ def learner_config(params: dict[str, Any]) -> LearnerConfig:
         episode_steps=max(1, round(params["episode_duration"] / h)),
         end_on_goal=params["end_on_goal"], train=params["train"],
         augment_steps=params["augment_steps"], goal_angle=params["goal_angle"],
-        goal_velocity=params["goal_velocity"], gap_tolerance=params["gap_tolerance"])
+        goal_velocity=params["goal_velocity"], goal_pose=tuple(goal_pose),
+        gap_tolerance=params["gap_tolerance"])
 
 
 def loop_config(params: dict[str, Any]) -> LoopConfig:

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from delay_rl_ros.core.agents import AugmentedState, TDAgent
+from delay_rl_ros.core.arm_description import ArmDescription
 from delay_rl_ros.core.delay_estimation import (
     DEFAULT_DELAY_WINDOW,
     DEFAULT_ECHO_TIMEOUT,
@@ -81,6 +82,7 @@ class LearnerConfig:
     augment_steps: int = 1
     goal_angle: float = GOAL_ANGLE
     goal_velocity: float = GOAL_VELOCITY
+    goal_pose: tuple[float, ...] = ()  # the goal region's centre per joint; empty: the pose 0
     identify: IdentifierConfig = field(default_factory=IdentifierConfig)
     gap_tolerance: float = 5.0  # periods between observations beyond which the episode ends
 
@@ -104,6 +106,8 @@ class LearnerConfig:
             raise ValueError(f"goal_angle must be > 0, got {self.goal_angle}")
         if not self.goal_velocity > 0:
             raise ValueError(f"goal_velocity must be > 0, got {self.goal_velocity}")
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in self.goal_pose):
+            raise ValueError(f"goal_pose must be finite angles, got {list(self.goal_pose)}")
         if self.augment_steps < 0:
             raise ValueError(f"augment_steps must be >= 0, got {self.augment_steps}")
         if not (math.isfinite(self.gap_tolerance) and self.gap_tolerance > 1):
@@ -165,6 +169,15 @@ class LiveLearner:
         self.interrupted_episodes = 0
         self.unmatched_echoes = 0  # of no command awaiting its echo (late, or not ours)
         self.last_updates: deque[Step] = deque(maxlen=64)
+        self.arm: dict | None = None  # the arm it was trained on (checkpoint.arm_metadata)
+        # the goal test: eq. (14) around the pose 0 (``arm_goal_step``), or around ``goal_pose``
+        # as the description tests it (the training runs' test; both joints wrap at 2π, as the
+        # learner's tile coding does)
+        cfg = self.config
+        self.goal_arm = (ArmDescription(goal_pose=tuple(float(v) for v in cfg.goal_pose),
+                                        goal_angle=cfg.goal_angle,
+                                        goal_velocity=cfg.goal_velocity)
+                         if cfg.goal_pose else None)
         self.begin_episode()
 
     # ------------------------------------------------------------------ episode bookkeeping
@@ -193,8 +206,14 @@ class LiveLearner:
         """Whether observation ``x`` now ends the episode (time limit, or the absorbing goal)."""
         cfg = self.config
         return bool(self.k >= cfg.episode_steps or (
-            cfg.end_on_goal and self.steps
-            and arm_goal_step(x, True, cfg.goal_angle, cfg.goal_velocity)[1]))
+            cfg.end_on_goal and self.steps and self.goal_step(x, True)[1]))
+
+    def goal_step(self, x: np.ndarray, absorbing: bool) -> tuple[float, bool]:
+        """(reward, terminal) of a step ending in the joint state ``x`` (eq. 14 around the
+        goal pose)."""
+        if self.goal_arm is None:
+            return arm_goal_step(x, absorbing, self.config.goal_angle, self.config.goal_velocity)
+        return self.goal_arm.goal_step(x, absorbing)
 
     def observe(self, stamp: float, joint_state, action_index: int | None = None,
                 stamp_ns: int | None = None) -> Decision:
@@ -215,8 +234,7 @@ class LiveLearner:
             interrupted = tuple(self.interrupt())
         goal = False  # end_on_goal: the absorbing protocol (two_link_arm.GOAL_PROTOCOLS)
         if self.steps:
-            r, goal = arm_goal_step(x, self.config.end_on_goal, self.config.goal_angle,
-                                    self.config.goal_velocity)
+            r, goal = self.goal_step(x, self.config.end_on_goal)
             self.steps[-1].reward = float(r)
             self.episode_return += float(r)
             self.episode_goal_steps += r > 0

@@ -350,6 +350,10 @@ def _positive(name: str, value: Any, unit: str = " s") -> float:
 
 
 HARDWARE_PROFILES = ("sim", "ros2_control")
+START_DISTRIBUTIONS = ("uniform", "model")
+"""``start_distribution``: angles uniform in [−π, π) at rest, or the model's (the start
+distribution ``ArmDescription.from_engine`` reads: its ``home`` keyframe ± 0.1 rad, at rest,
+what ``train arm --plant mujoco`` trains from)."""
 """``sim``: stamped commands and an actuation echo; ``ros2_control``: what a real arm behind
 ros2_control offers (joint_states, Float64MultiArray commands, no echo)."""
 
@@ -370,6 +374,7 @@ class SimConfig:
     real_time_factor: float = 1.0
     clock_period: float = 0.01
     start_state: tuple[float, ...] = ()
+    start_distribution: str = "uniform"
     seed: int = -1
     max_substep: float = DEFAULT_MAX_SUBSTEP
     diagnostics_period: float = 1.0
@@ -470,6 +475,12 @@ class SimConfig:
         if self.plant == "mujoco" and self.arm != ArmParameters():
             raise ValueError("parameters 'arm.*' are for plant 'analytic'; plant 'mujoco' takes "
                              "its numbers from 'model' (scale them with the reality knobs)")
+        if self.start_distribution not in START_DISTRIBUTIONS:
+            raise ValueError(f"parameter 'start_distribution' must be one of "
+                             f"{', '.join(START_DISTRIBUTIONS)}, got {self.start_distribution!r}")
+        if self.start_distribution == "model" and self.plant != "mujoco":
+            raise ValueError("parameter 'start_distribution' model needs plant 'mujoco' (the "
+                             "model's home keyframe)")
         self.plant_knobs  # noqa: B018 - validates the knobs (ValueError names the parameter)
         self.sensor_knobs  # noqa: B018
 
@@ -556,10 +567,17 @@ class SimConfig:
     def command_timeout_ns(self) -> int:
         return seconds_to_ns(self.command_timeout)
 
-    def start(self, rng: np.random.Generator) -> np.ndarray:
-        """The configured start state, or a random one (angles U[−π, π), at rest)."""
+    def start(self, rng: np.random.Generator, engine: PlantEngine | None = None) -> np.ndarray:
+        """The configured start state, or a random one: angles U[−π, π) at rest, or with
+        ``start_distribution`` model the description's of ``engine`` (``this.engine()``)."""
         if self.start_state:
             return np.array(self.start_state, dtype=np.float64)
+        if self.start_distribution == "model":
+            from delay_rl_ros.core.arm_description import ArmDescription
+
+            if engine is None:
+                raise ValueError("start_distribution model: the start needs the plant engine")
+            return ArmDescription.from_engine(engine).start_states(1, rng)[0]
         return random_start_state(rng)
 
 

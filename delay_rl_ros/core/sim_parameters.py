@@ -35,6 +35,9 @@ _DESCRIPTIONS: dict[str, str] = {
                     "when real_time_factor != 1.",
     "start_state": "[phi1, phi2, dphi1, dphi2] at start and ~/reset; empty: random angles in "
                    "[-pi, pi), at rest.",
+    "start_distribution": "Random starts (start_state empty): uniform (angles in [-pi, pi), at "
+                          "rest) or model (plant mujoco: the model's home keyframe +- 0.1 rad, "
+                          "at rest, the start distribution train arm --plant mujoco uses).",
     "seed": "Seed of the random start states; -1 seeds from the OS.",
     "max_substep": "Longest RK4 sub-step in sim seconds (0.01 = 5 per 0.05 s step).",
     "diagnostics_period": "Wall seconds between /diagnostics messages.",

@@ -5,7 +5,8 @@ with ``checkpoint:=``) against a plant engine, on a simulated clock.
 Per control period h: the plant's state at ``t_k`` reaches the learner at once, its command
 takes effect ``delay`` (± ``jitter``) later and is echoed at that instant (the sim's echo);
 an episode's end commands zero torque and resets the plant to a random start (angles uniform
-in [−π, π), at rest, as ``sim_node``). The plant is any engine (``core.plants``: a MuJoCo
+in [−π, π), at rest, as ``sim_node``; or from an ``ArmDescription``'s start distribution, as
+``sim_node`` with ``start_distribution: model``). The plant is any engine (``core.plants``: a MuJoCo
 model with reality knobs is "the real arm"), the learner the node's, with ``train`` and
 ``epsilon`` as deployed. ``docs/TRAINING.md`` ("Fine-tuning on the arm") uses it for the
 cost of starting fine-tuning from a greedy policy.
@@ -22,7 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.core.checkpoint import checkpoint_state, resume_learner, save_checkpoint
+from delay_rl_ros.core.arm_description import ArmDescription
+from delay_rl_ros.core.checkpoint import (
+    arm_metadata,
+    arm_notes,
+    checkpoint_state,
+    resume_learner,
+    save_checkpoint,
+)
 from delay_rl_ros.core.journal import RESET_DONE
 from delay_rl_ros.core.learner_loop import NS, LoopIO
 from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
@@ -44,6 +52,8 @@ class FineTuneResult:
     episode_after: int
     wall_seconds: float
     plant_seconds: float
+    arm_notes: tuple[str, ...] = ()
+    """How the arm the checkpoint was trained on differs from this one (``description``)."""
 
     def window_mean(self, first: bool, fraction: float = 0.2) -> float:
         """Mean return of the first (or last) ``fraction`` of the episodes."""
@@ -54,11 +64,14 @@ class FineTuneResult:
 
 def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seconds: float,
               engine, *, delay: float = 0.037, jitter: float = 0.0, seed: int = 0,
-              save_to: str | Path | None = None) -> FineTuneResult:
+              save_to: str | Path | None = None,
+              description: ArmDescription | None = None) -> FineTuneResult:
     """Run the learner (``params``: learner_node parameters over the defaults, e.g.
     ``{"train": True, "epsilon": 0.02}``) resumed from ``checkpoint`` (None: fresh weights)
     for ``seconds`` of plant time on ``engine`` (a two-joint ``PlantEngine``); ``save_to``:
-    write the learner's checkpoint there at the end (as the node does at shutdown)."""
+    write the learner's checkpoint there at the end (as the node does at shutdown);
+    ``description``: draw the starts from its start distribution (None: uniform angles) and
+    compare it with the arm the checkpoint was trained on (``FineTuneResult.arm_notes``)."""
     p, _ = load_learner_parameters(overrides={"seed": seed} | dict(params or {}))
     clock = [1_000_000_000 * NS]
     sent: list[tuple[int, int]] = []
@@ -69,6 +82,8 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
     if checkpoint is not None:
         resume_learner(learner, checkpoint)
         learner.update_count = learner.agent.updates  # as learner_node does on resume
+    notes = () if description is None else tuple(arm_notes(learner.arm, arm_metadata(
+        description, engine.name, getattr(engine, "model_path", None))))
     weights_before = learner.agent.q.weights.copy()
     updates_before, episode_before = learner.agent.updates, learner.episode
     rng = np.random.default_rng(seed + 1)
@@ -78,6 +93,8 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
     end = t0 + round(seconds * NS)
 
     def start() -> np.ndarray:
+        if description is not None:
+            return description.start_states(1, rng)[0]
         return np.r_[rng.uniform(-math.pi, math.pi, 2), 0.0, 0.0]
 
     plant = EventDrivenPlant(engine, start(), t0, None)
@@ -129,4 +146,4 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
     return FineTuneResult(np.array(returns), np.array(goals, dtype=int), updates_before,
                           learner.agent.updates, weights_before,
                           learner.agent.q.weights.copy(), episode_before, learner.episode,
-                          time.perf_counter() - wall0, seconds)
+                          time.perf_counter() - wall0, seconds, notes)

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from delay_rl_ros.core.arm_description import ArmDescription
-from delay_rl_ros.core.checkpoint import checkpoint_state, save_checkpoint
+from delay_rl_ros.core.checkpoint import arm_metadata, checkpoint_state, save_checkpoint
 from delay_rl_ros.core.learner_parameters import build_learner
 from delay_rl_ros.core.live_learner import LiveLearner
 from delay_rl_ros.core.plant import random_start_state
@@ -212,6 +212,11 @@ class PlantRunner:
         joints = s.joints or (self.arm.joints if s.plant == "mujoco" else ())
         return make_engine(s.plant, s.model, tuple(joints), knobs, self._arm_model())
 
+    @property
+    def model_path(self):
+        """The model file the plant was built from (None: the analytic arm)."""
+        return getattr(self.engine, "model_path", None)
+
     def _arm_model(self):
         """The analytic arm's numbers (``identify_arm``, what the jitted run integrates)."""
         return self.learner.config.identify.arm if self.spec.plant == "analytic" else None
@@ -271,6 +276,7 @@ def train_run(spec: TrainSpec, run: int = 0,
     runner = PlantRunner(spec, learner)
     if spec.description is not None:
         check_layout(learner, runner.arm)
+    learner.arm = arm_metadata(runner.arm, spec.plant, runner.model_path, spec.randomize)
     rng = np.random.default_rng(seed)
     returns: list[np.ndarray] = []
     done, seconds = 0, 0.0
@@ -306,7 +312,9 @@ def checkpoint_of(learner: LiveLearner, spec: TrainSpec, result: RunResult) -> d
                             "plant": {"plant": spec.plant, "model": spec.model,
                                       "joints": list(spec.joints),
                                       "randomize": spec.randomize},
-                            "arm_description": spec.arm(spec.learner_params()).as_dict()}}
+                            "arm_description": (learner.arm or {}).get(
+                                "arm_description",
+                                spec.arm(spec.learner_params()).as_dict())}}
 
 
 # ------------------------------------------------------------------------------------ parallel

@@ -41,6 +41,7 @@ from delay_rl_ros.core import journal
 from delay_rl_ros.core.checkpoint import (
     BackgroundSaver,
     checkpoint_state,
+    describe_arm,
     resume_learner,
     save_checkpoint,
 )
@@ -340,8 +341,9 @@ class LearnerNode(DelayRlNode):
     def _load_checkpoint(self, path: Path) -> None:
         resume_learner(self.learner, path)
         self.learner.update_count = self.learner.agent.updates
+        arm = describe_arm(self.learner.arm)
         self.get_logger().info(f"resumed from {path}: {self.learner.agent.updates} updates, "
-                               f"episode {self.learner.episode}")
+                               f"episode {self.learner.episode}{'; ' + arm if arm else ''}")
 
     def close(self) -> None:
         """Zero torque first (waited for), the journal's tail, then the checkpoint."""

@@ -117,7 +117,7 @@ class SimNode(DelayRlNode):
         self._sensor = SensorModel(cfg.sensor_knobs, self._noise_rng, self._engine.continuous)
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._start_state = cfg.start(self._rng)
+        self._start_state = cfg.start(self._rng, self._engine)
         self._begin_run()
         self._jitter = JitterStats(seconds_to_ns(cfg.publish_period / cfg.real_time_factor))
         self._drops = DropCounter(self, throttle_s=cfg.drop_warn_period)
@@ -253,7 +253,7 @@ class SimNode(DelayRlNode):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        x = self.config.start(self._rng)
+        x = self.config.start(self._rng, self._engine)
         with self._lock:
             t_ns = self._plant.reset(self._clock.now_ns(), x)
         response.success = True
