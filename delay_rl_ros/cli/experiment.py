@@ -143,6 +143,15 @@ def register(subparsers) -> None:
     a.add_argument("--smooth", type=int, default=0, metavar="N",
                    help="moving-average window of the plotted curves in episodes "
                         "(default: episodes/20, at most 100)")
+    a.add_argument("--plant", choices=("analytic", "mujoco"), default="analytic",
+                   help="plant engine: analytic (the jitted paper's arm, default) or mujoco "
+                        "(--model; stepped by core/runs/plant_arm.py as train arm is)")
+    a.add_argument("--model", default="", metavar="FILE",
+                   help="--plant mujoco: a two-joint MJCF/URDF or a shipped model's name "
+                        "(default two_link_arm.xml, the paper's arm)")
+    a.add_argument("--randomize", action="store_true",
+                   help="domain randomization: every episode draws the plant's knobs from the "
+                        "arm description's ranges")
     pl = sub.add_parser("plot", help="re-plot and summarize a figN.csv (also a partial one)",
                         description="Re-plot and summarize a figure CSV written by "
                                     "'delay-rl experiment' (complete or interrupted).")
@@ -182,7 +191,8 @@ def run(args) -> int:
         options["eval_every"] = args.eval_every
     else:
         options |= {"state_widths": args.state_widths, "smooth": args.smooth,
-                    "goal": args.goal, "table_size": args.table_size}
+                    "goal": args.goal, "table_size": args.table_size,
+                    "plant": args.plant, "model": args.model, "randomize": args.randomize}
     if options["workers"] is None:
         options["workers"] = default_workers()
     cfg = build_config(kind, args.figure, quick=args.quick, seed=args.seed, out=args.out,

@@ -2,9 +2,9 @@
 
 Each :class:`~delay_rl_ros.experiments.specs.Job` runs on a backend (``backends``: a ``spawn``
 process pool, or Ray tasks) as ``execute(job)``, which calls the jitted core runs
-(``run_wmaze`` / ``run_arm``). ``streaming.run_jobs`` appends all CSV rows of a run in one write
-as it finishes, keeps the finished runs on an interrupt (Ctrl-C or SIGTERM), resumes a partial
-CSV, and rewrites a complete one with the runs in job order, so the final CSV is byte-identical
+(``run_wmaze`` / ``run_arm``; an arm job on another plant or randomized: ``run_plant_arm``).
+``streaming.run_jobs`` appends all CSV rows of a run in one write as it finishes, keeps the
+finished runs on an interrupt (Ctrl-C or SIGTERM), resumes a partial CSV, and rewrites a complete one with the runs in job order, so the final CSV is byte-identical
 for a given seed whatever the backend, worker count or finishing order.
 """
 
@@ -86,6 +86,8 @@ def execute(job: Job) -> JobResult:
                                              eval_every=job.eval_every, seed=job.seed)
         return JobResult(job.index, time.perf_counter() - t0, eval_steps=np.asarray(steps),
                          performance=np.asarray(perf), diverged=bool(diverged))
+    if job.plant != "analytic" or job.randomize:
+        return _execute_on_plant(job, t0)
     from delay_rl_ros.core.runs.arm import run_arm
 
     info: dict = {}
@@ -98,6 +100,41 @@ def execute(job: Job) -> JobResult:
                                      info=info, count_tiles=True)
     return JobResult(job.index, time.perf_counter() - t0, returns=np.asarray(returns),
                      mean_delay_s=float(mean_delay), steps=info["steps"], tiles=info["tiles"])
+
+
+_ENGINES: dict = {}  # (plant, model, randomize) -> (engine, description), one per worker
+
+
+def _execute_on_plant(job: Job, t0: float) -> JobResult:
+    """An arm job on a plant engine (``core/runs/plant_arm.py``, the path of ``train arm
+    --plant mujoco``): the model's description (the paper's arm on the analytic plant) with the
+    job's tile widths; on the analytic engine the returns are ``run_arm``'s bit for bit."""
+    import math
+
+    from delay_rl_ros.core.agents import Method
+    from delay_rl_ros.core.arm_description import PAPER_ARM, ArmDescription
+    from delay_rl_ros.core.plants import AnalyticEngine, make_engine
+    from delay_rl_ros.core.runs.plant_arm import plant_engine, run_plant_arm
+
+    key = (job.plant, job.model, job.randomize)
+    if key not in _ENGINES:
+        desc = PAPER_ARM
+        if job.plant == "mujoco":
+            desc = ArmDescription.from_engine(make_engine("mujoco", job.model))
+        _ENGINES[key] = (plant_engine(job.plant, job.model, desc, job.randomize), desc)
+    engine, desc = _ENGINES[key]
+    desc = desc.with_changes(tile_widths=tuple(job.state_widths))
+    m = Method.parse(job.method)
+    aug_m = int(math.ceil(job.delay - 1e-12)) if m.augmented else 0
+    info: dict = {}
+    returns, mean_delay, _ = run_plant_arm(
+        m, engine, description=desc, delay_steps=job.delay, jitter=job.jitter,
+        effective="measured" if job.effective == "none" else job.effective,
+        n_episodes=job.episodes, alpha=job.alpha, seed=job.seed, goal_protocol=job.goal,
+        q=desc.q_function(aug_m, table_size=job.table_size), aug_m=aug_m, info=info,
+        randomize=job.randomize, make_engine=lambda knobs: AnalyticEngine(None, knobs))
+    return JobResult(job.index, time.perf_counter() - t0, returns=np.asarray(returns),
+                     mean_delay_s=float(mean_delay), steps=info["steps"])
 
 
 def _num(x: float) -> str:

@@ -108,6 +108,9 @@ class Job:
     state_widths: tuple[float, ...] = ()
     goal: str = "hold"  # arm: goal protocol, hold | absorbing (two_link_arm.GOAL_PROTOCOLS)
     table_size: int = 2**22  # arm: weights in the tile-coding hash table
+    plant: str = "analytic"  # arm: the plant engine, analytic | mujoco (core/plants)
+    model: str = ""  # arm, plant mujoco: the MJCF/URDF file or a shipped model's name
+    randomize: bool = False  # arm: domain randomization (the description's knob ranges)
 
     @property
     def agent_steps(self) -> int:
@@ -135,6 +138,9 @@ class ExperimentConfig:
     state_widths: str = "pi"
     goal: str = "hold"
     table_size: int = 2**22
+    plant: str = "analytic"
+    model: str = ""
+    randomize: bool = False
     workers: int = 1
     out: Path = field(default_factory=lambda: Path("out"))
     quick: bool = False
@@ -163,6 +169,10 @@ class ExperimentConfig:
             title += f", {self.goal} goal"
         if self.kind == "arm" and self.table_size != 2**22:
             title += f", table 2^{self.table_size.bit_length() - 1}"
+        if self.kind == "arm" and self.plant != "analytic":
+            title += f", {self.plant} {Path(self.model or 'two_link_arm.xml').name}"
+        if self.kind == "arm" and self.randomize:
+            title += ", randomized"
         return title
 
 
@@ -279,8 +289,37 @@ def validate(cfg: ExperimentConfig) -> None:
         cfg.effective = tuple(dict.fromkeys(cfg.effective))
         if cfg.alphas is None:
             cfg.alphas = (0.4,)
+        _validate_plant(cfg)
         if cfg.smooth < 0:
             raise ConfigError(f"--smooth must be >= 0, got {cfg.smooth}")
+
+
+def _validate_plant(cfg: ExperimentConfig) -> None:
+    """``--plant``/``--model``/``--randomize``: a two-joint model the plant runs can step, and
+    methods they implement (``core/runs/plant_arm.py`` has no hybrid)."""
+    from delay_rl_ros.core.plants import PLANTS
+
+    if cfg.plant not in PLANTS:
+        raise ConfigError(f"--plant must be one of {', '.join(PLANTS)}, got {cfg.plant!r}")
+    if cfg.model and cfg.plant != "mujoco":
+        raise ConfigError("--model is for --plant mujoco")
+    if cfg.plant == "analytic" and not cfg.randomize:
+        return
+    hybrid = [m for m in cfg.methods if Method.parse(m).hybrid]
+    if hybrid:
+        raise ConfigError(f"--methods: {', '.join(hybrid)}: the hybrid runs on the jitted "
+                          "analytic arm only (not --plant mujoco or --randomize)")
+    if cfg.plant == "mujoco":
+        from delay_rl_ros.core.arm_description import ArmDescription
+        from delay_rl_ros.core.plants import make_engine
+
+        try:
+            arm = ArmDescription.from_engine(make_engine("mujoco", cfg.model))
+        except ValueError as exc:
+            raise ConfigError(f"--model: {exc}") from None
+        if arm.n_joints != 2:
+            raise ConfigError(f"--model: the arm figures need 2 joints, "
+                              f"{Path(cfg.model).name} has {arm.n_joints}")
 
 
 def _alpha_pairs(cfg: ExperimentConfig) -> list[tuple[str, float]]:
@@ -312,12 +351,14 @@ def build_jobs(cfg: ExperimentConfig) -> list[Job]:
                     else:
                         identity = (f"arm|{m.name}|{alpha!r}|{float(delay)!r}|"
                                     f"{float(cfg.jitter)!r}|{effective}|{cfg.state_widths}|{run}")
-                        # goal and table size are not in the identity: the same seeds (start
-                        # states, exploration) for every protocol and table size
+                        # goal, table size and plant are not in the identity: the same seeds
+                        # (start states, exploration) for every protocol, table and plant
                         extra = {"episodes": cfg.episodes, "jitter": float(cfg.jitter),
                                  "effective": effective,
                                  "state_widths": STATE_WIDTHS[cfg.state_widths],
-                                 "goal": cfg.goal, "table_size": int(cfg.table_size)}
+                                 "goal": cfg.goal, "table_size": int(cfg.table_size),
+                                 "plant": cfg.plant, "model": cfg.model,
+                                 "randomize": bool(cfg.randomize)}
                     jobs.append(Job(index=len(jobs), kind=cfg.kind, method=m.name, lam=m.lam,
                                     alpha=float(alpha), delay=delay, run=run,
                                     seed=derive_seed(cfg.seed, identity), **extra))

@@ -203,14 +203,12 @@ class PlantRunner:
         self.engine = None if self.jitted else self._engine()
 
     def _engine(self):
-        from delay_rl_ros.core.plants import PlantKnobs, make_engine
+        from delay_rl_ros.core.runs.plant_arm import plant_engine
 
         s = self.spec
-        lag = s.randomize and s.plant == "mujoco" and self.arm.randomize.get(
-            "motor_lag", (0.0, 0.0))[1] > 0
-        knobs = PlantKnobs(motor_lag=self.arm.randomize["motor_lag"][0]) if lag else None
         joints = s.joints or (self.arm.joints if s.plant == "mujoco" else ())
-        return make_engine(s.plant, s.model, tuple(joints), knobs, self._arm_model())
+        return plant_engine(s.plant, s.model, self.arm, s.randomize, tuple(joints),
+                            self._arm_model())
 
     @property
     def model_path(self):

@@ -270,6 +270,19 @@ class _EngineStepper:
         return x[:self.nq], x[self.nq:]
 
 
+def plant_engine(plant: str, model: str, description: ArmDescription,
+                 randomize: bool = False, joints: tuple[str, ...] = (), params=None):
+    """The engine a run on ``plant`` steps: with ``randomize`` on MuJoCo and a motor-lag range
+    in the description, compiled with the lag filter (``retune`` sets its time constant per
+    episode). ``params``: the analytic arm's numbers."""
+    from delay_rl_ros.core.plants import make_engine
+
+    lag = randomize and plant == "mujoco" and description.randomize.get(
+        "motor_lag", (0.0, 0.0))[1] > 0
+    knobs = PlantKnobs(motor_lag=description.randomize["motor_lag"][0]) if lag else None
+    return make_engine(plant, model, tuple(joints), knobs, params)
+
+
 def stepper_for(engine):
     """The fastest way to step ``engine``'s segments."""
     return _MujocoStepper(engine) if engine.name == "mujoco" else _EngineStepper(engine)
