@@ -22,6 +22,8 @@
     episode_duration: 3.0       # s (60 steps of 0.05 s)
     goal_angle: 0.17            # eq. (14) goal region |φ| < goal_angle (rad) ...
     goal_velocity: 0.2          # ... and |φ̇| < goal_velocity (rad/s)
+    # goal_pose: [1.5708, 0.0]  # centre of the goal region per joint (rad), e.g. the vertical arm
+    #                           # upright (train arm --plant mujoco prints it); default: the pose 0
     end_on_goal: false          # true: absorbing goal (terminal, no bootstrap); false: hold
     train: true                 # false: greedy policy (ε = 0), no updates, checkpoint only read
     augment_steps: 1            # previous actions in the state of SARSA(λ)+aug

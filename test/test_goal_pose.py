@@ -178,3 +178,31 @@ def test_the_sim_draws_its_starts_from_the_models_home_pose(vertical):
         SimConfig(start_distribution="model")  # the analytic arm has no home keyframe
     with pytest.raises(ValueError, match="start_distribution"):
         SimConfig(start_distribution="home")
+
+
+def test_bringup_deploys_a_vertical_arm_checkpoint_with_its_parameters_and_plant(
+        vertical_checkpoint, tmp_path):
+    from types import SimpleNamespace
+
+    from delay_rl_ros.cli.bringup import checkpoint_deployment, learner_overrides
+    from delay_rl_ros.core.checkpoint import deployment_parameters
+
+    args = SimpleNamespace(checkpoint=vertical_checkpoint, no_train=False, epsilon=None,
+                           effective_action=None)
+    learner, sim = checkpoint_deployment(args)
+    assert sim == {"plant": "mujoco", "model": VERTICAL_ARM_MODEL,
+                   "start_distribution": "model"}
+    SimConfig(**sim)  # the sim accepts them
+    overrides = learner_overrides(args)
+    assert overrides["goal_pose"] == pytest.approx(UP) and overrides["torque_limits"] == [4, 2]
+    assert overrides["checkpoint"] == str(vertical_checkpoint.resolve())
+    resume_learner(build_learner(LEARNER_DEFAULTS | overrides), vertical_checkpoint)  # fits
+    # a paper-arm checkpoint changes nothing of today's bringup; a new file brings nothing
+    spec = TrainSpec(dict(LEARNER_DEFAULTS) | SMALL, constant_delay(0.037), episodes=1,
+                     eval_episodes=1)
+    result, trained = train_run(spec)
+    state = checkpoint_of(trained, spec, result)
+    learner, sim = deployment_parameters(state)
+    assert sim == {} and learner["goal_pose"] == [] and learner["table_size"] == 2**10
+    assert all(LEARNER_DEFAULTS[k] == v for k, v in learner.items() if k != "table_size")
+    assert checkpoint_deployment(SimpleNamespace(checkpoint=tmp_path / "new.ckpt")) == ({}, {})

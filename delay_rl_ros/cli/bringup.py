@@ -4,7 +4,9 @@ Starts the installed executables with the parameters in config/, on an isolated 
 default, waits for discovery, prints a live one-line status, stops every process cleanly on
 Ctrl-C or at the end, and writes the episode returns and the measured delay (CSV + PNG).
 With ``--checkpoint CKPT --no-train`` it deploys a trained policy greedily (ε = 0, no updates)
-and reports per episode the return and the steps in the goal region.
+and reports per episode the return and the steps in the goal region. A ``train arm`` checkpoint
+brings the learner parameters it was trained with (arm, goal pose, tile coding) and, trained on
+a MuJoCo model, the sim's plant, model and start distribution.
 """
 
 from __future__ import annotations
@@ -60,6 +62,20 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def checkpoint_deployment(args) -> tuple[dict, dict]:
+    """A ``train arm`` checkpoint's learner and sim parameters (``deployment_parameters``: the
+    arm, goal pose, tile coding it was trained with; its MuJoCo plant and start distribution);
+    nothing for a new or unreadable file (the learner node reports that one)."""
+    from delay_rl_ros.core.checkpoint import deployment_parameters, load_checkpoint
+
+    if not args.checkpoint or not args.checkpoint.is_file():
+        return {}, {}
+    try:
+        return deployment_parameters(load_checkpoint(args.checkpoint))
+    except ValueError:
+        return {}, {}
+
+
 def learner_overrides(args) -> dict:
     """The learner parameters bringup's options set (checkpoint, train, ε, effective action)."""
     learner: dict = {}
@@ -67,6 +83,7 @@ def learner_overrides(args) -> dict:
         if args.no_train and not args.checkpoint.is_file():
             raise UsageError(f"--checkpoint {args.checkpoint}: no such file (--no-train "
                              "evaluates an existing checkpoint)")
+        learner |= checkpoint_deployment(args)[0]
         learner["checkpoint"] = str(args.checkpoint.resolve())
     if args.no_train:
         learner["train"] = False
@@ -99,6 +116,7 @@ def run(args) -> int:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     graph = closed_loop_graph(args.delay, args.jitter, args.real_time_factor, args.algorithm,
                               args.record, args.seed, learner_parameters=learner_overrides(args),
+                              sim_parameters=checkpoint_deployment(args)[1],
                               monitors=1,  # the Monitor reads states and echoes
                               foxglove=foxglove_parameters(args))
     from delay_rl_ros.core.agents import Method

@@ -244,6 +244,28 @@ def describe_arm(meta: dict[str, Any] | None) -> str:
             f"randomize {'on' if rnd else 'off'}")
 
 
+def deployment_parameters(state: dict) -> tuple[dict[str, Any], dict[str, Any]]:
+    """What a checkpoint written by ``train arm`` needs where it is deployed: the learner
+    parameters its ``trained_for`` compares (``trained_offline.params``'s) and, for a policy
+    trained on a MuJoCo model, sim_node's ``plant``, ``model``, ``joints`` and
+    ``start_distribution: model``. ``({}, {})`` for a checkpoint that does not say."""
+    offline = state.get("trained_offline")
+    if not isinstance(offline, dict) or not isinstance(offline.get("params"), dict):
+        return {}, {}
+    names = {n for v in _PARAMETER_OF.values() for n in v.split("/")}
+    learner = {k: v for k, v in offline["params"].items() if k in names}
+    plant = offline.get("plant") or {}
+    sim: dict[str, Any] = {}
+    if isinstance(plant, dict) and plant.get("plant") == "mujoco":
+        model = str(plant.get("model") or "")
+        if model and Path(model).is_file():
+            model = str(Path(model).resolve())
+        sim = {"plant": "mujoco", "model": model, "start_distribution": "model"}
+        if plant.get("joints"):
+            sim["joints"] = [str(j) for j in plant["joints"]]
+    return learner, sim
+
+
 def _same(a: Any, b: Any) -> bool:
     if isinstance(a, dict) and isinstance(b, dict):
         return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)

@@ -4,8 +4,9 @@ Each :class:`~delay_rl_ros.experiments.specs.Job` runs on a backend (``backends`
 process pool, or Ray tasks) as ``execute(job)``, which calls the jitted core runs
 (``run_wmaze`` / ``run_arm``; an arm job on another plant or randomized: ``run_plant_arm``).
 ``streaming.run_jobs`` appends all CSV rows of a run in one write as it finishes, keeps the
-finished runs on an interrupt (Ctrl-C or SIGTERM), resumes a partial CSV, and rewrites a complete one with the runs in job order, so the final CSV is byte-identical
-for a given seed whatever the backend, worker count or finishing order.
+finished runs on an interrupt (Ctrl-C or SIGTERM), resumes a partial CSV, and rewrites a
+complete one with the runs in job order, so the final CSV is byte-identical for a given seed
+whatever the backend, worker count or finishing order.
 """
 
 from __future__ import annotations
