@@ -280,3 +280,13 @@ def test_learner_descriptors_carry_their_ranges(make):
     assert (steps.integer_range[0].from_value, steps.integer_range[0].to_value) == (2, 101)
     with pytest.raises(ValueError, match=r"'torque_steps' must be in \[2, 101\]"):
         load_learner_parameters(overrides={"torque_steps": 1})
+
+
+def test_the_learners_goal_pose_is_declared_typed_and_its_length_checked(make):
+    from delay_rl_ros.nodes.learner_node import LearnerNode
+    node = make(LearnerNode, "reset_service:=''", "table_size:=1024")
+    assert node.learner.goal_arm is None  # unset: the pose 0, eq. (14) as before
+    node = make(LearnerNode, "reset_service:=''", "table_size:=1024", "goal_pose:=[1.5708, 0.0]")
+    assert node.learner.goal_arm.goal_pose == (1.5708, 0.0)
+    with pytest.raises(ValueError, match="goal_pose must be empty .* or 2 angles"):
+        make(LearnerNode, "reset_service:=''", "table_size:=1024", "goal_pose:=[1.0]")
