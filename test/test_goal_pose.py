@@ -13,6 +13,7 @@ from delay_rl_ros.core.checkpoint import (
     ARM_KEYS,
     arm_metadata,
     check_compatible,
+    describe_arm,
     load_checkpoint,
     policy_metadata,
     resume_learner,
@@ -117,6 +118,10 @@ def test_a_vertical_arm_checkpoint_records_its_arm_and_resumes_with_its_goal_pos
                              "sha256": hashlib.sha256(model.read_bytes()).hexdigest()}
     assert meta["arm_description"]["model"] == "vertical_two_link_arm.xml"
     assert str(model.parent) not in json.dumps(meta)  # names, not paths
+    assert describe_arm(meta) == ("trained on plant mujoco vertical_two_link_arm.xml (sha256 "
+                                  f"{meta['model']['sha256'][:12]}), goal pose [1.5708, 0], "
+                                  "randomize off")  # learner_node's resume log
+    assert describe_arm({"plant": 1, "model": "x", "arm_description": 2}) != ""  # never raises
     params = state["trained_offline"]["params"]
     assert params["goal_pose"] == pytest.approx(UP)
     # deployed with its recorded parameters: fine-tunes toward the goal pose, keeps its arm

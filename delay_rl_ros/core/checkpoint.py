@@ -222,8 +222,7 @@ def arm_notes(meta: dict[str, Any] | None, arm: dict[str, Any] | None) -> list[s
         if key in meta and key in arm and not _same(meta[key], arm[key]):
             was, now = meta[key], arm[key]
             if key == "model":
-                was, now = ((m or {}).get("name", "none") + (f" sha256 {m['sha256'][:12]}"
-                                                            if m else "") for m in (was, now))
+                was, now = (_model_text(m) for m in (was, now))
             elif key == "arm_description" and isinstance(was, dict) and isinstance(now, dict):
                 fields = [k for k in now if k in was and not _same(was[k], now[k])]
                 was = {k: was[k] for k in fields}
@@ -232,16 +231,25 @@ def arm_notes(meta: dict[str, Any] | None, arm: dict[str, Any] | None) -> list[s
     return notes
 
 
+def _model_text(model: Any) -> str:
+    if not isinstance(model, dict):
+        return "none" if not model else str(model)
+    return f"{model.get('name')} (sha256 {str(model.get('sha256', ''))[:12]})"
+
+
 def describe_arm(meta: dict[str, Any] | None) -> str:
-    """One line on the arm a ``trained_for`` was trained on ('' when it does not say)."""
+    """One line on the arm a ``trained_for`` was trained on ('' when it does not say); any
+    shape of entry is shown, none raises (a checkpoint is user input)."""
     if not isinstance(meta, dict) or "plant" not in meta:
         return ""
-    model = meta.get("model") or {}
-    where = f" {model.get('name')} (sha256 {str(model.get('sha256', ''))[:12]})" if model else ""
-    goal = (meta.get("arm_description") or {}).get("goal", {}).get("pose")
-    rnd = (meta.get("randomize") or {}).get("on")
-    return (f"trained on plant {meta['plant']}{where}, goal pose {_short(goal)}, "
-            f"randomize {'on' if rnd else 'off'}")
+    model = meta.get("model")
+    desc, rnd = meta.get("arm_description"), meta.get("randomize")
+    goal = desc.get("goal") if isinstance(desc, dict) else None
+    pose = goal.get("pose") if isinstance(goal, dict) else None
+    on = rnd.get("on") if isinstance(rnd, dict) else rnd
+    where = f" {_model_text(model)}" if model else ""
+    return (f"trained on plant {meta['plant']}{where}, goal pose {_short(pose)}, "
+            f"randomize {'on' if on else 'off'}")
 
 
 def deployment_parameters(state: dict) -> tuple[dict[str, Any], dict[str, Any]]:
