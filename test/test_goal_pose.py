@@ -13,6 +13,7 @@ from delay_rl_ros.core.checkpoint import (
     ARM_KEYS,
     arm_metadata,
     check_compatible,
+    deployment_parameters,
     describe_arm,
     load_checkpoint,
     policy_metadata,
@@ -132,6 +133,8 @@ def test_a_vertical_arm_checkpoint_records_its_arm_and_resumes_with_its_goal_pos
     again = load_checkpoint(out)["trained_for"]
     assert again["goal_pose"] == pytest.approx(UP)
     assert {k: again[k] for k in ARM_KEYS} == {k: meta[k] for k in ARM_KEYS}
+    # and how it was trained: bringup deploys the fine-tuned file as it deployed the first
+    assert deployment_parameters(load_checkpoint(out)) == deployment_parameters(state)
 
 
 def test_a_vertical_arm_checkpoint_is_refused_by_a_paper_arm_learner(vertical_checkpoint):
@@ -190,7 +193,6 @@ def test_bringup_deploys_a_vertical_arm_checkpoint_with_its_parameters_and_plant
     from types import SimpleNamespace
 
     from delay_rl_ros.cli.bringup import checkpoint_deployment, learner_overrides
-    from delay_rl_ros.core.checkpoint import deployment_parameters
 
     args = SimpleNamespace(checkpoint=vertical_checkpoint, no_train=False, epsilon=None,
                            effective_action=None)

@@ -370,11 +370,14 @@ def learner_parameters_of(learner) -> dict[str, Any] | None:
 def checkpoint_state(learner, weights_out=None) -> dict:
     """What a learner's checkpoint holds: the agent's state (weights, counters, RNG; the
     weights copied into ``weights_out`` if given), the episode count and, for a learner made by
-    ``build_learner``, ``trained_for``. ``learner`` is a ``LiveLearner``."""
+    ``build_learner``, ``trained_for`` (and a resumed one's ``trained_offline``). ``learner`` is
+    a ``LiveLearner``."""
     state = learner.agent.state_dict(weights_out) | {"episode": learner.episode}
     params = learner_parameters_of(learner)
     if params is not None:
         state["trained_for"] = policy_metadata(params) | (getattr(learner, "arm", None) or {})
+    if getattr(learner, "trained_offline", None):
+        state["trained_offline"] = learner.trained_offline
     return state
 
 
@@ -383,7 +386,8 @@ def resume_learner(learner, path: str | Path, trust_pickle: bool | None = None) 
     A checkpoint trained for other parameters than the learner's (``check_compatible``) is
     refused in one line before anything is loaded. ``trust_pickle`` None: the learner
     parameter of that name (false unless set). The arm it was trained on (``ARM_KEYS``) goes
-    to ``learner.arm`` (its checkpoints keep saying it) unless the learner has its own."""
+    to ``learner.arm`` unless the learner has its own, ``trained_offline`` to the learner's:
+    the checkpoints it writes keep saying both."""
     path = Path(path)
     params = learner_parameters_of(learner)
     if trust_pickle is None:
@@ -396,6 +400,8 @@ def resume_learner(learner, path: str | Path, trust_pickle: bool | None = None) 
     meta = _trained_for(state)
     if isinstance(meta, dict) and not getattr(learner, "arm", None):
         learner.arm = {k: meta[k] for k in ARM_KEYS if k in meta} or None
+    if isinstance(state.get("trained_offline"), dict):  # kept: bringup deploys from it again
+        learner.trained_offline = state["trained_offline"]
     return state
 
 

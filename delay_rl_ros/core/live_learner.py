@@ -170,6 +170,7 @@ class LiveLearner:
         self.unmatched_echoes = 0  # of no command awaiting its echo (late, or not ours)
         self.last_updates: deque[Step] = deque(maxlen=64)
         self.arm: dict | None = None  # the arm it was trained on (checkpoint.arm_metadata)
+        self.trained_offline: dict | None = None  # how its checkpoint was trained (train arm)
         # the goal test: eq. (14) around the pose 0 (``arm_goal_step``), or around ``goal_pose``
         # as the description tests it (the training runs' test; both joints wrap at 2π, as the
         # learner's tile coding does)

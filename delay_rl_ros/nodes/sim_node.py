@@ -152,7 +152,7 @@ class SimNode(DelayRlNode):
             f"command_timeout={cfg.command_timeout if not cfg.ros2_control else 'none'} s, "
             f"real_time_factor={cfg.real_time_factor}, profile {cfg.hardware_profile}"
             f"{' (publishing /clock)' if self._clock_pub else ''}, start state "
-            f"{'random' if not cfg.start_state else list(cfg.start_state)}")
+            f"{list(cfg.start_state) if cfg.start_state else 'random, ' + cfg.start_distribution}")
 
     def _begin_run(self) -> None:
         """Sim time, plant (at the start state) and tick schedule, starting now."""
