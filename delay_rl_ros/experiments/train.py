@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from delay_rl_ros.core.arm_description import ArmDescription
-from delay_rl_ros.core.checkpoint import checkpoint_state, save_checkpoint
+from delay_rl_ros.core.checkpoint import arm_metadata, checkpoint_state, save_checkpoint
 from delay_rl_ros.core.learner_parameters import build_learner
 from delay_rl_ros.core.live_learner import LiveLearner
 from delay_rl_ros.core.plant import random_start_state
@@ -203,14 +203,17 @@ class PlantRunner:
         self.engine = None if self.jitted else self._engine()
 
     def _engine(self):
-        from delay_rl_ros.core.plants import PlantKnobs, make_engine
+        from delay_rl_ros.core.runs.plant_arm import plant_engine
 
         s = self.spec
-        lag = s.randomize and s.plant == "mujoco" and self.arm.randomize.get(
-            "motor_lag", (0.0, 0.0))[1] > 0
-        knobs = PlantKnobs(motor_lag=self.arm.randomize["motor_lag"][0]) if lag else None
         joints = s.joints or (self.arm.joints if s.plant == "mujoco" else ())
-        return make_engine(s.plant, s.model, tuple(joints), knobs, self._arm_model())
+        return plant_engine(s.plant, s.model, self.arm, s.randomize, tuple(joints),
+                            self._arm_model())
+
+    @property
+    def model_path(self):
+        """The model file the plant was built from (None: the analytic arm)."""
+        return getattr(self.engine, "model_path", None)
 
     def _arm_model(self):
         """The analytic arm's numbers (``identify_arm``, what the jitted run integrates)."""
@@ -271,6 +274,7 @@ def train_run(spec: TrainSpec, run: int = 0,
     runner = PlantRunner(spec, learner)
     if spec.description is not None:
         check_layout(learner, runner.arm)
+    learner.arm = arm_metadata(runner.arm, spec.plant, runner.model_path, spec.randomize)
     rng = np.random.default_rng(seed)
     returns: list[np.ndarray] = []
     done, seconds = 0, 0.0
@@ -306,7 +310,9 @@ def checkpoint_of(learner: LiveLearner, spec: TrainSpec, result: RunResult) -> d
                             "plant": {"plant": spec.plant, "model": spec.model,
                                       "joints": list(spec.joints),
                                       "randomize": spec.randomize},
-                            "arm_description": spec.arm(spec.learner_params()).as_dict()}}
+                            "arm_description": (learner.arm or {}).get(
+                                "arm_description",
+                                spec.arm(spec.learner_params()).as_dict())}}
 
 
 # ------------------------------------------------------------------------------------ parallel

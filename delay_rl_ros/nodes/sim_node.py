@@ -118,7 +118,7 @@ class SimNode(DelayRlNode):
         self._sensor = SensorModel(cfg.sensor_knobs, self._noise_rng, self._engine.continuous)
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._start_state = cfg.start(self._rng)
+        self._start_state = cfg.start(self._rng, self._engine)
         self._begin_run()
         self._jitter = JitterStats(seconds_to_ns(cfg.publish_period / cfg.real_time_factor))
         self._drops = DropCounter(self, throttle_s=cfg.drop_warn_period)
@@ -153,8 +153,8 @@ class SimNode(DelayRlNode):
             f"command_timeout={cfg.command_timeout if not cfg.ros2_control else 'none'} s, "
             f"real_time_factor={cfg.real_time_factor}, profile {cfg.hardware_profile}"
             f"{' (publishing /clock)' if self._clock_pub else ''}, start state "
-            f"{'random' if not cfg.start_state else list(cfg.start_state)}; reality knobs: "
-            f"{describe_knobs(cfg.plant_knobs, cfg.sensor_knobs)}")
+            f"{list(cfg.start_state) if cfg.start_state else 'random, ' + cfg.start_distribution}"
+            f"; reality knobs: {describe_knobs(cfg.plant_knobs, cfg.sensor_knobs)}")
 
     def _begin_run(self) -> None:
         """Sim time, plant (at the start state) and tick schedule, starting now."""
@@ -255,7 +255,7 @@ class SimNode(DelayRlNode):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        x = self.config.start(self._rng)
+        x = self.config.start(self._rng, self._engine)
         with self._lock:
             t_ns = self._plant.reset(self._clock.now_ns(), x)
         response.success = True
