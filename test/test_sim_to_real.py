@@ -11,6 +11,7 @@ from delay_rl_ros.core.plants import REAL_ARM
 from delay_rl_ros.experiments.sim_to_real import (
     CSV_COLUMNS,
     StudyPlan,
+    _train_job,
     kept_ratio,
     minute_curve,
     read_rows,
@@ -83,6 +84,8 @@ def test_a_tiny_study_trains_judges_fine_tunes_and_resumes(tmp_path):
     json.loads((tmp_path / "summary.json").read_text())  # strict JSON: no NaN
     assert (tmp_path / "sim_to_real.png").stat().st_size > 10_000
     stamp = (tmp_path / "checkpoints/hold_randomized_0.json").stat().st_mtime_ns
-    run_study(plan, log=lambda _m: None)  # resumed: nothing trained again
+    again = _train_job((plan, "hold", "randomized", 0))  # resumed: not trained again
     assert (tmp_path / "checkpoints/hold_randomized_0.json").stat().st_mtime_ns == stamp
+    assert again == next(t for t in summary["trained"]
+                         if (t["kind"], t["policy"]) == ("randomized", 0))
     assert CSV_COLUMNS[0] == "goal"
