@@ -240,7 +240,7 @@ def run_projection(args) -> int:
         print(f"{k:18s} greedy return {v['mean']:8.1f} ± {v['ci95']:.1f} (95 % CI, "
               f"{len(v['per_policy'])} policies)")
     for k, t in s["tests"].items():
-        print(f"Welch {k}: t = {t['t']:.2f}, p = {t['p_value']:.3g}")
+        print(f"Welch {k}: t = {t['t']:.2f}, p = {t['p_value']:.3g} (Holm {t['p_holm']:.3g})")
     print(f"data: {args.out / 'projection.json'}")
     return 0
 

@@ -30,10 +30,13 @@ from delay_rl_ros.core.envs.two_link_arm import (
 )
 from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.experiments.delays import constant_delay
-from delay_rl_ros.experiments.stats import welch_ttest
+from delay_rl_ros.experiments.stats import holm, welch_ttest
 from delay_rl_ros.experiments.train import TrainSpec, sim_start_states, train_run
 
 POLICIES = ("dSARSA", "augmented", "projected_uniform", "projected_visited")
+COMPARISONS = (("augmented", "projected_uniform"), ("augmented", "projected_visited"),
+               ("projected_uniform", "dSARSA"), ("projected_visited", "dSARSA"))
+"""The design's four Welch tests, Holm-corrected together."""
 AUGMENTED = "SARSA(0.92)+aug"
 MEMORYLESS = "dSARSA(0.92)"
 
@@ -124,17 +127,21 @@ def run_projection(plan: ProjectionPlan, log=print) -> dict:
             runs.append(r)
             log(f"seed {r['seed']}: " + ", ".join(f"{k} {np.mean(v):.1f}"
                                                   for k, v in r["returns"].items()))
-    means = {k: np.array([np.mean(r["returns"][k]) for r in runs]) for k in POLICIES}
-    summary = {
+    summary = summarize(runs) | {
         "plan": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(plan).items()},
-        "policies": {k: {"mean": float(v.mean()),
-                         "ci95": float(1.96 * v.std(ddof=1) / np.sqrt(len(v))),
-                         "per_policy": v.tolist()} for k, v in means.items()},
-        "tests": {f"{a} vs {b}": asdict(welch_ttest(means[a], means[b]))
-                  for a, b in (("augmented", "projected_uniform"),
-                               ("augmented", "projected_visited"),
-                               ("projected_visited", "dSARSA"),
-                               ("projected_uniform", "dSARSA"))},
         "runs": runs, "wall_seconds": time.perf_counter() - t0}
     (plan.out / "projection.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def summarize(runs: list[dict]) -> dict:
+    """Per policy kind: the mean greedy return over policies (95 % CI); the design's Welch
+    tests with Holm's correction."""
+    means = {k: np.array([np.mean(r["returns"][k]) for r in runs]) for k in POLICIES}
+    tests = {f"{a} vs {b}": asdict(welch_ttest(means[a], means[b])) for a, b in COMPARISONS}
+    for t, p in zip(tests.values(), holm([t["p_value"] for t in tests.values()]), strict=True):
+        t["p_holm"] = p
+    return {"policies": {k: {"mean": float(v.mean()),
+                             "ci95": float(1.96 * v.std(ddof=1) / np.sqrt(len(v))),
+                             "per_policy": v.tolist()} for k, v in means.items()},
+            "tests": tests}

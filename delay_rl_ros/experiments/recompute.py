@@ -29,7 +29,7 @@ from delay_rl_ros.experiments import run_data
 from delay_rl_ros.experiments.compare import compare_groups, format_comparison
 from delay_rl_ros.experiments.plots import plot_figure
 from delay_rl_ros.experiments.results import Group, labels
-from delay_rl_ros.experiments.stats import moving_average
+from delay_rl_ros.experiments.stats import holm, moving_average
 from delay_rl_ros.experiments.summary import summarize
 
 MANIFEST = "manifest.json"
@@ -91,18 +91,6 @@ def paired_differences(a: run_data.RunData, b: run_data.RunData) -> list[dict]:
             t = scipy_stats.ttest_rel([fa[s] for s in seeds], [fb[s] for s in seeds])
             row |= {"t": float(t.statistic), "p_value": float(t.pvalue)}
         out.append(row)
-    return out
-
-
-def holm(p_values: list[float]) -> list[float]:
-    """Holm's step-down adjustment of ``p_values`` (same order)."""
-    order = np.argsort(p_values)
-    m = len(p_values)
-    out = [0.0] * m
-    running = 0.0
-    for rank, i in enumerate(order):
-        running = max(running, min(1.0, (m - rank) * p_values[i]))
-        out[i] = running
     return out
 
 

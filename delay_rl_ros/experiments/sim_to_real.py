@@ -44,7 +44,7 @@ from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.core.plants import PAPER_ARM_MODEL, REAL_ARM, REAL_ARM_SENSORS, make_engine
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.fine_tune import fine_tune
-from delay_rl_ros.experiments.stats import t_cdf, t_ppf
+from delay_rl_ros.experiments.stats import holm, t_cdf, t_ppf
 from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
 
 TRAINED = ("nominal", "randomized", "plant-trained")
@@ -317,12 +317,10 @@ def summarize(rows: list[tuple], goals: tuple[str, ...]) -> dict:
 
 
 def _holm(tests: list[dict]) -> None:
-    """Holm's step-down correction over the fine-tuning gains' paired t-tests (``p_holm``)."""
-    order = sorted((t for t in tests if math.isfinite(t["p"])), key=lambda t: t["p"])
-    running = 0.0
-    for i, t in enumerate(order):
-        running = max(running, min(1.0, (len(order) - i) * t["p"]))
-        t["p_holm"] = running
+    """Holm's correction over the fine-tuning gains' paired t-tests (``p_holm``)."""
+    finite = [t for t in tests if math.isfinite(t["p"])]
+    for t, p in zip(finite, holm([t["p"] for t in finite]), strict=True):
+        t["p_holm"] = p
 
 
 def minute_curve(rows: list[tuple], goal: str, arm: str, minutes: float

@@ -89,3 +89,15 @@ def moving_average(x, window: int) -> np.ndarray:
     if a.shape[-1] > window:
         out[..., window:] = (c[..., window:] - c[..., :-window]) / window
     return out
+
+
+def holm(p_values: list[float]) -> list[float]:
+    """Holm's step-down adjustment of ``p_values`` (same order)."""
+    order = np.argsort(p_values)
+    m = len(p_values)
+    out = [0.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        out[i] = running
+    return out
