@@ -17,9 +17,9 @@ the goal region returns −T): ``(R_live + T) / (R_offline + T)`` = live goal st
 goal steps, per pair of (policy, start states); its confidence interval is a bootstrap over
 the policies (or, with one policy, over the episodes).
 
-Longer than a few hundred lines (~560): the phases (and the real-arm deployment), their report and the figure are read
-together top to bottom, as CleanRL's scripts are; the phases themselves call ``train``,
-``delays`` and ``bringup``.
+Longer than a few hundred lines (~560): the phases (and the real-arm deployment), their report
+and the figure are read together top to bottom, as CleanRL's scripts are; the phases
+themselves call ``train``, ``delays`` and ``bringup``.
 """
 
 from __future__ import annotations
