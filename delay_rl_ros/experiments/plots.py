@@ -91,3 +91,19 @@ def save_figure(fig, path: Path, dpi: int = 110) -> Path:
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def side_by_side(images: list[Path], titles: list[str], path: Path, dpi: int = 110) -> Path:
+    """Committed figure PNGs as panels of one figure, each under its title (the protocol
+    comparisons of docs/RESULTS.md are drawn from the single-protocol figures this way)."""
+    plt = _pyplot()
+    pictures = [plt.imread(str(p)) for p in images]
+    height = max(p.shape[0] for p in pictures) / dpi
+    width = sum(p.shape[1] for p in pictures) / dpi
+    fig, axes = plt.subplots(1, len(pictures), figsize=(width, height + 0.45), squeeze=False)
+    for ax, picture, title in zip(axes[0], pictures, titles, strict=True):
+        ax.imshow(picture)
+        ax.set_title(title, fontsize=11)
+        ax.axis("off")
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=dpi)
