@@ -365,7 +365,7 @@ def plot_study(path: Path, rows: list[tuple], summary: dict, minutes: float) -> 
             ax.axhline(arms[REFERENCE]["return_mean"], color=colors[REFERENCE], ls="-",
                        lw=2, label="trained on the real arm, greedy")
         ax.set_title(f"goal protocol '{goal}' (mean over policies)", fontsize=10)
-        ax.set_xlabel("live minutes of fine-tuning on the real arm")
+        ax.set_xlabel("minutes of fine-tuning on the real arm (plant time)")
         ax.set_ylabel("return per episode")
         ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
