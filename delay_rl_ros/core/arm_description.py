@@ -53,7 +53,7 @@ RANDOMIZE_DEFAULTS: dict[str, tuple[float, float]] = {
 }
 """Domain-randomization ranges per ``PlantKnobs`` field (uniform draws): a payload of ±25 %,
 damping off by 2×, up to 0.08 N·m of friction, up to 0.01 kg·m² of rotor and a 5–20 ms motor
-(``bench.plants.REAL_ARM``, the "real arm" of the benchmarks and studies, lies inside). Plausible
+(``core.plants.REAL_ARM``, the "real arm" of the benchmarks and studies, lies inside). Plausible
 for a small arm, not measured on one; the lag stays above ~4 ms because MuJoCo integrates the
 lag filter with RK4 at 10 ms sub-steps (stable only for a lag above sub-step / 2.8)."""
 
