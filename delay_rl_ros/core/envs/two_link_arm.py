@@ -474,7 +474,9 @@ class DelayedTwoLinkArmEnv(_EnvBase):
     docs/DESIGN.md §2), ``segments`` (``(start_offset, duration, torque)`` in seconds from t_k,
     in order) and
     ``command_delay`` (d_k of the command just given, seconds). Reward: eq. (14) of the new
-    state. ``goal="hold"``: episodes never terminate, they are truncated after
+    state. ``engine``: a plant engine (``core.plants``, e.g. the MuJoCo paper arm with reality
+    knobs) integrates the same segments instead of eq. (13). ``goal="hold"``: episodes never
+    terminate, they are truncated after
     ``episode_steps`` steps; ``goal="absorbing"``: a step ending in the goal region terminates
     the episode (``arm_goal_step``). ``goal_angle``/``goal_velocity``: eq. (14)'s region.
     """
@@ -486,7 +488,7 @@ class DelayedTwoLinkArmEnv(_EnvBase):
                  start_state: str | Sequence[float] | np.ndarray = "random",
                  max_substep: float = DEFAULT_MAX_SUBSTEP, params: ArmParameters | None = None,
                  seed: int | None = None, goal: str = "hold", goal_angle: float = GOAL_ANGLE,
-                 goal_velocity: float = GOAL_VELOCITY) -> None:
+                 goal_velocity: float = GOAL_VELOCITY, engine=None) -> None:
         self.h = _check_number("h", h, positive=True)
         self.goal = goal
         self._absorbing = is_absorbing(goal)
@@ -507,6 +509,12 @@ class DelayedTwoLinkArmEnv(_EnvBase):
         elif not isinstance(params, ArmParameters):
             raise ValueError(f"params must be an ArmParameters, got {type(params).__name__}")
         self.params = params
+        self.engine = engine
+        """A two-joint plant engine (``core.plants.make_engine``: a MuJoCo model with reality
+        knobs) that integrates the steps instead of this module's eq. (13); None: eq. (13)."""
+        if engine is not None and getattr(engine, "n_joints", None) != 2:
+            raise ValueError("engine must be a two-joint plant engine (core.plants.make_engine)")
+        self._motor = np.zeros(2)  # the engine's applied torque (its motor lag's state)
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
         self._initial_seed = seed
@@ -548,6 +556,7 @@ class DelayedTwoLinkArmEnv(_EnvBase):
             self._x = np.array([wrap_angle(angles[0]), wrap_angle(angles[1]), 0.0, 0.0])
         self._k = 0
         self._commands = []
+        self._motor = np.zeros(2)
         return self._x.copy(), {"t": 0.0}
 
     def _sample_delay(self) -> float:
@@ -590,8 +599,14 @@ class DelayedTwoLinkArmEnv(_EnvBase):
 
         seg_torques = np.array([s[2] for s in segments], dtype=np.float64)
         seg_durations = np.array([s[1] for s in segments], dtype=np.float64)
-        self._x = arm_integrate_piecewise(self._x, seg_torques, seg_durations, self.max_substep,
-                                          self._p)
+        if self.engine is None:
+            self._x = arm_integrate_piecewise(self._x, seg_torques, seg_durations,
+                                              self.max_substep, self._p)
+        else:
+            from delay_rl_ros.core.plants import advance_segments  # the plants import this module
+
+            self._x, self._motor = advance_segments(self.engine, self._x, self._motor,
+                                                    seg_torques, seg_durations)
         effective = (seg_durations @ seg_torques) / h
 
         # Keep what can still matter: the command active at t_{k+1} and those not yet effective.
