@@ -16,6 +16,7 @@
     identify_use_velocity: true # identify: fit joint_states.velocity where the hardware measures it
     identify_use_effort: true   # identify: fit joint_states.effort (measured current/torque)
     identify_arm: [0.4, 1.25, 0.8, 0.066, 0.043, 0.2, 0.2, 0.08, 0.02]  # l1 m1 m2 I1 I2 c1 c2 b1 b2: the arm model
+    identify_model: ""  # or the arm's MJCF/URDF: its mass matrix and damping replace identify_arm
     echo_timeout: 0.5           # a command not echoed within this counts as lost (s)
     delay_window: 21            # samples in the running median of the control delay
     effective_action: "measured" # measured (when each command really acted) | median (eq. 9, τ = median/h)

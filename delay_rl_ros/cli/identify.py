@@ -27,7 +27,7 @@ from delay_rl_ros.core.delay_identification import (
     warm_up,
 )
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters
-from delay_rl_ros.core.learner_parameters import ARM_FIELDS, ARM_FIELDS_DEFAULT
+from delay_rl_ros.core.learner_parameters import ARM_FIELDS, ARM_FIELDS_DEFAULT, model_parameters
 
 MIN_IDENTIFIED = 10
 
@@ -56,6 +56,9 @@ def register(subparsers) -> None:
     p.add_argument("--arm", type=float, nargs=len(ARM_FIELDS), default=ARM_FIELDS_DEFAULT,
                    metavar="X", help=f"the arm model [{' '.join(ARM_FIELDS)}] (SI; default: "
                                      "the simulated arm)")
+    p.add_argument("--model", metavar="FILE", default="",
+                   help="the arm's MJCF or URDF (or a shipped model's name): its mass matrix and "
+                        "joint damping replace --arm (learner_node's identify_model)")
     p.add_argument("--timeout", type=float, default=20.0,
                    help="seconds to wait for the first joint state (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the step signs (default 0)")
@@ -84,9 +87,10 @@ def _check(args) -> IdentifierConfig:
     if args.joint_names[0] == args.joint_names[1]:
         raise ValueError("--joint-names must be two different names")
     try:
-        arm = ArmParameters(**dict(zip(ARM_FIELDS, args.arm, strict=True)))
+        arm = (model_parameters(args.model) if args.model else
+               ArmParameters(**dict(zip(ARM_FIELDS, args.arm, strict=True))))
     except ValueError as exc:
-        raise ValueError(f"--arm: {exc}") from None
+        raise ValueError(f"--{'model' if args.model else 'arm'}: {exc}") from None
     return IdentifierConfig(max_delay=args.max_delay, torque_limits=tuple(limits), arm=arm,
                             velocity_limit=math.inf, use_velocity=not args.ignore_velocity,
                             use_effort=not args.ignore_effort)

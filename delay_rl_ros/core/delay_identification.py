@@ -89,6 +89,22 @@ NEAR_FLOOR = 0.05
 too: the same Δτ again, later."""
 
 
+class ModelParameters:
+    """The identification's arm given as eq. (13)'s vector ``[P1, P2, P3, b1, b2]`` (what
+    ``ArmParameters.as_array`` gives), e.g. read off a MuJoCo model
+    (``MujocoEngine.identification_parameters``)."""
+
+    def __init__(self, p) -> None:
+        p = np.asarray(p, dtype=np.float64).reshape(-1)
+        if p.size != 5 or not np.all(np.isfinite(p)) or not np.all(p[:2] > 0):
+            raise ValueError(f"the arm's parameters must be 5 finite numbers [P1, P2, P3, b1, "
+                             f"b2] with P1, P2 > 0, got {p.tolist()}")
+        self._p = p
+
+    def as_array(self) -> np.ndarray:
+        return self._p.copy()
+
+
 @dataclass(frozen=True)
 class IdentifierConfig:
     """Settings of the delay identification (seconds unless stated)."""
@@ -109,7 +125,7 @@ class IdentifierConfig:
     velocity_limit: float = VELOCITY_LIMIT
     """Joint speed (rad/s) where the plant clips velocity: commands whose window gets within 5 %
     of it are not identified (no kink while clipped). ``inf`` for an arm without one."""
-    arm: ArmParameters = field(default_factory=ArmParameters)
+    arm: ArmParameters | ModelParameters = field(default_factory=ArmParameters)
     buffer_seconds: float = 1.0
     joint_window: float = 0.08
     """W of the joint estimate's fit (core/joint_delay.py, eq. J1); at least 5 sample periods."""

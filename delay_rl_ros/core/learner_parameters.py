@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from delay_rl_ros.core.agents import Method, check_rate, make_agent
-from delay_rl_ros.core.delay_identification import IdentifierConfig
+from delay_rl_ros.core.delay_identification import IdentifierConfig, ModelParameters
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
     GOAL_ANGLE,
@@ -76,6 +76,8 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
                                                "echoes the command"),
     "identify_arm": (list(ARM_FIELDS_DEFAULT), "identify: the arm model [l1, m1, m2, I1, I2, c1, "
                                                "c2, b1, b2] (SI) whose inertia scales the step"),
+    "identify_model": ("", "identify: the arm's MJCF or URDF (or a shipped model's name) whose "
+                           "mass matrix and damping replace identify_arm; empty = identify_arm"),
     "echo_timeout": (_CONFIG.echo_timeout,
                      "a command not echoed within this is counted as lost (s)", (1e-3, 60.0)),
     "delay_window": (_CONFIG.delay_window, "samples in the running median of the control delay",
@@ -297,6 +299,20 @@ def _arm_model(values: list[float]) -> ArmParameters:
         raise ValueError(f"identify_arm: {exc}") from None
 
 
+def model_parameters(model: str) -> ModelParameters:
+    """The identification's arm read off a MuJoCo model (MJCF/URDF or a shipped name)."""
+    from delay_rl_ros.core.plants import make_engine
+
+    return ModelParameters(make_engine("mujoco", model).identification_parameters())
+
+
+def _model_parameters(model: str) -> ModelParameters:
+    try:
+        return model_parameters(model)
+    except ValueError as exc:
+        raise ValueError(f"identify_model: {exc}") from None
+
+
 def identifier_config(params: dict[str, Any]) -> IdentifierConfig:
     """The delay identification's settings (``delay_source: identify``)."""
     arm = [float(v) for v in params.get("identify_arm", ARM_FIELDS_DEFAULT)]
@@ -306,12 +322,13 @@ def identifier_config(params: dict[str, Any]) -> IdentifierConfig:
     p = LEARNER_DEFAULTS | dict(params)
     max_delay = float(p["identify_max_delay"])
     half = float(p["identify_half_window"])
+    model = str(p.get("identify_model", "") or "")
     return IdentifierConfig(
         max_delay=max_delay, half_window=half,
         max_cost_ratio=float(p["identify_max_cost_ratio"]),
         use_velocity=bool(p["identify_use_velocity"]), use_effort=bool(p["identify_use_effort"]),
         torque_limits=tuple(float(v) for v in p["torque_limits"]),
-        arm=_arm_model(arm),
+        arm=_model_parameters(model) if model else _arm_model(arm),
         buffer_seconds=max(1.0, max_delay + 4 * half))
 
 

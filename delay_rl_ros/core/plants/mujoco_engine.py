@@ -119,6 +119,30 @@ class MujocoEngine:
         """The model's ``goal`` keyframe positions (None: it has none)."""
         self.home = self.keyframe("home")
 
+    def identification_parameters(self) -> np.ndarray:
+        """``[P1, P2, P3, b1, b2]`` of eq. (13)'s form (``ArmParameters.as_array``), read off the
+        model: the mass matrix M(φ2) at φ2 = 0 and π/2 (``mj_fullM``) and the joint damping, for
+        ``delay_identification`` to predict the kink a torque step makes. A two-joint serial arm
+        only; rotor armature adds to M's diagonal, which this form cannot hold: it is left out
+        of m22 (small beside the links' inertia on the arms shipped)."""
+        mj, m = self._mj, self.model
+        if m.nv != 2 or self.n_joints != 2:
+            raise ValueError(f"model {self.model_path.name}: identification needs a two-joint "
+                             f"arm, it has {m.nv} degrees of freedom")
+        data = mj.MjData(m)
+        mass = []
+        for phi2 in (0.0, math.pi / 2):
+            data.qpos[:] = (0.0, phi2)
+            mj.mj_forward(m, data)
+            full = np.zeros((2, 2))
+            mj.mj_fullM(m, data, full)
+            mass.append(full)
+        p3 = mass[0][0, 1] - mass[1][0, 1]
+        p2 = mass[1][0, 1]
+        p1 = mass[1][0, 0] - m.dof_armature[0] - p2
+        damping = m.dof_damping[m.jnt_dofadr[self._jnt]]
+        return np.array([p1, p2, p3, damping[0], damping[1]], dtype=np.float64)
+
     def keyframe(self, name: str) -> np.ndarray | None:
         """qpos of the keyframe ``name``, or None."""
         m = self.model
