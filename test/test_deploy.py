@@ -43,8 +43,12 @@ def test_the_loop_runs_greedily_from_the_loaded_weights(ros, checkpoint):
     n = ros.node
     n.create_subscription(JointState, "joint_states", lambda m: states.__setitem__(
         ns(m.header.stamp), np.array([*m.position, *m.velocity])), sensor_qos(1000))
+    # the learner's own commands, not its zero torque at an episode's end (frame_id zero_torque,
+    # stamped with the last state it answered): under load the first 60 commands heard can
+    # reach past the first episode's end
     n.create_subscription(JointState, "command_undelayed", lambda m: commands.__setitem__(
-        ns(m.header.stamp), np.array(m.effort)), 1000)
+        ns(m.header.stamp), np.array(m.effort)) if m.header.frame_id != "zero_torque" else None,
+        1000)
     # the sim begins once its readers are there: the learner and this probe (monitors=1)
     n.create_subscription(TimeReference, "actuation_echo", lambda m: None, 1000)
     n.create_subscription(Float64, "learner/episode_return", lambda m: returns.append(m.data),
