@@ -160,8 +160,8 @@ def busy_cores(request):
         p.wait(10)
 
 
-@pytest.mark.parametrize("busy_cores", [False, True], ids=["idle", "busy cores"],
-                         indirect=True)
+@pytest.mark.parametrize("busy_cores", [pytest.param(False, marks=pytest.mark.slow), True],
+                         ids=["idle", "busy cores"], indirect=True)  # CI: the harder case
 def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path, busy_cores):
     """DDS gives a late reader nothing sent before it matched: bringup starts the recorder
     first, the sim last and only once every reader is there, and stops in reverse. The bag

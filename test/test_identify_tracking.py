@@ -28,8 +28,9 @@ REAL_ARM_ON_MUJOCO = ["-p", "plant:=mujoco", "-p", "mass_scale:=1.2", "-p", "dam
 MOTOR_LAG = 0.008  # [s] REAL_ARM's motor: a first-order lag acts as ~its time constant of delay
 
 
-@pytest.mark.parametrize("plant, lag", [
-    ([], 0.0), pytest.param(REAL_ARM_ON_MUJOCO, 0.0, marks=pytest.mark.slow),
+@pytest.mark.parametrize("plant, lag", [  # CI runs the real arm; the model and no-lag: slow
+    pytest.param([], 0.0, marks=pytest.mark.slow),
+    pytest.param(REAL_ARM_ON_MUJOCO, 0.0, marks=pytest.mark.slow),
     (REAL_ARM_ON_MUJOCO, MOTOR_LAG)],
                          ids=["analytic", "mujoco_real_arm_no_lag", "mujoco_real_arm"])
 def test_identify_tracks_the_delay_within_3_ms_on_a_noisy_12_bit_arm(ros, plant, lag):

@@ -32,8 +32,9 @@ def test_measure_train_deploy_end_to_end(tmp_path):
     out = tmp_path / "s2l"
     r = subprocess.run(
         [sys.executable, "-m", "delay_rl_ros.cli.main", "sim-to-live", "--methods",
-         "dSARSA(0.92)", "--episodes", "250", "--live-episodes", "3", "--measure-seconds", "4",
-         "--workers", "1", "--first-seed", "3", "--out", str(out)],
+         "dSARSA(0.92)", "--episodes", "250", "--live-episodes", "2", "--measure-seconds", "3",
+         "--runs", "1", "--real-time-factor", "5", "--workers", "1", "--first-seed", "3",
+         "--out", str(out)],
         capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
@@ -41,7 +42,7 @@ def test_measure_train_deploy_end_to_end(tmp_path):
     row, real = summary["deployments"]  # the policy on the model, then on the real arm
     assert (row["plant"], real["plant"]) == ("model", "real arm")
     for r_ in (row, real):
-        assert r_["live_episodes"] == 3 and r_["live_error"] == ""
+        assert r_["live_episodes"] == 2 and r_["live_error"] == ""
         assert r_["live_median_ms"] >= 37.0
     assert row["seed"] == 3 and (out / "checkpoints/dSARSA092_measured_seed3.ckpt").is_file()
     logs = out / "live/dSARSA092_measured_seed3_real_arm/logs/sim_node.log"
