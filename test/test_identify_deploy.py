@@ -31,6 +31,8 @@ REAL_ARM = ["-p", "plant:=mujoco", "-p", "mass_scale:=1.2", "-p", "damping_scale
             "-p", "encoder_bits:=12"]
 """``core.plants.REAL_ARM`` and ``REAL_ARM_SENSORS`` as sim_node parameters."""
 MOTOR_LAG = 0.008  # [s] identified as delay: the torque reaches the joints about this late
+MAX_SPEED = 4.5  # [rad/s] identify's abort: the default 3 is for the paper's arm; the heavier
+# arm's excitation reached 3.07 rad/s once (noisy velocities), below the 2π limit of the plant
 # the absorbing goal (the paper's reading, docs/RESULTS.md): reaching the region ends the
 # episode, so "reached" is a clear live outcome; 20,000 episodes train in ~6 s here
 LAYOUT = {"table_size": 2**20, "end_on_goal": True}
@@ -55,7 +57,8 @@ def test_a_policy_trained_at_the_identified_delay_reaches_the_goal_live(ros, tmp
                f"actuation_latency:={DRIVE_LATENCY}", "-p", "seed:=4", *REAL_ARM])
     # 1. measure: the excitation command, as on a real arm before learning
     proc = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "identify",
-                           "--duration", "3", "--json"], env=ros.env, capture_output=True,
+                           "--duration", "3", "--json", "--max-speed", str(MAX_SPEED)],
+                          env=ros.env, capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     report = tmp_path / "identify.json"

@@ -23,6 +23,7 @@ DRIVE_LATENCY = 0.030
 H = 0.05
 
 
+@pytest.mark.slow  # suite time; identification is tracked live in CI by test_identify_tracking
 def test_identified_delay_converges_and_estimate_misses_the_command_path(ros):
     truth, commands, effective = [], {}, {}
     identified, estimated, diags, per_command = [], [], {}, {}

@@ -222,6 +222,7 @@ def test_bad_addresses_give_one_line_errors(tmp_path, args, needle):
     assert proc.stderr.count("\n") == 1 and needle in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow  # suite time; the other Ray tests run on a local Ray instance in CI
 def test_cli_joins_a_cluster_started_with_ray_start(tmp_path):
     """``ray start --head`` (by PID, stopped afterwards), then ``--address``: same CSV."""
     port = _free_port()
