@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
 import sys
 from dataclasses import replace
 
@@ -32,11 +31,12 @@ def _returns(path) -> dict:
 
 
 def test_a_quick_mujoco_experiment_records_its_plant_and_agrees_with_the_analytic_arm(
-        tmp_path):
-    p = subprocess.run([*CLI, *SHORT, "--plant", "mujoco", "--model", "two_link_arm.xml",
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr
-    assert "mujoco two_link_arm.xml" in p.stdout  # the title says the plant
+        tmp_path, capsys):
+    from delay_rl_ros.cli.main import main  # in-process: the CLI's start-up costs seconds
+
+    assert main(["experiment", "arm", *SHORT, "--plant", "mujoco", "--model",
+                 "two_link_arm.xml", "--out", str(tmp_path)]) == 0
+    assert "mujoco two_link_arm.xml" in capsys.readouterr().out  # the title says the plant
     meta = json.loads((tmp_path / "fig7.json").read_text())
     assert meta["complete"] and meta["config"]["plant"] == "mujoco"
     assert meta["config"]["model"] == "two_link_arm.xml" and meta["config"]["randomize"] is False
