@@ -2,7 +2,7 @@
 
 * ``Method.parse`` knows '+hyb' (dSARSA only) and ``make_agent``/``build_learner`` build a
   ``HybridAgent`` on a ``HybridTileQ``;
-* its Q is the sum of the memoryless and the augmented coding; one step moves both parts;
+* its Q adds the effective-action coding to the augmented one; one error moves both parts;
 * the jitted arm run equals an independent step-by-step Python loop of ``HybridAgent`` +
   ``DelayedTwoLinkArmEnv`` (the same random stream: numba's generator is numpy's MT19937);
 * the live learner feeds it and replays it bit for bit, and learn-from-bag rebuilds it.
@@ -49,26 +49,55 @@ def test_the_method_parses_and_only_after_dsarsa():
         paper_arm_q(0, table_size=2**10, hybrid=True)
 
 
-def test_q_is_the_sum_of_the_memoryless_and_the_augmented_coding():
+def test_q_is_the_effective_coding_plus_the_augmented_coding():
     q = paper_arm_q(1, table_size=2**12, hybrid=True)
     assert isinstance(q, HybridTileQ) and q.augmented.weights is q.weights
+    assert q.n_active == 32 and q.delay_steps == pytest.approx(TAU)
     q.weights[:] = np.random.default_rng(0).normal(size=q.weights.size)
     i = np.array([0.3, -1.2, 0.5, -0.1, 0.75, -0.5])  # (s, a_{k−1})
     a = np.array([-1.5, 1.0])
     mem, aug = q.memoryless, q.augmented
-    expected = mem.value(i[:4], a) + aug.value(i, a)
+    eff = TAU * i[4:] + (1 - TAU) * a  # eq. (9)
+    np.testing.assert_allclose(q.predicted_effective(i, a), eff, atol=1e-15)
+    expected = mem.value(i[:4], eff) + aug.value(i, a)
     assert q.value(i, a) == pytest.approx(expected, abs=1e-12)
     feats = q.features(i, a)
     assert feats.size == 32 and q.weights[feats].sum() == pytest.approx(expected, abs=1e-12)
-    np.testing.assert_allclose(q.grid_values(i),
-                               mem.grid_values(i[:4]) + aug.grid_values(i), atol=1e-12)
-    # the previous action matters only to the augmented part
+    grid = q.action_grid
+    np.testing.assert_allclose(
+        q.grid_values(i), [mem.value(i[:4], TAU * i[4:] + (1 - TAU) * g) + aug.value(i, g)
+                           for g in grid], atol=1e-12)
+    # a measured effective action replaces the predicted one in the memoryless part only
+    other = np.array([0.1, 0.2])
+    assert q.value(i, a, effective=other) == pytest.approx(
+        mem.value(i[:4], other) + aug.value(i, a), abs=1e-12)
+    # two pairs that act alike on the plant share the memoryless features
     j = i.copy()
     j[4:] = (-0.75, 0.5)
-    assert mem.value(j[:4], a) == mem.value(i[:4], a) and aug.value(j, a) != aug.value(i, a)
+    b = (eff - TAU * j[4:]) / (1 - TAU)
+    np.testing.assert_array_equal(q.features(i, a)[:16], q.features(j, b, effective=eff)[:16])
+    assert aug.value(j, b) != aug.value(i, a)
 
 
-def test_one_update_moves_both_codings():
+def test_prediction_follows_the_delay_beyond_one_step():
+    q = paper_arm_q(2, table_size=2**10, hybrid=True)
+    i = np.array([0.0, 0.0, 0.0, 0.0, 1.0, -1.0, -0.5, 0.5])  # (s, a_{k−1}, a_{k−2})
+    q.delay_steps = 1.5  # â_k = 0.5·a_{k−2} + 0.5·a_{k−1}: the action sent does not act yet
+    for a in q.action_grid[[0, 12, 24]]:
+        np.testing.assert_allclose(q.predicted_effective(i, a), [0.25, -0.25], atol=1e-15)
+    q.weights[:] = np.random.default_rng(1).normal(size=q.weights.size)
+    np.testing.assert_allclose(  # one memoryless value for every grid action
+        q.grid_values(i), [q.memoryless.value(i[:4], [0.25, -0.25]) + q.augmented.value(i, g)
+                           for g in q.action_grid], atol=1e-12)
+    q.delay_steps = 3.2  # older than the state holds: the oldest torque stands in
+    np.testing.assert_allclose(q.predicted_effective(i, q.action_grid[3]), [-0.5, 0.5])
+    q.delay_steps = 0.0
+    np.testing.assert_allclose(q.predicted_effective(i, q.action_grid[3]), q.action_grid[3])
+    with pytest.raises(ValueError, match="delay"):
+        q.delay_steps = -1.0
+
+
+def test_one_update_moves_both_codings_by_one_error():
     agent = _agent()
     q = agent.q
     i0, i1 = np.array([0.2, 0.1, 0.0, 0.0, 0.75, 0.0]), np.array([0.21, 0.1, 0.1, 0.0, 0.0, 0.5])
@@ -79,14 +108,21 @@ def test_one_update_moves_both_codings():
     aug_feats = q.augmented.features(i0, a0)
     delta = agent.learn(i0, eff0, 1.0, i1, eff1, selected=(a0, a1))
     assert delta == pytest.approx(1.0)  # all weights were 0
-    step = 0.4 / 16
-    np.testing.assert_allclose(q.weights[aug_feats], step * 1.0)  # Q_r by the sum's error
-    np.testing.assert_allclose(q.weights[mem_feats], step * 1.0)  # Q_m by dSARSA's error
-    assert len(agent.traces) == 16 and len(agent.memoryless_traces) == 16
+    step = 0.4 / 32
+    np.testing.assert_allclose(q.weights[aug_feats], step * 1.0)
+    np.testing.assert_allclose(q.weights[mem_feats], step * 1.0)
+    assert q.value(i0, a0, effective=eff0) == pytest.approx(0.4)  # the sum moved by α·δ
+    assert len(agent.traces) == 32
+    # the second error: target r + γ·Q(i1, a1 at eff1), one error for both parts
+    before = q.weights.copy()
+    q0, q1 = q.value(i0, a0, effective=eff0), q.value(i1, a1, effective=eff1)
+    delta2 = agent.learn(i1, eff1, 0.0, i0, eff0, selected=(a1, a0))
+    assert delta2 == pytest.approx(0.98 * q0 - q1, abs=1e-12)
+    assert np.count_nonzero(q.weights != before) > 32  # the traces carry the first pair on
     with pytest.raises(ValueError, match="selected actions"):
         agent.learn(i0, eff0, 1.0, i1, eff1)
     agent.end_episode()
-    assert len(agent.traces) == len(agent.memoryless_traces) == 0
+    assert len(agent.traces) == 0
 
 
 WIDE = (1.0, 2.0)  # a goal region a nearly random policy reaches within a few steps
@@ -101,6 +137,7 @@ def _python_hybrid_run(seed: int, n_episodes: int, episode_seconds: float, table
     agent = _agent(table_size)
     q, grid = agent.q, agent.q.action_grid
     f = (TAU * H) / H  # the jitted run's nominal fraction
+    q.delay_steps = f  # the scores predict â at it, as the jitted run's do
     env = DelayedTwoLinkArmEnv(delay_steps=TAU, episode_seconds=episode_seconds,
                                goal=goal_protocol, goal_angle=goal[0], goal_velocity=goal[1])
     returns = []
@@ -190,6 +227,9 @@ def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly():
     replay = learner(999)
     _drive(replay, env(), 3, actions)
     assert live.update_count == replay.update_count == 3 * 12
+    # its scores predict â at the delay the learner estimated from the echoes
+    assert live.agent.q.delay_steps == pytest.approx(live.delay_estimate / H)
+    assert live.agent.q.delay_steps == pytest.approx(TAU, abs=0.004 / H)
     np.testing.assert_array_equal(live.agent.q.weights, replay.agent.q.weights)
     assert live.augment is not None and live.augment.m == 1
 

@@ -10,10 +10,12 @@ All but the hybrid are one ``TDAgent`` with a ``Method``:
   tells the caller which of the two to pass;
 * ``+aug`` marks SARSA(λ) on the augmented state ``(s, a_{k−1}, …, a_{k−⌈τ⌉})`` (Katsikopoulos &
   Engelbrecht 2003); the caller builds the augmented state with ``AugmentedState``;
-* ``+hyb`` marks the hybrid (``HybridAgent``, after dSARSA only): dSARSA(λ)'s memoryless Q plus
-  an augmented-state residual, see ``HybridAgent``. It takes the augmented state like ``+aug``.
+* ``+hyb`` marks the hybrid (``HybridAgent``, after dSARSA only): SARSA(λ) on the augmented
+  state whose Q adds dSARSA(λ)'s effective-action coding, see ``HybridAgent``. It takes the
+  augmented state like ``+aug``.
 
-Selection stays memoryless: ε-greedy (eq. 5) over the action grid at ``s_k``.
+Selection is ε-greedy (eq. 5) over the action grid at the learner's state (``s_k``, or the
+augmented one).
 """
 
 from __future__ import annotations
@@ -241,22 +243,25 @@ class TDAgent:
 
 
 class HybridAgent(TDAgent):
-    """dSARSA(λ)+hyb: ``Q(i, a) = Q_m(s, a) + Q_r(i, a)`` with ``i = (s, a_{k−1}, …, a_{k−m})``.
+    """dSARSA(λ)+hyb: SARSA(λ) on the augmented state ``i = (s, a_{k−1}, …, a_{k−m})`` with
+    dSARSA(λ)'s effective-action coding added to the augmented one.
 
-    * ``Q_m = w·φ(s, a)`` is dSARSA(λ)'s memoryless Q, learned exactly as dSARSA(λ) learns it:
-      eq. (8) on the effective pair ``(s_k, â_k)``, target ``r + γ·Q_m(s_{k+1}, â_{k+1})``.
-    * ``Q_r = w·φ(i, a)`` is a residual on the augmented state (the coding of ``+aug``),
-      learned by SARSA(λ) on the augmented MDP for the *sum*:
-      ``δ_r = r + γ·Q(i_{k+1}, a_{k+1}) − Q(i_k, a_k)`` with the selected actions; only Q_r's
-      weights move by it.
-    * The policy is ε-greedy on the sum over the grid. While ``Q_r`` is 0 (at first) it is
-      dSARSA(λ)'s policy, hence its early speed; the sum is fitted to the Bellman equation of
-      the augmented MDP, where ``(i, a)`` is Markov, hence the augmented learner's asymptote.
+    ``Q(i, a) = w·φ_m(s, â) + w·φ_r(i, a)`` (``q_functions.HybridTileQ``) is one linear
+    function of the augmented pair: ``â``, the effective action, is a function of ``(i, a)``
+    (eq. 9), so the sum is fitted to the Bellman equation of the augmented MDP, where
+    ``(i, a)`` is Markov, and its features include the augmented learner's (the hope: its
+    asymptote). The memoryless features ``φ_m(s, â)`` are shared by every ``(a_{k−1}, a)``
+    that acts alike on the plant, so early on they generalise as dSARSA(λ)'s do (the hope:
+    its early speed). One TD error per step (eq. 8 on the sum, the selected successor's value)
+    moves both parts; step size α / 32 (both codings' features), one set of traces.
 
-    ``q`` is a ``HybridTileQ`` (both codings hash into one weight table: the same memory as
-    the other methods). Each part has its own traces; a step is two calls of the one TD
-    kernel, ``Q_r``'s first, every value read before either (``core.runs.arm`` does the same).
-    ``learn`` needs ``selected = (a_k, a_{k+1})`` besides the effective actions.
+    ``learn`` takes the effective ``â_k``/``â_{k+1}`` as ``action``/``next_action`` (what
+    acted, measured when the stack measures it) and ``selected = (a_k, a_{k+1})``; the
+    policy's scores predict ``â`` at ``q.delay_steps`` (the live learner keeps it at its
+    delay estimate).
+
+    The first hybrid (2026-12-18, a separate memoryless part learned by dSARSA(λ)'s own
+    error, the residual by the sum's) plateaued under ``hold``: docs/RESULTS.md keeps its study.
     """
 
     def __init__(self, q, method: Method | str, alpha: float, gamma: float, epsilon: float,
@@ -266,42 +271,27 @@ class HybridAgent(TDAgent):
             raise ValueError(f"HybridAgent needs a '+hyb' method, got {self.method.name}")
         if not hasattr(q, "memoryless"):
             raise ValueError("HybridAgent needs a HybridTileQ (q_functions)")
-        self.memoryless_traces = EligibilityTraces(q.weights.size, self.traces.index.size)
 
     def learn(self, state, action, reward: float, next_state, next_action,
               terminal: bool = False, next_exploratory: bool = False,
               selected=None) -> float:
-        """One hybrid step: ``state``/``next_state`` are augmented (``i_k``, ``i_{k+1}``),
+        """One step: ``state``/``next_state`` are augmented (``i_k``, ``i_{k+1}``),
         ``action``/``next_action`` the effective ``â_k``/``â_{k+1}``, ``selected`` the chosen
-        ``(a_k, a_{k+1})``. Returns the sum's TD error ``δ_r``."""
+        ``(a_k, a_{k+1})``. Returns δ."""
         if not math.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
         if selected is None:
             raise ValueError("the hybrid's update needs the selected actions (a_k, a_{k+1})")
-        q, mem = self.q, self.q.memoryless
-        s = q.memoryless_state(state)
+        q = self.q
         a_k, a_next = selected
-        offset = mem.value(s, a_k)  # Q_m(s_k, a_k): the memoryless part of the pair's sum
-        boot_sum = 0.0 if terminal else q.value(next_state, a_next)
-        boot_m = 0.0 if terminal else mem.value(q.memoryless_state(next_state), next_action)
-        args = (bool(terminal), self.gamma, self.step_size, self.decay, self.trace_cutoff, False)
+        features = q.features(state, a_k, effective=action)
+        bootstrap = 0.0 if terminal else q.value(next_state, a_next, effective=next_action)
         t = self.traces
-        delta = td_lambda_update(q.weights, t.index, t.value, t.ends, t.slot_of,
-                                 q.augmented.features(state, a_k), float(reward) - offset,
-                                 boot_sum, *args)
-        t = self.memoryless_traces
-        td_lambda_update(q.weights, t.index, t.value, t.ends, t.slot_of,
-                         mem.features(s, action), float(reward), boot_m, *args)
+        delta = td_lambda_update(q.weights, t.index, t.value, t.ends, t.slot_of, features,
+                                 float(reward), bootstrap, bool(terminal), self.gamma,
+                                 self.step_size, self.decay, self.trace_cutoff, False)
         self.updates += 1
         return float(delta)
-
-    def end_episode(self) -> None:
-        super().end_episode()
-        self.memoryless_traces.clear()
-
-    def load_state_dict(self, state: dict) -> None:
-        super().load_state_dict(state)
-        self.memoryless_traces.clear()
 
 
 def make_agent(q, method: Method | str, **kwargs) -> TDAgent:

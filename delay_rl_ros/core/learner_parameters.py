@@ -55,7 +55,9 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
                                            "actuation_latency) | fixed | identify (no echo: "
                                            "from the kink each torque change leaves in the "
                                            "joint positions)"),
-    "fixed_delay_steps": (_CONFIG.fixed_delay_steps, "τ used when delay_source is fixed",
+    "fixed_delay_steps": (_CONFIG.fixed_delay_steps,
+                          "τ used when delay_source is fixed (and by the hybrid's scores "
+                          "until a delay is estimated)",
                           (0.0, 100.0)),
     "actuation_latency": (_CONFIG.actuation_latency,
                           "added to the estimated delay without echo (s)", (0.0, 10.0)),
@@ -388,7 +390,7 @@ def build_learner(params: dict[str, Any]) -> LiveLearner:
     aug_m = config.augment_steps if method.augmented else 0
     q = paper_arm_q(aug_m, STATE_WIDTHS[params["state_widths"]],
                     table_size=int(params["table_size"]), action_grid=learner_torque_grid(params),
-                    hybrid=method.hybrid)
+                    hybrid=method.hybrid, delay_steps=config.fixed_delay_steps)
     agent = make_agent(q, method, alpha=params["alpha"], gamma=params["gamma"],
                        epsilon=params["epsilon"],
                        seed=None if params["seed"] < 0 else params["seed"])

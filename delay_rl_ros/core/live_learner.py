@@ -240,6 +240,10 @@ class LiveLearner:
             self.episode_return += float(r)
             self.episode_goal_steps += r > 0
         state = self.augment.state(x) if self.augment is not None else x
+        if self.agent.method.hybrid and self.source.estimate_ready():
+            # the hybrid's scores predict each grid action's effective action at the delay
+            # now estimated (before an estimate: the configured fixed delay)
+            self.agent.q.delay_steps = self.delay_estimate / self.config.h
         self.goal_reached = bool(goal)
         over = bool(self.k >= self.config.episode_steps or goal)
         if over:

@@ -1,7 +1,7 @@
 """Action-value functions as sparse linear maps: a table for grid worlds, tile coding for arms.
 
-Both (and ``HybridTileQ``, two tile codings summed) expose the same small protocol used by
-``TDAgent`` and by the offline loops:
+Both (and ``HybridTileQ``, two tile codings of one augmented pair) expose the same small
+protocol used by ``TDAgent`` and by the offline loops:
 ``weights`` (flat float64), ``n_active`` (features per pair), ``n_actions`` (discrete grid),
 ``features(state, action)`` and ``grid_values(state)``.
 """
@@ -11,9 +11,11 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from delay_rl_ros.core.effective_action import split_delay
 from delay_rl_ros.core.td import q_value
 from delay_rl_ros.core.tile_coding import (
     TileCoder,
+    action_coordinates,
     grid_coordinates,
     grid_features,
     scale_point,
@@ -156,16 +158,67 @@ class TileCodedQ:
         return float(q_value(self.weights, self.features(state, action)))
 
 
-class HybridTileQ:
-    """The hybrid's Q (``agents.HybridAgent``): ``Q(i, a) = Q_m(s, a) + Q_r(i, a)``.
+@numba.njit(cache=True)
+def predicted_effective_grid(past, grid, n, f, out) -> bool:
+    """ē(i, a) for every grid action ``a`` into ``out`` (rows): eq. (9) generalised to
+    τ = n + f, ``ē = f·a_{k−n−1} + (1 − f)·a_{k−n}`` with ``a_k = a`` and ``a_{k−j}`` the
+    augmented state's ``past`` torques (flat, newest first: ``a_{k−1}`` at ``past[0:2]``).
+    Beyond the oldest torque the state holds, the oldest stands in (``augment_steps`` shorter
+    than the delay). Returns whether ē depends on ``a`` (n = 0); if not, only row 0 is
+    written."""
+    nj = grid.shape[1]
+    m = past.shape[0] // nj
+    rows = grid.shape[0] if n == 0 else 1
+    for a in range(rows):
+        for j in range(nj):
+            if n == 0:
+                new = grid[a, j]
+            else:
+                new = past[min(n, m) * nj - nj + j]
+            old = past[min(n + 1, m) * nj - nj + j]
+            out[a, j] = f * old + (1.0 - f) * new
+    return n == 0
 
-    ``memoryless`` codes ``(s, a)``, ``augmented`` codes ``(i, a)`` with ``i`` the augmented
-    state ``(s, a_{k−1}, …)`` whose first ``memoryless.state_dims`` values are ``s``. Both hash
-    into one weight table (``weights``, shared); their different dimension counts keep their
-    tiles apart but for hash collisions. States given to this class are augmented.
+
+@numba.njit(cache=True)
+def tile_q_action_values(weights, state, actions, rows, inv_widths, periods, wrap_tiles,
+                         n_tilings, mask, state_buf, coords_buf, feat_buf, out) -> None:
+    """Q(state, actions[a]) for the first ``rows`` actions into ``out`` (continuous actions
+    that change from step to step, e.g. predicted effective ones); with ``rows`` 1 every
+    entry of ``out`` gets row 0's. The state's part of each hash is computed once
+    (``grid_features``); ``coords_buf`` is (n_tilings, ≥ rows, action dims)."""
+    n_state = state.shape[0]
+    for a in range(rows):
+        for j in range(actions.shape[1]):
+            actions[a, j] *= inv_widths[n_state + j]  # scaled in place, as scale_point does
+    action_coordinates(actions, rows, n_state, n_tilings, wrap_tiles, coords_buf)
+    scale_point(state, inv_widths[:n_state], periods[:n_state], state_buf)
+    grid_features(state_buf, wrap_tiles, coords_buf[:, :rows], n_tilings, mask, feat_buf)
+    for a in range(rows):
+        out[a] = q_value(weights, feat_buf[a])
+    for a in range(rows, out.shape[0]):
+        out[a] = out[0]
+
+
+class HybridTileQ:
+    """The hybrid's Q (``agents.HybridAgent``): ``Q(i, a) = w·φ_m(s, â) + w·φ_r(i, a)``.
+
+    One linear function of the augmented pair ``(i, a)``, ``i = (s, a_{k−1}, …, a_{k−m})``,
+    with two codings in one weight table:
+
+    * ``memoryless`` codes ``(s, â)``, ``â`` the *effective* action of the pair: dSARSA(λ)'s
+      coding, shared by every ``(a_{k−1}, a)`` that acts alike on the plant;
+    * ``augmented`` codes ``(i, a)`` (the coding of ``+aug``), whose first
+      ``memoryless.state_dims`` values are ``s``.
+
+    For a grid action not yet sent (the policy's scores), ``â`` is predicted from ``i`` by
+    eq. (9) at ``delay_steps`` (``predicted_effective_grid``); for an update it is the
+    measured one (``features(..., effective=â)``). Both hash into one table (the same memory
+    as the other methods); ``n_active`` counts both codings' features.
     """
 
-    def __init__(self, memoryless: TileCodedQ, augmented: TileCodedQ) -> None:
+    def __init__(self, memoryless: TileCodedQ, augmented: TileCodedQ,
+                 delay_steps: float) -> None:
         if augmented.state_dims <= memoryless.state_dims:
             raise ValueError("the augmented coding must have more state dimensions "
                              f"({augmented.state_dims}) than the memoryless one "
@@ -178,28 +231,62 @@ class HybridTileQ:
         self.memoryless = memoryless
         self.augmented = augmented
         self.weights = memoryless.weights
-        self.n_active = memoryless.n_active  # per coding: each part's step size is α / n_active
+        self.n_active = memoryless.n_active + augmented.n_active  # step size α / n_active
         self.action_grid = memoryless.action_grid
         self.n_actions = memoryless.n_actions
         self.state_dims = augmented.state_dims
         self.action_dims = augmented.action_dims
+        self.delay_steps = delay_steps
+        self._predicted = np.empty((self.n_actions, self.action_dims))
+        self._values_m = np.empty(self.n_actions)
+        self._state_buf = np.empty(memoryless.state_dims)
+        self._coords_buf = np.empty((memoryless.n_active, self.n_actions, self.action_dims),
+                                    dtype=np.int64)
+        self._feat_buf = np.empty((self.n_actions, memoryless.n_active), dtype=np.int64)
+
+    @property
+    def delay_steps(self) -> float:
+        """τ (steps) at which the policy predicts a grid action's effective action."""
+        return self._n + self._f
+
+    @delay_steps.setter
+    def delay_steps(self, tau: float) -> None:
+        self._n, self._f = split_delay(float(tau))
 
     def memoryless_state(self, state) -> np.ndarray:
         """``s`` of the augmented state ``i`` (a one-line error for a wrong length)."""
         i = self.augmented._state(state)
         return i[:self.memoryless.state_dims]
 
-    def features(self, state, action) -> np.ndarray:
-        """Active features of the sum: the memoryless ones of ``(s, a)``, then the augmented
-        ones of ``(i, a)`` (``Q = Σ w`` over them)."""
-        return np.concatenate([self.memoryless.features(self.memoryless_state(state), action),
+    def predicted_effective(self, state, action) -> np.ndarray:
+        """ē(i, a): the effective action of sending ``action`` in augmented state ``i``."""
+        i = self.augmented._state(state)
+        if np.ndim(action) == 0:
+            action = self.action_grid[int(action)]
+        a = np.asarray(action, dtype=np.float64).reshape(1, self.action_dims)
+        out = np.empty((1, self.action_dims))
+        predicted_effective_grid(i[self.memoryless.state_dims:], a, self._n, self._f, out)
+        return out[0]
+
+    def features(self, state, action, effective=None) -> np.ndarray:
+        """Active features of the pair: the memoryless ones of ``(s, â)`` (``effective``, or
+        predicted when None), then the augmented ones of ``(i, a)`` (``Q = Σ w``)."""
+        eff = self.predicted_effective(state, action) if effective is None else effective
+        return np.concatenate([self.memoryless.features(self.memoryless_state(state), eff),
                                self.augmented.features(state, action)])
 
     def grid_values(self, state) -> np.ndarray:
-        """Q(i, a) = Q_m(s, a) + Q_r(i, a) for every grid action (the policy's scores)."""
-        return (self.memoryless.grid_values(self.memoryless_state(state))
-                + self.augmented.grid_values(state))
+        """Q(i, a) for every grid action, ``â`` predicted (the policy's scores)."""
+        i = self.augmented._state(state)
+        s = i[:self.memoryless.state_dims]
+        rows = self.n_actions if predicted_effective_grid(
+            i[self.memoryless.state_dims:], self.action_grid, self._n, self._f,
+            self._predicted) else 1
+        c = self.memoryless.coder
+        tile_q_action_values(self.weights, s, self._predicted, rows, c.inv_widths, c.periods,
+                             c.wrap_tiles, c.n_tilings, c.mask, self._state_buf,
+                             self._coords_buf, self._feat_buf, self._values_m)
+        return self._values_m + self.augmented.grid_values(i)
 
-    def value(self, state, action) -> float:
-        return (self.memoryless.value(self.memoryless_state(state), action)
-                + self.augmented.value(state, action))
+    def value(self, state, action, effective=None) -> float:
+        return float(q_value(self.weights, self.features(state, action, effective)))

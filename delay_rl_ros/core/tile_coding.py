@@ -71,12 +71,21 @@ def grid_coordinates(grid_scaled: np.ndarray, n_state: int, n_tilings: int,
     """
     n_actions, action_dims = grid_scaled.shape
     out = np.empty((n_tilings, n_actions, action_dims), dtype=np.int64)
-    for t in range(n_tilings):
-        for a in range(n_actions):
-            for j in range(action_dims):
-                dim = n_state + j
-                out[t, a, j] = _coordinate(grid_scaled[a, j], t, dim, n_tilings, wrap_tiles[dim])
+    action_coordinates(grid_scaled, n_actions, n_state, n_tilings, wrap_tiles, out)
     return out
+
+
+@numba.njit(cache=True)
+def action_coordinates(actions_scaled: np.ndarray, rows: int, n_state: int, n_tilings: int,
+                       wrap_tiles: np.ndarray, out: np.ndarray) -> None:
+    """``grid_coordinates`` of the first ``rows`` actions into ``out[t, a, j]`` (actions that
+    change from step to step, e.g. predicted effective ones)."""
+    for t in range(n_tilings):
+        for a in range(rows):
+            for j in range(actions_scaled.shape[1]):
+                dim = n_state + j
+                out[t, a, j] = _coordinate(actions_scaled[a, j], t, dim, n_tilings,
+                                           wrap_tiles[dim])
 
 
 @numba.njit(cache=True)

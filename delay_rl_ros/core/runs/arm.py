@@ -26,10 +26,10 @@ limit is not a terminal state of the task). Under the ``absorbing`` goal protoco
 (``two_link_arm.GOAL_PROTOCOLS``) a step that ends in the goal region also ends the episode, as a
 terminal update without bootstrap.
 
-The hybrid (``dSARSA(λ)+hyb``, ``agents.HybridAgent``) runs in the same loop: its policy scores
-are the memoryless coding's ``Q_m(s, a)`` plus the augmented one's ``Q_r(i, a)``, and each step
-makes its two updates in the agent's order (``Q_r`` on the selected pair with the sum's error,
-then ``Q_m`` on the effective pair as dSARSA(λ) does).
+The hybrid (``dSARSA(λ)+hyb``, ``agents.HybridAgent``) runs in the same loop: its pair has the
+augmented coding's features of ``(i, a)`` and the memoryless coding's of ``(s, â)`` (32 in
+all), its scores predict ``â`` of each grid action at the nominal τ, its update is the one
+kernel on the sum with the measured ``â``.
 
 ``count_tiles`` keeps the set of distinct tiles the updates touched (``tile_coding`` census), so
 a run can report how many weights it used and how many of its tiles share one.
@@ -50,6 +50,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_MAX_SUBSTEP,
     GOAL_ANGLE,
     GOAL_VELOCITY,
+    PAPER_DELAY_STEPS,
     ArmParameters,
     arm_goal_step,
     arm_integrate_piecewise,
@@ -59,6 +60,8 @@ from delay_rl_ros.core.envs.two_link_arm import (
 from delay_rl_ros.core.q_functions import (
     HybridTileQ,
     TileCodedQ,
+    predicted_effective_grid,
+    tile_q_action_values,
     tile_q_features,
     tile_q_grid_values,
 )
@@ -161,27 +164,12 @@ def _update_step(off_policy, delay_aware, mode, seg_t, seg_d, m, h, hist, k, n_f
 
 
 @numba.njit(cache=True)
-def _hybrid_update_step(mode, seg_t, seg_d, m, h, hist, k, n_frac, f_frac, a_eff_next,
-                        obs_next, m_coding, n_tilings, mask, point_buf_m, feat, feat_next,
-                        feat_r, feat_sel_m, grid_feat, grid_feat_m, a, values, weights, index,
-                        value, count, slot_of, index_m, value_m, count_m, slot_of_m, r, gamma,
-                        step_size, decay, last):
-    """Step k's updates of the hybrid (``HybridAgent``): Q_r with the sum's error on the
-    selected pair, then Q_m as dSARSA(λ) updates it (bootstrap Q_m(s_{k+1}, â_{k+1}))."""
-    _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
-    tile_q_features(obs_next[:4], a_eff_next, m_coding[0], m_coding[1], m_coding[2],
-                    n_tilings, mask, point_buf_m, feat_next)
-    bootstrap = 0.0
-    for i in range(n_tilings):
-        bootstrap += weights[feat_next[i]]
-    offset = q_value(weights, feat_sel_m)
-    td_lambda_update(weights, index, value, count, slot_of, feat_r, r - offset, values[a],
-                     False, gamma, step_size, decay, 0.01, last)
-    td_lambda_update(weights, index_m, value_m, count_m, slot_of_m, feat, r, bootstrap, False,
-                     gamma, step_size, decay, 0.01, last)
-    feat_r[:] = grid_feat[a]
-    feat_sel_m[:] = grid_feat_m[a]
-    feat[:] = feat_next
+def _hybrid_pair(obs, eff, grid_feat, a, m_coding, n_tilings, mask, point_buf_m, out):
+    """The hybrid's pair features into ``out`` (2·n_tilings): the memoryless coding's of
+    ``(s, â)`` (s = obs[:4]), then the augmented coding's of ``(i, a)`` (``grid_feat[a]``)."""
+    tile_q_features(obs[:4], eff, m_coding[0], m_coding[1], m_coding[2], n_tilings, mask,
+                    point_buf_m, out[:n_tilings])
+    out[n_tilings:] = grid_feat[a]
 
 
 @numba.njit(cache=True)
@@ -222,13 +210,14 @@ def _draw_delay(delay, jitter, delay_samples):
 
 
 @numba.njit(cache=True)
-def _add_memoryless_scores(weights, obs, m_coding, grid_coords, n_tilings, mask, state_buf,
-                           grid_feat, values_m, values):
-    """Hybrid: ``values`` (Q_r(i, a) per grid action) += Q_m(s, a), s = obs[:4]; the
-    memoryless features stay in ``grid_feat``. ``m_coding`` = (inv_widths, periods, wrap)."""
-    inv_widths, periods, wrap = m_coding
-    tile_q_grid_values(weights, obs[:4], inv_widths, periods, wrap, grid_coords, n_tilings, mask,
-                       state_buf, grid_feat, values_m)
+def _add_effective_scores(weights, obs, grid, n_nom, f_nom, m_coding, n_tilings, mask,
+                          state_buf_m, coords_m, feat_m, predicted, values_m, values):
+    """Hybrid: ``values`` (Q_r(i, a) per grid action) += Q_m(s, ē(i, a)), ē predicted at the
+    nominal τ = n_nom + f_nom (``q_functions.predicted_effective_grid``)."""
+    rows = grid.shape[0] if predicted_effective_grid(obs[4:], grid, n_nom, f_nom,
+                                                     predicted) else 1
+    tile_q_action_values(weights, obs[:4], predicted, rows, m_coding[0], m_coding[1],
+                         m_coding[2], n_tilings, mask, state_buf_m, coords_m, feat_m, values_m)
     for a in range(values.shape[0]):
         values[a] += values_m[a]
 
@@ -238,7 +227,7 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             effective_mode, off_policy, delay_aware, aug_m, lam, alpha, gamma, epsilon,
             inv_widths, periods, wrap_tiles, grid, grid_coords, n_tilings, mask, weights,
             trace_cap, seed, goal_angle, goal_velocity, delay_samples, delay_trace, absorbing,
-            count_tiles, trace, hybrid, m_coding, m_grid_coords):
+            count_tiles, trace, hybrid, m_coding):
     """Learn for ``n_episodes`` episodes; returns (per-episode returns, mean measured delay,
     per-episode steps, tile census table, distinct tiles).
 
@@ -249,8 +238,7 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     census (else it stays empty). ``trace`` (rows × 9, may have 0 rows): the first steps as
     ``episode, k, action index, x_{k+1} (4), r_{k+1}, terminal``. ``hybrid``: the weights
     also hold the memoryless coding ``m_coding`` = (inv_widths, periods, wrap tiles) of
-    ``(s, a)`` (``m_grid_coords``: its grid's), and the other coding arguments are the augmented
-    one's (module docstring).
+    ``(s, â)``, and the other coding arguments are the augmented one's (module docstring).
     """
     np.random.seed(seed)
     n_actions = grid.shape[0]
@@ -259,7 +247,7 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     value = np.zeros(trace_cap)
     count = np.zeros(2, dtype=np.int64)  # trace ring [head, tail]
     slot_of = np.full(weights.shape[0], -1, dtype=np.int32)
-    step_size = alpha / n_tilings
+    step_size = alpha / (2 * n_tilings if hybrid else n_tilings)
     decay = gamma * lam
     n_samples = delay_samples.shape[0]
     longest = delay + jitter
@@ -286,34 +274,31 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     lengths = np.zeros(n_episodes, dtype=np.int64)
     keys = np.zeros(n_tilings, dtype=np.int64)
     act = np.zeros(2)
-    # the hybrid's memoryless part: its traces, the features of (s_k, a_k) and of the grid
-    index_m = np.full(trace_cap if hybrid else 1, -1, dtype=np.int64)
-    value_m = np.zeros(index_m.shape[0])
-    count_m = np.zeros(2, dtype=np.int64)
-    slot_of_m = np.full(weights.shape[0] if hybrid else 1, -1, dtype=np.int32)
-    feat_r = np.zeros(n_tilings, dtype=np.int64)  # hybrid: Q_r's features of (i_k, a_k)
-    feat_sel_m = np.zeros(n_tilings, dtype=np.int64)  # hybrid: Q_m's features of (s_k, a_k)
-    grid_feat_m = np.zeros((n_actions, n_tilings), dtype=np.int64)
-    values_m = np.zeros(n_actions)
+    # the hybrid: its pairs' features (both codings), the grid's predicted effective actions
+    feat_h = np.zeros(2 * n_tilings, dtype=np.int64)
+    feat_h_next = np.zeros(2 * n_tilings, dtype=np.int64)
+    feat_m = np.zeros((n_actions, n_tilings), dtype=np.int64)
+    coords_m = np.zeros((n_tilings, n_actions, 2), dtype=np.int64)
     state_buf_m = np.zeros(4)
+    predicted = np.zeros((n_actions, 2))
+    values_m = np.zeros(n_actions)
     point_buf_m = np.zeros(6)
     keys_r = np.zeros(n_tilings, dtype=np.int64)
     census = census_new(1 << 16 if count_tiles else 1)
     n_tiles = 0
     trace_row = 0
-    n_frac, f_frac = 0, 0.0
+    n_frac, f_frac = 0, 0.0  # the nominal τ of eq. (9): ``constant`` and the hybrid's scores
+    n_nom = int(math.floor(delay / h + 1e-9))
+    f_nom = delay / h - n_nom
+    if f_nom < 1e-9:
+        f_nom = 0.0
     if effective_mode == EFFECTIVE_CONSTANT:
-        n_frac = int(math.floor(delay / h + 1e-9))
-        f_frac = delay / h - n_frac
-        if f_frac < 1e-9:
-            f_frac = 0.0
+        n_frac, f_frac = n_nom, f_nom
     delay_sum = 0.0
     delay_count = 0
 
     for ep in range(n_episodes):
         clear_traces(index, count, slot_of)
-        if hybrid:
-            clear_traces(index_m, count_m, slot_of_m)
         x = start_states[ep].copy()
         current[:] = 0.0
         pend_n = 0
@@ -323,8 +308,8 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         tile_q_grid_values(weights, obs, inv_widths, periods, wrap_tiles, grid_coords, n_tilings,
                            mask, state_buf, grid_feat, values)
         if hybrid:
-            _add_memoryless_scores(weights, obs, m_coding, m_grid_coords, n_tilings, mask,
-                                   state_buf_m, grid_feat_m, values_m, values)
+            _add_effective_scores(weights, obs, grid, n_nom, f_nom, m_coding, n_tilings, mask,
+                                  state_buf_m, coords_m, feat_m, predicted, values_m, values)
         a, _ = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
         hist[0, 0] = grid[a, 0]
         hist[0, 1] = grid[a, 1]
@@ -340,10 +325,8 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         m, pend_n = _step_segments(0.0, h, pend_time, pend_torque, pend_n, current, seg_t, seg_d)
         if hybrid:
             _effective(effective_mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
-            tile_q_features(obs[:4], a_eff, m_coding[0], m_coding[1], m_coding[2], n_tilings,
-                            mask, point_buf_m, feat)
-            feat_r[:] = grid_feat[a]
-            feat_sel_m[:] = grid_feat_m[a]
+            _hybrid_pair(obs, a_eff, grid_feat, a, m_coding, n_tilings, mask, point_buf_m,
+                         feat_h)
         elif delay_aware:
             _effective(effective_mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
             tile_q_features(obs, a_eff, inv_widths, periods, wrap_tiles, n_tilings, mask,
@@ -377,11 +360,8 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                     census, n_tiles = census_add(census, n_tiles, keys_r)
             if terminal:  # absorbing goal: no bootstrap, traces cleared, episode over
                 if hybrid:
-                    offset = q_value(weights, feat_sel_m)
-                    td_lambda_update(weights, index, value, count, slot_of, feat_r, r - offset,
-                                     0.0, True, gamma, step_size, decay, 0.01, True)
-                    td_lambda_update(weights, index_m, value_m, count_m, slot_of_m, feat, r,
-                                     0.0, True, gamma, step_size, decay, 0.01, True)
+                    td_lambda_update(weights, index, value, count, slot_of, feat_h, r, 0.0,
+                                     True, gamma, step_size, decay, 0.01, True)
                     break
                 td_lambda_update(weights, index, value, count, slot_of, feat, r, 0.0, True,
                                  gamma, step_size, decay, 0.01, True)
@@ -391,8 +371,9 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_coords,
                                n_tilings, mask, state_buf, grid_feat, values)
             if hybrid:
-                _add_memoryless_scores(weights, obs_next, m_coding, m_grid_coords, n_tilings,
-                                       mask, state_buf_m, grid_feat_m, values_m, values)
+                _add_effective_scores(weights, obs_next, grid, n_nom, f_nom, m_coding,
+                                      n_tilings, mask, state_buf_m, coords_m, feat_m,
+                                      predicted, values_m, values)
             a, explored = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
             L = hist.shape[0]
             hist[(k + 1) % L, 0] = grid[a, 0]
@@ -410,13 +391,15 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             m, pend_n = _step_segments(t_next, h, pend_time, pend_torque, pend_n, current,
                                        seg_t, seg_d)
             # bootstrap value of step k+1's pair, then update step k
-            if hybrid:
-                _hybrid_update_step(effective_mode, seg_t, seg_d, m, h, hist, k, n_frac, f_frac,
-                                    a_eff_next, obs_next, m_coding, n_tilings, mask,
-                                    point_buf_m, feat, feat_next, feat_r, feat_sel_m, grid_feat,
-                                    grid_feat_m, a, values, weights, index, value, count,
-                                    slot_of, index_m, value_m, count_m, slot_of_m, r, gamma,
-                                    step_size, decay, k == episode_steps - 1)
+            if hybrid:  # bootstrap Q(i_{k+1}, a_{k+1}) at the measured â_{k+1}
+                _effective(effective_mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac,
+                           a_eff_next)
+                _hybrid_pair(obs_next, a_eff_next, grid_feat, a, m_coding, n_tilings, mask,
+                             point_buf_m, feat_h_next)
+                td_lambda_update(weights, index, value, count, slot_of, feat_h, r,
+                                 q_value(weights, feat_h_next), False, gamma, step_size, decay,
+                                 0.01, k == episode_steps - 1)
+                feat_h[:] = feat_h_next
             else:
                 _update_step(off_policy, delay_aware, effective_mode, seg_t, seg_d, m, h, hist,
                              k, n_frac, f_frac, a_eff_next, obs_next, inv_widths, periods,
@@ -444,20 +427,23 @@ STATE_WIDTHS = {"pi": (math.pi / 10, math.pi / 10, math.pi, math.pi),
 def paper_arm_q(aug_m: int = 0, state_widths=(math.pi / 10, math.pi / 10, math.pi, math.pi),
                 n_tilings: int = 16, table_size: int = 2**22,
                 action_grid: np.ndarray | None = None,
-                hybrid: bool = False) -> TileCodedQ | HybridTileQ:
+                hybrid: bool = False,
+                delay_steps: float = PAPER_DELAY_STEPS) -> TileCodedQ | HybridTileQ:
     """The paper's tile coding (Sec. IV-B): 16 tilings, 1 Nm action tiles, 5×5 torque grid.
 
     State tile widths default to π/10 rad and π rad/s (the group's later code); the paper's text
     reads 1/12 rad and 1/6 rad/s — ``docs/RESULTS.md`` compares both. Angles wrap at 2π.
     Augmented-state SARSA adds 1 Nm tiles for each previous torque. ``action_grid`` replaces
     the paper's 5×5 grid over ±1.5 Nm × ±1 Nm (another arm's torque range). ``hybrid``: the
-    hybrid's ``HybridTileQ``, the memoryless coding plus the ``aug_m`` one (>= 1) in one table.
+    hybrid's ``HybridTileQ``, the memoryless coding plus the ``aug_m`` one (>= 1) in one table,
+    predicting effective actions at ``delay_steps``.
     """
     if hybrid:
         if aug_m < 1:
             raise ValueError(f"the hybrid needs >= 1 previous action in its state, got {aug_m}")
         return HybridTileQ(paper_arm_q(0, state_widths, n_tilings, table_size, action_grid),
-                           paper_arm_q(aug_m, state_widths, n_tilings, table_size, action_grid))
+                           paper_arm_q(aug_m, state_widths, n_tilings, table_size, action_grid),
+                           delay_steps)
     widths = list(state_widths) + [1.0, 1.0] * aug_m
     periods = [TWO_PI, TWO_PI, 0.0, 0.0] + [0.0, 0.0] * aug_m
     grid = torque_grid() if action_grid is None else action_grid
@@ -518,9 +504,12 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
     if samples.size and not (np.all(np.isfinite(samples)) and samples.min() >= 0):
         raise ValueError("delay_samples must be finite and >= 0")
     if q is None:
-        q = paper_arm_q(aug_m, state_widths, table_size=table_size, hybrid=m.hybrid)
+        q = paper_arm_q(aug_m, state_widths, table_size=table_size, hybrid=m.hybrid,
+                        delay_steps=n + f)
     if m.hybrid != isinstance(q, HybridTileQ):
         raise ValueError(f"{m.name} needs {'a HybridTileQ' if m.hybrid else 'a TileCodedQ'}")
+    if m.hybrid:
+        q.delay_steps = n + f  # the scores the run learns with are the ones q gives after it
     q_main = q.augmented if m.hybrid else q  # the coding of the loop's main arguments
     q_mem = q.memoryless if m.hybrid else q
     c, cm = q_main.coder, q_mem.coder
@@ -541,7 +530,7 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
         q.action_grid, q_main.grid_coords, c.n_tilings, c.mask, q.weights, cap,
         int(rng.integers(2**31)), float(goal[0]), float(goal[1]), samples,
         np.zeros(0) if delay_trace is None else delay_trace, absorbing, bool(count_tiles),
-        trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles), q_mem.grid_coords)
+        trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles))
     if info is not None:
         info["steps"] = int(lengths.sum())
         info["episode_steps"] = lengths
