@@ -7,7 +7,11 @@
         -> docs/results/hybrid/hybrid_probe_a.npz (an exploratory probe: summarised, not tested)
     python docs/results/hybrid/hybrid_table.py table [--png FILE]
         -> the markdown tables of RESULTS.md and a JSON summary (hybrid_table.json), from the
-           committed .npz files only
+           committed .npz files only (the first hybrid's study, 2026-12-18)
+    python docs/results/hybrid/hybrid_table.py pack OUT/fig7.csv OUT/fig7.json hold --name 2_hold
+    python docs/results/hybrid/hybrid_table.py table --study hybrid2 [--png FILE]
+        -> the same for the redesigned hybrid's study (2026-12-24): hybrid2_{hold,absorbing}.npz,
+           hybrid2_table.json
 
 Metrics (the design in RESULTS.md): AUC = a run's mean return over all its episodes; final =
 its mean over the last 10 %; episodes to 0 = the first block end at which the trailing
@@ -76,8 +80,8 @@ def _key(method: str) -> str:
     return method.replace("(", "_").replace(")", "").replace("+", "_").replace(".", "")
 
 
-def load(protocol: str) -> dict[str, np.ndarray] | None:
-    return load_file(HERE / f"hybrid_{protocol}.npz")
+def load(protocol: str, study: str = "hybrid") -> dict[str, np.ndarray] | None:
+    return load_file(HERE / f"{study}_{protocol}.npz")
 
 
 def load_file(path: Path) -> dict[str, np.ndarray] | None:
@@ -194,7 +198,7 @@ def markdown(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def figure(results: list[tuple[str, dict]], path: Path) -> None:
+def figure(results: list[tuple[str, dict]], path: Path, table_size: int = 2**22) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -213,8 +217,8 @@ def figure(results: list[tuple[str, dict]], path: Path) -> None:
             ax.plot(xs, sm, label=f"{m} ({b.shape[0]} runs)")
             ax.fill_between(xs, sm - sh, sm + sh, alpha=0.2)
         ax.axhline(0, color="grey", lw=0.5)
-        ax.set_title(f"τ_d = 0.74, goal {protocol}, 2²² weights (500-episode mean, 95 % band)",
-                     fontsize=9)
+        ax.set_title(f"τ_d = 0.74, goal {protocol}, 2^{int(math.log2(table_size))} weights "
+                     "(500-episode mean, 95 % band)", fontsize=9)
         ax.set_xlabel("episode")
         ax.set_ylabel("return")
         ax.legend(fontsize=8)
@@ -232,18 +236,20 @@ def main() -> None:
     pk.add_argument("--name", help="output stem instead of the protocol (probes)")
     tb = sub.add_parser("table")
     tb.add_argument("--png", type=Path)
+    tb.add_argument("--study", default="hybrid",
+                    help="file stem: hybrid (the first design, default) or hybrid2 (the redesign)")
     args = p.parse_args()
     if args.cmd == "pack":
         print(pack(args.csv, args.json, args.protocol, args.name))
         return
     present = [(proto, arms) for proto in ("hold", "absorbing")
-               if (arms := load(proto)) is not None and all(m in arms for m in ARMS)]
+               if (arms := load(proto, args.study)) is not None and all(m in arms for m in ARMS)]
     results = [analyse(proto, arms) for proto, arms in present]
     tests = [t for r in results for t in r["tests"]]
     for t, adj in zip(tests, holm([t["p"] for t in tests]), strict=True):
         t["p_holm"] = adj
     probes = []
-    for path in sorted(HERE.glob("hybrid_probe_*.npz")):
+    for path in sorted(HERE.glob("hybrid_probe_*.npz") if args.study == "hybrid" else []):
         z = np.load(path)
         for m, b in load_file(path).items():
             probes.append({"probe": path.stem, "protocol": str(z["protocol"]), "method": m,
@@ -260,10 +266,11 @@ def main() -> None:
                   f"2^{int(math.log2(pr['table_size']))} | {pr['runs']} | "
                   f"{a.mean():.1f} ± {a.std(ddof=1):.1f} | {f.mean():.1f} ± {f.std(ddof=1):.1f} | "
                   f"{_fmt(pr['episodes_to_0'], 0)} |")
-    (HERE / "hybrid_table.json").write_text(
+    (HERE / f"{args.study}_table.json").write_text(
         json.dumps({"comparisons": results, "probes": probes}, indent=1) + "\n")
     if args.png:
-        figure(present, args.png)
+        figure(present, args.png, int(np.load(HERE / f"{args.study}_{present[0][0]}.npz")
+                                      ["table_size"]))
 
 
 if __name__ == "__main__":
