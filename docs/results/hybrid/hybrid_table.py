@@ -9,9 +9,9 @@
         -> the markdown tables of RESULTS.md and a JSON summary (hybrid_table.json), from the
            committed .npz files only (the first hybrid's study, 2026-12-18)
     python docs/results/hybrid/hybrid_table.py pack OUT/fig7.csv OUT/fig7.json hold --name 2_hold
-    python docs/results/hybrid/hybrid_table.py table --study hybrid2 [--png FILE]
-        -> the same for the redesigned hybrid's study (2026-12-24): hybrid2_{hold,absorbing}.npz,
-           hybrid2_table.json
+    python docs/results/hybrid/hybrid_table.py table --study hybrid_2 [--png FILE]
+        -> the same for the redesigned hybrid's study (2026-12-24): hybrid_2_{hold,absorbing}.npz,
+           hybrid_2_table.json
 
 Metrics (the design in RESULTS.md): AUC = a run's mean return over all its episodes; final =
 its mean over the last 10 %; episodes to 0 = the first block end at which the trailing
@@ -237,7 +237,7 @@ def main() -> None:
     tb = sub.add_parser("table")
     tb.add_argument("--png", type=Path)
     tb.add_argument("--study", default="hybrid",
-                    help="file stem: hybrid (the first design, default) or hybrid2 (the redesign)")
+                    help="file stem: hybrid (the first design, default) or hybrid_2 (the redesign)")
     args = p.parse_args()
     if args.cmd == "pack":
         print(pack(args.csv, args.json, args.protocol, args.name))
