@@ -313,3 +313,26 @@ def test_the_committed_hybrid_runs_recompute_the_published_numbers():
                         equal_var=False).pvalue
     assert p == pytest.approx(0.003, abs=0.0005)
     assert table.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+
+
+def test_the_redesigned_hybrids_committed_runs_recompute_the_published_numbers():
+    """docs/RESULTS.md's tables of the redesigned hybrid (2026-12-24) come from
+    docs/results/hybrid/hybrid_2_*.npz (a sample)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs/results/hybrid/hybrid_table.py"
+    spec = importlib.util.spec_from_file_location("hybrid_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    hold, absorbing = table.load("hold", "hybrid_2"), table.load("absorbing", "hybrid_2")
+    assert {b.shape for b in (*hold.values(), *absorbing.values())} == {(20, 400)}
+    assert table.final(hold[HYB]).mean() == pytest.approx(1441.5, abs=0.05)
+    assert table.final(hold[table.AUG]).mean() == pytest.approx(985.9, abs=0.05)
+    assert table.auc(absorbing[table.DS]).mean() == pytest.approx(36.1, abs=0.05)
+    assert (table.episodes_to_zero(hold[HYB]), table.episodes_to_zero(hold[table.DS])) == \
+        (2900, 2600)
+    assert table.episodes_to_zero(absorbing[HYB]) == 8600
+    ratio = table.final(absorbing[HYB]).mean() / table.final(absorbing[table.AUG]).mean()
+    assert ratio == pytest.approx(1.05, abs=0.005)
+    assert table.episodes_to_zero(absorbing[table.DS]) == 5900
