@@ -260,8 +260,10 @@ class HybridAgent(TDAgent):
     policy's scores predict ``â`` at ``q.delay_steps`` (the live learner keeps it at its
     delay estimate).
 
-    The first hybrid (2026-12-18, a separate memoryless part learned by dSARSA(λ)'s own
-    error, the residual by the sum's) plateaued under ``hold``: docs/RESULTS.md keeps its study.
+    Measured (docs/RESULTS.md): at τ_d = 0.74 it ends above both dSARSA(λ) and SARSA(λ)+aug
+    under both goal protocols; at τ_d ≤ 0.5 under ``hold`` it learns and unlearns and ends below
+    both. The first hybrid (2026-12-18, a separate memoryless part learned by dSARSA(λ)'s own
+    error, the residual by the sum's) plateaued under ``hold``: RESULTS.md keeps its study.
     """
 
     def __init__(self, q, method: Method | str, alpha: float, gamma: float, epsilon: float,
