@@ -301,18 +301,17 @@ def _arm_model(values: list[float]) -> ArmParameters:
         raise ValueError(f"identify_arm: {exc}") from None
 
 
-def model_parameters(model: str) -> ModelParameters:
-    """The identification's arm read off a MuJoCo model (MJCF/URDF or a shipped name)."""
+def model_parameters(model: str, label: str | None = None) -> ModelParameters:
+    """The identification's arm read off a MuJoCo model (MJCF/URDF or a shipped name); a bad
+    model is a one-line ValueError, prefixed by ``label`` (the parameter's name) when given."""
     from delay_rl_ros.core.plants import make_engine
 
-    return ModelParameters(make_engine("mujoco", model).identification_parameters())
-
-
-def _model_parameters(model: str) -> ModelParameters:
     try:
-        return model_parameters(model)
+        return ModelParameters(make_engine("mujoco", model).identification_parameters())
     except ValueError as exc:
-        raise ValueError(f"identify_model: {exc}") from None
+        if label is None:
+            raise
+        raise ValueError(f"{label}: {exc}") from None
 
 
 def identifier_config(params: dict[str, Any]) -> IdentifierConfig:
@@ -330,7 +329,7 @@ def identifier_config(params: dict[str, Any]) -> IdentifierConfig:
         max_cost_ratio=float(p["identify_max_cost_ratio"]),
         use_velocity=bool(p["identify_use_velocity"]), use_effort=bool(p["identify_use_effort"]),
         torque_limits=tuple(float(v) for v in p["torque_limits"]),
-        arm=_model_parameters(model) if model else _arm_model(arm),
+        arm=model_parameters(model, "identify_model") if model else _arm_model(arm),
         buffer_seconds=max(1.0, max_delay + 4 * half))
 
 
