@@ -1,4 +1,5 @@
-"""Shared fixtures: ``ros`` gives a RosHarness on its own random DDS domain, closed afterwards.
+"""Shared fixtures: ``ros`` gives a RosHarness on its own random DDS domain, closed afterwards;
+``live_run`` is one recorded live run shared by the tests that learn from and replay its bag.
 
 A failing test is also reported at once on stderr, in a few lines (test id and the assertion),
 so a CI log that is cut short still names every failure before the cut.
@@ -16,6 +17,22 @@ def ros():
     harness = RosHarness()
     try:
         yield harness
+    finally:
+        harness.close()
+
+
+@pytest.fixture(scope="session")
+def live_run(tmp_path_factory):
+    """One ``test_learn_from_bag.LiveRun`` of 9 s (sim + cmd_delay 0.037 + learner with a
+    checkpoint + recorder, on a harness of its own), read-only for its users: learn-from-bag
+    rebuilds its checkpoint from its bag, the replay test feeds its bag to a fresh learner.
+    One run for both (the same parameters) instead of one each: ~13 s of the suite."""
+    from ros_harness import RosHarness
+    from test_learn_from_bag import LIVE_PARAMETERS, LiveRun
+
+    harness = RosHarness()
+    try:
+        return LiveRun(harness, tmp_path_factory.mktemp("live_run"), 9.0, LIVE_PARAMETERS)
     finally:
         harness.close()
 

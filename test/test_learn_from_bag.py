@@ -378,11 +378,12 @@ class LiveRun:
 
 
 LIVE_PARAMETERS = {"checkpoint_period": 0.0}
+"""The learner parameters of the shared live run (conftest's ``live_run``)."""
 
 
 @pytest.mark.dds
-def test_learning_from_the_bag_of_a_live_run_equals_its_checkpoint(ros, tmp_path):
-    run = LiveRun(ros, tmp_path, 9.0, LIVE_PARAMETERS)  # (the bringup test runs longer)
+def test_learning_from_the_bag_of_a_live_run_equals_its_checkpoint(ros, tmp_path, live_run):
+    run = live_run  # 9 s (conftest; the bringup test runs longer), shared with test_replay
     live = load_checkpoint(run.checkpoint)
     assert live["updates"] > 100 and live["episode"] >= 2, live["updates"]
     params = _params(seed=7, **LIVE_PARAMETERS)

@@ -26,7 +26,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
-from test_learn_from_bag import GATED, LiveRun, _bad_inputs, write_rosbags_bag
+from test_learn_from_bag import GATED, LIVE_PARAMETERS, _bad_inputs, write_rosbags_bag
 
 from delay_rl_ros.analysis import encode_float64, encode_joint_state, encode_time_reference
 from delay_rl_ros.analysis.replay_schedule import (
@@ -354,8 +354,9 @@ def test_bags_of_other_writers_and_layouts_replay(ros, tmp_path, kind):
 # the learner fed from a replayed bag
 # ------------------------------------------------------------------------------------------------
 @pytest.mark.dds
-def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ros, tmp_path):
-    """A live run (sim + cmd_delay 0.037 + learner + recorder, ~8 s) is recorded; its
+def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ros, live_run):
+    """A live run (sim + cmd_delay 0.037 + learner + recorder, 9 s: conftest's ``live_run``,
+    shared with test_learn_from_bag) is recorded; its
     ``joint_states`` and ``actuation_echo`` are replayed into a fresh learner_node with the same
     parameters and seed (its own commands go nowhere; the echoes still match them, since
     commands carry the observation stamps).
@@ -383,7 +384,7 @@ def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ro
     order does, but nothing guarantees that order; learn-from-bag's test checks learning
     exactly.
     """
-    run = LiveRun(ros, tmp_path, 8.0, {"checkpoint_period": 0.0})
+    run = live_run
     with open_bag(run.bag) as r:
         live_delays = [float(np.frombuffer(m.data[4:12], "<f8")[0])
                        for m in r.messages(["/learner/control_delay"])]
@@ -415,7 +416,7 @@ def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ro
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QoSProfile(depth=100))
     spec = NodeSpec("learner_node", "learner_node", config_dir() / "learner_node.yaml",
-                    {"seed": 7, "reset_service": "", "checkpoint_period": 0.0},
+                    {"seed": 7, "reset_service": ""} | LIVE_PARAMETERS,
                     {"command": "command_undelayed"})
     learner = ros.start("delay_rl_ros.nodes.learner_node",
                         ros_args=spec.ros_args() + ["-r", "__ns:=/replayed"])
