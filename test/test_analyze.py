@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from test_learn_from_bag import SAMPLE, _bad_inputs, write_rosbags_bag
 
 from delay_rl_ros.analysis import (
@@ -171,9 +172,12 @@ def test_a_cut_bag_is_analysed_as_far_as_valid(tmp_path):
 @pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
-    r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "analyze", str(path),
-                        "--out", str(tmp_path / "out")], capture_output=True, text=True,
-                       timeout=60)
+    args = ["analyze", str(path), "--out", str(tmp_path / "out")]
+    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
+        r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", *args],
+                           capture_output=True, text=True, timeout=60)
+    else:
+        r = run_cli(*args)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()

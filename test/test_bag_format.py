@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from cli_in_process import run_cli
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap_ros2.reader import read_ros2_messages
@@ -498,7 +499,9 @@ def test_cli_bad_input_exit_2_one_line(tmp_path, action):
     for name, path in _bad_inputs(tmp_path).items():
         if name == "no_bag_folder" and action == "repair":
             continue  # same code path as for info; keep the subprocess count down
-        proc = _cli(action, str(path))
+        # one case in a real process, the others in this one (cli_in_process)
+        real = (action, name) == ("info", "empty")
+        proc = _cli(action, str(path)) if real else run_cli("bag", action, str(path))
         assert proc.returncode == 2, (name, proc.stdout, proc.stderr)
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and str(path) in lines[0], (name, proc.stderr)

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from mcap.reader import make_reader
 from test_bag_format import mcap_file, write_sample_bag
 
@@ -19,9 +20,15 @@ from delay_rl_ros.bag import BagError, open_bag, repair_bag
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
+def _cli_process(*args: str) -> subprocess.CompletedProcess:
+    """``delay-rl bag *args`` in a real process (one test here; the others run it in-process)."""
     return subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "bag", *args],
                           capture_output=True, text=True, cwd=REPO, timeout=60)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    """``delay-rl bag *args`` in this process (cli_in_process)."""
+    return run_cli("bag", *args)
 
 
 def _digests(folder: Path) -> dict[str, str]:
@@ -54,7 +61,7 @@ def test_repair_refuses_to_keep_less_than_it_drops_and_writes_nothing(corrupt_ba
     before = _digests(corrupt_bag)
     with pytest.raises(BagError, match="would keep .* and drop .*nothing written"):
         repair_bag(corrupt_bag)
-    proc = _cli("repair", str(corrupt_bag))
+    proc = _cli_process("repair", str(corrupt_bag))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "--force" in proc.stderr
     assert _digests(corrupt_bag) == before  # not a byte changed, nothing added

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
@@ -482,9 +483,12 @@ def _bad_inputs(tmp_path: Path) -> dict[str, Path]:
 @pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
-    r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "learn-from-bag",
-                        str(path), "--out", str(tmp_path / "x.ckpt")], capture_output=True,
-                       text=True, timeout=60)
+    args = ["learn-from-bag", str(path), "--out", str(tmp_path / "x.ckpt")]
+    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
+        r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", *args],
+                           capture_output=True, text=True, timeout=60)
+    else:
+        r = run_cli(*args)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
@@ -174,8 +175,11 @@ def test_dry_run_lists_the_plan(tmp_path, capsys):
 @pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
-    r = subprocess.run([sys.executable, "-m", CLI, "replay", str(path)], capture_output=True,
-                       text=True, timeout=60)
+    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
+        r = subprocess.run([sys.executable, "-m", CLI, "replay", str(path)],
+                           capture_output=True, text=True, timeout=60)
+    else:
+        r = run_cli("replay", str(path))
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()

@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_in_process import run_cli
 
 from delay_rl_ros.cli.main import build_parser, main
 from delay_rl_ros.experiments.specs import ConfigError, build_jobs, derive_seed
@@ -52,8 +53,11 @@ def test_the_3x3x3_arm_grid_has_the_experiments_jobs_and_seeds(tmp_path):
     (["alpha=nan"], "not finite"),
 ])
 def test_bad_grids_give_one_line_errors(tmp_path, grid, needle):
-    proc = subprocess.run([*CLI, "wmaze", "--grid", *grid, "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=60)
+    args = ["wmaze", "--grid", *grid, "--out", str(tmp_path)]
+    if grid == ["alpha"]:  # one case in a real process, the others here (cli_in_process)
+        proc = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=60)
+    else:
+        proc = run_cli("sweep", *args)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and needle in proc.stderr, proc.stderr
 

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from scipy.stats import ks_2samp
 
 from delay_rl_ros.analysis import encode_float64, encode_joint_state
@@ -217,7 +218,9 @@ def test_bad_input_is_one_line_naming_it_with_exit_2(tmp_path, case):
         args, named = ["--episodes", "0"], "--episodes"
     if case != "episodes":
         args += ["--episodes", "10"]
-    r = _cli(*args, "--table-size", str(2**14), "--out", str(out), "--no-progress")
+    # a real process for "missing"; the other cases in this process (cli_in_process)
+    run = _cli if case == "missing" else (lambda *a: run_cli("train", "arm", *a))
+    r = run(*args, "--table-size", str(2**14), "--out", str(out), "--no-progress")
     assert r.returncode == 2, r.stdout + r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and named in lines[0], r.stderr
