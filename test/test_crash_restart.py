@@ -19,6 +19,9 @@ from delay_rl_ros.bench.robustness.faults import crash_restart
 pytestmark = pytest.mark.dds
 
 CHECKPOINT_PERIOD = 1.0
+RUN_BEFORE = 1.5  # s of loop before each kill: > one checkpoint period before the learner's
+# (the loop has already closed and the learner published diagnostics); before the later kills
+# the loop has run since the last resume, so waiting longer only adds to the suite's time
 
 
 def _check(report: dict, kills: tuple[str, ...]) -> dict:
@@ -45,7 +48,7 @@ def _check(report: dict, kills: tuple[str, ...]) -> dict:
 
 def test_every_node_killed_in_turn_at_real_time_factor_5_resumes(tmp_path):
     kills = ("learner_node", "sim_node", "cmd_delay", "recorder_node")
-    report = crash_restart(5.0, kills, run_before=2.5, down=1.0,
+    report = crash_restart(5.0, kills, run_before=RUN_BEFORE, down=1.0,
                            checkpoint_period=CHECKPOINT_PERIOD, out=tmp_path)
     by_node = _check(report, kills)
     sim = by_node["sim_node"]  # the new /clock started behind: a reset, not a deaf learner
@@ -60,7 +63,7 @@ def test_the_sim_killed_at_real_time_factor_1_resumes(tmp_path):
     kills = ("sim_node",)
     # down 2 s: the silence (down + the new sim's start) outlasts state_timeout (1 s) by more
     # than the 1 s diagnostics period, so the learner publishes an ERROR in it
-    report = crash_restart(1.0, kills, run_before=2.5, down=2.0,
+    report = crash_restart(1.0, kills, run_before=RUN_BEFORE, down=2.0,
                            checkpoint_period=CHECKPOINT_PERIOD, out=tmp_path)
     _check(report, kills)
 
