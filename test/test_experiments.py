@@ -1,8 +1,10 @@
 """The experiment runner (issue 3): presets, CSV schema, determinism, interrupts, errors.
 
-Figure runs go through the real command line in a subprocess (``python -m
-delay_rl_ros.cli.main experiment …``) with the ``--quick`` presets, which take 2–4 s each on
-two cores. No ROS, no DDS.
+Figure runs go through the command line (``delay-rl experiment …``) with the ``--quick``
+presets, which take 2–4 s each on two cores: in this process (``cli_in_process``: the same exit
+code and output without ~1 s of interpreter start-up per run), and through the real entry point
+(``python -m delay_rl_ros.cli.main``) for Fig. 4, one option error and the interrupts. No ROS, no
+DDS.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 
 from delay_rl_ros.experiments.results import final_arm, labels, load_csv
 from delay_rl_ros.experiments.runner import JobResult, csv_columns, format_rows
@@ -43,7 +46,13 @@ from delay_rl_ros.experiments.stats import (
 CLI = [sys.executable, "-m", "delay_rl_ros.cli.main", "experiment"]
 
 
-def experiment(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+def experiment(*args: str) -> subprocess.CompletedProcess:
+    """``delay-rl experiment *args`` in this process."""
+    return run_cli("experiment", *args)
+
+
+def experiment_process(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """``delay-rl experiment *args`` through the real entry point, in a new process."""
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
 
 
@@ -251,7 +260,7 @@ def test_fig3_quick_shows_the_papers_orderings(fig3_runs):
 
 
 def test_fig4_quick_learning_curves(tmp_path):
-    p = experiment("wmaze", "--figure", "4", "--quick", "--out", str(tmp_path))
+    p = experiment_process("wmaze", "--figure", "4", "--quick", "--out", str(tmp_path))
     assert p.returncode == 0, p.stderr
     header, rows = read_csv(tmp_path / "fig4.csv")
     assert header == list(csv_columns("4"))
@@ -447,7 +456,8 @@ def test_a_stop_signal_while_rows_are_written_keeps_the_csv_and_the_results_in_s
     (["wmaze", "--figure", "3", "--quick", "--out", "/proc/no/such/dir"], "--out"),
 ])
 def test_invalid_options_give_one_line_errors(args, needle):
-    p = experiment(*args, timeout=60)
+    # the first case through the real entry point, the others in this process
+    p = experiment_process(*args, timeout=60) if needle == "--methods" else experiment(*args)
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     lines = p.stderr.strip().splitlines()
@@ -464,5 +474,5 @@ def test_out_that_is_a_file_is_rejected(tmp_path):
 
 
 def test_experiment_help_lists_kinds():
-    p = experiment("--help", timeout=60)
+    p = experiment("--help")
     assert p.returncode == 0 and "wmaze" in p.stdout and "arm" in p.stdout
