@@ -38,6 +38,12 @@ def _params(**overrides):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
+    """``delay-rl train arm *args`` in this process (cli_in_process)."""
+    return run_cli("train", "arm", *args)
+
+
+def _cli_process(*args: str) -> subprocess.CompletedProcess:
+    """``delay-rl train arm *args`` through the real entry point, in a new process."""
     return subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "train", "arm", *args],
                           capture_output=True, text=True, timeout=300)
 
@@ -218,8 +224,7 @@ def test_bad_input_is_one_line_naming_it_with_exit_2(tmp_path, case):
         args, named = ["--episodes", "0"], "--episodes"
     if case != "episodes":
         args += ["--episodes", "10"]
-    # a real process for "missing"; the other cases in this process (cli_in_process)
-    run = _cli if case == "missing" else (lambda *a: run_cli("train", "arm", *a))
+    run = _cli_process if case == "missing" else _cli  # one case through the entry point
     r = run(*args, "--table-size", str(2**14), "--out", str(out), "--no-progress")
     assert r.returncode == 2, r.stdout + r.stderr
     lines = r.stderr.strip().splitlines()
