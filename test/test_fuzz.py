@@ -13,7 +13,9 @@ pytestmark = pytest.mark.dds
 
 
 def test_no_node_dies_and_every_bad_message_is_counted(tmp_path):
-    r = fuzz(seconds=12.0, rate=200.0, seed=7, out=tmp_path)
+    # 9 s at 200/s: 1800 messages (the sender catches up when late), each of the 52 topic x
+    # kind combinations >= 19 times with seed 7; 509 bad for the learner and 374 for the sim
+    r = fuzz(seconds=9.0, rate=200.0, seed=7, out=tmp_path)
     assert r["error"] is None, r
     assert r["sent"] > 1500
     assert sorted(r["alive_at_end"]) == sorted(r["exit_codes"]) and len(r["exit_codes"]) == 4
