@@ -18,6 +18,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -338,20 +339,51 @@ def _layouts(tmp_path: Path, kind: str) -> tuple[Path, int]:
         return cut, sum(1 for _ in r.messages(["/a"]))
 
 
+LAYOUTS = ["rosbags_mcap", "rosbags_sqlite3", "bare_mcap", "no_metadata", "truncated"]
+
+
+@pytest.fixture(scope="module")
+def layout_replays(tmp_path_factory) -> dict[str, tuple[int | None, str, int, int]]:
+    """Every layout's bag replayed by its own ``delay-rl replay`` process, each to its own topic
+    ``/out_<kind>``: (exit code, log, messages heard, messages in the bag) per kind.
+
+    The five processes start together (one start-up wait instead of five in a row: ~15 s of the
+    suite), but the replays begin only once all five are up: the probe subscribes when every
+    replay's publisher is discovered (``--wait-for-subscribers 1``), so no replay publishes
+    while the others still load (a busy machine can cost a reliable replay its last message:
+    seen with the one-at-a-time version of this test too, with both cores kept busy)."""
+    from ros_harness import RosHarness
+
+    ros = RosHarness()
+    try:
+        runs = {}
+        for kind in LAYOUTS:
+            bag, n = _layouts(tmp_path_factory.mktemp(kind), kind)
+            topic, out = ("/joint_states" if kind.startswith("rosbags") else "/a"), f"/out_{kind}"
+            proc = ros.start(CLI, args=["replay", str(bag), "--topics", topic, "--remap",
+                                        f"{topic}:={out}", "--rate", "4",
+                                        "--wait-for-subscribers", "1", "--wait-timeout", "90"])
+            runs[kind] = (proc, out, n)
+        ros.wait_for(lambda: all(ros.node.get_publishers_info_by_topic(out)
+                                 for _, out, _ in runs.values()), 60, "every replay's publisher")
+        probes = {kind: Probe(ros, {out: JointState}) for kind, (_, out, _) in runs.items()}
+        end = time.monotonic() + 60  # each test below names a replay that did not end
+        while any(p.alive() for p, _, _ in runs.values()) and time.monotonic() < end:
+            ros.spin_for(0.05)
+        return {kind: (proc.proc.poll(), proc.log(), probes[kind].count(out), n)
+                for kind, (proc, out, n) in runs.items()}
+    finally:
+        ros.close()
+
+
 @pytest.mark.dds
-@pytest.mark.parametrize("kind", ["rosbags_mcap", "rosbags_sqlite3", "bare_mcap", "no_metadata",
-                                  "truncated"])
-def test_bags_of_other_writers_and_layouts_replay(ros, tmp_path, kind):
-    bag, n = _layouts(tmp_path, kind)
-    topic = "/joint_states" if kind.startswith("rosbags") else "/a"
-    probe = Probe(ros, {"/out": JointState})
-    proc = ros.start(CLI, args=["replay", str(bag), "--topics", topic, "--remap",
-                                f"{topic}:=/out", "--rate", "4", "--wait-for-subscribers", "1"])
-    ros.wait_for(lambda: not proc.alive(), 30, "the end of the replay")
-    assert proc.proc.returncode == 0, proc.log()
-    assert probe.count("/out") == n > 10
+@pytest.mark.parametrize("kind", LAYOUTS)
+def test_bags_of_other_writers_and_layouts_replay(layout_replays, kind):
+    code, log, heard, n = layout_replays[kind]
+    assert code == 0, log
+    assert heard == n > 10
     if kind == "truncated":
-        assert "warning" in proc.log().lower() and "cut off" in proc.log()
+        assert "warning" in log.lower() and "cut off" in log
 
 
 # ------------------------------------------------------------------------------------------------
