@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
@@ -378,11 +379,12 @@ class LiveRun:
 
 
 LIVE_PARAMETERS = {"checkpoint_period": 0.0}
+"""The learner parameters of the shared live run (conftest's ``live_run``)."""
 
 
 @pytest.mark.dds
-def test_learning_from_the_bag_of_a_live_run_equals_its_checkpoint(ros, tmp_path):
-    run = LiveRun(ros, tmp_path, 9.0, LIVE_PARAMETERS)  # (the bringup test runs longer)
+def test_learning_from_the_bag_of_a_live_run_equals_its_checkpoint(ros, tmp_path, live_run):
+    run = live_run  # 9 s (conftest; the bringup test runs longer), shared with test_replay
     live = load_checkpoint(run.checkpoint)
     assert live["updates"] > 100 and live["episode"] >= 2, live["updates"]
     params = _params(seed=7, **LIVE_PARAMETERS)
@@ -481,9 +483,12 @@ def _bad_inputs(tmp_path: Path) -> dict[str, Path]:
 @pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
-    r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "learn-from-bag",
-                        str(path), "--out", str(tmp_path / "x.ckpt")], capture_output=True,
-                       text=True, timeout=60)
+    args = ["learn-from-bag", str(path), "--out", str(tmp_path / "x.ckpt")]
+    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
+        r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", *args],
+                           capture_output=True, text=True, timeout=60)
+    else:
+        r = run_cli(*args)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()

@@ -18,15 +18,17 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
-from test_learn_from_bag import GATED, LiveRun, _bad_inputs, write_rosbags_bag
+from test_learn_from_bag import GATED, LIVE_PARAMETERS, _bad_inputs, write_rosbags_bag
 
 from delay_rl_ros.analysis import encode_float64, encode_joint_state, encode_time_reference
 from delay_rl_ros.analysis.replay_schedule import (
@@ -174,8 +176,11 @@ def test_dry_run_lists_the_plan(tmp_path, capsys):
 @pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
-    r = subprocess.run([sys.executable, "-m", CLI, "replay", str(path)], capture_output=True,
-                       text=True, timeout=60)
+    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
+        r = subprocess.run([sys.executable, "-m", CLI, "replay", str(path)],
+                           capture_output=True, text=True, timeout=60)
+    else:
+        r = run_cli("replay", str(path))
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
@@ -334,28 +339,60 @@ def _layouts(tmp_path: Path, kind: str) -> tuple[Path, int]:
         return cut, sum(1 for _ in r.messages(["/a"]))
 
 
+LAYOUTS = ["rosbags_mcap", "rosbags_sqlite3", "bare_mcap", "no_metadata", "truncated"]
+
+
+@pytest.fixture(scope="module")
+def layout_replays(tmp_path_factory) -> dict[str, tuple[int | None, str, int, int]]:
+    """Every layout's bag replayed by its own ``delay-rl replay`` process, each to its own topic
+    ``/out_<kind>``: (exit code, log, messages heard, messages in the bag) per kind.
+
+    The five processes start together (one start-up wait instead of five in a row: ~15 s of the
+    suite), but the replays begin only once all five are up: the probe subscribes when every
+    replay's publisher is discovered (``--wait-for-subscribers 1``), so no replay publishes
+    while the others still load (a busy machine can cost a reliable replay its last message:
+    seen with the one-at-a-time version of this test too, with both cores kept busy)."""
+    from ros_harness import RosHarness
+
+    ros = RosHarness()
+    try:
+        runs = {}
+        for kind in LAYOUTS:
+            bag, n = _layouts(tmp_path_factory.mktemp(kind), kind)
+            topic, out = ("/joint_states" if kind.startswith("rosbags") else "/a"), f"/out_{kind}"
+            proc = ros.start(CLI, args=["replay", str(bag), "--topics", topic, "--remap",
+                                        f"{topic}:={out}", "--rate", "4",
+                                        "--wait-for-subscribers", "1", "--wait-timeout", "90"])
+            runs[kind] = (proc, out, n)
+        ros.wait_for(lambda: all(ros.node.get_publishers_info_by_topic(out)
+                                 for _, out, _ in runs.values()), 60, "every replay's publisher")
+        probes = {kind: Probe(ros, {out: JointState}) for kind, (_, out, _) in runs.items()}
+        end = time.monotonic() + 60  # each test below names a replay that did not end
+        while any(p.alive() for p, _, _ in runs.values()) and time.monotonic() < end:
+            ros.spin_for(0.05)
+        return {kind: (proc.proc.poll(), proc.log(), probes[kind].count(out), n)
+                for kind, (proc, out, n) in runs.items()}
+    finally:
+        ros.close()
+
+
 @pytest.mark.dds
-@pytest.mark.parametrize("kind", ["rosbags_mcap", "rosbags_sqlite3", "bare_mcap", "no_metadata",
-                                  "truncated"])
-def test_bags_of_other_writers_and_layouts_replay(ros, tmp_path, kind):
-    bag, n = _layouts(tmp_path, kind)
-    topic = "/joint_states" if kind.startswith("rosbags") else "/a"
-    probe = Probe(ros, {"/out": JointState})
-    proc = ros.start(CLI, args=["replay", str(bag), "--topics", topic, "--remap",
-                                f"{topic}:=/out", "--rate", "4", "--wait-for-subscribers", "1"])
-    ros.wait_for(lambda: not proc.alive(), 30, "the end of the replay")
-    assert proc.proc.returncode == 0, proc.log()
-    assert probe.count("/out") == n > 10
+@pytest.mark.parametrize("kind", LAYOUTS)
+def test_bags_of_other_writers_and_layouts_replay(layout_replays, kind):
+    code, log, heard, n = layout_replays[kind]
+    assert code == 0, log
+    assert heard == n > 10
     if kind == "truncated":
-        assert "warning" in proc.log().lower() and "cut off" in proc.log()
+        assert "warning" in log.lower() and "cut off" in log
 
 
 # ------------------------------------------------------------------------------------------------
 # the learner fed from a replayed bag
 # ------------------------------------------------------------------------------------------------
 @pytest.mark.dds
-def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ros, tmp_path):
-    """A live run (sim + cmd_delay 0.037 + learner + recorder, ~8 s) is recorded; its
+def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ros, live_run):
+    """A live run (sim + cmd_delay 0.037 + learner + recorder, 9 s: conftest's ``live_run``,
+    shared with test_learn_from_bag) is recorded; its
     ``joint_states`` and ``actuation_echo`` are replayed into a fresh learner_node with the same
     parameters and seed (its own commands go nowhere; the echoes still match them, since
     commands carry the observation stamps).
@@ -383,7 +420,7 @@ def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ro
     order does, but nothing guarantees that order; learn-from-bag's test checks learning
     exactly.
     """
-    run = LiveRun(ros, tmp_path, 8.0, {"checkpoint_period": 0.0})
+    run = live_run
     with open_bag(run.bag) as r:
         live_delays = [float(np.frombuffer(m.data[4:12], "<f8")[0])
                        for m in r.messages(["/learner/control_delay"])]
@@ -415,7 +452,7 @@ def test_the_learner_fed_from_a_replayed_bag_behaves_as_when_fed_from_the_sim(ro
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QoSProfile(depth=100))
     spec = NodeSpec("learner_node", "learner_node", config_dir() / "learner_node.yaml",
-                    {"seed": 7, "reset_service": "", "checkpoint_period": 0.0},
+                    {"seed": 7, "reset_service": ""} | LIVE_PARAMETERS,
                     {"command": "command_undelayed"})
     learner = ros.start("delay_rl_ros.nodes.learner_node",
                         ros_args=spec.ros_args() + ["-r", "__ns:=/replayed"])

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from cli_in_process import run_cli
 from scipy.stats import ks_2samp
 
 from delay_rl_ros.analysis import encode_float64, encode_joint_state
@@ -37,6 +38,12 @@ def _params(**overrides):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
+    """``delay-rl train arm *args`` in this process (cli_in_process)."""
+    return run_cli("train", "arm", *args)
+
+
+def _cli_process(*args: str) -> subprocess.CompletedProcess:
+    """``delay-rl train arm *args`` through the real entry point, in a new process."""
     return subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", "train", "arm", *args],
                           capture_output=True, text=True, timeout=300)
 
@@ -217,7 +224,8 @@ def test_bad_input_is_one_line_naming_it_with_exit_2(tmp_path, case):
         args, named = ["--episodes", "0"], "--episodes"
     if case != "episodes":
         args += ["--episodes", "10"]
-    r = _cli(*args, "--table-size", str(2**14), "--out", str(out), "--no-progress")
+    run = _cli_process if case == "missing" else _cli  # one case through the entry point
+    r = run(*args, "--table-size", str(2**14), "--out", str(out), "--no-progress")
     assert r.returncode == 2, r.stdout + r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and named in lines[0], r.stderr
