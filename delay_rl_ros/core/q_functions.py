@@ -263,7 +263,8 @@ class HybridTileQ:
         i = self.augmented._state(state)
         if np.ndim(action) == 0:
             action = self.action_grid[int(action)]
-        a = np.asarray(action, dtype=np.float64).reshape(1, self.action_dims)
+        a = np.array(action, dtype=np.float64).reshape(1, self.action_dims)  # writable: one
+        # signature of the kernel for grid rows and measured torques alike
         out = np.empty((1, self.action_dims))
         predicted_effective_grid(i[self.memoryless.state_dims:], a, self._n, self._f, out)
         return out[0]

@@ -37,6 +37,13 @@ def warmup() -> float:
         for effective in ("measured", "constant"):
             run_arm(method, delay_steps=0.74, n_episodes=1, episode_seconds=0.1,
                     table_size=2**12, effective=effective)
+    # the step-by-step env (tests, the Python-API baseline) and the hybrid's Python scores
+    from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
+
+    env = DelayedTwoLinkArmEnv(delay_steps=0.74, seed=0)
+    env.reset()
+    env.step(torque_grid()[0])
+    paper_arm_q(1, table_size=2**10, hybrid=True).grid_values(np.zeros(6))
     # the plant-engine runs (train arm --plant) and the plant knobs' integrator
     from delay_rl_ros.core.plants import PlantKnobs, make_engine
     from delay_rl_ros.core.runs.plant_arm import run_plant_arm

@@ -517,8 +517,9 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
     rng = np.random.default_rng(seed)
     starts = random_start_states(n_episodes, rng)
     if start_states is not None:
-        starts = np.ascontiguousarray(np.broadcast_to(start_states, (n_episodes, 4)),
-                                      dtype=np.float64)
+        # a writable copy: a read-only array (e.g. cached start states) would be another
+        # signature of the jitted loop, compiled again
+        starts = np.array(np.broadcast_to(start_states, (n_episodes, 4)), dtype=np.float64)
     cap = trace_capacity(q.n_active, gamma * m.lam, 0.01)
     mode = EFFECTIVE_MEASURED if effective == "measured" else EFFECTIVE_CONSTANT
     trace = np.zeros((max(0, int(trace_steps)), 9))
