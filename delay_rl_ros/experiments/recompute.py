@@ -109,8 +109,11 @@ def block_compare(groups: list[Group], block: int, smooth: int,
     episodes is the mean of its ``block/step`` block means; the ``smooth``-episode trailing mean
     at a block's end is the mean of the last ``smooth/step`` block means. Crossings are found
     at block ends only, so an episode printed here is the end of the first block after the
-    sign change (100-episode resolution: the full-data episode is up to 99 earlier), and the
-    "keeps its sign for ``smooth`` episodes" rule is checked at block ends.
+    sign change (100-episode resolution: the full-data episode is usually up to 99 earlier), and
+    the "keeps its sign for ``smooth`` episodes" rule is checked at block ends only: a block end
+    inside a short sign excursion that the per-episode rule rejects can put the printed
+    crossing before the full-data one, or add crossings (2026-12-24 re-runs: 17,800 for
+    17,868; 22,000, 22,500, 23,000 for 21,972).
     """
     b, s = _steps("--block", block, step), _steps("--smooth", smooth, step)
     out = compare_groups(groups, b, s)
