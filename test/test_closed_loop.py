@@ -62,7 +62,10 @@ def _start_loop(ros, **kwargs):
 def test_learner_measures_the_injected_delay_within_2ms(ros):
     rec = Recorder(ros)
     _start_loop(ros, delay=0.037)
-    ros.wait_for(lambda: rec.echoes, 30, "the first echoed command")
+    # the probe matches each publisher at its own time (discovery): count from when both the
+    # echoes and the learner's estimates reach it (on an idle machine, the first echo)
+    ros.wait_for(lambda: rec.echoes and rec.delay_estimates, 30,
+                 "the first echoed command and delay estimate")
     t_first = time.monotonic()
     ros.wait_for(lambda: rec.delay_estimates and rec.delay_estimates[-1][0] > t_first + 3.0,
                  10, "3 s of delay estimates")

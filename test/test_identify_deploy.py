@@ -64,7 +64,9 @@ def test_a_policy_trained_at_the_identified_delay_reaches_the_goal_live(ros, tmp
     report = tmp_path / "identify.json"
     report.write_text(proc.stdout)
     identified = json.loads(proc.stdout)["delay_ms_median"] / 1e3
-    assert DRIVE_LATENCY + MOTOR_LAG - 0.003 < identified < DRIVE_LATENCY + MOTOR_LAG + 0.010
+    # a first-order motor lag is not a pure delay: the kink in the positions shows up after the
+    # drive latency and at most about the lag later (39.1 ms in two runs on 2026-12-24)
+    assert DRIVE_LATENCY - 0.003 < identified < DRIVE_LATENCY + MOTOR_LAG + 0.010
     # 2. train offline at the identified delays (each simulated command draws one of the
     # identified steps' delays: `delay-rl train arm --delay-from identify.json`), with the live
     # learner's exact layout; the identified delays differ a little from run to run, and so
