@@ -14,12 +14,18 @@ from __future__ import annotations
 import contextlib
 import io
 import subprocess
+import sys
 
 from delay_rl_ros.cli.main import main
 
 
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    """``delay-rl *args`` in-process: its exit code, stdout and stderr."""
+def run_cli(*args: str, real_process: bool = False,
+            timeout: float = 60) -> subprocess.CompletedProcess:
+    """``delay-rl *args`` in-process (or, ``real_process``, as ``python -m`` the entry point):
+    its exit code, stdout and stderr."""
+    if real_process:
+        return subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", *args],
+                              capture_output=True, text=True, timeout=timeout)
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:

@@ -11,8 +11,6 @@ empty, non-MCAP) is one line and exit 2.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -173,11 +171,8 @@ def test_a_cut_bag_is_analysed_as_far_as_valid(tmp_path):
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
     args = ["analyze", str(path), "--out", str(tmp_path / "out")]
-    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
-        r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", *args],
-                           capture_output=True, text=True, timeout=60)
-    else:
-        r = run_cli(*args)
+    # one case in a real process, the others in this one (cli_in_process)
+    r = run_cli(*args, real_process=kind == "empty")
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()

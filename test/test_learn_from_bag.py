@@ -484,11 +484,8 @@ def _bad_inputs(tmp_path: Path) -> dict[str, Path]:
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
     args = ["learn-from-bag", str(path), "--out", str(tmp_path / "x.ckpt")]
-    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
-        r = subprocess.run([sys.executable, "-m", "delay_rl_ros.cli.main", *args],
-                           capture_output=True, text=True, timeout=60)
-    else:
-        r = run_cli(*args)
+    # one case in a real process, the others in this one (cli_in_process)
+    r = run_cli(*args, real_process=kind == "empty")
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()

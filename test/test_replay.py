@@ -176,11 +176,8 @@ def test_dry_run_lists_the_plan(tmp_path, capsys):
 @pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
     path = _bad_inputs(tmp_path)[kind]
-    if kind == "empty":  # one case in a real process, the others in this one (cli_in_process)
-        r = subprocess.run([sys.executable, "-m", CLI, "replay", str(path)],
-                           capture_output=True, text=True, timeout=60)
-    else:
-        r = run_cli("replay", str(path))
+    # one case in a real process, the others in this one (cli_in_process)
+    r = run_cli("replay", str(path), real_process=kind == "empty")
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()

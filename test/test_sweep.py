@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import subprocess
 import sys
 
 import pytest
@@ -54,10 +53,8 @@ def test_the_3x3x3_arm_grid_has_the_experiments_jobs_and_seeds(tmp_path):
 ])
 def test_bad_grids_give_one_line_errors(tmp_path, grid, needle):
     args = ["wmaze", "--grid", *grid, "--out", str(tmp_path)]
-    if grid == ["alpha"]:  # one case in a real process, the others here (cli_in_process)
-        proc = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=60)
-    else:
-        proc = run_cli("sweep", *args)
+    # one case in a real process, the others here (cli_in_process)
+    proc = run_cli("sweep", *args, real_process=grid == ["alpha"])
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and needle in proc.stderr, proc.stderr
 
