@@ -286,8 +286,19 @@ class HybridAgent(TDAgent):
             raise ValueError("the hybrid's update needs the selected actions (a_k, a_{k+1})")
         q = self.q
         a_k, a_next = selected
-        features = q.features(state, a_k, effective=action)
-        bootstrap = 0.0 if terminal else q.value(next_state, a_next, effective=next_action)
+        # as TDAgent's: this update's pair is the last one's successor (the same objects)
+        cached = self._next_pair
+        if (cached is not None and cached[0] is state and cached[1] is a_k
+                and cached[2] is action):
+            features = cached[3]
+        else:
+            features = q.features(state, a_k, effective=action)
+        if terminal:
+            bootstrap, self._next_pair = 0.0, None
+        else:
+            next_features = q.features(next_state, a_next, effective=next_action)
+            bootstrap = float(q_value(q.weights, next_features))
+            self._next_pair = (next_state, a_next, next_action, next_features)
         t = self.traces
         delta = td_lambda_update(q.weights, t.index, t.value, t.ends, t.slot_of, features,
                                  float(reward), bootstrap, bool(terminal), self.gamma,

@@ -359,12 +359,9 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                 if hybrid:
                     census, n_tiles = census_add(census, n_tiles, keys_r)
             if terminal:  # absorbing goal: no bootstrap, traces cleared, episode over
-                if hybrid:
-                    td_lambda_update(weights, index, value, count, slot_of, feat_h, r, 0.0,
-                                     True, gamma, step_size, decay, 0.01, True)
-                    break
-                td_lambda_update(weights, index, value, count, slot_of, feat, r, 0.0, True,
-                                 gamma, step_size, decay, 0.01, True)
+                td_lambda_update(weights, index, value, count, slot_of,
+                                 feat_h if hybrid else feat, r, 0.0, True, gamma, step_size,
+                                 decay, 0.01, True)
                 break
             # select a_{k+1} at s_{k+1} and issue it
             _observe(x, hist, k + 1, aug_m, obs_next)
