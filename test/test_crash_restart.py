@@ -113,3 +113,36 @@ def test_a_reset_server_that_never_answers_does_not_stop_the_learner(ros):
     finally:
         stuck.destroy_node()
         rclpy.try_shutdown(context=stuck_context)
+
+
+def test_a_reset_service_that_no_server_offers_does_not_stop_the_learner(ros):
+    """Issue 29, item 0: with no server for ``reset_service`` at all (a sim without the
+    service, a homing node that is down) every episode end found it not ready and re-entered
+    the outbox until RecursionError. Each episode now ends once, without reset, counted."""
+    import re
+    import time
+
+    from sensor_msgs.msg import JointState
+
+    learner = ros.start("delay_rl_ros.nodes.learner_node", [
+        "-p", "reset_service:=/nobody/reset", "-p", "episode_duration:=0.3",
+        "-p", "table_size:=4096", "-p", "seed:=1"])
+    states = ros.node.create_publisher(JointState, "joint_states", 100)
+    ros.wait_for(lambda: states.get_subscription_count() > 0, 30, "the learner")
+
+    def episodes() -> list[str]:
+        return re.findall(r"episode (\d+) return", learner.log())
+
+    end = time.monotonic() + 20
+    while time.monotonic() < end and len(episodes()) < 4 and learner.alive():
+        m = JointState(name=["joint1", "joint2"], position=[0.1, 0.2], velocity=[0.0, 0.0])
+        t = time.time()
+        m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
+        states.publish(m)
+        ros.spin_for(0.03)
+    assert learner.alive(), learner.log()[-2000:]
+    seen = episodes()
+    assert len(seen) >= 4, learner.log()[-2000:]
+    assert seen[:4] == ["1", "2", "3", "4"], seen  # each episode ends once, in order
+    assert "RecursionError" not in learner.log()
+    assert "reset service not available" in learner.log()

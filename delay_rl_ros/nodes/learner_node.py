@@ -259,17 +259,20 @@ class LearnerNode(DelayRlNode):
         if self._reset_future is not None and not loop.waiting_reset:  # given up
             self.reset_client.remove_pending_request(self._reset_future)
             self._reset_future = None
-        if out.reset:
+        reset = out.reset
+        out.clear()  # before the reset call: what it adds is published once, not again
+        if reset:
             self._call_reset()
-        out.clear()
 
     def _call_reset(self) -> None:
+        """Start the reset call; with no server ready the episode goes on without reset (the
+        outbox was cleared first, so publishing that news cannot ask for a reset again)."""
         if self.reset_client is None or not self.reset_client.service_is_ready():
             self.loop.reset_result(journal.RESET_UNAVAILABLE)
-            return self._publish_outbox()
+            self._publish_outbox()
+            return
         future = self._reset_future = self.reset_client.call_async(Trigger.Request())
         future.add_done_callback(self._reset_done)
-        return None
 
     def _reset_done(self, future) -> None:
         if future is not self._reset_future:
