@@ -14,10 +14,9 @@ from delay_rl_ros.core.arm_description import (
     ArmDescription,
     parse_number,
 )
-from delay_rl_ros.core.envs.two_link_arm import arm_in_region, torque_grid
+from delay_rl_ros.core.envs.two_link_arm import arm_in_region, in_goal_region, torque_grid
 from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS, build_learner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q, random_start_states
-from delay_rl_ros.core.runs.plant_arm import in_goal_region
 
 
 def chain_mjcf(n: int, limited: bool = False) -> str:

@@ -4,7 +4,7 @@ to round-off, the MuJoCo paper arm agrees with it, and the real-arm knobs change
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.plants import PAPER_ARM_MODEL, REAL_ARM, make_engine
 
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from delay_rl_ros.core.agents import TDAgent
-from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv, is_absorbing
+from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.envs.two_link_arm import is_absorbing
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q, run_arm
 from delay_rl_ros.core.tile_coding import census_stats

@@ -16,7 +16,7 @@ import pytest
 from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
 from delay_rl_ros.bench.speed.bags import simulate_stack
 from delay_rl_ros.core.agents import AugmentedState, HybridAgent, Method, TDAgent, make_agent
-from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.q_functions import HybridTileQ

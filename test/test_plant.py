@@ -7,12 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.envs.two_link_arm import (
-    ArmParameters,
-    DelayedTwoLinkArmEnv,
-    TwoLinkArm,
-    arm_integrate_piecewise,
-)
+from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm, arm_integrate_piecewise
 from delay_rl_ros.core.plant import (
     ACTIVE,
     IDLE,

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.envs.two_link_arm import (
     ArmParameters,
-    DelayedTwoLinkArmEnv,
     TwoLinkArm,
     arm_delayed_step,
     arm_derivatives,
@@ -352,7 +352,7 @@ def test_gymnasium_env_checker_passes():
 def test_core_imports_and_runs_without_gymnasium():
     code = (
         "import sys; sys.modules['gymnasium'] = None\n"
-        "from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv\n"
+        "from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv\n"
         "env = DelayedTwoLinkArmEnv(delay_steps=0.5, seed=3)\n"
         "obs, _ = env.reset()\n"
         "assert env.observation_space.contains(obs)\n"

@@ -33,6 +33,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     TORQUE_LIMITS,
     TORQUE_STEPS,
     VELOCITY_LIMIT,
+    in_goal_region,
 )
 from delay_rl_ros.core.plants.knobs import PlantKnobs
 from delay_rl_ros.core.validation import finite_number, read_yaml
@@ -228,9 +229,7 @@ class ArmDescription:
 
     def in_goal(self, x) -> bool:
         """Whether the learner state ``x`` (positions, velocities, ...) is in the goal region
-        around the goal pose: the training runs' test (``plant_arm.in_goal_region``)."""
-        from delay_rl_ros.core.runs.plant_arm import in_goal_region
-
+        around the goal pose: the training runs' test (``two_link_arm.in_goal_region``)."""
         return bool(in_goal_region(np.asarray(x, dtype=np.float64),
                                    np.asarray(self.goal_pose, dtype=np.float64),
                                    np.asarray(self.continuous, dtype=np.bool_),

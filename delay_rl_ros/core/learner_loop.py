@@ -445,13 +445,11 @@ class LearnerLoop:
 
     def set_parameters(self, changes: dict) -> None:
         """Run-time α, ε, train (checked by the node): from the next step on; journaled."""
-        from delay_rl_ros.core.learner_parameters import apply_live_parameters
-
         self._mark()
         for name, value in changes.items():
             self.journal.add(journal.PARAMETER, journal.PARAMETER_CODES[name],
                              journal.float_bits(float(value)))
-        apply_live_parameters(self.learner, changes)
+        self.learner.apply_live_parameters(changes)
 
     def arm(self, armed: bool, reason: str = "service") -> None:
         """Arm (commands flow again from the next control instant, a new episode) or disarm

@@ -28,7 +28,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     ArmParameters,
     torque_grid,
 )
-from delay_rl_ros.core.learner_loop import LoopConfig
+from delay_rl_ros.core.learner_loop import LearnerLoop, LoopConfig
 from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q
 from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST, read_yaml
@@ -160,20 +160,13 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
 }
 
 #: The learner parameters that may change while the node runs → the check start-up applies too
-#: (``TDAgent``'s); ``apply_live_parameters`` applies them. All others are read-only at run
-#: time: the tile coding, grid, timing and delay model fix the weights' meaning.
+#: (``TDAgent``'s); ``LiveLearner.apply_live_parameters`` applies them. All others are
+#: read-only at run time: the tile coding, grid, timing and delay model fix the weights' meaning.
 LIVE_LEARNER_PARAMETERS: dict[str, Callable[[Any], Any]] = {
     "alpha": lambda v: check_rate("alpha", v, 0.0, math.inf, low_open=True),
     "epsilon": lambda v: check_rate("epsilon", v, 0.0, 1.0),
     "train": bool,  # typed bool: rclpy refuses anything else
 }
-
-
-def apply_live_parameters(learner: LiveLearner, changes: dict[str, Any]) -> None:
-    """Apply checked run-time changes of ``LIVE_LEARNER_PARAMETERS`` from the next step on."""
-    learner.agent.set_rates(alpha=changes.get("alpha"), epsilon=changes.get("epsilon"))
-    if "train" in changes:
-        learner.config.train = bool(changes["train"])
 
 
 #: name → default of every learner parameter.
@@ -370,10 +363,8 @@ def loop_config(params: dict[str, Any]) -> LoopConfig:
                       max_speed=float(params.get("max_speed", 0.0)))
 
 
-def build_loop(params: dict[str, Any], io=None):
+def build_loop(params: dict[str, Any], io=None) -> LearnerLoop:
     """The learner and its loop (``io`` None: a replay), as the node builds them."""
-    from delay_rl_ros.core.learner_loop import LearnerLoop
-
     return LearnerLoop(build_learner(params), loop_config(params), io)
 
 

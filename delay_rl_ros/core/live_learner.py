@@ -194,6 +194,13 @@ class LiveLearner:
         self.episode_goal_steps = 0  # observations in the eq. (14) goal region this episode
         self.goal_reached = False  # the episode ended in an absorbing goal (end_on_goal)
 
+    def apply_live_parameters(self, changes: dict) -> None:
+        """Run-time α, ε, train (checked first: ``learner_parameters.LIVE_LEARNER_PARAMETERS``),
+        from the next step on."""
+        self.agent.set_rates(alpha=changes.get("alpha"), epsilon=changes.get("epsilon"))
+        if "train" in changes:
+            self.config.train = bool(changes["train"])
+
     @property
     def queue_depth(self) -> int:
         return max(0, len(self.steps) - 1)

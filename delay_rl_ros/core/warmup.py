@@ -38,7 +38,7 @@ def warmup() -> float:
             run_arm(method, delay_steps=0.74, n_episodes=1, episode_seconds=0.1,
                     table_size=2**12, effective=effective)
     # the step-by-step env (tests, the Python-API baseline) and the hybrid's Python scores
-    from delay_rl_ros.core.envs.two_link_arm import DelayedTwoLinkArmEnv
+    from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 
     env = DelayedTwoLinkArmEnv(delay_steps=0.74, seed=0)
     env.reset()

@@ -5,9 +5,9 @@ Importing this package registers them with Gymnasium when it is installed, so
 ``gymnasium.make("delay_rl_ros.core.envs:delay_rl_ros/LargeWMaze-v0")`` work.
 """
 
+from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.envs.two_link_arm import (
     ArmParameters,
-    DelayedTwoLinkArmEnv,
     TwoLinkArm,
     arm_delayed_step,
     arm_derivatives,
@@ -31,7 +31,7 @@ from delay_rl_ros.core.envs.wmaze import (
 )
 
 GYM_IDS = {
-    "delay_rl_ros/TwoLinkArm-v0": ("delay_rl_ros.core.envs.two_link_arm:DelayedTwoLinkArmEnv", {}),
+    "delay_rl_ros/TwoLinkArm-v0": ("delay_rl_ros.core.envs.delayed_arm:DelayedTwoLinkArmEnv", {}),
     "delay_rl_ros/WMaze-v0": ("delay_rl_ros.core.envs.wmaze:DelayedGridMazeEnv", {"maze": WMAZE}),
     "delay_rl_ros/LargeWMaze-v0": ("delay_rl_ros.core.envs.wmaze:DelayedGridMazeEnv",
                                    {"maze": LARGE_WMAZE}),

@@ -32,31 +32,7 @@ from typing import Any
 import numba
 import numpy as np
 
-try:
-    from gymnasium import Env as _EnvBase
-    from gymnasium.spaces import Discrete
-except ImportError:  # the core must work without gymnasium
-
-    class Discrete:
-        """Minimal stand-in for ``gymnasium.spaces.Discrete`` (values ``0 … n−1``)."""
-
-        def __init__(self, n: int) -> None:
-            self.n = int(n)
-
-        def contains(self, x: Any) -> bool:
-            return isinstance(x, (int, np.integer)) and 0 <= int(x) < self.n
-
-    class _EnvBase:
-        """Minimal stand-in for ``gymnasium.Env``: metadata and a seedable ``np_random``."""
-
-        metadata: dict[str, Any] = {}
-        render_mode: str | None = None
-        np_random: np.random.Generator
-
-        def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
-            if seed is not None or not hasattr(self, "np_random"):
-                self.np_random = np.random.default_rng(seed)
-
+from delay_rl_ros.core.envs.gym_base import Discrete, EnvBase
 
 __all__ = [
     "ACTION_NAMES",
@@ -243,7 +219,7 @@ def _check_int(name: str, value: Any, minimum: int) -> int:
     return int(value)
 
 
-class DelayedGridMazeEnv(_EnvBase):
+class DelayedGridMazeEnv(EnvBase):
     """A :class:`GridMaze` whose actions take effect ``delay_steps`` steps late.
 
     Delay semantics (paper eq. 7, integer delay τ = ``delay_steps``): the action executed at

@@ -29,6 +29,7 @@ from delay_rl_ros.core.plants.knobs import (
     SensorKnobs,
     SensorModel,
 )
+from delay_rl_ros.core.plants.segments import advance_segments
 
 PLANTS = ("analytic", "mujoco")
 PAPER_ARM_MODEL = "two_link_arm.xml"
@@ -54,21 +55,6 @@ class PlantEngine(Protocol):
 
     def step(self, x: np.ndarray, torque: np.ndarray, h: float,
              motor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-def advance_segments(engine: PlantEngine, x: np.ndarray, motor: np.ndarray,
-                     seg_torques: np.ndarray, seg_durations: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """``(x', motor')`` after consecutive constant-command segments (m × n torques, m
-    durations): a control step under a fractional delay, split at the effect instants as
-    ``two_link_arm.arm_integrate_piecewise`` splits it (the same result for ``analytic``)."""
-    for torque, duration in zip(np.asarray(seg_torques, dtype=np.float64),
-                                np.asarray(seg_durations, dtype=np.float64), strict=True):
-        if duration < 0:
-            raise ValueError(f"segment durations must be >= 0, got {duration}")
-        if duration > 0:
-            x, motor, _ = engine.advance(x, motor, torque, float(duration))
-    return x, motor
 
 
 def models_dir() -> Path:

@@ -33,6 +33,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_H,
     GOAL_REWARD,
     STEP_REWARD,
+    in_goal_region,
     is_absorbing,
     wrap_angle,
 )
@@ -72,23 +73,6 @@ def _observe_n(qpos, qvel, continuous, hist, k, aug_m, out):
         p = k - 1 - i
         for j in range(nj):
             out[2 * nj + nj * i + j] = hist[p % L, j] if p >= 0 else 0.0
-
-
-@numba.njit(cache=True)
-def in_goal_region(obs, goal_pose, continuous, goal_angle, goal_velocity):
-    """|wrap(q − goal)| < goal_angle (limited joints: |q − goal|) and |q̇| < goal_velocity on
-    every joint; the pose 0 gives ``two_link_arm.arm_in_region`` exactly."""
-    nj = goal_pose.shape[0]
-    for j in range(nj):
-        d = obs[j] - goal_pose[j]
-        if continuous[j]:
-            d = wrap_angle(d)
-        if not abs(d) < goal_angle:
-            return False
-    for j in range(nj):
-        if not abs(obs[nj + j]) < goal_velocity:
-            return False
-    return True
 
 
 @numba.njit(cache=True)
