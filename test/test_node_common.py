@@ -133,3 +133,24 @@ def test_the_domains_of_one_process_do_not_repeat_until_all_are_used():
     assert sorted(first + rest) == list(range(1, DOMAIN_IDS + 1))
     assert isolated_ros_env()["ROS_DOMAIN_ID"] == str(first[0])  # the round starts again
     assert isolated_ros_env(7)["ROS_DOMAIN_ID"] == "7"
+
+
+def test_every_node_publishes_diagnostics_through_the_base_class():
+    """Issue 27, item 4: the base owns the /diagnostics publisher and its steady timer; a node
+    only says what its status is (``diagnostic_status``). A second setup fails here."""
+    import ast
+    from pathlib import Path
+
+    import delay_rl_ros.nodes as nodes
+
+    own_setups = []
+    for path in sorted(Path(nodes.__file__).parent.glob("*_node.py")):
+        tree = ast.parse(path.read_text())
+        calls = {n.func.attr if isinstance(n.func, ast.Attribute) else getattr(n.func, "id", "")
+                 for n in ast.walk(tree) if isinstance(n, ast.Call)}
+        defined = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+        if "Diagnostics" in calls or "publish_diagnostics" in defined:
+            own_setups.append(path.name)
+        if "start_diagnostics" in calls:
+            assert "diagnostic_status" in defined, f"{path.name} starts diagnostics with no status"
+    assert own_setups == []

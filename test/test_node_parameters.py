@@ -258,7 +258,7 @@ def test_sim_diagnostics_follow_the_same_convention(make):
     from delay_rl_ros.nodes.common import HARDWARE_ID, level_name
     from delay_rl_ros.nodes.sim_node import SimNode
     node = make(SimNode, "diagnostics_period:=100")
-    sent = _captured(node._diagnostics)
+    sent = _captured(node.diagnostics)
     node._on_command(JointState(effort=[math.nan, 0.0]))  # dropped
     node.publish_diagnostics()
     status = sent[-1].status[0]

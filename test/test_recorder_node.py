@@ -331,7 +331,7 @@ def test_bad_input_is_dropped_and_counted_never_fatal(ros, tmp_path):
         node._record(rec, good, None)                                     # no message info
         node._record(rec, good, {"received_timestamp": 2 * 10**18, "source_timestamp": 10**18,
                                  "publication_sequence_number": 7})
-        assert node._drops.total == 2 and rec.count == 2
+        assert node.drops.total == 2 and rec.count == 2
     finally:
         node.close()
         node.destroy_node()

@@ -55,7 +55,6 @@ from delay_rl_ros.core.delay_queue import (
     validate_seed,
 )
 from delay_rl_ros.nodes.common import (
-    Diagnostics,
     DropCounter,
     RelayNode,
     declare_parameters,
@@ -127,9 +126,7 @@ class DelayNode(RelayNode):
                 JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                               on_clock_change=True),
                 pre_callback=self._before_clock_jump, post_callback=self._on_clock_jump)
-        self._diagnostics = Diagnostics(self, f"delay {self._input} -> {self._output}")
-        self._diag_timer = (self.create_timer(diag_period, self.publish_diagnostics,
-                                              clock=self._steady) if diag_period > 0 else None)
+        self.start_diagnostics(f"delay {self._input} -> {self._output}", diag_period)
         self.start_discovery(discovery_period)
 
     # -- parameters ------------------------------------------------------------------------------
@@ -350,7 +347,7 @@ class DelayNode(RelayNode):
                     "dropped_malformed": self._malformed.total,
                     "publish_errors": self._publish_errors, "queue_depth": len(self._queue)}
 
-    def publish_diagnostics(self) -> None:
+    def diagnostic_status(self):
         counts = self.counters()
         with self._cv:
             late = self._lateness.summary()
@@ -364,10 +361,9 @@ class DelayNode(RelayNode):
                   "release_error_p50": late["p50"], "release_error_p99": late["p99"],
                   "release_error_max": late["max"], "release_error_samples": late["n"]}
         # dropped_random is the fault the user asked for, not a loss
-        self._diagnostics.publish(values, {
-            "dropped (queue overflow)": counts["dropped_overflow"],
-            "dropped (malformed)": counts["dropped_malformed"],
-            "failed sends": counts["publish_errors"]}, level, message)
+        return values, {"dropped (queue overflow)": counts["dropped_overflow"],
+                        "dropped (malformed)": counts["dropped_malformed"],
+                        "failed sends": counts["publish_errors"]}, level, message
 
     def close(self) -> None:
         """Stop the release thread and drop the jump callback before the node is destroyed."""

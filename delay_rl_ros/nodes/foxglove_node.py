@@ -25,14 +25,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
 from delay_rl_ros.core.envs.two_link_arm import GOAL_ANGLE
 from delay_rl_ros.graph import share_dir
 from delay_rl_ros.nodes.common import (
     DelayRlNode,
-    Diagnostics,
-    DropCounter,
     check_number,
     declare_parameters,
     drain,
@@ -95,7 +94,6 @@ class FoxgloveNode(DelayRlNode):
                                  static_period=p["static_period"], backlog=p["backlog"])
         except RuntimeError as exc:  # the SDK could not bind host:port
             raise ValueError(f"cannot serve on {p['host']}:{p['port']}: {exc}") from None
-        self._drops = DropCounter(self)
         qos = sensor_qos(p["qos_depth"])
         self._depth = int(p["qos_depth"])
         # no executor spins this node: its subscriptions are taken from by the poll timer. It
@@ -112,9 +110,7 @@ class FoxgloveNode(DelayRlNode):
             self._queues.append((sub, lambda data, name=name: self._on_message(name, data)))
         self.create_timer(p["poll_period"], self._poll)
         self.create_timer(TICK_PERIOD, self.view.tick)
-        self._diagnostics = Diagnostics(self, "foxglove view")
-        if p["diagnostics_period"] > 0:
-            self.create_timer(p["diagnostics_period"], self.publish_diagnostics)
+        self.start_diagnostics("foxglove view", p["diagnostics_period"])
         self.get_logger().info(f"serving the loop on {self.view.url} "
                                f"({len(self.view.channels) + 2} channels)")
 
@@ -123,16 +119,15 @@ class FoxgloveNode(DelayRlNode):
 
     def _on_message(self, topic: str, data: bytes) -> None:
         if not isinstance(data, bytes) or len(data) < 4:
-            self._drops.drop(f"{topic}: not a CDR payload")
+            self.drops.drop(f"{topic}: not a CDR payload")
             return
         if not self.view.forward(topic, data):
-            self._drops.drop(f"{topic}: joint state does not decode; frames not moved")
+            self.drops.drop(f"{topic}: joint state does not decode; frames not moved")
 
-    def publish_diagnostics(self) -> None:
-        self._diagnostics.publish(
-            {"url": self.view.url, "forwarded": self.view.forwarded,
-             "subscriptions": self.view.subscriptions},
-            {"inputs dropped": self._drops.total})
+    def diagnostic_status(self):
+        return ({"url": self.view.url, "forwarded": self.view.forwarded,
+                 "subscriptions": self.view.subscriptions},
+                {"inputs dropped": self.drops.total}, DiagnosticStatus.OK, "ok")
 
     def close(self) -> None:
         """Stop the server; run_node calls this on shutdown."""

@@ -36,14 +36,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 
 from delay_rl_ros.bag import BagError, BagWriteError, BagWriter, TopicFilter, default_output
 from delay_rl_ros.bag.schema import qos_profile_dict
 from delay_rl_ros.nodes.common import (
-    Diagnostics,
-    DropCounter,
     RelayNode,
     check_number,
     declare_parameters,
@@ -133,14 +132,10 @@ class RecorderNode(RelayNode):
         self.fatal_exit_code = 1
         self._recordings: dict[str, _Recording] = {}
         self._ignored: set[str] = set()
-        self._drops = DropCounter(self)
         self._steady = self.steady_clock
         self._flush_timer = self.create_timer(float(p["flush_period"]) / 4.0, self._on_flush,
                                               clock=self._steady)
-        self._diagnostics = Diagnostics(self, "recorder")
-        self._diag_timer = (self.create_timer(float(p["diagnostics_period"]),
-                                              self.publish_diagnostics, clock=self._steady)
-                            if p["diagnostics_period"] > 0 else None)
+        self.start_diagnostics("recorder", p["diagnostics_period"])
         what = "all topics" if self._filter.records_all else "selected topics"
         self.get_logger().info(f"recording {what} to {output} ({p['compression']}, commit "
                                f"every {p['flush_period']} s)")
@@ -220,7 +215,7 @@ class RecorderNode(RelayNode):
         if writer is None:
             return
         if not isinstance(data, bytes) or len(data) < CDR_HEADER_BYTES:
-            self._drops.drop(f"{rec.name}: not a serialized message ({type(data).__name__}, "
+            self.drops.drop(f"{rec.name}: not a serialized message ({type(data).__name__}, "
                              f"{len(data) if isinstance(data, bytes) else '?'} bytes)")
             return
         info = info if isinstance(info, dict) else {}
@@ -236,7 +231,7 @@ class RecorderNode(RelayNode):
             self._fatal(exc)
             return
         except BagError as exc:
-            self._drops.drop(f"{rec.name}: {exc}")
+            self.drops.drop(f"{rec.name}: {exc}")
             return
         rec.count += 1
 
@@ -250,15 +245,15 @@ class RecorderNode(RelayNode):
             self._fatal(exc)
 
     # -- diagnostics -----------------------------------------------------------------------------
-    def publish_diagnostics(self) -> None:
-        """One ``/diagnostics`` status: what was written and committed, what was dropped."""
+    def diagnostic_status(self):
+        """What was written and committed, what was dropped."""
         writer = self._writer
         values = {"output": str(self.output), "topics": len(self._recordings),
                   "written": sum(r.count for r in self._recordings.values()),
                   "committed": writer.committed_count if writer is not None else "",
-                  "dropped_inputs": self._drops.total}
-        self._diagnostics.publish(values, {"inputs dropped": self._drops.total},
-                                  message="recording" if writer is not None else "closed")
+                  "dropped_inputs": self.drops.total}
+        return (values, {"inputs dropped": self.drops.total}, DiagnosticStatus.OK,
+                "recording" if writer is not None else "closed")
 
     # -- ending ----------------------------------------------------------------------------------
     def _fatal(self, exc: BagError) -> None:
@@ -287,7 +282,7 @@ class RecorderNode(RelayNode):
         counts = {r.name: r.count for r in self._recordings.values()}
         self.get_logger().info(f"bag closed: {writer.committed_count} messages on "
                                f"{len(counts)} topics in {self.output}"
-                               + (f" ({self._drops.total} inputs dropped)" if self._drops.total
+                               + (f" ({self.drops.total} inputs dropped)" if self.drops.total
                                   else ""))
 
     def close(self) -> None:

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from rclpy.clock import Clock, ClockType
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -54,7 +54,6 @@ from delay_rl_ros.analysis.replay_schedule import (
 from delay_rl_ros.bag import BagError, open_bag
 from delay_rl_ros.nodes.common import (
     DelayRlNode,
-    Diagnostics,
     clock_qos,
     declare_parameters,
     import_message_type,
@@ -187,11 +186,7 @@ class ReplayNode(DelayRlNode):
         self.plan = plan
         self._clock_pub = (self.create_publisher(ClockMsg, "/clock", clock_qos())
                            if p["publish_clock"] else None)
-        self._diagnostics = Diagnostics(self, "replay")
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if p["diagnostics_period"] > 0:
-            self.create_timer(p["diagnostics_period"], self.publish_diagnostics,
-                              clock=self._steady)
+        self.start_diagnostics("replay", p["diagnostics_period"])
         self._stop = threading.Event()
         self.pacer = Pacer(p["spin_margin"], stop=self._stop)
         self.fatal_exit_code = 2
@@ -286,14 +281,14 @@ class ReplayNode(DelayRlNode):
                 return
 
     # -- diagnostics -----------------------------------------------------------------------------
-    def publish_diagnostics(self) -> None:
+    def diagnostic_status(self):
         late = np.array(self.pacer.late_ns[-1000:]) / 1e9 if self.pacer.late_ns else None
         values = {"bag": str(self.reader.path), "state": self.state,
                   "published": self.published, "pass": self.iteration + 1,
                   "rate": self.options.rate,
                   "lateness_p50_s": float(np.median(late)) if late is not None else "",
                   "lateness_p99_s": float(np.percentile(late, 99)) if late is not None else ""}
-        self._diagnostics.publish(values, message=self.state)
+        return values, {}, DiagnosticStatus.OK, self.state
 
     def close(self) -> None:
         """Stop the replay thread and close the bag; run_node calls this on shutdown."""

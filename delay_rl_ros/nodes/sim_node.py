@@ -32,7 +32,6 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, TimeReference
@@ -60,7 +59,6 @@ from delay_rl_ros.core.sim_clock import (
 from delay_rl_ros.core.sim_parameters import sim_config, sim_parameter_table
 from delay_rl_ros.nodes.common import (
     DelayRlNode,
-    Diagnostics,
     DropCounter,
     apply_realtime,
     clock_qos,
@@ -133,7 +131,6 @@ class SimNode(DelayRlNode):
             QoSProfile(depth=50))
         self._clock_pub = (self.create_publisher(ClockMsg, "/clock", clock_qos())
                            if self._clock.publishes_clock else None)
-        self._diagnostics = Diagnostics(self, "two-link arm simulation")
         self._command_sub = (None if cfg.ros2_control else
                              self.create_subscription(JointState, "command", self._on_commands,
                                                       sensor_qos(10)))
@@ -141,8 +138,7 @@ class SimNode(DelayRlNode):
                                                    "effort_controller/commands",
                                                    self._on_array_commands, sensor_qos(10))
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self._diag_timer = self.create_timer(cfg.diagnostics_period, self.publish_diagnostics,
-                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.start_diagnostics("two-link arm simulation", cfg.diagnostics_period)
 
         self._msg = JointState()
         self._msg.name = list(cfg.joint_names)
@@ -328,12 +324,16 @@ class SimNode(DelayRlNode):
 
     # -- diagnostics --------------------------------------------------------------------------
 
-    def publish_diagnostics(self) -> None:
+    def diagnostics_stamp(self):
+        """Statuses are stamped on the simulation's clock."""
+        with self._lock:
+            return _ns_to_time(self._clock.now_ns())
+
+    def diagnostic_status(self):
         with self._lock:
             wd = self._plant.watchdog
             watchdog_state, trips = wd.state, wd.trips
             applied, pending = self._plant.commands_applied, self._plant.pending
-            sim_now = self._clock.now_ns()
         jitter = self._jitter.summary()
         tripped = watchdog_state == TRIPPED
         level = DiagnosticStatus.WARN if tripped else DiagnosticStatus.OK
@@ -361,8 +361,7 @@ class SimNode(DelayRlNode):
             ("period_jitter_p99_us", fmt(jitter["p99_us"])),
             ("period_jitter_max_us", fmt(jitter["max_us"])),
         ]
-        self._diagnostics.publish(dict(values), {"commands dropped": self._drops.total},
-                                  level, message, stamp=_ns_to_time(sim_now))
+        return dict(values), {"commands dropped": self._drops.total}, level, message
 
     def close(self) -> None:
         """Stop the tick thread (called by run_node before the node is destroyed)."""

@@ -160,7 +160,7 @@ def node_rows() -> list[Row]:
             from sensor_msgs.msg import JointState
             sim = next(n for n in nodes.nodes if isinstance(n, SimNode))
             sent: list = []
-            sim._diagnostics._pub.publish = sent.append
+            sim.diagnostics._pub.publish = sent.append
             for effort in ([math.nan, 0.0], [0.0], [1e300, 0.0, 1.0]):
                 sim._on_command(JointState(effort=effort))
             sim.publish_diagnostics()

@@ -64,10 +64,16 @@ class DelayRlNode(Node):
         return {"dropped_inputs": self.drops.total}, {"inputs dropped": self.drops.total}, \
             DiagnosticStatus.OK, "ok"
 
+    def diagnostics_stamp(self):
+        """The stamp of the next status (a builtin_interfaces Time; None: the node clock)."""
+        return None
+
     def publish_diagnostics(self) -> None:
+        """Publish ``diagnostic_status()`` now (the timer's callback; also for news)."""
         if self.diagnostics is not None:
             values, losses, level, message = self.diagnostic_status()
-            self.diagnostics.publish(values, losses, level, message)
+            self.diagnostics.publish(values, losses, level, message,
+                                     stamp=self.diagnostics_stamp())
 
     def fail(self, message: str, exit_code: int = 1) -> None:
         """Stop the node on an unrecoverable error: ``run_node`` prints it and exits."""
