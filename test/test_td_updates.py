@@ -228,3 +228,24 @@ def test_sparse_traces_equal_dense_replacing_traces():
     live = traces.as_dict()
     assert set(live) == set(np.flatnonzero(e).tolist())
     assert len(traces) <= traces.index.size
+
+
+def test_one_module_makes_the_updates():
+    """Issue 27: the learning step is written once. Only ``core/learning_step.py`` calls the TD
+    update kernel; a second copy of the step (a jitted loop or an agent calling
+    ``td_lambda_update`` itself) fails here."""
+    import ast
+    from pathlib import Path
+
+    import delay_rl_ros
+
+    root = Path(delay_rl_ros.__file__).parent
+    callers = set()
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call):
+                f = node.func
+                name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+                if name == "td_lambda_update":
+                    callers.add(path.relative_to(root).as_posix())
+    assert callers == {"core/learning_step.py"}

@@ -27,12 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from delay_rl_ros.core.learning_step import StepCoding
 from delay_rl_ros.core.td import (
     EligibilityTraces,
     argmax_random_ties,
     epsilon_greedy,
-    q_value,
-    td_lambda_update,
     trace_capacity,
 )
 
@@ -130,7 +129,9 @@ class TDAgent:
         self.traces = EligibilityTraces(q.weights.size, capacity)
         self.rng = np.random.default_rng(seed)
         self.updates = 0
-        self._next_pair: tuple | None = None  # (s', a', features) of the last update
+        self._step = StepCoding(q, self.method.delay_aware)
+        self._next_pair: tuple | None = None  # ids of the last update's successor (s', a', ...)
+        self._keep: tuple | None = None  # ... and the objects, so that their ids stay theirs
 
     def set_rates(self, alpha: float | None = None, epsilon: float | None = None) -> None:
         """Change α and/or ε while learning (run-time parameters), with the checks of
@@ -164,38 +165,30 @@ class TDAgent:
         ``action``/``next_action`` are ``a_k``/``a_{k+1}`` for SARSA and Q, ``â_k``/``â_{k+1}``
         for dSARSA and dQ (``method.update_action``); ``next_action`` is unused by the Q family
         and when ``terminal``. ``next_exploratory`` cuts the Q family's traces (Watkins).
-        ``selected`` (``(a_k, a_{k+1})`` as chosen) is read by ``HybridAgent`` only.
+        ``selected`` (``(a_k, a_{k+1})`` as chosen) is read by ``HybridAgent`` only. The update
+        is ``learning_step``'s, the one the jitted runs make.
         """
         if not math.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
-        q = self.q
+        a_k, a_next = (action, next_action) if selected is None else selected
+        step = self._step
         # the live learner's successive updates share a pair: this update's (s, a) is the last
-        # one's (s', a'), the same objects, so their features are computed once
-        cached = self._next_pair
-        if cached is not None and cached[0] is state and cached[1] is action:
-            features = cached[2]
-        else:
-            features = q.features(state, action)
-        if terminal:
-            bootstrap, self._next_pair = 0.0, None
-        elif self.method.off_policy:
-            bootstrap, self._next_pair = float(np.max(q.grid_values(next_state))), None
-        else:
-            next_features = q.features(next_state, next_action)
-            bootstrap = float(q_value(q.weights, next_features))
-            self._next_pair = (next_state, next_action, next_features)
-        t = self.traces
-        delta = td_lambda_update(
-            q.weights, t.index, t.value, t.ends, t.slot_of, features, float(reward), bootstrap,
-            bool(terminal), self.gamma, self.step_size, self.decay, self.trace_cutoff,
-            bool(self.method.off_policy and next_exploratory))
+        # one's (s', a'), the same objects, whose features the kernel left in step.feat
+        if self._next_pair != (id(state), id(action), id(a_k)) or self._next_pair is None:
+            step.pair(state, a_k, action)
+        delta = step.update(self, step.feat, reward, terminal,
+                            bool(self.method.off_policy and next_exploratory), next_state,
+                            a_next, next_action)
+        self._next_pair = (None if terminal or next_action is None
+                           else (id(next_state), id(next_action), id(a_next)))
+        self._keep = None if terminal else (next_state, next_action, a_next)
         self.updates += 1
         return float(delta)
 
     def end_episode(self) -> None:
         """Traces are reset to 0 at the start of a new episode (Sec. II-B)."""
         self.traces.clear()
-        self._next_pair = None
+        self._next_pair = self._keep = None
 
     def state_dict(self, weights_out: np.ndarray | None = None) -> dict:
         """Everything needed to resume: weights, counters, RNG state (for checkpoints).
@@ -280,31 +273,10 @@ class HybridAgent(TDAgent):
         """One step: ``state``/``next_state`` are augmented (``i_k``, ``i_{k+1}``),
         ``action``/``next_action`` the effective ``â_k``/``â_{k+1}``, ``selected`` the chosen
         ``(a_k, a_{k+1})``. Returns δ."""
-        if not math.isfinite(reward):
-            raise ValueError(f"reward must be finite, got {reward}")
         if selected is None:
             raise ValueError("the hybrid's update needs the selected actions (a_k, a_{k+1})")
-        q = self.q
-        a_k, a_next = selected
-        # as TDAgent's: this update's pair is the last one's successor (the same objects)
-        cached = self._next_pair
-        if (cached is not None and cached[0] is state and cached[1] is a_k
-                and cached[2] is action):
-            features = cached[3]
-        else:
-            features = q.features(state, a_k, effective=action)
-        if terminal:
-            bootstrap, self._next_pair = 0.0, None
-        else:
-            next_features = q.features(next_state, a_next, effective=next_action)
-            bootstrap = float(q_value(q.weights, next_features))
-            self._next_pair = (next_state, a_next, next_action, next_features)
-        t = self.traces
-        delta = td_lambda_update(q.weights, t.index, t.value, t.ends, t.slot_of, features,
-                                 float(reward), bootstrap, bool(terminal), self.gamma,
-                                 self.step_size, self.decay, self.trace_cutoff, False)
-        self.updates += 1
-        return float(delta)
+        return super().learn(state, action, reward, next_state, next_action, terminal,
+                             next_exploratory, selected)
 
 
 def make_agent(q, method: Method | str, **kwargs) -> TDAgent:

@@ -1,6 +1,7 @@
 """Whole learning runs as jitted loops, for the offline experiments and benchmarks.
 
-They call the same kernels as the Python API (``td.td_lambda_update``, ``td.epsilon_greedy``,
-the environments' step kernels), so a run here and a step-by-step run through ``TDAgent``
-learn by the same rules.
+Every update they make is ``learning_step.learning_step``, the kernel ``TDAgent.learn`` calls
+too (the live learner, the replay of a bag), and they select by ``td.epsilon_greedy`` and step
+the environments' kernels: a run here and a step-by-step run through ``TDAgent`` are one
+algorithm.
 """

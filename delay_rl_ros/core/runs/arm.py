@@ -26,10 +26,11 @@ limit is not a terminal state of the task). Under the ``absorbing`` goal protoco
 (``two_link_arm.GOAL_PROTOCOLS``) a step that ends in the goal region also ends the episode, as a
 terminal update without bootstrap.
 
-The hybrid (``dSARSA(λ)+hyb``, ``agents.HybridAgent``) runs in the same loop: its pair has the
-augmented coding's features of ``(i, a)`` and the memoryless coding's of ``(s, â)`` (32 in
-all), its scores predict ``â`` of each grid action at the nominal τ, its update is the one
-kernel on the sum with the measured ``â``.
+Every update is ``learning_step.learning_step`` (the kernel of the Python agents too), with the
+method's pair coding (``learning_step.coding_of``). The hybrid (``dSARSA(λ)+hyb``,
+``agents.HybridAgent``) runs in the same loop: its pair has the augmented coding's features of
+``(i, a)`` and the memoryless coding's of ``(s, â)`` (32 in all), its scores predict ``â`` of
+each grid action at the nominal τ, its update uses the measured ``â``.
 
 ``count_tiles`` keeps the set of distinct tiles the updates touched (``tile_coding`` census), so
 a run can report how many weights it used and how many of its tiles share one.
@@ -57,6 +58,11 @@ from delay_rl_ros.core.envs.two_link_arm import (
     is_absorbing,
     torque_grid,
 )
+from delay_rl_ros.core.learning_step import (
+    coding_of,
+    learning_step,
+    pair_features,
+)
 from delay_rl_ros.core.q_functions import (
     HybridTileQ,
     TileCodedQ,
@@ -65,13 +71,7 @@ from delay_rl_ros.core.q_functions import (
     tile_q_features,
     tile_q_grid_values,
 )
-from delay_rl_ros.core.td import (
-    clear_traces,
-    epsilon_greedy,
-    q_value,
-    td_lambda_update,
-    trace_capacity,
-)
+from delay_rl_ros.core.td import clear_traces, epsilon_greedy, trace_capacity
 from delay_rl_ros.core.tile_coding import TILE_ID_MASK, census_add, census_new, census_stats
 
 EFFECTIVE_MEASURED = 0
@@ -132,47 +132,6 @@ def _effective(mode, seg_t, seg_d, m, h, hist, k, n, f, out):
 
 
 @numba.njit(cache=True)
-def _update_step(off_policy, delay_aware, mode, seg_t, seg_d, m, h, hist, k, n_frac, f_frac,
-                 a_eff_next, obs_next, inv_widths, periods, wrap_tiles, n_tilings, mask,
-                 point_buf, feat, feat_next, grid_feat, a, values, weights, index, value, count,
-                 slot_of, r, gamma, step_size, decay, explored, last):
-    """Step k's TD(λ) update once a_{k+1} is issued (eq. 8; the one ``td_lambda_update``):
-    the bootstrap is max_a Q (dQ, Q), Q(s_{k+1}, â_{k+1}) (dSARSA) or Q(s_{k+1}, a_{k+1})
-    (SARSA); then ``feat`` becomes the features of the pair step k+1 updates. ``last``: a time
-    limit, the trace is cut (the episode's states do not continue)."""
-    if off_policy:
-        bootstrap = values.max()
-    elif delay_aware:
-        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
-        tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
-                        mask, point_buf, feat_next)
-        bootstrap = 0.0
-        for i in range(n_tilings):
-            bootstrap += weights[feat_next[i]]
-    else:
-        feat_next[:] = grid_feat[a]
-        bootstrap = values[a]
-    td_lambda_update(weights, index, value, count, slot_of, feat, r, bootstrap, False,
-                     gamma, step_size, decay, 0.01, (off_policy and explored) or last)
-    if off_policy and delay_aware:
-        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
-        tile_q_features(obs_next, a_eff_next, inv_widths, periods, wrap_tiles, n_tilings,
-                        mask, point_buf, feat_next)
-    elif off_policy:
-        feat_next[:] = grid_feat[a]
-    feat[:] = feat_next
-
-
-@numba.njit(cache=True)
-def _hybrid_pair(obs, eff, grid_feat, a, m_coding, n_tilings, mask, point_buf_m, out):
-    """The hybrid's pair features into ``out`` (2·n_tilings): the memoryless coding's of
-    ``(s, â)`` (s = obs[:4]), then the augmented coding's of ``(i, a)`` (``grid_feat[a]``)."""
-    tile_q_features(obs[:4], eff, m_coding[0], m_coding[1], m_coding[2], n_tilings, mask,
-                    point_buf_m, out[:n_tilings])
-    out[n_tilings:] = grid_feat[a]
-
-
-@numba.njit(cache=True)
 def _observe(x, hist, k, aug_m, out):
     """Learner state: x, then (augmented) the previous aug_m selected torques, newest first."""
     out[:4] = x
@@ -193,8 +152,8 @@ def _tile_ids(state, action, inv_widths, periods, wrap_tiles, n_tilings, point_b
 @numba.njit(cache=True)
 def grid_row(grid, a, out):
     """Grid action ``a`` copied into ``out`` (a writable buffer; the grid may be read-only)."""
-    out[0] = grid[a, 0]
-    out[1] = grid[a, 1]
+    for j in range(out.shape[0]):
+        out[j] = grid[a, j]
     return out
 
 
@@ -241,6 +200,7 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     ``(s, â)``, and the other coding arguments are the augmented one's (module docstring).
     """
     np.random.seed(seed)
+    code = (inv_widths, periods, wrap_tiles)
     n_actions = grid.shape[0]
     state_dims = 4 + 2 * aug_m
     index = np.full(trace_cap, -1, dtype=np.int64)
@@ -266,17 +226,18 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     state_buf = np.zeros(state_dims)
     grid_feat = np.zeros((n_actions, n_tilings), dtype=np.int64)
     values = np.zeros(n_actions)
-    feat = np.zeros(n_tilings, dtype=np.int64)
-    feat_next = np.zeros(n_tilings, dtype=np.int64)
+    n_active = 2 * n_tilings if hybrid else n_tilings
+    feat = np.zeros(n_active, dtype=np.int64)  # the pair the next update is about
+    feat_next = np.zeros(n_active, dtype=np.int64)
+    coding = coding_of(delay_aware, hybrid)
+    n_mem = 4  # the hybrid's memoryless state: the arm's x
     a_eff = np.zeros(2)
     a_eff_next = np.zeros(2)
     returns = np.zeros(n_episodes)
     lengths = np.zeros(n_episodes, dtype=np.int64)
     keys = np.zeros(n_tilings, dtype=np.int64)
     act = np.zeros(2)
-    # the hybrid: its pairs' features (both codings), the grid's predicted effective actions
-    feat_h = np.zeros(2 * n_tilings, dtype=np.int64)
-    feat_h_next = np.zeros(2 * n_tilings, dtype=np.int64)
+    # the hybrid: the grid's predicted effective actions
     feat_m = np.zeros((n_actions, n_tilings), dtype=np.int64)
     coords_m = np.zeros((n_tilings, n_actions, 2), dtype=np.int64)
     state_buf_m = np.zeros(4)
@@ -323,16 +284,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         delay_sum += d
         delay_count += 1
         m, pend_n = _step_segments(0.0, h, pend_time, pend_torque, pend_n, current, seg_t, seg_d)
-        if hybrid:
+        if delay_aware or hybrid:
             _effective(effective_mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
-            _hybrid_pair(obs, a_eff, grid_feat, a, m_coding, n_tilings, mask, point_buf_m,
-                         feat_h)
-        elif delay_aware:
-            _effective(effective_mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
-            tile_q_features(obs, a_eff, inv_widths, periods, wrap_tiles, n_tilings, mask,
-                            point_buf, feat)
-        else:
-            feat[:] = grid_feat[a]
+        pair_features(coding, obs, grid_row(grid, a, act), a_eff, grid_feat[a], code, m_coding,
+                      n_mem, n_tilings, mask, point_buf, point_buf_m, feat)
         if count_tiles and hybrid:
             _tile_ids(obs[:4], a_eff, m_coding[0], m_coding[1], m_coding[2], n_tilings,
                       point_buf_m, keys)
@@ -359,9 +314,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                 if hybrid:
                     census, n_tiles = census_add(census, n_tiles, keys_r)
             if terminal:  # absorbing goal: no bootstrap, traces cleared, episode over
-                td_lambda_update(weights, index, value, count, slot_of,
-                                 feat_h if hybrid else feat, r, 0.0, True, gamma, step_size,
-                                 decay, 0.01, True)
+                learning_step(coding, off_policy, weights, index, value, count, slot_of, feat,
+                              feat_next, r, True, True, obs, act, a_eff, grid_feat[a], values,
+                              code, m_coding, n_mem, n_tilings, mask, point_buf, point_buf_m,
+                              gamma, step_size, decay, 0.01)
                 break
             # select a_{k+1} at s_{k+1} and issue it
             _observe(x, hist, k + 1, aug_m, obs_next)
@@ -387,22 +343,15 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             delay_count += 1
             m, pend_n = _step_segments(t_next, h, pend_time, pend_torque, pend_n, current,
                                        seg_t, seg_d)
-            # bootstrap value of step k+1's pair, then update step k
-            if hybrid:  # bootstrap Q(i_{k+1}, a_{k+1}) at the measured â_{k+1}
+            # update step k; its successor's pair is the one step k+1 updates
+            if delay_aware or hybrid:  # â_{k+1}, measured (the hybrid's bootstrap too)
                 _effective(effective_mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac,
                            a_eff_next)
-                _hybrid_pair(obs_next, a_eff_next, grid_feat, a, m_coding, n_tilings, mask,
-                             point_buf_m, feat_h_next)
-                td_lambda_update(weights, index, value, count, slot_of, feat_h, r,
-                                 q_value(weights, feat_h_next), False, gamma, step_size, decay,
-                                 0.01, k == episode_steps - 1)
-                feat_h[:] = feat_h_next
-            else:
-                _update_step(off_policy, delay_aware, effective_mode, seg_t, seg_d, m, h, hist,
-                             k, n_frac, f_frac, a_eff_next, obs_next, inv_widths, periods,
-                             wrap_tiles, n_tilings, mask, point_buf, feat, feat_next, grid_feat,
-                             a, values, weights, index, value, count, slot_of, r, gamma,
-                             step_size, decay, explored, k == episode_steps - 1)
+            learning_step(coding, off_policy, weights, index, value, count, slot_of, feat,
+                          feat_next, r, False, (off_policy and explored) or k == episode_steps - 1,
+                          obs_next, grid_row(grid, a, act), a_eff_next, grid_feat[a], values,
+                          code, m_coding, n_mem, n_tilings, mask, point_buf, point_buf_m, gamma,
+                          step_size, decay, 0.01)
             if count_tiles and hybrid:
                 _tile_ids(obs_next[:4], a_eff_next, m_coding[0], m_coding[1], m_coding[2],
                           n_tilings, point_buf_m, keys)

@@ -8,7 +8,7 @@ Python iteration that does two things: the physics — per constant-command segm
 one call of the jitted ``_after_step``, which does everything ``arm_run`` does between two
 integrations: the goal test and reward around the description's goal pose, ε-greedy selection
 at s_{k+1}, the command's delay draw and effect instant, the next step's segments, the
-effective action â_{k+1} and the dSARSA/dQ update of step k (``td.td_lambda_update``).
+effective action â_{k+1} and the dSARSA/dQ update of step k (``learning_step``).
 
 Same timing model, order of random draws and update as ``arm_run``: on the analytic engine
 with the paper's description the returns and weights are ``run_arm``'s bit for bit (tested),
@@ -37,17 +37,18 @@ from delay_rl_ros.core.envs.two_link_arm import (
     is_absorbing,
     wrap_angle,
 )
+from delay_rl_ros.core.learning_step import coding_of, learning_step, pair_features
 from delay_rl_ros.core.plants.knobs import PlantKnobs
-from delay_rl_ros.core.q_functions import tile_q_features, tile_q_grid_values
+from delay_rl_ros.core.q_functions import tile_q_grid_values
 from delay_rl_ros.core.runs.arm import (
     EFFECTIVE_CONSTANT,
     EFFECTIVE_MEASURED,
     _draw_delay,
     _effective,
     _step_segments,
-    _update_step,
+    grid_row,
 )
-from delay_rl_ros.core.td import clear_traces, epsilon_greedy, td_lambda_update, trace_capacity
+from delay_rl_ros.core.td import clear_traces, epsilon_greedy, trace_capacity
 
 # ints[] slots of the loop state kept between the jitted calls
 _PEND, _M, _A, _K = 0, 1, 2, 3
@@ -101,7 +102,7 @@ def _begin_episode(qpos, qvel, continuous, ints, flts, hist, pend_time, pend_tor
                    seg_t, seg_d, obs, point_buf, state_buf, grid_feat, values, feat, a_eff,
                    index, count, slot_of, weights, inv_widths, periods, wrap_tiles, grid,
                    grid_coords, n_tilings, mask, epsilon, h, delay, jitter, delay_samples,
-                   delay_trace, mode, n_frac, f_frac, delay_aware, aug_m):
+                   delay_trace, mode, n_frac, f_frac, delay_aware, aug_m, act):
     """Step 0 of an episode: select a_0 at s_0, issue it, step 0's segments and the features
     of the pair step 0 updates (``arm_run``'s episode start)."""
     clear_traces(index, count, slot_of)
@@ -119,10 +120,9 @@ def _begin_episode(qpos, qvel, continuous, ints, flts, hist, pend_time, pend_tor
     ints[_M], ints[_PEND] = m, pn
     if delay_aware:
         _effective(mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
-        tile_q_features(obs, a_eff, inv_widths, periods, wrap_tiles, n_tilings, mask,
-                        point_buf, feat)
-    else:
-        feat[:] = grid_feat[a]
+    code = (inv_widths, periods, wrap_tiles)
+    pair_features(coding_of(delay_aware, False), obs, grid_row(grid, a, act), a_eff,
+                  grid_feat[a], code, code, 0, n_tilings, mask, point_buf, point_buf, feat)
     return m
 
 
@@ -133,7 +133,7 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
                 index, value, count, slot_of, weights, inv_widths, periods, wrap_tiles, grid,
                 grid_coords, n_tilings, mask, epsilon, gamma, step_size, decay, h, delay,
                 jitter, delay_samples, delay_trace, mode, n_frac, f_frac, off_policy,
-                delay_aware, aug_m):
+                delay_aware, aug_m, act):
     """After step k's physics: reward r_{k+1} (eq. 14 around the goal pose), and unless the
     step was terminal: select and issue a_{k+1}, step k+1's segments, update step k.
     Returns (r, terminal, segments of step k+1)."""
@@ -142,9 +142,13 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
     inside = in_goal_region(obs_next, goal_pose, continuous, goal_angle, goal_velocity)
     r = GOAL_REWARD if inside else STEP_REWARD
     terminal = absorbing and inside
+    coding = coding_of(delay_aware, False)
+    code = (inv_widths, periods, wrap_tiles)
     if terminal:
-        td_lambda_update(weights, index, value, count, slot_of, feat, r, 0.0, True,
-                         gamma, step_size, decay, 0.01, True)
+        learning_step(coding, off_policy, weights, index, value, count, slot_of, feat,
+                      feat_next, r, True, True, obs_next, act, a_eff_next, grid_feat[0], values,
+                      code, code, 0, n_tilings, mask, point_buf, point_buf, gamma, step_size,
+                      decay, 0.01)
         return r, True, 0
     tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_coords,
                        n_tilings, mask, state_buf, grid_feat, values)
@@ -155,10 +159,12 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
     m, pn = _step_segments((k + 1) * h, h, pend_time, pend_torque, ints[_PEND], current, seg_t,
                         seg_d)
     ints[_M], ints[_PEND] = m, pn
-    _update_step(off_policy, delay_aware, mode, seg_t, seg_d, m, h, hist, k, n_frac, f_frac,
-                 a_eff_next, obs_next, inv_widths, periods, wrap_tiles, n_tilings, mask,
-                 point_buf, feat, feat_next, grid_feat, a, values, weights, index, value, count,
-                 slot_of, r, gamma, step_size, decay, explored, k == episode_steps - 1)
+    if delay_aware:
+        _effective(mode, seg_t, seg_d, m, h, hist, k + 1, n_frac, f_frac, a_eff_next)
+    learning_step(coding, off_policy, weights, index, value, count, slot_of, feat, feat_next,
+                  r, False, (off_policy and explored) or k == episode_steps - 1, obs_next,
+                  grid_row(grid, a, act), a_eff_next, grid_feat[a], values, code, code, 0,
+                  n_tilings, mask, point_buf, point_buf, gamma, step_size, decay, 0.01)
     ints[_K] = k + 1
     return r, False, m
 
@@ -359,6 +365,7 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
     feat = np.zeros(c.n_tilings, dtype=np.int64)
     feat_next = np.zeros(c.n_tilings, dtype=np.int64)
     a_eff, a_eff_next = np.zeros(nj), np.zeros(nj)
+    act = np.zeros(nj)  # a grid row, writable
     ints = np.zeros(4, dtype=np.int64)
     flts = np.zeros(2)
     trace = np.zeros(0) if delay_trace is None else delay_trace
@@ -394,7 +401,7 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
                            current, seg_t, seg_d, obs, point_buf, state_buf, grid_feat, values,
                            feat, a_eff, index, count, slot_of, weights, *tail, eps, h, delay,
                            float(jitter), samples, trace, mode, n_frac, f_frac,
-                           meth.delay_aware, aug_m)
+                           meth.delay_aware, aug_m, act)
         total = 0.0
         done = 0
         while done < steps:
@@ -406,7 +413,7 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
                 seg_d, obs_next, point_buf, state_buf, grid_feat, values, feat, feat_next,
                 a_eff_next, index, value, count, slot_of, weights, *tail, eps, float(gamma),
                 step_size, decay, h, delay, float(jitter), samples, trace, mode, n_frac,
-                f_frac, meth.off_policy, meth.delay_aware, aug_m)
+                f_frac, meth.off_policy, meth.delay_aware, aug_m, act)
             total += r
             if terminal:
                 break
