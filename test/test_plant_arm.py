@@ -187,9 +187,10 @@ def test_train_cli_on_the_vertical_arm_reports_the_plant(tmp_path, capsys):
     code = main(["train", "arm", "--plant", "mujoco", "--model", VERTICAL_ARM_MODEL,
                  "--randomize", "--episodes", "4", "--eval-episodes", "2", "--table-size",
                  "1024", "--workers", "1", "--no-progress", "--json", "--out", str(out)])
-    text = capsys.readouterr().out
-    report, _ = json.JSONDecoder().raw_decode(text[text.index("{\n"):])
+    printed = capsys.readouterr()
+    report = json.loads(printed.out)  # --json: stdout is the report alone, words on stderr
     assert code == 0 and out.exists()
     assert (report["plant"], report["model"], report["randomize"]) == (
         "mujoco", VERTICAL_ARM_MODEL, True)
-    assert "'torque_limits': [4.0, 2.0]" in text  # what to deploy with is printed
+    assert '"torque_limits": [4.0, 2.0]' in printed.err  # what to deploy with is printed
+    assert report["deploy_learner_parameters"]["torque_limits"] == [4.0, 2.0]

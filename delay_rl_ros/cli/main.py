@@ -34,6 +34,12 @@ class UsageError(ValueError):
     """Bad user input: printed as ``delay-rl: error: ...`` with exit code 2."""
 
 
+def words_stream(as_json: bool):
+    """Where a command's words go: stderr when its stdout holds the JSON report (``--json``),
+    so that ``delay-rl ... --json | jq`` reads only JSON; stdout otherwise."""
+    return sys.stderr if as_json else sys.stdout
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="delay-rl", description="Memoryless TD learning under control delay (ROS 2).")

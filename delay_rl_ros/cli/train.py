@@ -33,7 +33,7 @@ import os
 from pathlib import Path
 
 from delay_rl_ros.cli.experiment import add_backend_options, backend_spec
-from delay_rl_ros.cli.main import UsageError
+from delay_rl_ros.cli.main import UsageError, words_stream
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 
@@ -158,7 +158,7 @@ def learner_params(args) -> dict:
         overrides["end_on_goal"] = args.goal == "absorbing"
     params, warnings = load_learner_parameters(args.params_file, overrides)
     for w in warnings:
-        print(f"warning: {w}")
+        print(f"warning: {w}", file=words_stream(args.json))
     try:
         Method.parse(params["algorithm"])
     except ValueError as exc:
@@ -170,7 +170,8 @@ def learner_params(args) -> dict:
 
 
 def run(args) -> int:
-    """Train, print the report; 0, 1 (a run or the backend failed), 128 + signal (stopped)."""
+    """Train, print the report; 0, 1 (a run or the backend failed), 128 + signal (stopped).
+    With --json the report is all of stdout; the words go to stderr."""
     import signal
     import sys
     import time
@@ -206,13 +207,17 @@ def run(args) -> int:
     workers = args.workers or min(args.runs, os.cpu_count() or 1)
     backend = backend_spec(args, workers)
     where = f" on {backend.describe()}" if backend.name == "ray" else ""
+    words = words_stream(args.json)
     print(f"{params['algorithm']}: {delays.describe()}; effective_action "
-          f"{params['effective_action']}; {args.runs} run(s) x {args.episodes} episodes{where}")
+          f"{params['effective_action']}; {args.runs} run(s) x {args.episodes} episodes{where}",
+          file=words)
+    deploy_with = None
     if args.plant != "analytic" or args.randomize or description is not None:
         arm = spec.arm(spec.learner_params())
+        deploy_with = arm.learner_overrides()
         print(f"plant {args.plant} {args.model}{' randomized' if args.randomize else ''}; "
               f"goal pose {[round(g, 4) for g in arm.goal_pose]}; deploy with the learner "
-              f"parameters {arm.learner_overrides()}")
+              f"parameters {json.dumps(deploy_with)}", file=words)
     try:
         args.out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -232,7 +237,7 @@ def run(args) -> int:
               "runs": [r.as_dict() for r in outcome.results],
               "best_run": outcome.best.run if outcome.best else None,
               "checkpoint": str(args.out) if outcome.best else None,
-              "interrupted": outcome.interrupted}
+              "interrupted": outcome.interrupted, "deploy_learner_parameters": deploy_with}
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -250,13 +255,14 @@ def run(args) -> int:
               f"{starts} seed {spec.eval_seed} starts); * = kept")
     stopped = 128 + (outcome.signum or signal.SIGINT)
     if outcome.best is None:
-        print("interrupted before any run finished: no checkpoint written")
+        print("interrupted before any run finished: no checkpoint written", file=words)
         return stopped
     if outcome.interrupted and backend.name == "ray":
         print("interrupted: the runs in flight on Ray were dropped; the best finished run is "
-              "kept")
+              "kept", file=words)
     elif outcome.interrupted:
-        print("interrupted: the runs stopped early (episodes above); the best so far is kept")
+        print("interrupted: the runs stopped early (episodes above); the best so far is kept",
+              file=words)
     print(f"checkpoint: {args.out} (run {outcome.best.run}; live: delay-rl bringup "
-          f"--checkpoint {args.out} --no-train)")
+          f"--checkpoint {args.out} --no-train)", file=words)
     return stopped if outcome.interrupted else 0
