@@ -4,13 +4,22 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
 
-from delay_rl_ros.experiments.sim_to_live import floor_ratio, ratio_ci
+from delay_rl_ros.experiments.delays import empirical_delay
+from delay_rl_ros.experiments.sim_to_live import (
+    Deployment,
+    Plan,
+    floor_ratio,
+    ratio_ci,
+    write_session,
+)
 
 
 def test_the_ratio_counts_goal_steps_above_the_no_goal_floor():
@@ -25,6 +34,51 @@ def test_the_interval_over_policies_covers_their_spread():
     pairs = [(np.full(10, 41.0 * k), np.full(10, 41.0 * 2)) for k in (1, 2, 3)]
     point, lo, hi = ratio_ci(pairs, 60)
     assert lo <= point <= hi and hi - lo > 0.1
+
+
+def _deployment(method: str, trained_s: float, live_s: float, live: list[float],
+                offline: list[float]) -> Deployment:
+    """A finished deployment: ``live``/``offline`` returns from the same start states, every
+    offline draw at the measured distribution equal to ``offline``."""
+    d = Deployment(method, 0, "measured", 1.0, trained_s, f"/nowhere/{method}.ckpt", 1.0,
+                   1e5, list(offline), list(offline), [list(offline)] * 5)
+    d.live_returns, d.live_goal_steps = list(live), [(r + 60) / 101 for r in live]
+    d.live_delays = list(live_s + np.linspace(-5e-4, 5e-4, 401))  # median live_s
+    return d
+
+
+def test_the_report_says_in_words_what_nan_and_a_loaded_machine_hid(tmp_path, capsys):
+    """Issue 29, item 2: a method that never reached the goal is said so (not ``nan``), no
+    warning is printed, and a deployment that ran at another delay than it was trained at
+    (a measurement on a loaded machine: 49.1 ms, deployed idle at 40.0 ms) is warned about
+    with what to do; one within what the learner absorbs is not."""
+    measured = empirical_delay(0.0491 + np.random.default_rng(1).uniform(-1e-3, 1e-3, 500),
+                               "test")
+    goal = [142.0, -60.0] * 10  # hold: 2 goal steps (+100 each, −1 each other step), none
+    deployments = [_deployment("dSARSA(0.92)", measured.percentiles()[0], 0.040, goal, goal),
+                   _deployment("SARSA(0.92)", measured.percentiles()[0], 0.0491, [-60.0] * 20,
+                               [-60.0] * 20),
+                   _deployment("SARSA(0.92)+aug", measured.percentiles()[0], 0.0449, goal, goal),
+                   _deployment("dQ(0.92)", measured.percentiles()[0], 0.0491, [], goal)]
+    failed = deployments[-1]
+    failed.live_delays, failed.live_error = [], "the loop did not come up"  # a row of dashes
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning or UserWarning fails the test
+        summary = write_session(tmp_path, Plan(tmp_path), measured, deployments,
+                                {"total": 1.0})
+    out = capsys.readouterr().out
+    assert not re.search(r"\bnan\b", out, re.IGNORECASE), out
+    never = [line for line in out.splitlines() if line.strip().startswith("SARSA(0.92) @")]
+    assert len(never) == 1 and "never reached the goal" in never[0], out
+    assert "goal time 0 of 20 episodes" in never[0], never
+    mismatch = [line for line in out.splitlines() if line.startswith("warning:")]
+    assert len(mismatch) == 1, out  # +aug's 4.2 ms (0.08 h) is absorbed, SARSA's 0 too
+    assert "dSARSA(0.92) seed 0" in mismatch[0] and "49.1 ms" in mismatch[0] \
+        and "40.0 ms" in mismatch[0] and "0.18" in mismatch[0], mismatch
+    assert "--delay-from" in mismatch[0] and "idle" in mismatch[0], mismatch
+    assert summary["warnings"] == [m.removeprefix("warning: ") for m in mismatch]
+    rows = {r["method"]: r for r in summary["deployments"]}
+    assert rows["dSARSA(0.92)"]["delay_mismatch_periods"] == pytest.approx(-0.18, abs=0.01)
 
 
 @pytest.mark.dds

@@ -17,7 +17,7 @@ the goal region returns −T): ``(R_live + T) / (R_offline + T)`` = live goal st
 goal steps, per pair of (policy, start states); its confidence interval is a bootstrap over
 the policies (or, with one policy, over the episodes).
 
-Longer than a few hundred lines (~560): the phases (and the real-arm deployment), their report
+Longer than a few hundred lines (~640): the phases (and the real-arm deployment), their report
 and the figure are read together top to bottom, as CleanRL's scripts are; the phases
 themselves call ``train``, ``delays`` and ``bringup``.
 """
@@ -39,6 +39,16 @@ from delay_rl_ros.experiments.delays import DelayDistribution, constant_delay, e
 from delay_rl_ros.experiments.plots import save_figure
 
 TRAIN_AT = ("measured", "median", "nominal")
+
+ABSORBED_MISMATCH_PERIODS = 0.15
+"""How far a deployment's median delay may lie from the one its policy was trained at, in
+control periods h, before the report warns. A shift of Δ·h moves Δ of every step's torque from
+one command to the other (the effective action â = f·a_{k−1} + (1−f)·a_k with f shifted by Δ).
+Measured (docs/RESULTS.md, sim-to-live): 0.15 h was absorbed (rtf 5, 20 dSARSA(0.92) policies
+trained at a 67.1 ms median ran live at 63.0–74.5 ms and kept 1.05 [0.97, 1.13] of their offline
+goal time); 0.58 h was not (trained at the nominal 37 ms, run at 66 ms: offline return 703 →
+57), nor 1 h (trained at 66 ms, live at 115–131 ms: 0.07 kept). Between 0.15 and 0.58 h nothing
+is measured, so the report warns beyond the largest mismatch shown to be harmless."""
 
 
 @dataclass
@@ -73,13 +83,20 @@ class Deployment:
     def live_median_s(self) -> float:
         return float(np.median(self.live_delays)) if self.live_delays else float("nan")
 
-    def summary(self, episode_steps: int) -> dict:
+    def delay_mismatch_periods(self, control_period: float) -> float | None:
+        """(live − trained-at) median delay in control periods; None without live delays."""
+        if not self.live_delays:
+            return None
+        return (self.live_median_s - self.trained_median_s) / control_period
+
+    def summary(self, episode_steps: int, control_period: float) -> dict:
         live = np.array(self.live_returns)
         off = np.array(self.offline_returns[:live.size]) if live.size else np.zeros(0)
         return {"method": self.method, "seed": self.seed, "train_at": self.train_at,
                 "plant": self.plant,
                 "rtf": self.rtf, "trained_median_ms": 1e3 * self.trained_median_s,
                 "live_median_ms": 1e3 * self.live_median_s, "live_episodes": int(live.size),
+                "delay_mismatch_periods": self.delay_mismatch_periods(control_period),
                 "live_mean_return": float(live.mean()) if live.size else float("nan"),
                 "live_goal_pct": 100 * float(np.mean(np.array(self.live_goal_steps) > 0))
                 if self.live_goal_steps else float("nan"),
@@ -104,6 +121,31 @@ def checked_delays(delays: list[float]) -> tuple[list[float], str]:
     note = (f"{bad} of {len(delays)} echoes had a negative delay: another loop on the same "
             "ROS_DOMAIN_ID? (excluded from the groups)") if bad else ""
     return good, note
+
+
+def live_folder(out: Path, d: Deployment) -> Path:
+    """Where a deployment's live run (its logs, ``control_delay.csv``) is written."""
+    return out / "live" / (Path(d.checkpoint).stem + ("_real_arm" if d.plant != "model" else ""))
+
+
+def delay_mismatch_warnings(out: Path, deployments: list[Deployment],
+                            control_period: float) -> list[str]:
+    """One line per deployment whose live median delay lies further from the trained-at one
+    than ``ABSORBED_MISMATCH_PERIODS``: what it means and what to do."""
+    lines = []
+    for d in deployments:
+        m = d.delay_mismatch_periods(control_period)
+        if m is None or abs(m) <= ABSORBED_MISMATCH_PERIODS:
+            continue
+        lines.append(
+            f"{d.label} seed {d.seed} was trained at a median delay of "
+            f"{d.trained_median_s * 1e3:.1f} ms ({d.train_at}) and ran live at "
+            f"{d.live_median_s * 1e3:.1f} ms: {abs(m):.2f} control periods apart, more than the "
+            f"{ABSORBED_MISMATCH_PERIODS} deployments were measured to absorb (docs/RESULTS.md), "
+            "so its live/offline ratio measures the mismatch, not the transfer. Another job on "
+            "the machine moves the loop's delay: stop it and re-run on an idle machine, or "
+            f"train at the delay it ran at (--delay-from {live_folder(out, d)}/control_delay.csv)")
+    return lines
 
 
 def offline_reference(d: Deployment) -> np.ndarray:
@@ -346,10 +388,10 @@ def run_session(plan: Plan) -> dict:
                     if d.method in plan.real_arm]
     for i, d in enumerate(deployments):
         real = d.plant != "model"
-        folder = out / "live" / (Path(d.checkpoint).stem + ("_real_arm" if real else ""))
         try:
             loop = deploy(Path(d.checkpoint), d.method, plan.delay, plan.jitter, plan.rtf,
-                          plan.live_episodes, plan.eval_seed, folder, plan.effective_action,
+                          plan.live_episodes, plan.eval_seed, live_folder(out, d),
+                          plan.effective_action,
                           real_arm_sim_parameters() if real else None, plan.params)
         except ValueError as exc:  # the loop did not come up: recorded, the others go on
             d.live_error = str(exc).splitlines()[0]
@@ -370,17 +412,24 @@ def _slug(method: str) -> str:
     return method.replace("(", "").replace(")", "").replace("+", "_").replace(".", "")
 
 
+def control_period_of(params: dict | None = None) -> float:
+    """The learner's control period h (s) with the plan's parameters."""
+    from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+
+    return float((LEARNER_DEFAULTS | (params or {}))["control_period"])
+
+
 def episode_steps_of(params: dict | None = None) -> int:
     from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
 
     p = LEARNER_DEFAULTS | (params or {})
-    return max(1, round(p["episode_duration"] / p["control_period"]))
+    return max(1, round(p["episode_duration"] / control_period_of(params)))
 
 
 def write_session(out: Path, plan: Plan, measured: DelayDistribution,
                   deployments: list[Deployment], phases: dict[str, float]) -> dict:
-    T = episode_steps_of(plan.params)
-    rows = [d.summary(T) for d in deployments]
+    T, h = episode_steps_of(plan.params), control_period_of(plan.params)
+    rows = [d.summary(T, h) for d in deployments]
     groups: dict[tuple[str, str], list[Deployment]] = {}
     for d in deployments:
         if not d.live_error:
@@ -397,11 +446,14 @@ def write_session(out: Path, plan: Plan, measured: DelayDistribution,
                    if d.live_returns and refs[id(d)].size]
         point_m, lo_m, hi_m = ratio_ci(pairs_m, T)
         # sim-to-sim: each single offline draw against that reference, same starts
-        draws = [floor_ratio(np.array(r), refs[id(d)][:len(r)], T) for d in ds
-                 for r in [d.offline_measured_returns, *d.offline_resampled] if r]
-        point_s = float(np.nanmedian(draws)) if draws else float("nan")
-        lo_s, hi_s = (float(np.nanmin(draws)), float(np.nanmax(draws))) if draws else \
+        # (none defined when the reference never reached the goal: no goal time to keep)
+        draws = [x for d in ds for r in [d.offline_measured_returns, *d.offline_resampled]
+                 if r and np.isfinite(x := floor_ratio(np.array(r), refs[id(d)][:len(r)], T))]
+        point_s = float(np.median(draws)) if draws else float("nan")
+        lo_s, hi_s = (float(np.min(draws)), float(np.max(draws))) if draws else \
             (float("nan"), float("nan"))
+        ref_goal = [int(np.sum(refs[id(d)][:len(d.live_returns)] > -T)) for d in ds
+                    if d.live_returns and refs[id(d)].size]
         live = np.concatenate([p[0] for p in pairs]) if pairs else np.zeros(0)
         off = np.concatenate([p[1][:len(p[0])] for p in pairs]) if pairs else np.zeros(0)
         ratios[f"{method} @ {train_at}"] = {
@@ -409,16 +461,19 @@ def write_session(out: Path, plan: Plan, measured: DelayDistribution,
             "live_mean_return": float(live.mean()) if live.size else float("nan"),
             "offline_mean_return": float(off.mean()) if off.size else float("nan"),
             "live_goal_pct": 100 * float(np.mean(live > -T)) if live.size else float("nan"),
+            "live_goal_episodes": int(np.sum(live > -T)),
+            "offline_at_measured_goal_episodes": sum(ref_goal),
             "offline_goal_pct": 100 * float(np.mean(off > -T)) if off.size else float("nan"),
             "offline_at_measured_mean_return": float(np.mean(np.concatenate(
                 [p[1][:len(p[0])] for p in pairs_m]))) if pairs_m else float("nan"),
             "ratio": point, "ratio_ci95": [lo, hi],
             "ratio_vs_offline_at_measured": point_m, "ratio_vs_offline_at_measured_ci95":
             [lo_m, hi_m], "sim_to_sim_ratio": point_s, "sim_to_sim_ratio_range": [lo_s, hi_s]}
+    warnings = delay_mismatch_warnings(out, deployments, h)
     summary = {"plan": {k: (str(v) if isinstance(v, Path) else v)
                         for k, v in asdict(plan).items()},
                "measured": measured.as_dict(), "phases_s": phases, "deployments": rows,
-               "groups": ratios}
+               "groups": ratios, "warnings": warnings}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     with open(out / "deployments.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -431,37 +486,66 @@ def write_session(out: Path, plan: Plan, measured: DelayDistribution,
                 w.writerow([d.method, d.seed, d.train_at, d.rtf, i, r, g, d.offline_returns[i],
                             m, d.plant])
     plot_session(out / "sim_to_live.png", measured, deployments)
-    print_table(rows, ratios, phases)
+    print_table(rows, ratios, phases, warnings)
     return summary
 
 
-def print_table(rows: list[dict], ratios: dict, phases: dict[str, float]) -> None:
-    print(f"\n{'method':15s} {'seed':>4} {'trained at':>12} {'live delay':>10} {'episodes':>8} "
-          f"{'live return':>11} {'live goal %':>11} {'offline return':>14} "
-          f"{'offline goal %':>14} {'offline@measured':>16}")
+def _cell(value: float | None, fmt: str, width: int, unit: str = "") -> str:
+    """``value`` formatted to ``width``; ``-`` where there is none (no live episodes)."""
+    if value is None or not np.isfinite(value):
+        return f"{'-':>{width}}"
+    return f"{value:{fmt}}{unit}".rjust(width)
+
+
+def _ratio_line(key: str, v: dict) -> str:
+    """A group's goal time kept live, or in words why there is no ratio to give."""
+    n = v["live_episodes"]
+    head = f"  {key:28s} "
+    if not n:
+        return head + "no live episodes: no ratio"
+    if not v["offline_at_measured_goal_episodes"]:
+        live = v["live_goal_episodes"]
+        where = ("live and offline at the measured delay" if not live else
+                 f"offline at the measured delay (live: goal time in {live} of {n})")
+        return head + f"never reached the goal: goal time 0 of {n} episodes, {where}; no ratio"
+    lo, hi = v["ratio_vs_offline_at_measured_ci95"]
+    slo, shi = v["sim_to_sim_ratio_range"]
+    return (head + f"live {v['ratio_vs_offline_at_measured']:.2f} [{lo:.2f}, {hi:.2f}]"
+            f"   sim-to-sim {v['sim_to_sim_ratio']:.2f} [{slo:.2f}, {shi:.2f}]"
+            f"   ({v['policies']} polic{'y' if v['policies'] == 1 else 'ies'})")
+
+
+def print_table(rows: list[dict], ratios: dict, phases: dict[str, float],
+                warnings: list[str] = ()) -> None:
+    print(f"\n{'method':15s} {'seed':>4} {'trained at':>12} {'live delay':>10} "
+          f"{'vs trained':>10} {'episodes':>8} {'live return':>11} {'live goal %':>11} "
+          f"{'offline return':>14} {'offline goal %':>14} {'offline@measured':>16}")
     for r in rows:
         at = f"{r['train_at'][:4]} {r['trained_median_ms']:.1f}ms"
         name = r["method"] + ("*" if r.get("plant", "model") != "model" else "")
-        print(f"{name:15s} {r['seed']:4d} {at:>12} {r['live_median_ms']:8.1f}ms "
-              f"{r['live_episodes']:8d} {r['live_mean_return']:11.1f} {r['live_goal_pct']:11.0f} "
-              f"{r['offline_mean_return']:14.1f} {r['offline_goal_pct']:14.0f} "
-              f"{r['offline_at_measured_mean_return']:16.1f}"
+        m = r["delay_mismatch_periods"]
+        off = "" if m is None else "!" if abs(m) > ABSORBED_MISMATCH_PERIODS else " "
+        print(f"{name:15s} {r['seed']:4d} {at:>12} {_cell(r['live_median_ms'], '.1f', 10, 'ms')} "
+              f"{_cell(m, '+.2f', 9, 'h')}{off or ' '} {r['live_episodes']:8d} "
+              f"{_cell(r['live_mean_return'], '.1f', 11)} {_cell(r['live_goal_pct'], '.0f', 11)} "
+              f"{_cell(r['offline_mean_return'], '.1f', 14)} "
+              f"{_cell(r['offline_goal_pct'], '.0f', 14)} "
+              f"{_cell(r['offline_at_measured_mean_return'], '.1f', 16)}"
               + (f"  ({r['live_error']})" if r["live_error"] else ""))
     if any(r.get("plant", "model") != "model" for r in rows):
         print("* deployed on the real arm: MuJoCo with a payload, friction, damping, an 8 ms "
               "motor and noisy 12-bit encoders (its offline columns: the model)")
-    print("(delays are medians; offline = greedy on the simulated arm at the delay trained at, "
-          "offline@measured at the measured distribution, both from the live episodes' start "
-          "states)")
+    print("(delays are medians; vs trained = live − trained-at delay in control periods h, ! "
+          f"beyond the {ABSORBED_MISMATCH_PERIODS} h a policy was measured to absorb; offline = "
+          "greedy on the simulated arm at the delay trained at, offline@measured at the "
+          "measured distribution, both from the live episodes' start states)")
     print("goal steps kept live / offline greedy at the measured delay (mean of 6 delay draws; "
           "95 % bootstrap), beside single offline draws / that mean (sim-to-sim: median, "
           "range):")
     for k, v in ratios.items():
-        lo, hi = v["ratio_vs_offline_at_measured_ci95"]
-        slo, shi = v["sim_to_sim_ratio_range"]
-        print(f"  {k:28s} live {v['ratio_vs_offline_at_measured']:.2f} [{lo:.2f}, {hi:.2f}]"
-              f"   sim-to-sim {v['sim_to_sim_ratio']:.2f} [{slo:.2f}, {shi:.2f}]"
-              f"   ({v['policies']} polic{'y' if v['policies'] == 1 else 'ies'})")
+        print(_ratio_line(k, v))
+    for w in warnings:
+        print(f"warning: {w}")
     total = phases.get("total", 0.0) or 1.0
     print("wall: " + ", ".join(f"{k} {v:.0f} s ({100 * v / total:.0f} %)"
                                for k, v in phases.items() if k != "total")
@@ -487,7 +571,8 @@ def plot_session(path: Path, measured: DelayDistribution, deployments: list[Depl
     ax1.set_xlabel("live episode (same start states for every policy)")
     ax1.set_ylabel("return (greedy)")
     ax1.set_title("Deployed policies: live vs offline")
-    ax1.legend(fontsize=7)
+    if ax1.get_legend_handles_labels()[0]:  # no live episodes: no legend (and no warning)
+        ax1.legend(fontsize=7)
     bins = np.linspace(0, max([0.15] + [np.percentile(d.live_delays, 99.5) for d in deployments
                                         if d.live_delays]), 60) * 1e3
     if measured.empirical:
@@ -501,7 +586,8 @@ def plot_session(path: Path, measured: DelayDistribution, deployments: list[Depl
     ax2.set_xlabel("control delay per command (ms, sim time)")
     ax2.set_ylabel("density")
     ax2.set_title("Live delay vs the delay trained at")
-    ax2.legend(fontsize=7)
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(fontsize=7)
     save_figure(fig, path, dpi=100)
 
 
@@ -541,8 +627,7 @@ def report_again(out: Path) -> dict:
         d.live_returns = [float(x["live_return"]) for x in mine]
         d.live_goal_steps = [float(x["live_goal_steps"]) for x in mine if x["live_goal_steps"]]
         d.live_error = r.get("live_error", "")
-        live_csv = (out / "live" / (ckpt.stem + ("_real_arm" if plant != "model" else ""))
-                    / "control_delay.csv")
+        live_csv = live_folder(out, d) / "control_delay.csv"
         if live_csv.exists():
             with open(live_csv, newline="") as f:
                 echoed = [float(x["delay_s"]) for x in csv.DictReader(f)
