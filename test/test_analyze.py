@@ -197,3 +197,50 @@ def test_the_learners_goal_steps_per_episode_are_summarised(tmp_path):
     assert s["episodes"]["goal_steps"] | {"topic": None} == {
         "topic": None, "count": 4, "reached": 2, "reached_pct": 50.0, "mean": 3.75}
     assert "2/4 episodes (50 %)" in format_summary(s)
+
+
+def _sim_time_bag(folder: Path) -> Path:
+    """A run recorded with ``use_sim_time``: a node's messages before the first /clock carry
+    log time 0 (ROS time is 0 until the clock runs), the run's own from 1.798e18 ns on."""
+    from delay_rl_ros.analysis.cdr import encode_string
+    from delay_rl_ros.bag import BagWriter
+
+    t0 = 1_798_145_644_500_000_000
+    with BagWriter(folder) as w:
+        status = w.add_topic("/status", "std_msgs/msg/String")
+        js = w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        echo = w.add_topic("/actuation_echo", "sensor_msgs/msg/TimeReference")
+        for i in range(3):
+            w.write(status, encode_string(f"starting {i}"), 0)
+        for k in range(100):
+            t = t0 + k * 50_000_000
+            w.write(js, encode_joint_state(t, ("joint1", "joint2"), (0.1, 0.2), (0, 0)), t)
+            w.write(echo, encode_time_reference(t + 37_000_000, t, "sim_node"), t + 38_000_000)
+    return folder
+
+
+def test_time_axes_are_seconds_since_the_first_message_with_a_clock(tmp_path):
+    """Issue 29, item 3: the axes labelled "since bag start" start near 0 (read back from the
+    figures), not at absolute stamps with a +1.798e9 offset; the duration is the run's."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from delay_rl_ros.analysis.analyze import draw_figures
+
+    bag = _sim_time_bag(tmp_path / "bag")
+    s = analyze_bag(bag, tmp_path / "out", figures=False)
+    with open_bag(bag) as reader:
+        run = read_run(reader, None, ("joint1", "joint2"), every_topic=True)
+    for name, fig, _dpi in draw_figures(run, s):
+        fig.canvas.draw()
+        for ax in fig.axes:
+            xs = [np.asarray(line.get_xdata(), float) for line in ax.get_lines()]
+            if "bag start" not in ax.get_xlabel() or not any(x.size for x in xs):
+                continue
+            first = min(np.nanmin(x) for x in xs if x.size)
+            assert 0 <= first < 0.1, (name, first)
+            assert ax.xaxis.get_major_formatter().get_offset() == "", name
+            ticks = [float(t.get_text().replace("−", "-")) for t in ax.get_xticklabels()]
+            assert max(ticks) < 10, (name, ticks)
+    assert s["duration_s"] == pytest.approx(4.988, abs=1e-3)
+    assert any("3 messages" in w and "log time 0" in w for w in s["warnings"]), s["warnings"]

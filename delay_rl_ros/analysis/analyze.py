@@ -118,11 +118,28 @@ def _sequence_gaps(seq: np.ndarray) -> int | None:
     return int(unique[-1] - unique[0] + 1 - unique.size)
 
 
+def _first_clocked_message(reader, run: RunStreams) -> tuple[int | None, int]:
+    """The log time of the bag's first message with a clock, and how many were logged at 0.
+
+    A recorder on ``use_sim_time`` logs what it receives before the first /clock at ROS time 0
+    (the clock's value until it runs): taken as the bag's start, every axis "since bag start"
+    showed absolute stamps (+1.8e9 s) and the duration was 57 years. The origin is the first
+    message with a real time instead, as a viewer's timeline starts at the first message."""
+    logs = [v for v in run.topic_log.values() if v.size]
+    unclocked = sum(int(np.count_nonzero(v == 0)) for v in logs)
+    if not unclocked:
+        return reader.start_time_ns, 0
+    clocked = [int(v[v > 0].min()) for v in logs if np.any(v > 0)]
+    return (min(clocked) if clocked else reader.start_time_ns), unclocked
+
+
 def _topic_rows(reader, run: RunStreams) -> list[dict]:
     rows = []
     for name, info in reader.topics.items():
         log = run.topic_log.get(name, np.zeros(0, np.int64))
-        row: dict[str, Any] = {"name": name, "type": info.type, "count": int(log.size),
+        count = int(log.size)
+        log = log[log > 0]  # rates and gaps between messages with a clock (see above)
+        row: dict[str, Any] = {"name": name, "type": info.type, "count": count,
                                "rate_hz": None, "median_period_ms": None, "max_gap_ms": None,
                                "gaps": None,
                                "sequence_gaps": _sequence_gaps(run.topic_seq.get(
@@ -143,14 +160,21 @@ def summarize(reader, run: RunStreams, *, control_period: float | None = None,
               echo_timeout: float = DEFAULT_ECHO_TIMEOUT, late_after: float | None = None,
               delay_window: int = DEFAULT_DELAY_WINDOW) -> dict:
     """The summary dict (see the module docstring for the definitions)."""
+    start, unclocked = _first_clocked_message(reader, run)
+    end = reader.end_time_ns
     summary: dict[str, Any] = {
         "bag": str(reader.path), "storage": reader.storage_identifier,
         "size_bytes": reader.size_bytes, "messages": reader.message_count,
-        "start_ns": reader.start_time_ns, "end_ns": reader.end_time_ns,
-        "duration_s": reader.duration_ns / NS, "indexed": reader.indexed,
+        "start_ns": start, "end_ns": end,
+        "duration_s": (end - start) / NS if start is not None and end is not None else 0.0,
+        "indexed": reader.indexed,
         "truncated": reader.truncated, "warnings": list(reader.warnings),
         "definitions": DEFINITIONS, "topics": _topic_rows(reader, run),
     }
+    if unclocked:
+        summary["warnings"].append(
+            f"{unclocked} messages have log time 0 (recorded with use_sim_time before the "
+            "first /clock): times are counted from the first message with a clock")
     t = run.topics
     # ---------------------------------------------------------------- joint states
     js_stamp = run.js_stamp
@@ -271,11 +295,16 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
+    return [_save(fig, out / name, dpi) for name, fig, dpi in draw_figures(run, summary)]
+
+
+def draw_figures(run: RunStreams, summary: dict):
+    """Each of the four figures as (file name, figure, dpi), drawn but not saved (tests read
+    their axes back); time axes in seconds since ``summary["start_ns"]``."""
     import matplotlib.pyplot as plt
 
     t0 = summary["start_ns"] or 0
     h = summary["settings"]["control_period"]
-    paths = []
 
     def secs(ns: np.ndarray) -> np.ndarray:
         return (ns - t0) / NS
@@ -302,7 +331,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     a2.set_xlabel("control delay (ms)")
     a2.set_ylabel("commands")
     a2.set_title("Histogram")
-    paths.append(_save(fig, out / FIGURES[0], dpi=90))
+    yield FIGURES[0], fig, 90
     # tau estimate vs truth
     fig, ax = plt.subplots(figsize=(10, 4))
     truth = summary.get("_truth", np.zeros(0))
@@ -322,7 +351,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     ax.set_xlabel("time since bag start (s)")
     ax.set_ylabel(f"τ = T_d / h  (h = {h * 1e3:.1f} ms)")
     ax.set_title("The learner's delay estimate against the sim's echoed truth")
-    paths.append(_save(fig, out / FIGURES[1], dpi=90))
+    yield FIGURES[1], fig, 90
     # episode returns
     fig, ax = plt.subplots(figsize=(8, 4))
     r = run.return_value
@@ -338,7 +367,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     ax.set_xlabel("episode")
     ax.set_ylabel("return")
     ax.set_title("Per-episode return")
-    paths.append(_save(fig, out / FIGURES[2], dpi=90))
+    yield FIGURES[2], fig, 90
     # joint trajectories
     fig, axes = plt.subplots(5, 1, figsize=(12, 9), sharex=True)
     if run.js_stamp.size:
@@ -363,8 +392,7 @@ def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
     axes[4].set_ylabel("torque (Nm)")
     axes[4].set_xlabel("stamp − bag start (s)")
     axes[0].set_title("Joint trajectories (joint_states)")
-    paths.append(_save(fig, out / FIGURES[3], dpi=80))
-    return paths
+    yield FIGURES[3], fig, 80
 
 
 # ------------------------------------------------------------------------------------------------
