@@ -381,3 +381,31 @@ def test_diagnostics_warn_with_the_dropped_count(ros, tmp_path):
         ros.executor.remove_node(node)
         node.close()
         node.destroy_node()
+
+
+def test_on_sim_time_before_the_first_clock_the_log_time_is_the_receive_time(ros, tmp_path):
+    """With use_sim_time, ROS time is 0 until /clock runs: what the recorder got before then
+    was logged at 0, and the bag's start with it (analyze's axes showed +1.8e9 s). Now it is
+    logged at its receive time (the system clock, where sim time starts)."""
+    from rclpy.parameter import Parameter
+
+    from delay_rl_ros.nodes.recorder_node import RecorderNode, _Recording
+
+    out = tmp_path / "simtime"
+    node = RecorderNode(context=ros.context, parameter_overrides=[  # never spun: no /clock
+        Parameter("output", value=str(out)), Parameter("topic_regex", value="^/nothing$"),
+        Parameter("use_sim_time", value=True)])
+    try:
+        assert node.get_clock().now().nanoseconds == 0
+        channel = node._writer.add_topic(f"{NS}/chatter", "std_msgs/msg/String")
+        rec = _Recording(f"{NS}/chatter", "std_msgs/msg/String", String, channel)
+        good = b"\x00\x01\x00\x00\x03\x00\x00\x00hi\x00"
+        node._record(rec, good, {"received_timestamp": 1_798_000_000 * 10**9})
+        node._record(rec, good, None)  # no receive time either: the wall clock
+    finally:
+        node.close()
+        node.destroy_node()
+    with open_bag(out) as r:
+        logs = [m.log_time_ns for m in r.messages()]
+    assert logs[0] == 1_798_000_000 * 10**9
+    assert abs(logs[1] - time.time_ns()) < 60 * 10**9
