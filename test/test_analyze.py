@@ -5,7 +5,7 @@ late, echoes that were lost and jittered delays; the summary must count exactly 
 echoed delay and the episodes, and write summary.json and the four figures. Also: the fast CDR
 decoders agree with rosbags (the bag's own definitions) and fall back to them, the committed
 sample bag and bags written by rosbags' Writer analyse, and bad input (corrupt, truncated,
-empty, non-MCAP) is one line and exit 2.
+empty, non-MCAP) is one line and exit 2; the time axes start at the first message with a clock.
 """
 
 from __future__ import annotations

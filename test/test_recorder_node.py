@@ -8,6 +8,7 @@
   kill is in the file, which streaming readers read as is; ``delay-rl bag repair`` indexes it.
 * SIGTERM finishes the bag too; an unwritable ``output`` / bad parameter exits 2 with one line.
 * Bad input is dropped and counted; ``/diagnostics`` turns WARN naming the dropped count.
+* On ``use_sim_time`` before the first /clock, a message is logged at its receive time, not 0.
 """
 
 from __future__ import annotations
