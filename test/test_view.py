@@ -1,6 +1,7 @@
 """The live view, ROS-free: frames from the URDF against forward kinematics written here from
 the URDF and the arm's geometry (core/envs/two_link_arm.py), the goal region, and the server's
-channels and schemas as a WebSocket client (the ``websockets`` package) sees them."""
+channels and schemas as a WebSocket client (the ``websockets`` package) sees them, under each
+subprotocol name a viewer may offer."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 from mcap.records import Schema
 from mcap_ros2.decoder import DecoderFactory
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from delay_rl_ros.analysis.cdr import encode_float64, encode_joint_state, encode_string
@@ -27,6 +29,7 @@ from delay_rl_ros.view.server import DEFAULT_BACKLOG, LoopView
 
 URDF = Path(__file__).resolve().parents[1] / "urdf" / "two_link_arm.urdf"
 SUBPROTOCOL = "foxglove.sdk.v1"
+OLD_SUBPROTOCOL = "foxglove.websocket.v1"  # the protocol spec's name: the same messages
 RNG = np.random.default_rng(7)
 
 
@@ -194,9 +197,11 @@ def view():
     v.close()
 
 
-def test_the_server_serves_every_loop_topic_with_the_bag_schema(view):
+@pytest.mark.parametrize("subprotocol", [SUBPROTOCOL, OLD_SUBPROTOCOL])
+def test_the_server_serves_every_loop_topic_with_the_bag_schema(view, subprotocol):
     assert view.host == "127.0.0.1"
-    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
+    with connect(view.url, subprotocols=[subprotocol], open_timeout=5) as ws:
+        assert ws.subprotocol == subprotocol
         info = _recv_json(ws, "serverInfo")
         assert info["capabilities"] == []  # watch only: no publishing, services or parameters
         channels = {c["topic"]: c for c in _recv_json(ws, "advertise")["channels"]}
@@ -216,10 +221,47 @@ def test_the_server_serves_every_loop_topic_with_the_bag_schema(view):
     assert channels["/goal_region"]["schemaName"] == "foxglove.SceneUpdate"
 
 
+@pytest.mark.parametrize("offered, chosen", [
+    ([OLD_SUBPROTOCOL, SUBPROTOCOL], SUBPROTOCOL),  # the SDK's name when offered ...
+    (["foxglove.sdk.v1.1", SUBPROTOCOL], "foxglove.sdk.v1.1"),  # ... its newest one first
+    (["unknown", OLD_SUBPROTOCOL], OLD_SUBPROTOCOL), (["unknown"], None), ([], None)])
+def test_each_name_of_the_protocol_is_answered_with_its_own_advertisements(view, offered, chosen):
+    if chosen is None:  # as the SDK itself answers: nothing it could speak was offered
+        with pytest.raises(InvalidStatus, match="HTTP 400"):
+            connect(view.url, subprotocols=offered or None, open_timeout=5)
+        return
+    with connect(view.url, subprotocols=offered, open_timeout=5) as ws:
+        assert ws.subprotocol == chosen
+        assert _recv_json(ws, "serverInfo")["name"] == "delay_rl_ros"
+        advertise = _recv_json(ws, "advertise")
+    if chosen == "foxglove.sdk.v1.1":  # schemas in a table of their own
+        assert advertise["schemas"] and all("schemaId" in c for c in advertise["channels"])
+    else:  # the spec's inline schemas, which the old name's clients read
+        assert all(c["schema"] for c in advertise["channels"])
+
+
+def test_closing_the_view_disconnects_a_client():
+    view = LoopView(URDF, port=0, goal_angle=GOAL_ANGLE)
+    closed = False
+    try:
+        with connect(view.url, subprotocols=[OLD_SUBPROTOCOL], open_timeout=5) as ws:
+            _recv_json(ws, "advertise")
+            view.close()
+            closed = True
+            with pytest.raises(ConnectionClosed):
+                while True:
+                    ws.recv(timeout=5)
+    finally:
+        if not closed:
+            view.close()
+    with pytest.raises(OSError):  # nothing listens on the port any more
+        connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5)
+
+
 def test_a_client_gets_states_frames_and_the_description_and_a_slow_one_stalls_no_one(view):
     channels_by_topic = {}
     # the slow client's close handshake waits behind its unread backlog: do not wait for it
-    with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5,
+    with connect(view.url, subprotocols=[OLD_SUBPROTOCOL], open_timeout=5,
                  close_timeout=0.1) as slow, \
             connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
         for client in (slow, ws):
@@ -254,6 +296,10 @@ def test_a_client_gets_states_frames_and_the_description_and_a_slow_one_stalls_n
         assert got[1] == encode_string(URDF.read_text())
         assert got[3] == encode_float64(-60.0)
         assert view.subscriptions == 2 * len(wanted)
+    end = time.monotonic() + 5  # gone from the SDK's server too: the front closed their side
+    while view.subscriptions and time.monotonic() < end:
+        time.sleep(0.01)
+    assert view.subscriptions == 0
     # both gone: still serving, a new client gets states at once
     with connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=5) as again:
         channel = next(c for c in _recv_json(again, "advertise")["channels"]

@@ -93,7 +93,7 @@ class FoxgloveNode(DelayRlNode):
                                  goal_angle=p["goal_angle"], resolve=self.resolve_topic_name,
                                  transform_period=p["transform_period"],
                                  static_period=p["static_period"], backlog=p["backlog"])
-        except RuntimeError as exc:  # the SDK could not bind host:port
+        except (OSError, RuntimeError) as exc:  # host:port (or the SDK's own) cannot be bound
             raise ValueError(f"cannot serve on {p['host']}:{p['port']}: {exc}") from None
         self._drops = DropCounter(self)
         qos = sensor_qos(p["qos_depth"])

@@ -5,7 +5,9 @@ delivered (:meth:`LoopView.forward`) and calls :meth:`LoopView.tick` now and the
 in the SDK's own threads: ``log`` only queues a message for each subscribed client (at most
 ``backlog`` per client, the oldest dropped first), so a slow or vanished client never blocks the
 caller, and a client connecting or leaving changes nothing for the others. The server advertises
-no capability: clients can watch, not publish, call services or set parameters.
+no capability: clients can watch, not publish, call services or set parameters. It listens on
+loopback only; clients connect to :class:`~delay_rl_ros.view.front.SubprotocolFront` on
+``host:port``, which also accepts the protocol's original name ``foxglove.websocket.v1``.
 
 Served: every :data:`~delay_rl_ros.view.channels.LOOP_TOPICS` topic (ros2msg + cdr),
 ``/robot_description`` (the URDF, re-sent on each subscription and every ``static_period`` s:
@@ -38,6 +40,7 @@ from delay_rl_ros.view.channels import (
     absolute,
     ros2_channel,
 )
+from delay_rl_ros.view.front import SubprotocolFront
 from delay_rl_ros.view.kinematics import joint_transforms, load_urdf
 from delay_rl_ros.view.scene import frame_transforms, goal_region_scene
 
@@ -77,8 +80,8 @@ class LoopView:
 
     ``resolve`` turns the names of ``topics`` into the served ones (the node passes its own
     name resolution, remappings included; default: relative names in ``/``).
-    Raises ``ValueError`` for a bad URDF or goal angle, ``OSError``-like ``RuntimeError`` from
-    the SDK when the port cannot be bound.
+    Raises ``ValueError`` for a bad URDF or goal angle, ``OSError`` when ``host:port`` cannot
+    be bound (``RuntimeError`` from the SDK if even its loopback port cannot).
     """
 
     def __init__(self, urdf: str | Path, *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
@@ -106,8 +109,13 @@ class LoopView:
         self.goal = SceneUpdateChannel(GOAL_REGION_TOPIC, context=self.context)
         self.listener = _Listener({ROBOT_DESCRIPTION_TOPIC, GOAL_REGION_TOPIC})
         self.server = foxglove.start_server(
-            name=SERVER_NAME, host=host, port=port, context=self.context,
+            name=SERVER_NAME, host="127.0.0.1", port=0, context=self.context,
             server_listener=self.listener, capabilities=[], message_backlog_size=backlog)
+        try:
+            self.front = SubprotocolFront(host, port, self.server.port)
+        except OSError:
+            self.server.stop()
+            raise
         self.host = host
         self.forwarded = 0
         self.undecodable = 0
@@ -118,8 +126,8 @@ class LoopView:
 
     @property
     def port(self) -> int:
-        """The port the server listens on (the one bound when asked for 0)."""
-        return self.server.port
+        """The port clients connect to (the one bound when asked for 0)."""
+        return self.front.port
 
     @property
     def url(self) -> str:
@@ -165,4 +173,5 @@ class LoopView:
 
     def close(self) -> None:
         """Stop the server (clients are disconnected)."""
+        self.front.close()
         self.server.stop()
