@@ -3,8 +3,11 @@
 * A client nobody here wrote — ``@foxglove/ws-protocol`` from npm with Foxglove's own ROS 2
   message parser and CDR reader (test/foxglove_client/) — against a live ``delay-rl bringup
   --foxglove``: it subscribes, decodes joint states and the URDF with only the advertised schema
-  text, sees ``/tf``, disconnects and connects again. Skipped, with npm's reason, where node or
-  the npm registry cannot be reached; ``node_modules`` is git-ignored.
+  text, sees ``/tf``, disconnects and connects again: first offering the SDK's subprotocol name
+  and the old one (as Foxglove and Lichtblick now do), then only ``FoxgloveClient``'s own,
+  ``foxglove.websocket.v1`` (the protocol spec, Lichtblick before December 2025). Skipped, with
+  npm's reason, where node or the npm registry cannot be reached; ``node_modules`` is
+  git-ignored.
 * Every channel of the bags the product recorded (bags/sample) is ros2msg + cdr, and each
   message decodes with mcap-ros2-support's decoder from the schema text alone.
 * The node's bad parameters are one line and exit code 2.
@@ -95,8 +98,8 @@ def test_a_foxglove_client_follows_a_live_bringup_across_a_reconnect(npm_client,
             while "loop closed" not in log_path.read_text():
                 assert proc.poll() is None and time.monotonic() < end, log_path.read_text()
                 time.sleep(0.05)
-            client = subprocess.run([*npm_client, f"ws://127.0.0.1:{port}", "15"],
-                                    capture_output=True, text=True, timeout=40)
+            client = subprocess.run([*npm_client, f"ws://127.0.0.1:{port}", "15", "current",
+                                     "ws-protocol"], capture_output=True, text=True, timeout=40)
             assert client.returncode == 0, client.stderr + client.stdout
             proc.send_signal(signal.SIGINT)
             assert proc.wait(30) == 128 + signal.SIGINT
@@ -106,6 +109,7 @@ def test_a_foxglove_client_follows_a_live_bringup_across_a_reconnect(npm_client,
                 proc.wait(10)
     sessions = [json.loads(line) for line in client.stdout.splitlines()]
     assert [s["session"] for s in sessions] == [1, 2]
+    assert [s["subprotocol"] for s in sessions] == ["foxglove.sdk.v1", "foxglove.websocket.v1"]
     for s in sessions:
         for topic in LOOP_TOPICS:
             assert s["channels"][absolute(topic.name)] == [topic.type, "ros2msg", "cdr"]

@@ -1,12 +1,13 @@
 // A Foxglove WebSocket client built from @foxglove/ws-protocol (and Foxglove's own ROS 2 message
 // parser and CDR reader), run by test/test_foxglove.py against a live `delay-rl bringup --foxglove`.
 //
-//   node client.mjs ws://127.0.0.1:PORT [TIMEOUT_S]
+//   node client.mjs ws://127.0.0.1:PORT [TIMEOUT_S [OFFER ...]]
 //
-// Twice (the second time a new connection after the first one closed): connects, waits for the
-// channels, subscribes to /joint_states, /robot_description and /tf, and decodes the CDR payloads
-// with only the schema text the server advertised. Prints one JSON line per session, then exits
-// 0; on a timeout or a failed check it prints the reason on stderr and exits 1.
+// Once per OFFER (default: current current), each a new connection after the previous one
+// closed: connects offering OFFER's subprotocol names, waits for the channels, subscribes to
+// /joint_states, /robot_description and /tf, and decodes the CDR payloads with only the schema
+// text the server advertised. Prints one JSON line per session (with the subprotocol the server
+// chose), then exits 0; on a timeout or a failed check it prints the reason on stderr and exits 1.
 import wsProtocol from "@foxglove/ws-protocol";
 import rosmsg from "@foxglove/rosmsg";
 import rosmsg2 from "@foxglove/rosmsg2-serialization";
@@ -18,24 +19,31 @@ const { MessageReader } = rosmsg2;
 
 const url = process.argv[2];
 const timeoutMs = 1000 * Number(process.argv[3] ?? 20);
+// What a viewer offers at the handshake. "ws-protocol": FoxgloveClient's own name, the one the
+// protocol spec, the library's examples and Lichtblick before December 2025 offer, alone.
+// "current": the SDK's name first, the old one second, as Foxglove and Lichtblick now do.
+const OFFERS = {
+  "ws-protocol": [FoxgloveClient.SUPPORTED_SUBPROTOCOL],
+  current: ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL],
+};
+const offers = process.argv.length > 4 ? process.argv.slice(4) : ["current", "current"];
 
 function fail(why) {
   console.error(`client: ${why}`);
   process.exit(1);
 }
 
-function session(number) {
+function session(number, offer) {
   return new Promise((resolve, reject) => {
-    // The SDK's server speaks the protocol under its new name only (identical messages):
-    // offer it first, the library's old name second, as Foxglove and Lichtblick now do.
-    const ws = new WebSocket(url, ["foxglove.sdk.v1", FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
+    const ws = new WebSocket(url, OFFERS[offer]);
     const client = new FoxgloveClient({ ws });
     const subscriptions = new Map(); // subscription id -> {channel, reader}
-    const seen = { session: number, channels: {}, joint_states: 0, tf: 0 };
+    const seen = { session: number, offer, channels: {}, joint_states: 0, tf: 0 };
     const timer = setTimeout(
       () => reject(new Error(`session ${number}: timed out; got ${JSON.stringify(seen)}`)),
       timeoutMs);
     client.on("error", (err) => reject(new Error(`session ${number}: ${err?.message ?? err}`)));
+    client.on("open", () => { seen.subprotocol = ws.protocol; });
     client.on("advertise", (channels) => {
       for (const ch of channels) {
         seen.channels[ch.topic] = [ch.schemaName, ch.schemaEncoding ?? "", ch.encoding];
@@ -77,9 +85,13 @@ function session(number) {
   });
 }
 
-if (!url) fail("usage: node client.mjs ws://HOST:PORT [TIMEOUT_S]");
+if (!url) fail("usage: node client.mjs ws://HOST:PORT [TIMEOUT_S [OFFER ...]]");
+const unknown = offers.filter((o) => !(o in OFFERS));
+if (unknown.length) fail(`unknown offer ${unknown}; one of ${Object.keys(OFFERS)}`);
 try {
-  for (const n of [1, 2]) console.log(JSON.stringify(await session(n)));
+  for (const [i, offer] of offers.entries()) {
+    console.log(JSON.stringify(await session(i + 1, offer)));
+  }
 } catch (err) {
   fail(err.message);
 }
