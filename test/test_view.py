@@ -240,6 +240,25 @@ def test_each_name_of_the_protocol_is_answered_with_its_own_advertisements(view,
         assert all(c["schema"] for c in advertise["channels"])
 
 
+def test_requests_that_are_no_websocket_handshake_are_refused_and_the_view_serves_on(view):
+    import socket
+
+    answers = []
+    for request in (b"GET / HTTP/1.1\r\nHost: x\r\n\r\n",  # a browser's plain GET
+                    b"\x16\x03\x01 not http\r\n\r\n",  # TLS or noise
+                    b"GET / HTTP/1.1\r\nHost: x\r\n" + b"X: y\r\n" * 20000):  # no end
+        with socket.create_connection(("127.0.0.1", view.port), timeout=5) as s:
+            try:
+                s.sendall(request)
+                answers.append(s.recv(200))
+            except (ConnectionResetError, BrokenPipeError):  # closed with our bytes unread
+                answers.append(b"")
+    assert answers[0].startswith(b"HTTP/1.1 426"), answers[0]  # the library's Upgrade Required
+    assert answers[1] == b"" and answers[2] == b"", answers[1:]  # closed without an answer
+    with connect(view.url, subprotocols=[OLD_SUBPROTOCOL], open_timeout=5) as ws:
+        assert _recv_json(ws, "serverInfo")["name"] == "delay_rl_ros"
+
+
 def test_closing_the_view_disconnects_a_client():
     view = LoopView(URDF, port=0, goal_angle=GOAL_ANGLE)
     closed = False

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import socket
 import threading
 
@@ -38,6 +39,7 @@ SUBPROTOCOLS = {"foxglove.sdk.v1.1": "foxglove.sdk.v1.1", "foxglove.sdk.v1": "fo
 HANDSHAKE_TIMEOUT = 10.0  # [s] for a client's request and for the SDK's answer
 HEADER_LIMIT = 64 * 1024  # [bytes] of an HTTP handshake's header block
 CHUNK = 64 * 1024  # [bytes] copied at a time
+_log = logging.getLogger(__name__)
 
 
 class SubprotocolFront:
@@ -76,6 +78,8 @@ class SubprotocolFront:
             await self._serve(reader, writer)
         except (OSError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, TimeoutError):
             pass  # the client went away or sent no valid request in time: nothing to answer
+        except Exception as exc:  # noqa: BLE001 - one connection's failure, never the view's
+            _log.warning("dropped a connection: %s: %s", type(exc).__name__, exc)
         finally:
             self._connections.discard(task)
             writer.close()
