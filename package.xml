@@ -38,7 +38,8 @@
        (sqlite3 bags, message definitions); mcap-ros2-support (tests); ray (optional: the Ray
        backend of experiment and sweep, imported only when asked for); mujoco (optional: the `mujoco`
        plant engine, imported only when that plant is made); foxglove-sdk (the live view's
-       WebSocket server, foxglove_node); websockets (tests, the foxglove benchmark's client). On an apt-installed Jazzy:
+       WebSocket server, foxglove_node); websockets (the view's front, which also accepts the
+       protocol's original name; tests, the foxglove benchmark's client). On an apt-installed Jazzy:
        `pip install -r requirements-runtime.txt` in a venv that sees the system's site packages
        (docs/NODES.md); the full pinned venv: requirements.txt. test/test_dependencies.py keeps
        this file, setup.py and both requirements files in step with the imports. -->

@@ -24,7 +24,7 @@ setup(
     # What the package's modules import at import time (test/test_dependencies.py checks it);
     # the ROS packages come from ROS, the pinned versions from requirements.txt.
     install_requires=["setuptools", "numpy", "numba", "gymnasium", "mcap", "PyYAML", "psutil",
-                      "scipy", "zstandard", "foxglove-sdk"],
+                      "scipy", "zstandard", "foxglove-sdk", "websockets"],
     zip_safe=False,
     maintainer="delay_rl_ros maintainers",
     maintainer_email="maintainers@delay-rl-ros.org",
