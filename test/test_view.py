@@ -259,6 +259,12 @@ def test_requests_that_are_no_websocket_handshake_are_refused_and_the_view_serve
         assert _recv_json(ws, "serverInfo")["name"] == "delay_rl_ros"
 
 
+def test_a_front_whose_sdk_server_is_gone_answers_503(view):
+    view.server.stop()  # the SDK's server alone (the fixture stops it again: a no-op)
+    with pytest.raises(InvalidStatus, match="HTTP 503"):
+        connect(view.url, subprotocols=[OLD_SUBPROTOCOL], open_timeout=5)
+
+
 def test_closing_the_view_disconnects_a_client():
     view = LoopView(URDF, port=0, goal_angle=GOAL_ANGLE)
     closed = False

@@ -116,6 +116,7 @@ class SubprotocolFront:
         ``subprotocol``, or None when the SDK refused it or does not answer."""
         sdk = ClientProtocol(parse_uri(f"ws://127.0.0.1:{self.backend_port}{path}"),
                              subprotocols=[subprotocol])
+        writer = None
         try:
             async with asyncio.timeout(HANDSHAKE_TIMEOUT):
                 reader, writer = await asyncio.open_connection("127.0.0.1", self.backend_port,
@@ -124,13 +125,14 @@ class SubprotocolFront:
                 writer.writelines(sdk.data_to_send())
                 # only the header block: what follows it is the SDK's first frames
                 sdk.receive_data(await reader.readuntil(b"\r\n\r\n"))
+            answer = next((e for e in sdk.events_received() if isinstance(e, Response)), None)
+            if answer is not None and sdk.handshake_exc is None and sdk.subprotocol == subprotocol:
+                return reader, writer
         except (OSError, asyncio.IncompleteReadError, asyncio.LimitOverrunError, TimeoutError):
-            return None
-        answer = next((e for e in sdk.events_received() if isinstance(e, Response)), None)
-        if answer is None or sdk.handshake_exc is not None or sdk.subprotocol != subprotocol:
+            pass
+        if writer is not None:
             writer.close()
-            return None
-        return reader, writer
+        return None
 
     def close(self) -> None:
         """Stop listening, drop every connection and end the thread."""
