@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from delay_rl_ros.core.checkpoint import save_checkpoint
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+from delay_rl_ros.core.live.checkpoint import save_checkpoint
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.core.plants import PAPER_ARM_MODEL, REAL_ARM, make_engine
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.fine_tune import fine_tune

@@ -1,4 +1,4 @@
-"""The arm description (core.arm_description): the paper's arm reproduces today's numbers,
+"""The arm description (core.arm.arm_description): the paper's arm reproduces today's numbers,
 YAML and MuJoCo models load into it, the goal region follows the goal pose, bad input is one
 line, and domain-randomization draws stay in their ranges."""
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.arm_description import (
+from delay_rl_ros.core.arm.arm_description import (
     EXAMPLE_YAML,
     PAPER_ARM,
     RANDOMIZE_DEFAULTS,
@@ -15,7 +15,7 @@ from delay_rl_ros.core.arm_description import (
     parse_number,
 )
 from delay_rl_ros.core.envs.two_link_arm import arm_in_region, in_goal_region, torque_grid
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS, build_learner
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, build_learner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q, random_start_states
 
 

@@ -170,8 +170,8 @@ def test_a_recorded_run_is_complete_from_the_first_state(bringup, tmp_path, busy
     from rosbags.highlevel import AnyReader
 
     from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
-    from delay_rl_ros.core.checkpoint import load_checkpoint
-    from delay_rl_ros.core.learner_parameters import load_learner_parameters
+    from delay_rl_ros.core.live.checkpoint import load_checkpoint
+    from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
 
     bag, ckpt = tmp_path / "bag", tmp_path / "learner.ckpt"
     b = bringup("--duration", "4", "--record", str(bag), "--checkpoint", str(ckpt))

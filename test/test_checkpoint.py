@@ -1,4 +1,4 @@
-"""Checkpoints (core/checkpoint.py): a format that cannot run code, one-line errors on junk,
+"""Checkpoints (core/live/checkpoint.py): a format that cannot run code, one-line errors on junk,
 old pickles only on explicit trust, and a refusal naming what a policy was not trained for."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pickle
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.checkpoint import (
+from delay_rl_ros.core.live.checkpoint import (
     check_compatible,
     checkpoint_state,
     load_checkpoint,
@@ -17,7 +17,7 @@ from delay_rl_ros.core.checkpoint import (
     resume_learner,
     save_checkpoint,
 )
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS, build_learner
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, build_learner
 
 SMALL = dict(LEARNER_DEFAULTS) | {"table_size": 2**10, "seed": 3}
 

@@ -9,7 +9,7 @@ import pytest
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
-from delay_rl_ros.core.effective_action import ActionTimeline
+from delay_rl_ros.core.timing.effective_action import ActionTimeline
 from delay_rl_ros.graph import closed_loop_graph
 from delay_rl_ros.nodes.common import sensor_qos, stamp_to_seconds
 

@@ -1,8 +1,8 @@
-"""The learner's own control period over high-rate joint states (core/control_sampler.py)."""
+"""The learner's own control period over high-rate joint states (core/live/control_sampler.py)."""
 
 import pytest
 
-from delay_rl_ros.core.control_sampler import ControlSampler
+from delay_rl_ros.core.live.control_sampler import ControlSampler
 
 MS = 1_000_000
 

@@ -1,4 +1,4 @@
-"""The delay identified from joint positions alone (core/delay_identification.py)."""
+"""The delay identified from joint positions alone (core/identification/delay_identification.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from delay_rl_ros.bench.speed.identify import simulate, summarize_run
-from delay_rl_ros.core.delay_identification import DelayIdentifier, IdentifierConfig
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm
+from delay_rl_ros.core.identification.delay_identification import DelayIdentifier, IdentifierConfig
 
 
 @pytest.mark.parametrize("delay", [0.010, 0.037, 0.090])
@@ -137,10 +137,10 @@ def test_live_learner_in_identify_mode_uses_identified_effect_instants():
     """LiveLearner + ControlSampler on 500 Hz states of the plant core, 37 ms command delay
     nobody reports: the delay is identified and the updated effective actions are those the
     true effect instants give."""
-    from delay_rl_ros.core.control_sampler import ControlSampler
-    from delay_rl_ros.core.effective_action import ActionTimeline
-    from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS, build_learner
-    from delay_rl_ros.core.plant import EventDrivenPlant
+    from delay_rl_ros.core.arm.plant import EventDrivenPlant
+    from delay_rl_ros.core.live.control_sampler import ControlSampler
+    from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, build_learner
+    from delay_rl_ros.core.timing.effective_action import ActionTimeline
 
     params = dict(LEARNER_DEFAULTS, delay_source="identify", seed=1, table_size=2**14,
                   epsilon=0.5)
@@ -178,7 +178,7 @@ def test_live_learner_in_identify_mode_uses_identified_effect_instants():
 
 
 def test_excitation_changes_the_torque_every_step_within_limits_and_zero_impulse():
-    from delay_rl_ros.core.delay_identification import excitation_torques
+    from delay_rl_ros.core.identification.delay_identification import excitation_torques
 
     tau = excitation_torques(41, (0.45, 0.3), seed=2)
     assert tau.shape == (41, 2)

@@ -288,7 +288,7 @@ def test_config_yaml_holds_the_node_defaults():
     import yaml
     from ros_harness import REPO
 
-    from delay_rl_ros.core.delay_queue import PARAMETERS
+    from delay_rl_ros.core.timing.delay_queue import PARAMETERS
 
     path = REPO / "config" / "delay_node.yaml"
     check_params_files(["--params-file", str(path)])

@@ -5,7 +5,7 @@ import statistics
 
 import pytest
 
-from delay_rl_ros.core.delay_queue import (
+from delay_rl_ros.core.timing.delay_queue import (
     NS_PER_S,
     DelayQueue,
     LatenessStats,

@@ -7,8 +7,8 @@ import pytest
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
-from delay_rl_ros.core.checkpoint import resume_learner, save_checkpoint
-from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
+from delay_rl_ros.core.live.checkpoint import resume_learner, save_checkpoint
+from delay_rl_ros.core.live.learner_parameters import build_learner, load_learner_parameters
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
 from delay_rl_ros.graph import closed_loop_graph

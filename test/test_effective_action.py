@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.effective_action import ActionTimeline, effective_action, split_delay
+from delay_rl_ros.core.timing.effective_action import ActionTimeline, effective_action, split_delay
 
 ACTIONS = np.array([[1.0, -1.0], [0.5, 0.0], [-1.5, 1.0], [0.0, 0.5], [1.5, -0.5]])
 

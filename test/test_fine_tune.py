@@ -5,8 +5,8 @@ plant that differs from the model; with train off it only reads them."""
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.checkpoint import load_checkpoint, save_checkpoint
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+from delay_rl_ros.core.live.checkpoint import load_checkpoint, save_checkpoint
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.core.plants import AnalyticEngine, PlantKnobs
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.fine_tune import fine_tune

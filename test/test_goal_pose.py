@@ -8,8 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.arm_description import PAPER_ARM, ArmDescription
-from delay_rl_ros.core.checkpoint import (
+from delay_rl_ros.core.arm.arm_description import PAPER_ARM, ArmDescription
+from delay_rl_ros.core.arm.plant import SimConfig, random_start_state
+from delay_rl_ros.core.envs.two_link_arm import arm_goal_step
+from delay_rl_ros.core.live.checkpoint import (
     ARM_KEYS,
     arm_metadata,
     check_compatible,
@@ -20,14 +22,12 @@ from delay_rl_ros.core.checkpoint import (
     resume_learner,
     save_checkpoint,
 )
-from delay_rl_ros.core.envs.two_link_arm import arm_goal_step
-from delay_rl_ros.core.learner_parameters import (
+from delay_rl_ros.core.live.learner_parameters import (
     LEARNER_DEFAULTS,
     build_learner,
     load_learner_parameters,
     parse_override,
 )
-from delay_rl_ros.core.plant import SimConfig, random_start_state
 from delay_rl_ros.core.plants import VERTICAL_ARM_MODEL, make_engine, resolve_model
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.fine_tune import fine_tune

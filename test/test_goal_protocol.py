@@ -4,12 +4,12 @@ Gymnasium-style env and the live learner, and the hash-table census of a run."""
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.agents import TDAgent
 from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.envs.two_link_arm import is_absorbing
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
+from delay_rl_ros.core.learning.agents import TDAgent
+from delay_rl_ros.core.learning.tile_coding import census_stats
+from delay_rl_ros.core.live.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q, run_arm
-from delay_rl_ros.core.tile_coding import census_stats
 
 WIDE = (1.0, 2.0)  # a goal region a nearly random policy reaches within a few steps
 ALPHA, GAMMA = 0.4, 0.98

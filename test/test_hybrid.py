@@ -15,13 +15,19 @@ import pytest
 
 from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
 from delay_rl_ros.bench.speed.bags import simulate_stack
-from delay_rl_ros.core.agents import AugmentedState, HybridAgent, Method, TDAgent, make_agent
 from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
-from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
-from delay_rl_ros.core.q_functions import HybridTileQ
+from delay_rl_ros.core.learning.agents import (
+    AugmentedState,
+    HybridAgent,
+    Method,
+    TDAgent,
+    make_agent,
+)
+from delay_rl_ros.core.learning.q_functions import HybridTileQ
+from delay_rl_ros.core.learning.td import epsilon_greedy
+from delay_rl_ros.core.live.learner_parameters import build_learner, load_learner_parameters
+from delay_rl_ros.core.live.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q, random_start_states, run_arm
-from delay_rl_ros.core.td import epsilon_greedy
 
 HYB = "dSARSA(0.92)+hyb"
 H = 0.05
@@ -248,7 +254,7 @@ def test_build_learner_and_learn_from_bag_rebuild_the_hybrid(tmp_path):
 
 
 def test_train_arm_trains_the_hybrid_and_the_live_learner_resumes_it(tmp_path):
-    from delay_rl_ros.core.checkpoint import save_checkpoint
+    from delay_rl_ros.core.live.checkpoint import save_checkpoint
     from delay_rl_ros.experiments.delays import DelayDistribution
     from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
 
@@ -273,7 +279,7 @@ def test_grid_features_equal_the_point_features_on_any_grid_order():
     """The grid evaluation (the hybrid's speed: precomputed action coordinates, the first
     action dimension hashed once per run of rows sharing it) gives the point-by-point
     features for any order of the grid's rows."""
-    from delay_rl_ros.core.tile_coding import TileCoder, grid_coordinates, grid_features
+    from delay_rl_ros.core.learning.tile_coding import TileCoder, grid_coordinates, grid_features
 
     rng = np.random.default_rng(3)
     coder = TileCoder([0.3, 0.3, 3.0, 3.0, 1.0, 1.0, 1.0, 1.0], 16, 2**20,

@@ -17,8 +17,8 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64
 
-from delay_rl_ros.core.checkpoint import load_checkpoint
-from delay_rl_ros.core.learner_parameters import load_learner_parameters
+from delay_rl_ros.core.live.checkpoint import load_checkpoint
+from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
 from delay_rl_ros.experiments.delays import delays_from
 from delay_rl_ros.experiments.train import TrainSpec, train
 

@@ -12,7 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
-from delay_rl_ros.core.effective_action import ActionTimeline
+from delay_rl_ros.core.timing.effective_action import ActionTimeline
 from delay_rl_ros.nodes.common import stamp_to_seconds
 
 pytestmark = pytest.mark.dds

@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.delay_identification import ModelParameters
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS, identifier_config
+from delay_rl_ros.core.identification.delay_identification import ModelParameters
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, identifier_config
 from delay_rl_ros.core.plants import REAL_ARM, make_engine
 
 

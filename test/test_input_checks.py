@@ -1,6 +1,6 @@
 """Bad input never kills, poisons or misleads the learner (issue 9, "Found" 1, 2, 5, 6, 8).
 
-ROS-free: the checks of ``core.input_checks``, the live learner's gap rule and the checkpoint
+ROS-free: the checks of ``core.live.input_checks``, the live learner's gap rule and the checkpoint
 checks. Random and adversarial inputs come from hypothesis.
 """
 
@@ -14,9 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from delay_rl_ros.core.agents import TDAgent
-from delay_rl_ros.core.checkpoint import load_agent_checkpoint, save_checkpoint
-from delay_rl_ros.core.input_checks import (
+from delay_rl_ros.core.learning.agents import TDAgent
+from delay_rl_ros.core.live.checkpoint import load_agent_checkpoint, save_checkpoint
+from delay_rl_ros.core.live.input_checks import (
     ACCEPT,
     MAX_ABS_STATE,
     RESTART,
@@ -25,7 +25,7 @@ from delay_rl_ros.core.input_checks import (
     StampGate,
     check_echo,
 )
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
+from delay_rl_ros.core.live.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q
 
 H = 0.05

@@ -1,4 +1,4 @@
-"""The joint delay estimate (core/joint_delay.py) against a plant that is not our model: the
+"""The joint delay estimate (joint_delay.py) against a plant that is not our model: the
 MuJoCo arm of bench/mujoco_arm.py behind a 36 ms command path, with real-sensor defects."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 from delay_rl_ros.bench.mujoco_arm import MujocoArm, SensorModel
 from delay_rl_ros.bench.speed.identify import simulate_mujoco
 from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm
-from delay_rl_ros.core.joint_delay import JointDelayEstimator, StepTerms
+from delay_rl_ros.core.identification.joint_delay import JointDelayEstimator, StepTerms
 
 LATENCY = 0.036
 ENCODER_12_BIT_1_MRAD = SensorModel(rate=500.0, position_noise=1e-3, bits=12, velocity=False)

@@ -1,4 +1,4 @@
-"""Joint states as ros2_control sends them (core/joint_state_filter.py): NaN or missing
+"""Joint states as ros2_control sends them (core/live/joint_state_filter.py): NaN or missing
 velocities estimated from stamped positions, continuous joints wrapped to (−π, π]."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.input_checks import InputError, JointStateReader
-from delay_rl_ros.core.joint_state_filter import (
+from delay_rl_ros.core.live.input_checks import InputError, JointStateReader
+from delay_rl_ros.core.live.joint_state_filter import (
     JointStateFilter,
     VelocityEstimator,
     continuous_flags,

@@ -31,8 +31,8 @@ from delay_rl_ros.analysis import RunTopics, encode_joint_state, encode_time_ref
 from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.bench.speed.bags import simulate_stack
-from delay_rl_ros.core.checkpoint import load_checkpoint
-from delay_rl_ros.core.learner_parameters import (
+from delay_rl_ros.core.live.checkpoint import load_checkpoint
+from delay_rl_ros.core.live.learner_parameters import (
     LEARNER_DEFAULTS,
     load_learner_parameters,
     parse_override,

@@ -359,7 +359,7 @@ def test_updates_in_diagnostics_continue_after_a_resume(tmp_path):
 
 def test_a_checkpoint_with_nan_weights_is_refused_naming_the_file(tmp_path):
     """Found 8: NaN weights were loaded silently (and saved back)."""
-    from delay_rl_ros.core.checkpoint import load_checkpoint, save_checkpoint
+    from delay_rl_ros.core.live.checkpoint import load_checkpoint, save_checkpoint
 
     ckpt = tmp_path / "l.ckpt"
     context = Context()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from delay_rl_ros.core.envs.two_link_arm import torque_grid
-from delay_rl_ros.core.learner_parameters import (
+from delay_rl_ros.core.live.learner_parameters import (
     LEARNER_DEFAULTS,
     LEARNER_PARAMETERS,
     build_learner,
@@ -56,7 +56,7 @@ def test_bad_parameter_is_one_clear_error(name, value, message):
 ])
 def test_warm_up_runs_for_every_kind_of_learner_and_leaves_it_alone(overrides):
     """learner_node calls warm_up at start: it must work for any valid parameter set."""
-    from delay_rl_ros.core.learner_parameters import warm_up
+    from delay_rl_ros.core.live.learner_parameters import warm_up
 
     params = dict(LEARNER_DEFAULTS) | {"table_size": 2**12, "seed": 1} | overrides
     learner = build_learner(params)
@@ -73,7 +73,7 @@ def test_every_default_has_one_source():
 
     from delay_rl_ros.cli import analyze as analyze_cli
     from delay_rl_ros.core.envs import two_link_arm as arm
-    from delay_rl_ros.core.live_learner import LearnerConfig
+    from delay_rl_ros.core.live.live_learner import LearnerConfig
 
     config = LearnerConfig()
     assert LEARNER_DEFAULTS["goal_angle"] == arm.GOAL_ANGLE == config.goal_angle

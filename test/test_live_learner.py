@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.agents import TDAgent
-from delay_rl_ros.core.delay_estimation import DelayEstimator
-from delay_rl_ros.core.effective_action import effective_action
 from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
+from delay_rl_ros.core.learning.agents import TDAgent
+from delay_rl_ros.core.live.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q
+from delay_rl_ros.core.timing.delay_estimation import DelayEstimator
+from delay_rl_ros.core.timing.effective_action import effective_action
 
 H = 0.05
 

@@ -270,7 +270,7 @@ def test_sim_diagnostics_follow_the_same_convention(make):
 def test_learner_descriptors_carry_their_ranges(make):
     """``ros2 param describe`` shows the bounds (FloatingPointRange / IntegerRange), and the
     same bounds refuse a value offline (learn-from-bag's parameters)."""
-    from delay_rl_ros.core.learner_parameters import load_learner_parameters
+    from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
 
     node = _learner(make)
     gamma = node.describe_parameter("gamma")

@@ -7,9 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
-from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm, arm_integrate_piecewise
-from delay_rl_ros.core.plant import (
+from delay_rl_ros.core.arm.plant import (
     ACTIVE,
     IDLE,
     TRIPPED,
@@ -22,7 +20,9 @@ from delay_rl_ros.core.plant import (
     torque_from_array,
     torque_from_joint_state,
 )
-from delay_rl_ros.core.sim_clock import (
+from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm, arm_integrate_piecewise
+from delay_rl_ros.core.timing.sim_clock import (
     JitterStats,
     SimClock,
     TickSchedule,

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from test_arm_description import chain_mjcf
 
-from delay_rl_ros.core.arm_description import PAPER_ARM, ArmDescription
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+from delay_rl_ros.core.arm.arm_description import PAPER_ARM, ArmDescription
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.core.plants import (
     PAPER_ARM_MODEL,
     VERTICAL_ARM_MODEL,
@@ -148,7 +148,7 @@ def test_train_arm_on_the_mujoco_plant_writes_the_arm_into_the_checkpoint():
                              "randomize": True}
     assert meta["params"]["torque_limits"] == [4.0, 2.0]
     # the URDF's joints are limited to ±π: the learner's 2π wrap is never crossed, accepted
-    from delay_rl_ros.core.learner_parameters import build_learner
+    from delay_rl_ros.core.live.learner_parameters import build_learner
     from delay_rl_ros.core.plants import models_dir
     from delay_rl_ros.experiments.train import check_layout
 

@@ -172,7 +172,7 @@ def test_shipped_model_names_resolve_and_are_installed_by_setup():
 
 def test_the_core_imports_without_mujoco():
     code = ("import sys; sys.modules['mujoco'] = None\n"
-            "import delay_rl_ros.core.plant, delay_rl_ros.core.plants as p\n"
+            "import delay_rl_ros.core.arm.plant, delay_rl_ros.core.plants as p\n"
             "p.make_engine('analytic').step([0, 0, 0, 0], [1, 0], 0.05)\n"
             "try:\n    p.make_engine('mujoco')\nexcept ValueError as e:\n    print(e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

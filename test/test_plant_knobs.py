@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from delay_rl_ros.core.arm.plant import EventDrivenPlant, SimConfig
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters
-from delay_rl_ros.core.plant import EventDrivenPlant, SimConfig
 from delay_rl_ros.core.plants import PlantKnobs, SensorKnobs, SensorModel, make_engine
 from delay_rl_ros.core.plants.knobs import FRICTION_VELOCITY
 

@@ -3,7 +3,7 @@ evaluation, and the projection acts without the previous action."""
 
 import numpy as np
 
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.projection import (
     _augmented,

@@ -287,7 +287,7 @@ def test_sweep_csv_is_the_same_on_ray(local_ray, tmp_path):
 
 # ---------------------------------------------------------------------- delay-rl train on Ray
 def _train_spec(episodes: int, seed: int = 3, eval_episodes: int = 10, jitter: float = 0.005):
-    from delay_rl_ros.core.learner_parameters import load_learner_parameters
+    from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
     from delay_rl_ros.experiments.delays import constant_delay
     from delay_rl_ros.experiments.train import TrainSpec
 
@@ -305,7 +305,7 @@ def _comparable(state: dict) -> dict:
 
 
 def test_train_keeps_the_same_best_on_ray_as_on_the_local_pool(local_ray, tmp_path):
-    from delay_rl_ros.core.checkpoint import load_checkpoint
+    from delay_rl_ros.core.live.checkpoint import load_checkpoint
     from delay_rl_ros.experiments.train import train
 
     # 3 runs of 12 chunks: long enough that one run's greedy return stands out (run 2 here;
@@ -338,7 +338,7 @@ def test_train_on_ray_stopped_by_sigterm_keeps_the_finished_runs(local_ray, tmp_
                                                                   monkeypatch):
     import types
 
-    from delay_rl_ros.core.checkpoint import load_checkpoint
+    from delay_rl_ros.core.live.checkpoint import load_checkpoint
     from delay_rl_ros.experiments import train as train_mod
 
     cancels = []

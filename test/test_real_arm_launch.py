@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from delay_rl_ros.core.learner_parameters import load_learner_parameters
+from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
 from delay_rl_ros.graph import ROS2_CONTROL_COMMANDS, config_dir, real_arm_graph
 
 REPO = Path(__file__).resolve().parents[1]

@@ -12,8 +12,8 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
-from delay_rl_ros.core.learner_loop import LoopIO
-from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
+from delay_rl_ros.core.live.learner_loop import LoopIO
+from delay_rl_ros.core.live.learner_parameters import build_loop, load_learner_parameters
 
 NS = 1_000_000_000
 JOINTS = ("joint1", "joint2")

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.agents import AugmentedState, Method, TDAgent
-from delay_rl_ros.core.q_functions import TabularQ
+from delay_rl_ros.core.learning.agents import AugmentedState, Method, TDAgent
+from delay_rl_ros.core.learning.q_functions import TabularQ
 
 
 def _chain_agent(method: str, alpha=0.5, gamma=0.9, epsilon=0.0) -> TDAgent:
@@ -163,7 +163,7 @@ def test_state_dict_can_copy_the_weights_into_a_given_buffer():
 
 
 def test_background_saver_writes_one_checkpoint_at_a_time(tmp_path):
-    from delay_rl_ros.core.checkpoint import BackgroundSaver, load_checkpoint
+    from delay_rl_ros.core.live.checkpoint import BackgroundSaver, load_checkpoint
 
     a = _chain_agent("dSARSA(0.8)")
     saver = BackgroundSaver()
@@ -185,7 +185,7 @@ def test_background_saver_writes_one_checkpoint_at_a_time(tmp_path):
 def test_background_saver_refuses_a_second_write_while_busy(tmp_path, monkeypatch):
     import threading
 
-    from delay_rl_ros.core import checkpoint
+    from delay_rl_ros.core.live import checkpoint
 
     release = threading.Event()
     real_save = checkpoint.save_checkpoint
@@ -206,7 +206,7 @@ def test_background_saver_refuses_a_second_write_while_busy(tmp_path, monkeypatc
 
 def test_sparse_traces_equal_dense_replacing_traces():
     """The ring of sparse traces gives the same weights as dense eq. (3) traces."""
-    from delay_rl_ros.core.td import EligibilityTraces, td_lambda_update, trace_capacity
+    from delay_rl_ros.core.learning.td import EligibilityTraces, td_lambda_update, trace_capacity
 
     rng = np.random.default_rng(0)
     n, decay, cutoff, step, gamma = 200, 0.9, 0.01, 0.1, 0.9
@@ -231,7 +231,7 @@ def test_sparse_traces_equal_dense_replacing_traces():
 
 
 def test_one_module_makes_the_updates():
-    """Issue 27: the learning step is written once. Only ``core/learning_step.py`` calls the TD
+    """Issue 27: the learning step is written once. Only ``learning/learning_step.py`` calls the TD
     update kernel; a second copy of the step (a jitted loop or an agent calling
     ``td_lambda_update`` itself) fails here."""
     import ast
@@ -248,4 +248,4 @@ def test_one_module_makes_the_updates():
                 name = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
                 if name == "td_lambda_update":
                     callers.add(path.relative_to(root).as_posix())
-    assert callers == {"core/learning_step.py"}
+    assert callers == {"core/learning/learning_step.py"}

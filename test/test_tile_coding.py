@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from delay_rl_ros.core.q_functions import TileCodedQ
-from delay_rl_ros.core.tile_coding import TileCoder
+from delay_rl_ros.core.learning.q_functions import TileCodedQ
+from delay_rl_ros.core.learning.tile_coding import TileCoder
 
 
 def _shared(a, b) -> int:

@@ -14,8 +14,8 @@ from scipy.stats import ks_2samp
 
 from delay_rl_ros.analysis import encode_float64, encode_joint_state
 from delay_rl_ros.bag import BagWriter
-from delay_rl_ros.core.checkpoint import load_checkpoint, resume_learner
-from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
+from delay_rl_ros.core.live.checkpoint import load_checkpoint, resume_learner
+from delay_rl_ros.core.live.learner_parameters import build_learner, load_learner_parameters
 from delay_rl_ros.core.runs.arm import run_arm
 from delay_rl_ros.experiments.delays import DelayDistribution, delays_from
 from delay_rl_ros.experiments.train import (
@@ -63,7 +63,7 @@ def test_the_resumed_live_learner_has_the_trained_values_and_greedy_actions(tmp_
     spec = TrainSpec(params, delays_from(SAMPLE_BAG), episodes=300, seed=1, eval_episodes=5)
     result, trained = train_run(spec)
     ckpt = tmp_path / "a.ckpt"
-    from delay_rl_ros.core.checkpoint import save_checkpoint
+    from delay_rl_ros.core.live.checkpoint import save_checkpoint
 
     save_checkpoint(ckpt, checkpoint_of(trained, spec, result))
     live = build_learner(params)  # as learner_node builds it, then checkpoint:=

@@ -55,7 +55,7 @@ from delay_rl_ros.analysis import (
 )
 from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
-from delay_rl_ros.core.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
+from delay_rl_ros.core.timing.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
 
 #: the learner's steps in the goal region per episode (std_msgs/Float64)
 GOAL_STEPS_TOPIC = "/learner/episode_goal_steps"

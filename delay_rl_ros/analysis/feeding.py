@@ -1,7 +1,7 @@
 """Learning from a bag WITHOUT a journal (older or foreign bags): re-derive the calls.
 
 A bag recorded from ``learner_node`` holds ``learner/journal``, and ``learn-from-bag`` replays
-it through the learner loop itself (``core.learner_loop.replay``): exact by construction. For
+it through the learner loop itself (``core.live.learner_loop.replay``): exact by construction. For
 a bag without it the live learner's timing decisions have to be re-derived from the recorder's
 receive times: the experience is fed to a ``LiveLearner`` in the node's call order, settling
 ambiguous echo orders on scratch copies of the learner (``analysis.learn_from_bag`` explains
@@ -15,7 +15,7 @@ import numpy as np
 
 from delay_rl_ros.analysis import NS, running_median, stamp_seconds
 from delay_rl_ros.analysis.experience import Experience
-from delay_rl_ros.core.live_learner import LiveLearner
+from delay_rl_ros.core.live.live_learner import LiveLearner
 
 #: Echoes this close (s, on the event clock) to an episode's last observation or the bag's last
 #: one may have reached the live learner on either side of it.

@@ -1,6 +1,6 @@
 """Learning from a recorded run: rebuild the live learner's steps from a bag, same updates.
 
-ROS-free. The experience is fed to the SAME :class:`~delay_rl_ros.core.live_learner.LiveLearner`
+ROS-free. The experience is fed to the SAME ``live_learner.LiveLearner``
 (and so the same ``TDAgent.learn``) the ``learner_node`` runs, call for call as the node makes
 them (:func:`feed`):
 
@@ -37,7 +37,7 @@ queue at the end of the bag stays pending, as in the live learner at shutdown, s
 checkpoint equals the live learner's. Recorded episode ends are followed also when data is
 missing (a recorder that started late), so every later episode lines up.
 
-The learner parameters are the ``learner_node``'s (``core.learner_parameters``; a
+The learner parameters are the ``learner_node``'s (``core.live.learner_parameters``; a
 ``--params-file`` of the node is read as such), and the node's own ``build_learner`` builds it.
 """
 from __future__ import annotations
@@ -57,14 +57,14 @@ from delay_rl_ros.analysis.experience import (
 from delay_rl_ros.analysis.feeding import feed
 from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
-from delay_rl_ros.core import journal
-from delay_rl_ros.core.checkpoint import checkpoint_state, resume_learner, save_checkpoint
-from delay_rl_ros.core.learner_loop import LearnerLoop, replay
-from delay_rl_ros.core.learner_parameters import (
+from delay_rl_ros.core.live import journal
+from delay_rl_ros.core.live.checkpoint import checkpoint_state, resume_learner, save_checkpoint
+from delay_rl_ros.core.live.learner_loop import LearnerLoop, replay
+from delay_rl_ros.core.live.learner_parameters import (
     build_learner,
-    loop_config,
+    build_loop,
 )
-from delay_rl_ros.core.live_learner import LiveLearner
+from delay_rl_ros.core.live.live_learner import LiveLearner
 
 
 @dataclass
@@ -199,10 +199,10 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
         raise ValueError("learner parameter 'train' is false: there is nothing to learn")
     journal_msgs = run.extra.get(run.topics.journal) or []
     if journal_msgs:  # the live learner's own record of its calls: replayed as it is
-        learner = build_learner(params)
+        loop = build_loop(params, None)  # the node's construction
         if resume is not None:
-            resume_learner(learner, resume)
-        return _learn_from_journal(run, params, learner, journal_msgs, report)
+            resume_learner(loop.learner, resume)
+        return _learn_from_journal(run, loop, journal_msgs, report)
     report.warnings.append(f"no {run.topics.journal} in the bag (an older or foreign bag): "
                            "the live learner's timing decisions are re-derived from the "
                            "recorder's receive times, so the result may differ from it")
@@ -278,9 +278,10 @@ def _state_lookup(run: RunStreams):
     return state_of
 
 
-def _learn_from_journal(run: RunStreams, params: dict[str, Any], learner: LiveLearner,
-                        messages: list, report: LearnReport) -> tuple[LiveLearner, LearnReport]:
+def _learn_from_journal(run: RunStreams, loop: LearnerLoop, messages: list,
+                        report: LearnReport) -> tuple[LiveLearner, LearnReport]:
     """Replay the recorded journal through the learner loop (exact by construction)."""
+    learner = loop.learner
     datas = []
     for m in messages:
         try:
@@ -289,7 +290,6 @@ def _learn_from_journal(run: RunStreams, params: dict[str, Any], learner: LiveLe
             datas.append(np.zeros(0, np.int64))  # counted as malformed by join_messages
     entries, gaps = journal.join_messages(datas)
     report.warnings.extend(gaps.warnings)
-    loop = LearnerLoop(learner, loop_config(params), None)
     updates0, episodes0 = learner.agent.updates, learner.episode
     t0 = time.perf_counter()
     res = replay(loop, entries, _state_lookup(run))

@@ -24,7 +24,7 @@ from delay_rl_ros.analysis.cdr import (
     decode_time_reference,
 )
 from delay_rl_ros.bag import BagError, BagReader
-from delay_rl_ros.core.learner_loop import ZERO_TORQUE_FRAME
+from delay_rl_ros.core.live.learner_loop import ZERO_TORQUE_FRAME
 
 
 def stamp_seconds(ns) -> np.ndarray | float:

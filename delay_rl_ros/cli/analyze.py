@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from delay_rl_ros.core.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
+from delay_rl_ros.core.timing.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
 
 
 def register(subparsers) -> None:

@@ -66,7 +66,7 @@ def checkpoint_deployment(args) -> tuple[dict, dict]:
     """A ``train arm`` checkpoint's learner and sim parameters (``deployment_parameters``: the
     arm, goal pose, tile coding it was trained with; its MuJoCo plant and start distribution);
     nothing for a new or unreadable file (the learner node reports that one)."""
-    from delay_rl_ros.core.checkpoint import deployment_parameters, load_checkpoint
+    from delay_rl_ros.core.live.checkpoint import deployment_parameters, load_checkpoint
 
     if not args.checkpoint or not args.checkpoint.is_file():
         return {}, {}
@@ -119,7 +119,7 @@ def run(args) -> int:
                               sim_parameters=checkpoint_deployment(args)[1],
                               monitors=1,  # the Monitor reads states and echoes
                               foxglove=foxglove_parameters(args))
-    from delay_rl_ros.core.agents import Method
+    from delay_rl_ros.core.learning.agents import Method
 
     Method.parse(args.algorithm)  # one-line error for a bad name before anything starts
     try:

@@ -3,9 +3,9 @@
 Sends a short, safe excitation to a ros2_control arm — small torque steps ``±amplitude`` per
 joint in zero-impulse pairs, one per control period, on ``effort_controller/commands`` — reads
 ``joint_states`` (any rate), identifies the control delay exactly as ``learner_node`` does with
-``delay_source: identify`` (``core.delay_identification``: one delay fitted jointly to all the
+``delay_source: identify`` (``delay_identification``: one delay fitted jointly to all the
 steps from the positions, and from the velocities and efforts where ``joint_states`` carries
-them, ``core.joint_delay``) and reports it with its uncertainty: from the stamp of the state a
+them, ``joint_delay``) and reports it with its uncertainty: from the stamp of the state a
 command answers to the instant it acts at the joints. It refuses, saying why, rather than guess
 (too few informative steps, too uncertain, steps that disagree). Ends with zero torque (also on
 Ctrl-C and on an abort). Aborts with zero torque when a joint gets faster than ``--max-speed``.
@@ -22,12 +22,16 @@ import sys
 
 import numpy as np
 
-from delay_rl_ros.core.delay_identification import (
+from delay_rl_ros.core.envs.two_link_arm import ArmParameters
+from delay_rl_ros.core.identification.delay_identification import (
     IdentifierConfig,
     warm_up,
 )
-from delay_rl_ros.core.envs.two_link_arm import ArmParameters
-from delay_rl_ros.core.learner_parameters import ARM_FIELDS, ARM_FIELDS_DEFAULT, model_parameters
+from delay_rl_ros.core.live.learner_parameters import (
+    ARM_FIELDS,
+    ARM_FIELDS_DEFAULT,
+    model_parameters,
+)
 
 MIN_IDENTIFIED = 10
 
@@ -98,7 +102,7 @@ def _check(args) -> IdentifierConfig:
 
 def run(args) -> int:
     config = _check(args)
-    from delay_rl_ros.core.identify_run import IdentifyPlan
+    from delay_rl_ros.core.identification.identify_run import IdentifyPlan
     from delay_rl_ros.nodes.common import run_node
     from delay_rl_ros.nodes.identify_node import IdentifyNode
 

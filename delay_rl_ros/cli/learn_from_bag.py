@@ -57,7 +57,10 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from delay_rl_ros.analysis import RunTopics
     from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
-    from delay_rl_ros.core.learner_parameters import command_line_overrides, load_learner_parameters
+    from delay_rl_ros.core.live.learner_parameters import (
+        command_line_overrides,
+        load_learner_parameters,
+    )
 
     overrides = command_line_overrides(args.algorithm, args.param)
     params, warnings = load_learner_parameters(args.params_file, overrides)

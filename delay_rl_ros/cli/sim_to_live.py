@@ -69,7 +69,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from delay_rl_ros.core.agents import Method
+    from delay_rl_ros.core.learning.agents import Method
     from delay_rl_ros.experiments.sim_to_live import Plan, report_again, run_session
 
     if args.report_again:

@@ -59,7 +59,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from delay_rl_ros.core.agents import Method
+    from delay_rl_ros.core.learning.agents import Method
     from delay_rl_ros.experiments.sim_to_real import StudyPlan, print_table, report_again, run_study
 
     if args.report_again:

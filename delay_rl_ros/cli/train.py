@@ -120,7 +120,7 @@ def resolve_delays(args):
 def arm_description(args, params: dict):
     """The arm trained on: None (the paper's arm as the parameters set it up), or the
     MuJoCo model's with --description's keys over it (one-line errors)."""
-    from delay_rl_ros.core.arm_description import ArmDescription
+    from delay_rl_ros.core.arm.arm_description import ArmDescription
 
     if args.plant == "analytic" and (args.model or args.joints):
         raise UsageError("--model and --joints are for --plant mujoco")
@@ -144,8 +144,11 @@ def arm_description(args, params: dict):
 
 
 def learner_params(args) -> dict:
-    from delay_rl_ros.core.agents import Method
-    from delay_rl_ros.core.learner_parameters import command_line_overrides, load_learner_parameters
+    from delay_rl_ros.core.learning.agents import Method
+    from delay_rl_ros.core.live.learner_parameters import (
+        command_line_overrides,
+        load_learner_parameters,
+    )
 
     overrides = command_line_overrides(args.method, args.param)
     if args.table_size is not None:
@@ -163,7 +166,7 @@ def learner_params(args) -> dict:
         Method.parse(params["algorithm"])
     except ValueError as exc:
         raise UsageError(f"--method: {exc}") from None
-    from delay_rl_ros.core.learner_parameters import build_learner
+    from delay_rl_ros.core.live.learner_parameters import build_learner
 
     build_learner(params | {"table_size": 2**10})  # every other parameter checked, cheaply
     return params
@@ -192,7 +195,7 @@ def run(args) -> int:
                      joints=tuple(args.joints), description=description,
                      randomize=args.randomize)
     if description is not None:
-        from delay_rl_ros.core.learner_parameters import build_learner
+        from delay_rl_ros.core.live.learner_parameters import build_learner
         from delay_rl_ros.experiments.train import check_layout
 
         try:

@@ -16,14 +16,16 @@ import numpy as np
 def warmup() -> float:
     """Run each kernel once on representative inputs; returns the seconds it took."""
     t0 = time.perf_counter()
-    from delay_rl_ros.core.agents import TDAgent
-    from delay_rl_ros.core.delay_identification import warm_up as warm_up_identification
-    from delay_rl_ros.core.effective_action import effective_action
     from delay_rl_ros.core.envs.two_link_arm import torque_grid
     from delay_rl_ros.core.envs.wmaze import LARGE_WMAZE
-    from delay_rl_ros.core.q_functions import TabularQ
+    from delay_rl_ros.core.identification.delay_identification import (
+        warm_up as warm_up_identification,
+    )
+    from delay_rl_ros.core.learning.agents import TDAgent
+    from delay_rl_ros.core.learning.q_functions import TabularQ
     from delay_rl_ros.core.runs.arm import paper_arm_q, run_arm
     from delay_rl_ros.core.runs.wmaze import run_wmaze
+    from delay_rl_ros.core.timing.effective_action import effective_action
 
     q = paper_arm_q(table_size=2**12)
     agent = TDAgent(q, "dSARSA(0.92)", alpha=0.4, gamma=0.98, epsilon=0.05, seed=0)

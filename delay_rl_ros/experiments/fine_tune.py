@@ -23,19 +23,19 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.core.arm_description import ArmDescription
-from delay_rl_ros.core.checkpoint import (
+from delay_rl_ros.core.arm.arm_description import ArmDescription
+from delay_rl_ros.core.arm.plant import EventDrivenPlant
+from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
+from delay_rl_ros.core.live.checkpoint import (
     arm_metadata,
     arm_notes,
     checkpoint_state,
     resume_learner,
     save_checkpoint,
 )
-from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
-from delay_rl_ros.core.journal import RESET_DONE
-from delay_rl_ros.core.learner_loop import NS, LoopIO
-from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
-from delay_rl_ros.core.plant import EventDrivenPlant
+from delay_rl_ros.core.live.journal import RESET_DONE
+from delay_rl_ros.core.live.learner_loop import NS, LoopIO
+from delay_rl_ros.core.live.learner_parameters import build_loop, load_learner_parameters
 from delay_rl_ros.core.plants.knobs import SensorKnobs, SensorModel
 
 

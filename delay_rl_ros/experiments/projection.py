@@ -25,7 +25,7 @@ import numpy as np
 
 from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY, PAPER_DELAY_STEPS
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.experiments.delays import constant_delay
 from delay_rl_ros.experiments.stats import holm, welch_ttest
 from delay_rl_ros.experiments.train import TrainSpec, sim_start_states, train_run

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from delay_rl_ros.core.agents import Method
+from delay_rl_ros.core.learning.agents import Method
 from delay_rl_ros.experiments.runner import JobResult, csv_columns
 from delay_rl_ros.experiments.specs import Job
 

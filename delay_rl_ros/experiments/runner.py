@@ -54,7 +54,7 @@ class JobResult:
     returns: np.ndarray | None = None  # arm: return of each episode
     mean_delay_s: float = float("nan")  # arm: mean command delay actually simulated
     steps: int = -1  # arm: agent+environment steps done (absorbing episodes end early)
-    tiles: dict | None = None  # arm: hash-table census (core.tile_coding.census_stats)
+    tiles: dict | None = None  # arm: hash-table census (core.learning.tile_coding.census_stats)
 
     def tail_performance(self, steps: int) -> float:
         """Fig. 3's measure: mean of the evaluations in the last half of learning."""
@@ -112,8 +112,8 @@ def _execute_on_plant(job: Job, t0: float) -> JobResult:
     job's tile widths; on the analytic engine the returns are ``run_arm``'s bit for bit."""
     import math
 
-    from delay_rl_ros.core.agents import Method
-    from delay_rl_ros.core.arm_description import PAPER_ARM, ArmDescription
+    from delay_rl_ros.core.arm.arm_description import PAPER_ARM, ArmDescription
+    from delay_rl_ros.core.learning.agents import Method
     from delay_rl_ros.core.plants import AnalyticEngine, make_engine
     from delay_rl_ros.core.runs.plant_arm import plant_engine, run_plant_arm
 

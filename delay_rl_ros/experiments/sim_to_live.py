@@ -197,8 +197,8 @@ def offline_resampled(checkpoint: Path, method: str, measured: DelayDistribution
     """The sim-to-sim baseline: the same policy, the same start states, offline at the
     measured distribution, but other delay draws (``seeds``): how much of a live/offline gap
     the delay noise alone makes on this chaotic task."""
-    from delay_rl_ros.core.checkpoint import resume_learner
-    from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
+    from delay_rl_ros.core.live.checkpoint import resume_learner
+    from delay_rl_ros.core.live.learner_parameters import build_learner, load_learner_parameters
     from delay_rl_ros.experiments.train import evaluate, sim_start_states
 
     p, _ = load_learner_parameters(None, dict(params or {}) | {"algorithm": method})
@@ -233,7 +233,7 @@ def _train_job(params: dict, delays: DelayDistribution, episodes: int, seed: int
     """Train one policy (the best of ``runs`` seeds by a greedy evaluation on 100 *other*
     start states, so the choice is not fitted to the live episodes'); its greedy returns at
     the delay trained at and at the measured one, from the live deployment's start states."""
-    from delay_rl_ros.core.checkpoint import save_checkpoint
+    from delay_rl_ros.core.live.checkpoint import save_checkpoint
     from delay_rl_ros.experiments.train import (
         TrainSpec,
         checkpoint_of,
@@ -331,7 +331,7 @@ class Plan:
 def run_session(plan: Plan) -> dict:
     """All three phases; writes ``summary.json``, ``deployments.csv`` and ``sim_to_live.png``
     to ``plan.out`` and returns the summary."""
-    from delay_rl_ros.core.learner_parameters import load_learner_parameters
+    from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
     from delay_rl_ros.experiments.delays import delays_from
 
     out = plan.out
@@ -414,13 +414,13 @@ def _slug(method: str) -> str:
 
 def control_period_of(params: dict | None = None) -> float:
     """The learner's control period h (s) with the plan's parameters."""
-    from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+    from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 
     return float((LEARNER_DEFAULTS | (params or {}))["control_period"])
 
 
 def episode_steps_of(params: dict | None = None) -> int:
-    from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+    from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 
     p = LEARNER_DEFAULTS | (params or {})
     return max(1, round(p["episode_duration"] / control_period_of(params)))
@@ -595,8 +595,8 @@ def report_again(out: Path) -> dict:
     """Rebuild a finished session's report from its folder (``summary.json``,
     ``deployments.csv``, the checkpoints and the live runs' ``control_delay.csv``),
     re-running the offline evaluations (at the measured distribution, other delay draws)."""
-    from delay_rl_ros.core.checkpoint import resume_learner
-    from delay_rl_ros.core.learner_parameters import build_learner, load_learner_parameters
+    from delay_rl_ros.core.live.checkpoint import resume_learner
+    from delay_rl_ros.core.live.learner_parameters import build_learner, load_learner_parameters
     from delay_rl_ros.experiments.delays import delays_from
     from delay_rl_ros.experiments.train import evaluate, sim_start_states
 

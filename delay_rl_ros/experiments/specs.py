@@ -16,8 +16,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from delay_rl_ros.core.agents import Method
 from delay_rl_ros.core.envs.two_link_arm import GOAL_PROTOCOLS
+from delay_rl_ros.core.learning.agents import Method
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS
 
 WMAZE_FIGURES = ("3", "4")
@@ -310,7 +310,7 @@ def _validate_plant(cfg: ExperimentConfig) -> None:
         raise ConfigError(f"--methods: {', '.join(hybrid)}: the hybrid runs on the jitted "
                           "analytic arm only (not --plant mujoco or --randomize)")
     if cfg.plant == "mujoco":
-        from delay_rl_ros.core.arm_description import ArmDescription
+        from delay_rl_ros.core.arm.arm_description import ArmDescription
         from delay_rl_ros.core.plants import make_engine
 
         try:

@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.core.arm_description import ArmDescription
-from delay_rl_ros.core.checkpoint import arm_metadata, checkpoint_state, save_checkpoint
-from delay_rl_ros.core.learner_parameters import build_learner
-from delay_rl_ros.core.live_learner import LiveLearner
-from delay_rl_ros.core.plant import random_start_state
+from delay_rl_ros.core.arm.arm_description import ArmDescription
+from delay_rl_ros.core.arm.plant import random_start_state
+from delay_rl_ros.core.live.checkpoint import arm_metadata, checkpoint_state, save_checkpoint
+from delay_rl_ros.core.live.learner_parameters import build_learner
+from delay_rl_ros.core.live.live_learner import LiveLearner
 from delay_rl_ros.core.runs.arm import run_arm
 from delay_rl_ros.experiments.backends import BackendError, BackendSpec, open_backend
 from delay_rl_ros.experiments.delays import DelayDistribution

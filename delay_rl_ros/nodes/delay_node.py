@@ -3,7 +3,7 @@
 Like ``topic_tools``' relay/delay nodes it never deserialises: the message type is taken from the
 graph (the publishers on ``input_topic``, or the ``type`` parameter), the subscription is
 ``raw=True`` and the serialized CDR bytes are republished unchanged. The release schedule
-(delay, jitter, order, drop, overflow) is ``delay_rl_ros.core.delay_queue.DelayQueue``.
+(delay, jitter, order, drop, overflow) is ``delay_rl_ros.core.timing.delay_queue.DelayQueue``.
 
 Timing: release times are on the node clock (so ``use_sim_time`` delays in /clock time) or, with
 ``use_wall_clock``, on the steady clock. A message is due ``delay`` after DDS received it (the
@@ -28,7 +28,7 @@ dropped_overflow, dropped_malformed, publish_errors, the queue depth and the rel
 
 # A little under 400 lines: one node whose receive callback, release thread (or re-armed timer) and
 # clock-jump handling share one queue under one condition variable, so they stay in one class; the
-# schedule itself (delay, jitter, order, drops) is ROS-free in ``core.delay_queue``.
+# schedule itself (delay, jitter, order, drops) is ROS-free in ``core.timing.delay_queue``.
 # (A comment, not the docstring: the docstring is the node's --help.)
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
 from rclpy.duration import Duration
 
-from delay_rl_ros.core.delay_queue import (
+from delay_rl_ros.core.timing.delay_queue import (
     PARAMETERS,
     RUNTIME_VALIDATORS,
     DelayQueue,

@@ -1,7 +1,7 @@
 """identify_node: ``delay-rl identify``'s ROS side — excite a ros2_control arm, read its states.
 
 Publishes ``effort_controller/commands`` (std_msgs/Float64MultiArray, the controller's joint
-order) and reads ``joint_states``; everything else is ``core.identify_run.IdentifyRun``. It
+order) and reads ``joint_states``; everything else is ``identify_run.IdentifyRun``. It
 stops itself when the run is over (``report`` then holds the result), on ``timeout`` without
 states or without a subscriber, and on SIGINT/SIGTERM; on every way out its last command is
 zero torque, published reliably and waited for (``run_node`` keeps the context alive for it).
@@ -15,8 +15,8 @@ from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from delay_rl_ros.core.delay_identification import IdentifierConfig
-from delay_rl_ros.core.identify_run import IdentifyPlan, IdentifyRun
+from delay_rl_ros.core.identification.delay_identification import IdentifierConfig
+from delay_rl_ros.core.identification.identify_run import IdentifyPlan, IdentifyRun
 from delay_rl_ros.nodes.common import DelayRlNode, sensor_qos
 
 #: How long the last zero-torque command may wait for its subscribers' acknowledgement.

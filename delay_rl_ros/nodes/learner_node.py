@@ -9,11 +9,11 @@ and ``estop`` (std_msgs/Bool: true latches zero torque until re-armed); publishe
 (std_msgs/Float64), ``learner/effective_action`` (sensor_msgs/JointState: stamp = step start
 t_k, effort = â_k), with ``delay_source: identify`` ``learner/identified_effect``
 (sensor_msgs/TimeReference), ``learner/journal`` (std_msgs/Int64MultiArray: every call of the
-learner loop with its clock readings, so that a bag replays bit for bit; core/journal.py) and
+learner loop with its clock readings, so that a bag replays bit for bit; core/live/journal.py) and
 ``/diagnostics``. Service ``~/arm`` (std_srvs/SetBool) disarms and re-arms. Between episodes it
 calls the simulator's ``reset`` service (std_srvs/Trigger).
 
-Everything between a message and a command is ``core.learner_loop.LearnerLoop``; this node
+Everything between a message and a command is ``core.live.learner_loop.LearnerLoop``; this node
 only adapts messages, timers and services to it and publishes its outbox.
 
 Zero torque (docs/REAL_ARM.md): commanded at each episode's end, when no state came for
@@ -37,21 +37,20 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
-from delay_rl_ros.core import journal
-from delay_rl_ros.core.checkpoint import (
+from delay_rl_ros.core.identification.delay_identification import warm_up as warm_up_identification
+from delay_rl_ros.core.live import journal
+from delay_rl_ros.core.live.checkpoint import (
     BackgroundSaver,
     checkpoint_state,
     describe_arm,
     resume_learner,
     save_checkpoint,
 )
-from delay_rl_ros.core.delay_identification import warm_up as warm_up_identification
-from delay_rl_ros.core.learner_loop import ZERO_TORQUE_FRAME, LearnerLoop, LoopIO
-from delay_rl_ros.core.learner_parameters import (
+from delay_rl_ros.core.live.learner_loop import ZERO_TORQUE_FRAME, LoopIO
+from delay_rl_ros.core.live.learner_parameters import (
     LEARNER_PARAMETERS,
     LIVE_LEARNER_PARAMETERS,
-    build_learner,
-    loop_config,
+    build_loop,
     warm_up,
 )
 from delay_rl_ros.graph import COMMAND_HISTORY
@@ -80,7 +79,11 @@ class LearnerNode(DelayRlNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__("learner_node", **node_kwargs)  # kwargs: context, overrides (bench)
         p = self.declare(LEARNER_PARAMETERS, LIVE_LEARNER_PARAMETERS)
-        learner = build_learner(p)  # the same construction as learn-from-bag
+        self._clock = self.get_clock()
+        # the same construction as learn-from-bag: build_loop
+        self.loop = build_loop(p, LoopIO(node_clock_ns=lambda: self._clock.now().nanoseconds,
+                                         send=self._send))
+        learner = self.loop.learner
         warm_up(p)  # load the jitted kernels now, not at the first observation
         if learner.identifier is not None:
             warm_up_identification()
@@ -90,9 +93,6 @@ class LearnerNode(DelayRlNode):
             raise ValueError(f"thread_priority must be in [0, 99], got {p['thread_priority']}")
         parse_cpu_list(p["cpu_affinity"])
         self.joint_names = list(p["joint_names"])
-        self._clock = self.get_clock()
-        self.loop = LearnerLoop(learner, loop_config(p), LoopIO(
-            node_clock_ns=lambda: self._clock.now().nanoseconds, send=self._send))
         self.learner = learner
         self.checkpoint = Path(p["checkpoint"]).expanduser() if p["checkpoint"] else None
         if self.checkpoint is not None and self.checkpoint.exists():

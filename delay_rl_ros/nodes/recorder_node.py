@@ -221,7 +221,7 @@ class RecorderNode(RelayNode):
         info = info if isinstance(info, dict) else {}
         recv = self.get_clock().now().nanoseconds if self._use_sim_time else 0
         if not recv:  # not on sim time, or before its first /clock (ROS time 0 until then):
-            # the receive time, on the system clock, where sim time starts (core/sim_clock.py)
+            # the receive time, on the system clock, where sim time starts (timing/sim_clock.py)
             recv = int(info.get("received_timestamp") or 0) or time.time_ns()
         pub = int(info.get("source_timestamp") or 0) or recv
         seq = int(info.get("publication_sequence_number") or 0)

@@ -1,7 +1,7 @@
 """sim_node: the two-link arm of Schuitema et al. 2010 as a live ROS 2 plant.
 
-A thin adapter around ``core.plant.EventDrivenPlant`` (the plant engines: ``core.plants``,
-analytic or MuJoCo) and ``core.sim_clock``; its parameters are ``core.sim_parameters``.
+A thin adapter around ``core.arm.plant.EventDrivenPlant`` (the plant engines: ``core.plants``,
+analytic or MuJoCo) and ``core.timing.sim_clock``; its parameters are ``core.arm.sim_parameters``.
 Publishes ``joint_states`` every ``publish_period`` of sim time (stamped at the measurement
 instant), ``actuation_echo`` per applied command (stamp = effect instant, ``time_ref`` = the
 command's stamp), ``/clock`` when ``real_time_factor`` ≠ 1 and ``/diagnostics``; subscribes
@@ -16,7 +16,7 @@ thread, the reality knobs and the profile in detail: docs/NODES.md, "sim_node in
 # About 530 lines on purpose: a fifth is the interface description above and the parameter
 # descriptions; the rest is one node class whose state thread and subscription callbacks share the
 # plant under one lock, so they are read together. What the node decides (dynamics, command
-# checks, watchdog, parameter validation) is already ROS-free in ``core.plant``.
+# checks, watchdog, parameter validation) is already ROS-free in ``core.arm.plant``.
 # (A comment, not the docstring: the docstring is the node's --help.)
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from delay_rl_ros.core.plant import (
+from delay_rl_ros.core.arm.plant import (
     TRIPPED,
     EventDrivenPlant,
     InvalidCommandError,
@@ -47,16 +47,16 @@ from delay_rl_ros.core.plant import (
     torque_from_array,
     torque_from_joint_state,
 )
+from delay_rl_ros.core.arm.sim_parameters import sim_config, sim_parameter_table
 from delay_rl_ros.core.plants import SensorModel
 from delay_rl_ros.core.plants.knobs import describe_knobs
-from delay_rl_ros.core.sim_clock import (
+from delay_rl_ros.core.timing.sim_clock import (
     JitterStats,
     SimClock,
     TickSchedule,
     seconds_to_ns,
     sleep_until,
 )
-from delay_rl_ros.core.sim_parameters import sim_config, sim_parameter_table
 from delay_rl_ros.nodes.common import (
     DelayRlNode,
     DropCounter,

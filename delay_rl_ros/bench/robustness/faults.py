@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from delay_rl_ros.bench.stack import Probe, Stack, _stamp
-from delay_rl_ros.core.checkpoint import load_checkpoint
+from delay_rl_ros.core.live.checkpoint import load_checkpoint
 
 KILL_ORDER = ("learner_node", "sim_node", "cmd_delay", "recorder_node")
 

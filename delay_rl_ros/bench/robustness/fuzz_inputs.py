@@ -97,7 +97,7 @@ def _checkpoint_nonsense(good: dict) -> list[bytes]:
     bad_shape = dict(good, weights=np.zeros(3))
     nan = dict(good, weights=np.full_like(good["weights"], np.nan))
     no_rng = {k: v for k, v in good.items() if k != "rng"}
-    from delay_rl_ros.core.checkpoint import checkpoint_bytes
+    from delay_rl_ros.core.live.checkpoint import checkpoint_bytes
 
     # old-format pickles (refused unless trusted), then the format's own nonsense
     return [pickle.dumps(x) for x in ([1, 2], "text", None, bad_shape)] + [
@@ -186,8 +186,8 @@ def fuzz(cases_per_kind: int, seed: int = 0, work: Path | None = None,
     takes that kind of file."""
     import numpy as np
 
-    from delay_rl_ros.core.checkpoint import save_checkpoint
-    from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS, build_learner
+    from delay_rl_ros.core.live.checkpoint import save_checkpoint
+    from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, build_learner
 
     rng = random.Random(seed)
     work = Path(tempfile.mkdtemp(prefix="fuzz_")) if work is None else work

@@ -36,10 +36,10 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray
 
 from delay_rl_ros.bench.stack import Probe, Stack
-from delay_rl_ros.core.checkpoint import load_checkpoint
 from delay_rl_ros.core.envs.two_link_arm import GOAL_REWARD, STEP_REWARD
-from delay_rl_ros.core.input_checks import MAX_ABS_STATE
-from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+from delay_rl_ros.core.live.checkpoint import load_checkpoint
+from delay_rl_ros.core.live.input_checks import MAX_ABS_STATE
+from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
 from delay_rl_ros.nodes.common import sensor_qos
 
 JOINTS = ["joint1", "joint2"]

@@ -117,9 +117,9 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
     """
     from delay_rl_ros.analysis.cdr import encode_int64_array
     from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm
-    from delay_rl_ros.core.journal import RESET_DONE
-    from delay_rl_ros.core.learner_loop import ZERO_TORQUE_FRAME, LoopIO
-    from delay_rl_ros.core.learner_parameters import build_loop, load_learner_parameters
+    from delay_rl_ros.core.live.journal import RESET_DONE
+    from delay_rl_ros.core.live.learner_loop import ZERO_TORQUE_FRAME, LoopIO
+    from delay_rl_ros.core.live.learner_parameters import build_loop, load_learner_parameters
 
     p, _ = load_learner_parameters(overrides={"seed": seed} | dict(params or {}))
     clock = [start_ns]  # the learner's node clock and wall clock: the simulated time
@@ -319,7 +319,7 @@ def run(quick: bool = False) -> dict:
     from delay_rl_ros.analysis.analyze import analyze_bag
     from delay_rl_ros.analysis.learn_from_bag import learn_from_run
     from delay_rl_ros.bag import open_bag
-    from delay_rl_ros.core.learner_parameters import load_learner_parameters
+    from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
 
     duration = 600.0 if quick else 3600.0
     repeats = 1 if quick else 3

@@ -18,10 +18,10 @@ import time
 import numpy as np
 
 from delay_rl_ros.bench.stats import load_average, summarize
-from delay_rl_ros.core.agents import TDAgent
-from delay_rl_ros.core.effective_action import effective_action
 from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
+from delay_rl_ros.core.learning.agents import TDAgent
 from delay_rl_ros.core.runs.arm import paper_arm_q, run_arm
+from delay_rl_ros.core.timing.effective_action import effective_action
 from delay_rl_ros.core.warmup import warmup
 
 

@@ -2,12 +2,12 @@
 
 Two sweeps. ``sensors`` (the MuJoCo arm of bench/mujoco_arm.py, a plant that is not our model,
 behind a 36 ms command-path latency, ``delay-rl identify``'s excitation): the error of the joint
-delay estimate (core/joint_delay.py) against position noise, encoder quantization, Coulomb
+delay estimate (identification/joint_delay.py) against position noise, encoder quantization, Coulomb
 friction, motor lag and the channels reported, one factor at a time around the goal case (12-bit
 encoder + 1 mrad noise at 500 Hz, positions only). ``plant_core`` (below): per-command
 identification on the simulator's own plant.
 
-The plant core the simulator node runs (``core.plant.EventDrivenPlant``, the arm of eq. 13) is
+The plant core the simulator node runs (``core.arm.plant.EventDrivenPlant``, the arm of eq. 13) is
 driven by random commands from the 5×5 torque grid every h = 0.05 s (an exploring learner),
 each taking effect ``d_k = max(0, d + U(−J, J))`` after its stamp; joint positions are sampled at
 100 or 500 Hz with Gaussian noise and fed, with the commands, to ``DelayIdentifier``; the
@@ -28,10 +28,10 @@ import time
 
 import numpy as np
 
-from delay_rl_ros.core.delay_estimation import DelayEstimator
-from delay_rl_ros.core.delay_identification import DelayIdentifier, IdentifierConfig
+from delay_rl_ros.core.arm.plant import EventDrivenPlant, random_start_state
 from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm, torque_grid
-from delay_rl_ros.core.plant import EventDrivenPlant, random_start_state
+from delay_rl_ros.core.identification.delay_identification import DelayIdentifier, IdentifierConfig
+from delay_rl_ros.core.timing.delay_estimation import DelayEstimator
 
 DELAYS = (0.010, 0.025, 0.037, 0.050, 0.075, 0.090)
 JITTERS = (0.0, 0.010)
@@ -138,10 +138,10 @@ def simulate_mujoco(latency: float, sensors, steps: int = 121, friction: float =
     arm (bench/mujoco_arm.py); per command the identification and the joint estimate after it.
 
     The truth a delay is scored against is the equivalent dead time ``latency + motor_lag``
-    (core/joint_delay.py: what the effective action needs; the applied instants are on the
+    (identification/joint_delay.py: what the effective action needs; the applied instants are on the
     physics grid, within 0.25 ms of ``t + latency``)."""
     from delay_rl_ros.bench.mujoco_arm import MujocoArm
-    from delay_rl_ros.core.delay_identification import excitation_torques
+    from delay_rl_ros.core.identification.delay_identification import excitation_torques
 
     plant = MujocoArm(latency, sensors, motor_lag=motor_lag, friction=friction, seed=seed)
     if excitation == "identify":

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from delay_rl_ros.core.learner_parameters import load_learner_parameters
+from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
 from delay_rl_ros.experiments.delays import empirical_delay
 from delay_rl_ros.experiments.train import CHUNK_EPISODES, TrainSpec, train_run
 

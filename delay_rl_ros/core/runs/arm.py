@@ -43,8 +43,6 @@ import math
 import numba
 import numpy as np
 
-from delay_rl_ros.core.agents import Method
-from delay_rl_ros.core.effective_action import constant_delay_effective_action, split_delay
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
     DEFAULT_H,
@@ -58,12 +56,13 @@ from delay_rl_ros.core.envs.two_link_arm import (
     is_absorbing,
     torque_grid,
 )
-from delay_rl_ros.core.learning_step import (
+from delay_rl_ros.core.learning.agents import Method
+from delay_rl_ros.core.learning.learning_step import (
     coding_of,
     learning_step,
     pair_features,
 )
-from delay_rl_ros.core.q_functions import (
+from delay_rl_ros.core.learning.q_functions import (
     HybridTileQ,
     TileCodedQ,
     predicted_effective_grid,
@@ -71,8 +70,14 @@ from delay_rl_ros.core.q_functions import (
     tile_q_features,
     tile_q_grid_values,
 )
-from delay_rl_ros.core.td import clear_traces, epsilon_greedy, trace_capacity
-from delay_rl_ros.core.tile_coding import TILE_ID_MASK, census_add, census_new, census_stats
+from delay_rl_ros.core.learning.td import clear_traces, epsilon_greedy, trace_capacity
+from delay_rl_ros.core.learning.tile_coding import (
+    TILE_ID_MASK,
+    census_add,
+    census_new,
+    census_stats,
+)
+from delay_rl_ros.core.timing.effective_action import constant_delay_effective_action, split_delay
 
 EFFECTIVE_MEASURED = 0
 EFFECTIVE_CONSTANT = 1

@@ -25,9 +25,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-from delay_rl_ros.core.agents import Method
-from delay_rl_ros.core.arm_description import PAPER_ARM, ArmDescription
-from delay_rl_ros.core.effective_action import split_delay
+from delay_rl_ros.core.arm.arm_description import PAPER_ARM, ArmDescription
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
     DEFAULT_H,
@@ -37,9 +35,11 @@ from delay_rl_ros.core.envs.two_link_arm import (
     is_absorbing,
     wrap_angle,
 )
-from delay_rl_ros.core.learning_step import coding_of, learning_step, pair_features
+from delay_rl_ros.core.learning.agents import Method
+from delay_rl_ros.core.learning.learning_step import coding_of, learning_step, pair_features
+from delay_rl_ros.core.learning.q_functions import tile_q_grid_values
+from delay_rl_ros.core.learning.td import clear_traces, epsilon_greedy, trace_capacity
 from delay_rl_ros.core.plants.knobs import PlantKnobs
-from delay_rl_ros.core.q_functions import tile_q_grid_values
 from delay_rl_ros.core.runs.arm import (
     EFFECTIVE_CONSTANT,
     EFFECTIVE_MEASURED,
@@ -48,7 +48,7 @@ from delay_rl_ros.core.runs.arm import (
     _step_segments,
     grid_row,
 )
-from delay_rl_ros.core.td import clear_traces, epsilon_greedy, trace_capacity
+from delay_rl_ros.core.timing.effective_action import split_delay
 
 # ints[] slots of the loop state kept between the jitted calls
 _PEND, _M, _A, _K = 0, 1, 2, 3

@@ -12,10 +12,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from delay_rl_ros.core.agents import Method
 from delay_rl_ros.core.envs.wmaze import GridMaze, maze_step
-from delay_rl_ros.core.learning_step import CODING_SELECTED, NO_FEATURES, learning_step
-from delay_rl_ros.core.td import argmax_random_ties, clear_traces, epsilon_greedy, trace_capacity
+from delay_rl_ros.core.learning.agents import Method
+from delay_rl_ros.core.learning.learning_step import CODING_SELECTED, NO_FEATURES, learning_step
+from delay_rl_ros.core.learning.td import (
+    argmax_random_ties,
+    clear_traces,
+    epsilon_greedy,
+    trace_capacity,
+)
 
 N_ACTIONS = 4
 

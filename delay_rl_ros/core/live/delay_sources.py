@@ -21,8 +21,8 @@ and the placement of a command on the learner's timeline (``effective_action``):
 
 from __future__ import annotations
 
-from delay_rl_ros.core.delay_estimation import estimated_delay
-from delay_rl_ros.core.delay_identification import DelayIdentifier
+from delay_rl_ros.core.identification.delay_identification import DelayIdentifier
+from delay_rl_ros.core.timing.delay_estimation import estimated_delay
 
 EFFECTIVE_ACTIONS = ("measured", "median")
 

@@ -1,6 +1,6 @@
 """The learner's journal: every call of the learner loop with the clock readings it used.
 
-ROS-free. ``LearnerLoop`` (``core/learner_loop.py``) is a deterministic function of its calls
+ROS-free. ``LearnerLoop`` (``core/live/learner_loop.py``) is a deterministic function of its calls
 and of the clock readings it takes (the node clock for stamp checks and send times, the wall
 clock for the watchdog and reset timeouts, ``perf_counter`` for compute times). The journal
 records exactly those, one fixed-width entry per call, in the order the loop received them;

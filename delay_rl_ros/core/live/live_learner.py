@@ -15,7 +15,7 @@ first; updates run after, off the observation→command path.
 
 Delay sources (``delay_source``: echo, estimate, fixed, identify) and the placement of a command
 on the timeline (``effective_action``: measured, median) are the objects of
-``core.delay_sources``, which says what each one does; identification feeds every joint state,
+``core.live.delay_sources``, which says what each one does; identification feeds every joint state,
 at whatever rate, to ``measurement``, and an identified effect instant is used exactly as an
 echo (a command whose effect cannot be identified is placed at ``t`` + the running estimate).
 
@@ -38,17 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from delay_rl_ros.core.agents import AugmentedState, TDAgent
-from delay_rl_ros.core.arm_description import ArmDescription
-from delay_rl_ros.core.delay_estimation import (
-    DEFAULT_DELAY_WINDOW,
-    DEFAULT_ECHO_TIMEOUT,
-    DelayEstimator,
-)
-from delay_rl_ros.core.delay_identification import Identification, IdentifierConfig
-from delay_rl_ros.core.delay_sources import DELAY_SOURCES as SOURCE_CLASSES
-from delay_rl_ros.core.delay_sources import EFFECTIVE_ACTIONS, make_delay_source, placement
-from delay_rl_ros.core.effective_action import ActionTimeline, split_delay
+from delay_rl_ros.core.arm.arm_description import ArmDescription
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
     DEFAULT_H,
@@ -57,6 +47,16 @@ from delay_rl_ros.core.envs.two_link_arm import (
     PAPER_DELAY_STEPS,
     arm_goal_step,
 )
+from delay_rl_ros.core.identification.delay_identification import Identification, IdentifierConfig
+from delay_rl_ros.core.learning.agents import AugmentedState, TDAgent
+from delay_rl_ros.core.live.delay_sources import DELAY_SOURCES as SOURCE_CLASSES
+from delay_rl_ros.core.live.delay_sources import EFFECTIVE_ACTIONS, make_delay_source, placement
+from delay_rl_ros.core.timing.delay_estimation import (
+    DEFAULT_DELAY_WINDOW,
+    DEFAULT_ECHO_TIMEOUT,
+    DelayEstimator,
+)
+from delay_rl_ros.core.timing.effective_action import ActionTimeline, split_delay
 
 DELAY_SOURCES = tuple(SOURCE_CLASSES)
 

@@ -2,7 +2,7 @@
 
 ``learner_node`` feeds a ``LearnerLoop`` its messages (joint states, echoes), its timer ticks
 and service results, and publishes what the loop puts in its ``Outbox``; ``learn-from-bag``
-feeds a new loop the recorded journal (``core/journal.py``) and gets the same learner, bit for
+feeds a new loop the recorded journal (``core/live/journal.py``) and gets the same learner, bit for
 bit, because it is the same code fed the same calls and clock readings.
 
 One call, ``state``, is the observation→command path (docs/DESIGN.md §2):
@@ -37,17 +37,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from delay_rl_ros.core import journal
-from delay_rl_ros.core.control_sampler import ControlSampler
-from delay_rl_ros.core.input_checks import (
+from delay_rl_ros.core.live import journal
+from delay_rl_ros.core.live.control_sampler import ControlSampler
+from delay_rl_ros.core.live.input_checks import (
     RESTART,
     InputError,
     JointStateReader,
     StampGate,
     check_echo,
 )
-from delay_rl_ros.core.joint_state_filter import JointStateFilter, continuous_flags
-from delay_rl_ros.core.live_learner import LiveLearner, Step
+from delay_rl_ros.core.live.joint_state_filter import JointStateFilter, continuous_flags
+from delay_rl_ros.core.live.live_learner import LiveLearner, Step
 
 NS = 1_000_000_000
 #: ``header.frame_id`` of the learner's zero-torque safety commands (they answer no state).

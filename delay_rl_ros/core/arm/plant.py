@@ -56,7 +56,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
 )
 from delay_rl_ros.core.plants import PLANTS, PlantEngine, PlantKnobs, SensorKnobs
 from delay_rl_ros.core.plants.analytic import AnalyticEngine
-from delay_rl_ros.core.sim_clock import NS_PER_S, seconds_to_ns
+from delay_rl_ros.core.timing.sim_clock import NS_PER_S, seconds_to_ns
 from delay_rl_ros.core.validation import finite_number
 
 N_JOINTS = 2
@@ -573,7 +573,7 @@ class SimConfig:
         if self.start_state:
             return np.array(self.start_state, dtype=np.float64)
         if self.start_distribution == "model":
-            from delay_rl_ros.core.arm_description import ArmDescription
+            from delay_rl_ros.core.arm.arm_description import ArmDescription
 
             if engine is None:
                 raise ValueError("start_distribution model: the start needs the plant engine")

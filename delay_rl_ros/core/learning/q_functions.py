@@ -11,9 +11,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from delay_rl_ros.core.effective_action import split_delay
-from delay_rl_ros.core.td import q_value
-from delay_rl_ros.core.tile_coding import (
+from delay_rl_ros.core.learning.td import q_value
+from delay_rl_ros.core.learning.tile_coding import (
     TileCoder,
     action_coordinates,
     grid_coordinates,
@@ -21,6 +20,7 @@ from delay_rl_ros.core.tile_coding import (
     scale_point,
     tile_features,
 )
+from delay_rl_ros.core.timing.effective_action import split_delay
 
 
 class TabularQ:

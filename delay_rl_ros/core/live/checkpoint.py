@@ -156,8 +156,8 @@ def load_agent_checkpoint(path: Path, agent, trust_pickle: bool = False) -> dict
 def policy_metadata(params: dict[str, Any]) -> dict[str, Any]:
     """What a policy trained with the learner parameters ``params`` is for: the entries that
     fix the meaning of its weights and of its task (``check_compatible`` compares them)."""
-    from delay_rl_ros.core.agents import Method
-    from delay_rl_ros.core.learner_parameters import ARM_FIELDS, learner_torque_grid
+    from delay_rl_ros.core.learning.agents import Method
+    from delay_rl_ros.core.live.learner_parameters import ARM_FIELDS, learner_torque_grid
 
     method = Method.parse(params["algorithm"])
     return {
@@ -411,7 +411,7 @@ def _trained_for(state: dict) -> dict | None:
         return state["trained_for"]
     offline = state.get("trained_offline")
     if isinstance(offline, dict) and isinstance(offline.get("params"), dict):
-        from delay_rl_ros.core.learner_parameters import LEARNER_DEFAULTS
+        from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS
         try:
             return policy_metadata(LEARNER_DEFAULTS | offline["params"])
         except (KeyError, TypeError, ValueError):

@@ -16,13 +16,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from delay_rl_ros.core.control_sampler import ControlSampler
-from delay_rl_ros.core.delay_identification import (
+from delay_rl_ros.core.identification.delay_identification import (
     DelayIdentifier,
     IdentifierConfig,
     excitation_torques,
 )
-from delay_rl_ros.core.input_checks import InputError, JointStateReader
+from delay_rl_ros.core.live.control_sampler import ControlSampler
+from delay_rl_ros.core.live.input_checks import InputError, JointStateReader
 
 NS = 1_000_000_000
 

@@ -2,12 +2,12 @@
 
 About 580 lines: one method. The derivation and assumptions below, the numba cost kernel (eq. I3),
 the rule that picks the minimum and the online ``DelayIdentifier`` (which also feeds the joint
-estimate of core/joint_delay.py and decides, per command, between its own kink and the joint
+estimate of joint_delay.py and decides, per command, between its own kink and the joint
 delay) are read and tested together; separating the cost from the rule that reads it would split
 one idea.
 
 Two layers. Per command (eqs. I1–I3 below): exact without noise and it follows jitter, but a
-real encoder's noise hides one step's kink. Jointly (core/joint_delay.py, eqs. J1–J3): one delay
+real encoder's noise hides one step's kink. Jointly (joint_delay.py, eqs. J1–J3): one delay
 fitted to the last ``joint_steps`` torque steps, with a bootstrap uncertainty or a refusal. A
 command's own kink is used when it agrees with a confident joint estimate (within
 ``jitter_tolerance`` and 3 standard errors) or, before there is one, when it is beyond doubt
@@ -72,7 +72,7 @@ import numba
 import numpy as np
 
 from delay_rl_ros.core.envs.two_link_arm import TORQUE_LIMITS, VELOCITY_LIMIT, ArmParameters
-from delay_rl_ros.core.joint_delay import (
+from delay_rl_ros.core.identification.joint_delay import (
     JointDelayEstimator,
     JointEstimate,
     friction_regressors,
@@ -128,7 +128,7 @@ class IdentifierConfig:
     arm: ArmParameters | ModelParameters = field(default_factory=ArmParameters)
     buffer_seconds: float = 1.0
     joint_window: float = 0.08
-    """W of the joint estimate's fit (core/joint_delay.py, eq. J1); at least 5 sample periods."""
+    """W of the joint estimate's fit (joint_delay, eq. J1); at least 5 sample periods."""
     joint_resolution: float = 0.001
     """Grid step of the joint estimate's candidate delays (refined below it by a parabola; the
     summed cost is smooth, and the grid sets its cost: ~3 ms of computing per step at 1 ms)."""
@@ -147,7 +147,7 @@ class IdentifierConfig:
     effect instant directly."""
     friction: bool = True
     """Fit a Coulomb friction per joint (F ≥ 0) in the joint estimate: its step at each velocity
-    reversal is a kink of its own (core/joint_delay.py, ``friction_regressors``)."""
+    reversal is a kink of its own (core/identification/joint_delay.py, ``friction_regressors``)."""
     sure_cost_ratio: float = 0.05
     """Before the joint estimate is confident, a command's own kink is taken only if it cuts
     the residual variance to this fraction or less (noise-free data; under noise a kink passing
@@ -194,7 +194,7 @@ class Identification:
     """Identified ``ê_k`` (None: not identified)."""
     reason: str = "identified"
     """``identified`` (its own kink, eq. I3), ``joint`` (stamp + the joint delay estimate,
-    core/joint_delay.py), ``no torque change``, ``rejected`` (no kink of its own and no
+    identification/joint_delay.py), ``no torque change``, ``rejected`` (no kink of its own and no
     confident joint estimate), ``velocity limit`` or ``no data``."""
     cost_ratio: float = math.nan
     uncertainty: float = math.nan
@@ -342,7 +342,7 @@ class DelayIdentifier:
     effort: 2 values each, NaN where the hardware has none), ``add_command(stamp, torque)`` for
     every command sent (``stamp``: the observation it answers), ``poll()`` returns the commands
     whose window of candidates the states now cover, oldest first. Every torque step also feeds
-    the joint estimate (``joint``, core/joint_delay.py); once it is confident, a command without
+    the joint estimate (``joint``, joint_delay.py); once it is confident, a command without
     an acceptable kink of its own is placed at ``stamp + d̂`` (reason ``joint``).
     """
 

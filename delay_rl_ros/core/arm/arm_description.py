@@ -211,7 +211,7 @@ class ArmDescription:
     def q_function(self, aug_m: int = 0, n_tilings: int = 16, table_size: int = 2**22):
         """The tile-coded Q of this arm (for the paper's arm ``runs.arm.paper_arm_q``'s);
         the augmented state adds one 1 N·m tile per previous torque of each joint."""
-        from delay_rl_ros.core.q_functions import TileCodedQ
+        from delay_rl_ros.core.learning.q_functions import TileCodedQ
 
         n = self.n_joints
         widths = list(self.state_widths()) + [ACTION_TILE_WIDTH] * (n * aug_m)

@@ -47,7 +47,7 @@ class JointStateReader:
 
     ``estimate_velocity``: a velocity may be missing (an empty ``velocity`` array) or NaN, as
     ros2_control's ``joint_state_broadcaster`` sends it for joints without a velocity
-    interface; it is returned as NaN for ``JointStateFilter`` (core/joint_state_filter.py) to
+    interface; it is returned as NaN for ``JointStateFilter`` (core/live/joint_state_filter.py) to
     fill in. Positions must still be finite. Without it, both are refused as before.
     """
 

@@ -26,8 +26,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from delay_rl_ros.core.q_functions import tile_q_features
-from delay_rl_ros.core.td import q_value, td_lambda_update
+from delay_rl_ros.core.learning.q_functions import tile_q_features
+from delay_rl_ros.core.learning.td import q_value, td_lambda_update
 
 CODING_SELECTED = 0
 CODING_EFFECTIVE = 1

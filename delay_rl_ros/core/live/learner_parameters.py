@@ -17,8 +17,6 @@ from typing import Any
 import numpy as np
 import yaml
 
-from delay_rl_ros.core.agents import Method, check_rate, make_agent
-from delay_rl_ros.core.delay_identification import IdentifierConfig, ModelParameters
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
     GOAL_ANGLE,
@@ -28,13 +26,15 @@ from delay_rl_ros.core.envs.two_link_arm import (
     ArmParameters,
     torque_grid,
 )
-from delay_rl_ros.core.learner_loop import LearnerLoop, LoopConfig
-from delay_rl_ros.core.live_learner import LearnerConfig, LiveLearner
+from delay_rl_ros.core.identification.delay_identification import IdentifierConfig, ModelParameters
+from delay_rl_ros.core.learning.agents import Method, check_rate, make_agent
+from delay_rl_ros.core.live.learner_loop import LearnerLoop, LoopConfig
+from delay_rl_ros.core.live.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import STATE_WIDTHS, paper_arm_q
 from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST, read_yaml
 
 # The numbers are defined once: the arm's in core/envs/two_link_arm.py, the learner's timing in
-# LearnerConfig (core/live_learner.py); this table only names them as ROS parameters.
+# LearnerConfig (core/live/live_learner.py); this table only names them as ROS parameters.
 _CONFIG = LearnerConfig
 _LOOP = LoopConfig
 _IDENT = IdentifierConfig
@@ -137,7 +137,7 @@ LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "estimate_velocity": (_LOOP.estimate_velocity,
                           "velocities missing (an empty array) or NaN in joint_states — "
                           "hardware without a velocity interface — are estimated from the "
-                          "stamped positions (core/joint_state_filter.py); false: such a state "
+                          "stamped positions (live/joint_state_filter.py); false: such a state "
                           "is dropped"),
     "continuous_joints": (STRING_LIST, "joints whose positions come unwrapped (ros2_control's "
                                        "continuous joints): wrapped to (-π, π] before tile "
@@ -385,7 +385,7 @@ def build_learner(params: dict[str, Any]) -> LiveLearner:
                        epsilon=params["epsilon"],
                        seed=None if params["seed"] < 0 else params["seed"])
     learner = LiveLearner(agent, config)
-    learner.parameters = dict(params)  # what its checkpoints record (core/checkpoint.py)
+    learner.parameters = dict(params)  # what its checkpoints record (core/live/checkpoint.py)
     return learner
 
 

@@ -2,15 +2,15 @@
 
 ``sim_parameter_table`` maps each ROS parameter to (default, description); ``sim_config``
 turns the declared values into the ``SimConfig`` the plant is built from. The numbers are
-``SimConfig``'s and ``ArmParameters``' (core/plant.py, core/envs/two_link_arm.py).
+``SimConfig``'s and ``ArmParameters``' (core/arm/plant.py, core/envs/two_link_arm.py).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from delay_rl_ros.core.arm.plant import ROS2_CONTROL_PUBLISH_PERIOD, SimConfig
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters
-from delay_rl_ros.core.plant import ROS2_CONTROL_PUBLISH_PERIOD, SimConfig
 from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST
 
 ARM_FIELDS = ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from delay_rl_ros.core.learning_step import StepCoding
-from delay_rl_ros.core.td import (
+from delay_rl_ros.core.learning.learning_step import StepCoding
+from delay_rl_ros.core.learning.td import (
     EligibilityTraces,
     argmax_random_ties,
     epsilon_greedy,
