@@ -8,6 +8,7 @@ experiment checks that the runner writes the file and that recompute equals its 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +20,11 @@ from delay_rl_ros.experiments.compare import compare_groups
 from delay_rl_ros.experiments.results import final_arm, group_results, load_csv
 from delay_rl_ros.experiments.runner import JobResult, csv_columns, format_rows
 from delay_rl_ros.experiments.specs import Job
+from delay_rl_ros.experiments.stats import moving_average
 
 REPO = Path(__file__).resolve().parents[1]
 RUNS = REPO / "docs" / "results" / "runs"
+RESULTS_MD = REPO / "docs" / "RESULTS.md"
 
 
 def run_cli(capsys, *args: str) -> tuple[int, str]:
@@ -81,6 +84,56 @@ def test_published_fig3_fig4_numbers_recompute_from_the_committed_runs(tmp_path)
     assert list(steps.values()) == [10_000, 20_000, 70_000, 80_000, 330_000]
     finals = [round(g["final_mean"]) for g in by_id["fig4"]["summary"]["groups"]]
     assert finals == [611, 570, 561, 580, 1545]
+
+
+def _quoted(pattern: str, text: str) -> list[tuple[int, ...]]:
+    """Every match of ``pattern`` in ``text``, its groups as episodes ("4,600" -> 4600)."""
+    return [tuple(int(g.replace(",", "")) for g in m.groups())
+            for m in re.finditer(pattern, text)]
+
+
+def test_fig7_hold_crossings_in_results_md_recompute_from_the_committed_runs(tmp_path):
+    """Issue 30, item 3: every episode RESULTS.md quotes for where Fig. 7's (hold) curves cross
+    and first reach 0 is what ``experiment recompute`` gives from fig7_runs.npz (500-episode
+    smoothing, the manifest's), and so are the 100-episode-smoothing values and the block-end
+    differences its note on the replaced 4,100 / 2,250 / 3,032 cites."""
+    _, report = recompute.recompute(RUNS, tmp_path, only=["fig7"])
+    (entry,) = report["entries"]
+    (comparison,) = entry["comparisons"]
+    assert comparison["smooth"] == 500
+    assert comparison["ahead_at_end"] == "SARSA(0.92)+aug"
+    (crossing,) = comparison["crossings"]  # one sign change: augmented ahead from there on
+    zero = (entry["zero_at"]["dSARSA(0.92)"], entry["zero_at"]["SARSA(0.92)+aug"])
+    text = " ".join(RESULTS_MD.read_text().split())  # a line break is a space
+    # the crossing: Recomputing the numbers, claim table, hold column, Fig. 7 section
+    overtakes = _quoted(r"overtake[sn] (?:it |dSARSA\(λ\) )?at the block ending at "
+                        r"(?:episode )?(\d[\d,]*)", text)
+    assert overtakes == [(crossing,)] * 4, (overtakes, crossing)
+    reach = _quoted(r"first reach 0 at the blocks ending at (\d[\d,]*) \(dSARSA\(λ\)\) "
+                    r"and (\d[\d,]*) \(augmented\)", text)
+    reach += _quoted(r"first reaches 0 by episode (\d[\d,]*), augmented SARSA\(λ\)'s by "
+                     r"(\d[\d,]*)", text)
+    assert reach == [zero] * 2, (reach, zero)
+    # the note: the last block end before the crossing, and the 100-episode smoothing
+    groups = run_data.groups(run_data.join([run_data.load(RUNS / "fig7_runs.npz")]))
+    step = run_data.BLOCK_EPISODES
+    before = _quoted(r"dSARSA\(λ\) is ahead at every block end from (\d[\d,]*) to "
+                     r"(\d[\d,]*), by", text)
+    assert before == [(500, crossing - step)]
+    a, b = (moving_average(g.curves, 500 // step).mean(axis=0) for g in groups)
+    x = groups[0].x
+    lead = (x >= 500) & (x < crossing)
+    assert (a - b)[lead].min() > 0 and ((a - b)[x >= crossing] < 0).all()
+    assert f"by {(a - b)[x == crossing - step][0]:.1f} at {crossing - step:,}" in text
+    (c100,) = recompute.block_compare(groups, 2000, 100)
+    z100 = tuple(recompute.zero_at(g, 100) for g in groups)
+    assert _quoted(r"the blocks give (\d[\d,]*) for the last crossing and (\d[\d,]*) and "
+                   r"(\d[\d,]*) for the first reaches of 0", text) == [
+        (c100["crossings"][-1], *z100)]
+    d100 = groups[0].curves.mean(axis=0) - groups[1].curves.mean(axis=0)
+    at = [np.flatnonzero(x == e)[0] for e in (4100, 4200)]
+    assert (f"in the 100-episode (by {d100[at[0]]:.1f} and {d100[at[1]]:.1f}) and in the "
+            f"500-episode trailing means ({(a - b)[at[0]]:.1f} and {(a - b)[at[1]]:.1f})") in text
 
 
 def test_the_manifest_lists_every_entry_without_data():
