@@ -43,5 +43,11 @@
     spin_margin: 0.001
     # Exit (code 0) after the last message when not looping.
     exit_when_done: true
+    # Before exiting, wait up to ack_timeout s for every subscriber to acknowledge every message
+    # (rosbag2's --wait-for-all-acked): a reliable message whose first sending missed is sent
+    # again only while the replay lives. "auto": when a replayed topic is a learner's input
+    # (joint_states, actuation_echo); "always"; "never".
+    wait_for_acked: "auto"
+    ack_timeout: 5.0
     # Seconds between /diagnostics messages (0 disables).
     diagnostics_period: 1.0

@@ -207,6 +207,27 @@ def test_replay_accepts_an_integer_rate_and_is_read_only(make):
     assert not result.successful and "read-only" in result.reason
 
 
+def test_replay_waits_for_the_acks_by_default_when_it_feeds_a_learner(make):
+    """Issue 29 §1: ``wait_for_acked`` auto waits when a learner's input (joint_states,
+    actuation_echo, also remapped) is replayed, not for other topics; always/never override;
+    a bad mode or timeout is refused with the parameter's name."""
+    from delay_rl_ros.nodes.replay_node import ReplayNode
+
+    base = (f"bag:={SAMPLE_BAG}", "start_delay:=30", "exit_when_done:=false",
+            "diagnostics_period:=0")
+    node = make(ReplayNode, *base, "remap:=['/joint_states:=/replayed/joint_states']")
+    assert node.waits_for_acks
+    assert node.learner_inputs == ["/actuation_echo", "/replayed/joint_states"]
+    only_returns = "topics:=['/learner/episode_return']"
+    assert not make(ReplayNode, *base, only_returns).waits_for_acks
+    assert make(ReplayNode, *base, only_returns, "wait_for_acked:=always").waits_for_acks
+    assert not make(ReplayNode, *base, "wait_for_acked:=never").waits_for_acks
+    with pytest.raises(ValueError, match="'wait_for_acked' must be one of auto, always, never"):
+        make(ReplayNode, *base, "wait_for_acked:=sometimes")
+    with pytest.raises(ValueError, match="'ack_timeout' must be > 0"):
+        make(ReplayNode, *base, "ack_timeout:=0.0")
+
+
 # ------------------------------------------------------------------------------ diagnostics
 
 

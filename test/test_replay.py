@@ -522,6 +522,21 @@ def test_command_topics_are_recognised():
         assert not is_command_topic(name, kind), name
 
 
+def test_learner_inputs_are_recognised():
+    """What the replay waits for the acknowledgements of by default (issue 29 §1)."""
+    from delay_rl_ros.analysis.replay_schedule import is_learner_input
+
+    for name, kind in (("/joint_states", "sensor_msgs/msg/JointState"),
+                       ("/replayed/joint_states", "sensor_msgs/JointState"),
+                       ("/arm1/actuation_echo", "sensor_msgs/msg/TimeReference")):
+        assert is_learner_input(name, kind), name
+    for name, kind in (("/joint_states", "std_msgs/msg/Float64"),
+                       ("/actuation_echo", "sensor_msgs/msg/JointState"),
+                       ("/learner/control_delay", "std_msgs/msg/Float64"),
+                       ("/a", "sensor_msgs/msg/JointState")):
+        assert not is_learner_input(name, kind), name
+
+
 def test_replay_leaves_commands_out_unless_included(tmp_path, capsys):
     bag = tmp_path / "arm"
     _real_arm_bag(bag)

@@ -8,6 +8,8 @@ What ``ros2 bag play`` does, as plain logic the ``replay_node`` drives:
 * **commands left out**: a topic that commands an arm (``is_command_topic``) is not replayed
   unless ``include_commands``: a bag recorded on a real arm replayed next to a live
   controller would otherwise drive it with the recorded torques;
+* **learner inputs**: a topic a learner_node reads (``is_learner_input``: ``joint_states``,
+  ``actuation_echo``), for which the node waits for every acknowledgement before it exits;
 * **remap**: ``"from:=to"`` pairs on the recorded (absolute) names;
 * **timing**: message i is due ``(log_time_i − t_begin) / rate`` after the start, where
   ``t_begin = bag start + start_offset``; ``duration`` (bag seconds, 0 = to the end) cuts the
@@ -76,6 +78,19 @@ def is_command_topic(name: str, type_name: str = "") -> bool:
     return (name.rstrip("/").rsplit("/", 1)[-1] in COMMAND_TOPIC_NAMES
             or type_name.replace("/msg/", "/") in {t.replace("/msg/", "/")
                                                    for t in COMMAND_TYPES})
+
+
+#: the learner_node's inputs (its subscriptions, relative names) and their types: a replay
+#: that publishes one of them feeds a learner
+LEARNER_INPUTS = {"joint_states": "sensor_msgs/msg/JointState",
+                  "actuation_echo": "sensor_msgs/msg/TimeReference"}
+
+
+def is_learner_input(name: str, type_name: str) -> bool:
+    """Whether a learner_node reads this topic (``LEARNER_INPUTS``, in any namespace): the
+    replay then waits for its subscribers' acknowledgements by default before it exits."""
+    wanted = LEARNER_INPUTS.get(name.rstrip("/").rsplit("/", 1)[-1])
+    return wanted is not None and type_name.replace("/msg/", "/") == wanted.replace("/msg/", "/")
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,9 @@ Command topics (the learner's ``command``/``command_undelayed``, ros2_control's
 touching DDS. The bag is checked first — opened and, unless ``--no-verify``, every selected
 message read once (about 1 s per 100,000 messages), so that a corrupt chunk anywhere is found
 before anything is published: a missing, empty, non-MCAP or corrupt bag is one line and exit
-code 2; a truncated one replays as far as valid, with a warning.
+code 2; a truncated one replays as far as valid, with a warning. Before exiting it waits for
+every subscriber's acknowledgement of every message when a learner's input is replayed
+(``--wait-for-acked``: auto, always, never), so that nothing is lost at the end.
 """
 
 from __future__ import annotations
@@ -52,6 +54,12 @@ def register(subparsers) -> None:
                    help="longest wait for --wait-for-subscribers (default 10)")
     p.add_argument("--start-delay", type=float, default=0.0, metavar="S",
                    help="pause before the first message")
+    p.add_argument("--wait-for-acked", choices=("auto", "always", "never"), default="auto",
+                   help="before exiting, wait for every subscriber to acknowledge every message "
+                        "(rosbag2's --wait-for-all-acked); auto (default): when a replayed topic "
+                        "is a learner's input (joint_states, actuation_echo)")
+    p.add_argument("--ack-timeout", type=float, default=5.0, metavar="S",
+                   help="longest wait for the acknowledgements (default 5)")
     p.add_argument("--dry-run", action="store_true",
                    help="print what would be replayed and exit (no DDS)")
     p.add_argument("--no-verify", action="store_true",
@@ -74,6 +82,7 @@ def parameters(args) -> dict:
         "clock_period": float(args.clock if args.clock is not None else 0.01),
         "qos_depth": int(args.qos_depth), "wait_for_subscribers": int(args.wait_for_subscribers),
         "wait_timeout": float(args.wait_timeout), "start_delay": float(args.start_delay),
+        "wait_for_acked": args.wait_for_acked, "ack_timeout": float(args.ack_timeout),
     }
 
 
@@ -136,9 +145,9 @@ def check(args) -> list[str]:
 
 
 def run(args) -> int:
-    for name in ("rate",):
-        if not args.rate > 0:
-            raise ValueError(f"--{name} must be > 0, got {args.rate}")
+    for name in ("rate", "ack_timeout"):
+        if not getattr(args, name) > 0:
+            raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
     lines = check(args)
     if args.dry_run:
         print("\n".join(lines))

@@ -22,6 +22,15 @@ before every message, so nodes with
 replayed topic has N matched subscriptions (at most ``wait_timeout`` s), ``start_delay`` adds a
 pause. When the bag is done (and not looping) the node exits (``exit_when_done``).
 
+Nothing is lost at the exit: a reliable sample a subscriber has not acknowledged yet (its first
+transmission missed, e.g. it arrived before the subscriber had matched this writer, on a busy
+machine) is sent again only while this writer lives, so before exiting the node waits up to
+``ack_timeout`` s for every subscriber's acknowledgement of every message (rosbag2's
+``--wait-for-all-acked``): ``wait_for_acked`` ``auto`` (the default) does so when a replayed
+topic is a learner's input (``joint_states``, ``actuation_echo``; ``is_learner_input``),
+``always`` for any bag, ``never`` exits at once. A subscriber that matched only after the
+message was published is not waited for (``wait_for_subscribers`` is for that).
+
 Bad input: a missing, empty, non-MCAP or corrupt bag, no topic selected, or an invalid
 parameter is one line naming the problem and exit code 2; a truncated bag (crashed recorder) is
 replayed as far as it is valid, with a warning; a corrupt chunk met during the replay stops it
@@ -38,6 +47,7 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -47,6 +57,7 @@ from delay_rl_ros.analysis.replay_schedule import (
     Pacer,
     ReplayOptions,
     ReplaySchedule,
+    is_learner_input,
     left_out_commands,
     parse_remaps,
     plan_topics,
@@ -90,8 +101,16 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "spin_margin": (0.001, "Seconds before a due time the thread stops sleeping and yields "
                     "(precision vs CPU)."),
     "exit_when_done": (True, "Exit (code 0) after the last message when not looping."),
+    "wait_for_acked": ("auto", "Before exiting, wait for every subscriber to acknowledge every "
+                       "message: 'auto' (when a replayed topic is a learner's input: "
+                       "joint_states, actuation_echo), 'always' or 'never'."),
+    "ack_timeout": (5.0, "Longest wait for the acknowledgements at the end (s, > 0)."),
     "diagnostics_period": (1.0, "Seconds between /diagnostics messages (0 disables)."),
 }
+
+
+#: values of ``wait_for_acked``
+ACK_MODES = ("auto", "always", "never")
 
 
 def recorded_offer(profile: dict) -> QoSProfile:
@@ -139,6 +158,11 @@ class ReplayNode(DelayRlNode):
         for name in ("wait_timeout", "start_delay", "spin_margin", "diagnostics_period"):
             if not p[name] >= 0:
                 raise ValueError(f"parameter '{name}' must be >= 0, got {p[name]}")
+        if p["wait_for_acked"] not in ACK_MODES:
+            raise ValueError(f"parameter 'wait_for_acked' must be one of {', '.join(ACK_MODES)}"
+                             f", got {p['wait_for_acked']!r}")
+        if not p["ack_timeout"] > 0:
+            raise ValueError(f"parameter 'ack_timeout' must be > 0, got {p['ack_timeout']}")
         if p["publish_clock"] and not p["clock_period"] > 0:
             raise ValueError(f"parameter 'clock_period' must be > 0, got {p['clock_period']}")
         self.p = p
@@ -185,6 +209,12 @@ class ReplayNode(DelayRlNode):
             self.reader.close()
             raise
         self.plan = plan
+        self.learner_inputs = [self._replay_pubs[t.name].topic_name for t in plan
+                               if t.name in self._replay_pubs
+                               and is_learner_input(self._replay_pubs[t.name].topic_name, t.type)]
+        self.waits_for_acks = (p["wait_for_acked"] == "always" or p["wait_for_acked"] == "auto"
+                               and bool(self.learner_inputs))
+        self.ack_wait_s: float | None = None
         self._clock_pub = (self.create_publisher(ClockMsg, "/clock", clock_qos())
                            if p["publish_clock"] else None)
         self._diagnostics = Diagnostics(self, "replay")
@@ -203,7 +233,8 @@ class ReplayNode(DelayRlNode):
             f"replaying {len(self._replay_pubs)} topics ({total} messages recorded) from "
             f"{self.reader.path} ({self.schedule.span_s:.3f} s at rate {self.options.rate}"
             f"{', loop' if self.options.loop else ''}"
-            f"{', /clock' if self._clock_pub else ''})")
+            f"{', /clock' if self._clock_pub else ''}"
+            f"{', waiting for acknowledgements at the end' if self.waits_for_acks else ''})")
         self._thread = threading.Thread(target=self._run, name="replay", daemon=True)
         self._thread.start()
 
@@ -231,7 +262,8 @@ class ReplayNode(DelayRlNode):
             if self.p["start_delay"] > 0 and self._stop.wait(self.p["start_delay"]):
                 return
             self.state = "playing"
-            self._play()
+            if self._play() and self.waits_for_acks:
+                self._wait_for_acks()
         except BagError as exc:
             self.fatal_error = str(exc)
         except Exception as exc:  # noqa: BLE001 - the thread must not die silently
@@ -245,11 +277,34 @@ class ReplayNode(DelayRlNode):
                     self.get_logger().info(
                         f"replayed {self.published} messages ({self.iteration + 1} pass"
                         f"{'es' if self.iteration else ''}); lateness p50 "
-                        f"{np.median(late):.3f} ms, p99 {np.percentile(late, 99):.3f} ms")
+                        f"{np.median(late):.3f} ms, p99 {np.percentile(late, 99):.3f} ms"
+                        + (f"; acknowledged after {self.ack_wait_s * 1e3:.1f} ms"
+                           if self.ack_wait_s is not None else ""))
                 if self.fatal_error is not None or self.p["exit_when_done"]:
                     self.context.try_shutdown()
 
-    def _play(self) -> None:
+    def _wait_for_acks(self) -> None:
+        """Block until every matched subscriber acknowledged every message, at most
+        ``ack_timeout`` s in all (in slices, so that a stop request ends it); a warning names
+        the topics still unacknowledged."""
+        t0 = time.monotonic()
+        end = t0 + self.p["ack_timeout"]
+        unacked = list(self._replay_pubs.values())
+        while unacked and not self._stop.is_set():
+            slice_ns = round(min(0.1, max(0.0, end - time.monotonic())) * NS)
+            unacked = [pub for pub in unacked
+                       if not pub.wait_for_all_acked(Duration(nanoseconds=slice_ns))]
+            if time.monotonic() >= end:
+                break
+        self.ack_wait_s = time.monotonic() - t0
+        if unacked and not self._stop.is_set():
+            self.get_logger().warning(
+                f"not every subscriber acknowledged every message on "
+                f"{', '.join(pub.topic_name for pub in unacked)} within ack_timeout "
+                f"{self.p['ack_timeout']} s")
+
+    def _play(self) -> bool:
+        """Publish the schedule; True when it ran to its end, False when stopped."""
         pacer = self.pacer
         clock_pub = self._clock_pub
         clock_ns = round(self.p["clock_period"] * NS)
@@ -267,14 +322,14 @@ class ReplayNode(DelayRlNode):
             if clock_pub is not None:
                 while next_clock < item.due_ns:
                     if not pacer.wait_until(next_clock):
-                        return
+                        return False
                     t = self.schedule.bag_time_at(next_clock)
                     if t != last_clock:
                         clock_pub.publish(ClockMsg(clock=_time(t)))
                         last_clock = t
                     next_clock += clock_ns
             if not pacer.wait_until(item.due_ns):
-                return
+                return False
             if clock_pub is not None and item.bag_time_ns != last_clock:
                 clock_pub.publish(ClockMsg(clock=_time(item.bag_time_ns)))
                 last_clock = item.bag_time_ns
@@ -283,7 +338,8 @@ class ReplayNode(DelayRlNode):
             counts[item.topic] += 1
             self.published += 1
             if self._stop.is_set():
-                return
+                return False
+        return True
 
     # -- diagnostics -----------------------------------------------------------------------------
     def publish_diagnostics(self) -> None:
