@@ -81,7 +81,23 @@ def _rows(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _assert_results_written(out: Path, sources: set[str]) -> None:
+def _assert_results_written(out: Path, sources: set[str], ran_steadily: bool = True) -> None:
+    """The CSVs and the plot; every echoed delay at least the injected 37 ms and, when the
+    loop ran for its duration (``ran_steadily``), down near it.
+
+    Not for a run stopped as soon as the loop closed (a signal, a node killed): all of its
+    echoes then come from the start-up backlog, and how low they got says when the stop came,
+    not how the loop runs. Why the first echoes are late (issue 29 §5, traced on the busy
+    2-core VM: DDS source stamps of states and commands, 3 busy processes, stop 0.15 s after
+    "loop closed", 5 runs): the sim begins its run once it has matched the learner's
+    subscriptions, while the learner is still finishing its start-up, and its first command,
+    to state #0, left 155-400 ms (wall) after that state: 0.8-2.1 s of sim time at 5x real
+    time. It then answers the states queued meanwhile one by one, each echo about one state
+    period (50 ms sim) less late than the one before; on a busy machine it answers about as
+    fast as they come (1-12 ms apart against 10 ms), so the backlog can outlast the window.
+    Minimum echo delays of such stops: 0.056-0.161 s in those runs, 0.325 s and 0.501 s in
+    two others (the test itself, and the same steps by hand), 0.108 s once in CI; a run that
+    went on for its duration gets down to the floor."""
     delays = _rows(out / "control_delay.csv")
     assert {r["source"] for r in delays} >= sources
     echo = [float(r["delay_s"]) for r in delays if r["source"] == "sim_echo"]
@@ -91,7 +107,8 @@ def _assert_results_written(out: Path, sources: set[str]) -> None:
     # fresh VM: 0.53, 0.51, 0.47, 0.42, ... s, the queued states answered one by one) can
     # fill half of a run that is signalled as soon as the loop closed
     assert all(d >= 0.037 for d in echo), sorted(echo)[:5]
-    assert not echo or min(echo) < 0.1, sorted(echo)[:5]
+    if ran_steadily:
+        assert not echo or min(echo) < 0.1, sorted(echo)[:5]
     assert (out / "episode_returns.csv").read_text().startswith("episode,wall_time_s,return")
     assert (out / "bringup.png").stat().st_size > 10_000
 
@@ -119,7 +136,7 @@ def test_kill_or_a_closed_terminal_stops_the_nodes_and_keeps_the_results(bringup
     assert b.proc.wait(30) == 128 + sig, b.output()[-3000:]
     assert f"{signal.Signals(sig).name}: stopping the nodes" in b.output()
     assert b.nodes_alive(5) == []
-    _assert_results_written(b.out, {"learner_estimate"})
+    _assert_results_written(b.out, {"learner_estimate"}, ran_steadily=False)
     _assert_nodes_stopped_cleanly(b.out)
     assert "Traceback" not in b.output()
 
@@ -223,6 +240,6 @@ def test_a_node_that_dies_is_named_and_the_others_are_stopped_cleanly(bringup, v
     assert f"{victim} stopped unexpectedly (exit -9); stopping the other nodes" in out
     assert f"error: {victim} died during the run" in out
     assert b.nodes_alive(5) == []
-    _assert_results_written(b.out, {"learner_estimate"})
+    _assert_results_written(b.out, {"learner_estimate"}, ran_steadily=False)
     _assert_nodes_stopped_cleanly(b.out)
     assert "Traceback" not in out
