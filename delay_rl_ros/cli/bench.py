@@ -14,7 +14,8 @@ from delay_rl_ros.cli.main import UsageError
 #: suite name → module: ``speed`` (figures with targets), ``robustness`` (soaks, faults, fuzzing)
 SUITES = {name: f"delay_rl_ros.bench.speed.{name}" for name in (
     "core", "experiments", "backends", "train", "delay_node", "sim_node", "live", "recorder",
-    "bags", "identify", "hardware", "plants", "foxglove", "foxglove_front", "replay")} | {
+    "bags", "identify", "hardware", "plants", "foxglove", "foxglove_front", "replay",
+    "learning")} | {
     name: f"delay_rl_ros.bench.robustness.{module}" for name, module in (
         ("soak", "soak"), ("reliability", "reliability"), ("two_hosts", "two_hosts"),
         ("faults", "faults"), ("fuzz", "fuzz_inputs"), ("fuzz_messages", "fuzz_messages"))}

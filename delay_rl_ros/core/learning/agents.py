@@ -129,9 +129,9 @@ class TDAgent:
         self.traces = EligibilityTraces(q.weights.size, capacity)
         self.rng = np.random.default_rng(seed)
         self.updates = 0
-        self._step = StepCoding(q, self.method.delay_aware)
-        self._next_pair: tuple | None = None  # ids of the last update's successor (s', a', ...)
-        self._keep: tuple | None = None  # ... and the objects, so that their ids stay theirs
+        self.off_policy = self.method.off_policy
+        self._step = StepCoding(q, self)
+        self._keep: tuple | None = None  # the last update's successor (s', a', a'_selected)
 
     def set_rates(self, alpha: float | None = None, epsilon: float | None = None) -> None:
         """Change α and/or ε while learning (run-time parameters), with the checks of
@@ -142,6 +142,7 @@ class TDAgent:
                                                                       0.0, 1.0)
         self.alpha, self.epsilon = new_alpha, new_epsilon
         self.step_size = self.alpha / self.q.n_active
+        self._step.rates_changed(self)
 
     def select_action(self, state) -> tuple[int, bool]:
         """ε-greedy grid action at ``state``: (action index, exploratory)."""
@@ -174,21 +175,21 @@ class TDAgent:
         step = self._step
         # the live learner's successive updates share a pair: this update's (s, a) is the last
         # one's (s', a'), the same objects, whose features the kernel left in step.feat
-        if self._next_pair != (id(state), id(action), id(a_k)) or self._next_pair is None:
+        last = self._keep
+        if last is None or last[0] is not state or last[1] is not action or last[2] is not a_k:
             step.pair(state, a_k, action)
-        delta = step.update(self, step.feat, reward, terminal,
-                            bool(self.method.off_policy and next_exploratory), next_state,
-                            a_next, next_action)
-        self._next_pair = (None if terminal or next_action is None
-                           else (id(next_state), id(next_action), id(a_next)))
-        self._keep = None if terminal else (next_state, next_action, a_next)
+        delta = step.update(float(reward), bool(terminal),
+                            bool(self.off_policy and next_exploratory), next_state, a_next,
+                            next_action)
+        self._keep = (None if terminal or next_action is None
+                      else (next_state, next_action, a_next))
         self.updates += 1
         return float(delta)
 
     def end_episode(self) -> None:
         """Traces are reset to 0 at the start of a new episode (Sec. II-B)."""
         self.traces.clear()
-        self._next_pair = self._keep = None
+        self._keep = None
 
     def state_dict(self, weights_out: np.ndarray | None = None) -> dict:
         """Everything needed to resume: weights, counters, RNG state (for checkpoints).

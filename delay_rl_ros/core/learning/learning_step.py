@@ -46,7 +46,7 @@ def coding_of(delay_aware: bool, hybrid: bool) -> int:
     return CODING_EFFECTIVE if delay_aware else CODING_SELECTED
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def pair_features(coding, obs, selected, effective, given, code, code_m, n_mem, n_tilings,
                   mask, point_buf, point_buf_m, out):
     """Active features of the pair ``(obs, u)`` into ``out``: ``u`` per ``coding``.
@@ -71,7 +71,7 @@ def pair_features(coding, obs, selected, effective, given, code, code_m, n_mem, 
                         out[start:])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def learning_step(coding, off_policy, weights, index, value, ends, slot_of, feat, feat_next,
                   reward, terminal, cut_after, next_obs, next_selected, next_effective,
                   next_given, next_values, code, code_m, n_mem, n_tilings, mask, point_buf,
@@ -90,7 +90,25 @@ def learning_step(coding, off_policy, weights, index, value, ends, slot_of, feat
     bootstrap = next_values.max() if off_policy else q_value(weights, feat_next)
     delta = td_lambda_update(weights, index, value, ends, slot_of, feat, reward, bootstrap,
                              False, gamma, step_size, decay, cutoff, cut_after)
-    feat[:] = feat_next
+    for i in range(feat.shape[0]):  # (a loop: a slice copy checks for overlap, per step)
+        feat[i] = feat_next[i]
+    return delta
+
+
+@numba.njit(cache=True, inline="always")
+def table_step(off_policy, weights, index, value, ends, slot_of, feat, reward, terminal,
+               cut_after, next_feature, next_values, gamma, step_size, decay, cutoff):
+    """``learning_step`` for a table (the W-mazes' coding): one feature per pair, the
+    successor's ``next_feature`` given, ``next_values`` its row (the Q family's max). The
+    same update; a kernel of its own because the general one costs a table's loop 2× its
+    speed (docs/BENCHMARKS.md, the learning step)."""
+    if terminal:
+        return td_lambda_update(weights, index, value, ends, slot_of, feat, reward, 0.0, True,
+                                gamma, step_size, decay, cutoff, True)
+    bootstrap = next_values.max() if off_policy else weights[next_feature]
+    delta = td_lambda_update(weights, index, value, ends, slot_of, feat, reward, bootstrap,
+                             False, gamma, step_size, decay, cutoff, cut_after)
+    feat[0] = next_feature
     return delta
 
 
@@ -99,38 +117,64 @@ class StepCoding:
     Python face of the kernel (``agents.TDAgent.learn``).
 
     ``q`` is a ``TileCodedQ``, a ``HybridTileQ`` or a ``TabularQ`` (whose one feature per pair
-    the caller's Q function computes, passed as ``given``)."""
+    the caller's Q function computes, passed as ``given``). The kernel's arguments that do not
+    change between updates are packed once (``_head``, ``_tail``): an update through Python
+    costs about what the three kernel calls it replaced did."""
 
-    def __init__(self, q, delay_aware: bool) -> None:
+    def __init__(self, q, agent) -> None:
         self.q = q
+        self.off_policy = agent.method.off_policy
         self.table = not hasattr(q, "coder") and not hasattr(q, "memoryless")
         self.hybrid = hasattr(q, "memoryless")
+        empty = np.zeros(0)
         if self.table:
-            empty = np.zeros(0)
-            self.coding, self.n_mem, self.n_tilings, self.mask = CODING_SELECTED, 0, 1, 0
-            self.code = self.code_m = (empty, empty, np.zeros(0, dtype=np.int64))
-            self.point_buf = self.point_buf_m = empty
-            self.check_state = lambda s: s
+            coding, n_mem, n_tilings, mask = CODING_SELECTED, 0, 1, 0
+            code = code_m = (empty, empty, np.zeros(0, dtype=np.int64))
+            point_buf = point_buf_m = empty
+            self.state_dims = None
         else:
             main, mem = (q.augmented, q.memoryless) if self.hybrid else (q, q)
             c, cm = main.coder, mem.coder
-            self.coding = coding_of(delay_aware, self.hybrid)
-            self.n_mem = mem.state_dims if self.hybrid else 0
-            self.code = (c.inv_widths, c.periods, c.wrap_tiles)
-            self.code_m = (cm.inv_widths, cm.periods, cm.wrap_tiles)
-            self.n_tilings, self.mask = c.n_tilings, c.mask
-            self.point_buf, self.point_buf_m = np.empty(c.dims), np.empty(cm.dims)
-            self.check_state = main._state
+            coding = coding_of(agent.method.delay_aware, self.hybrid)
+            n_mem = mem.state_dims if self.hybrid else 0
+            code = (c.inv_widths, c.periods, c.wrap_tiles)
+            code_m = (cm.inv_widths, cm.periods, cm.wrap_tiles)
+            n_tilings, mask = c.n_tilings, c.mask
+            point_buf, point_buf_m = np.empty(c.dims), np.empty(cm.dims)
+            self.state_dims, self._check_state = main.state_dims, main._state
+        self.coding = coding
         self.feat = np.empty(q.n_active, dtype=np.int64)  # the pair the next update is about
         self.feat_next = np.empty(q.n_active, dtype=np.int64)
+        self._pair_tail = (code, code_m, n_mem, n_tilings, mask, point_buf, point_buf_m,
+                           self.feat)
+        self._head = (coding, self.off_policy, q.weights, agent.traces.index,
+                      agent.traces.value, agent.traces.ends, agent.traces.slot_of, self.feat,
+                      self.feat_next)
+        self._agent_traces = agent.traces
+        self.rates_changed(agent)
+
+    def rates_changed(self, agent) -> None:
+        """Take the agent's γ, α per feature, γλ and trace cutoff (``TDAgent.set_rates``)."""
+        self._tail = self._pair_tail[:7] + (agent.gamma, agent.step_size, agent.decay,
+                                            agent.trace_cutoff)
+
+    def state(self, s) -> np.ndarray:
+        """``s`` as the kernel takes it (float64, one dimension; a one-line error otherwise)."""
+        if (type(s) is np.ndarray and s.dtype == np.float64 and s.ndim == 1
+                and s.shape[0] == self.state_dims):
+            return s
+        return self._check_state(s)
 
     def action(self, a) -> np.ndarray:
-        """A torque vector (a grid index: its row) as the kernel takes it: float64, writable."""
+        """A torque vector (a grid index: its row) as the kernel takes it: float64, 1-d."""
         q = self.q
-        if np.ndim(a) == 0:
-            a = q.action_grid[int(a)]
-        v = np.array(a, dtype=np.float64).ravel()
-        if v.size != q.action_dims:
+        if type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1:
+            v = a
+        else:
+            if np.ndim(a) == 0:
+                a = q.action_grid[int(a)]
+            v = np.array(a, dtype=np.float64).ravel()
+        if v.shape[0] != q.action_dims:
             raise ValueError(f"action must have {q.action_dims} values, got {v.size}")
         return v
 
@@ -141,35 +185,36 @@ class StepCoding:
             return self.feat
         sel = self.action(selected)
         eff = sel if effective is selected else self.action(effective)
-        pair_features(self.coding, self.check_state(state), sel, eff, NO_FEATURES, self.code,
-                      self.code_m, self.n_mem, self.n_tilings, self.mask, self.point_buf,
-                      self.point_buf_m, self.feat)
+        pair_features(self.coding, self.state(state), sel, eff, NO_FEATURES, *self._pair_tail)
         return self.feat
 
-    def update(self, agent, feat, reward: float, terminal: bool, cut_after: bool, next_state,
+    def update(self, reward: float, terminal: bool, cut_after: bool, next_state,
                next_selected, next_effective) -> float:
-        """``learning_step`` for ``agent`` (a ``TDAgent``): δ; ``feat`` then holds the
-        successor's features unless ``terminal``."""
-        q, t = self.q, agent.traces
+        """``learning_step`` on the pair in ``feat``: δ; ``feat`` then holds the successor's
+        features unless ``terminal``."""
+        q = self.q
+        if self.table:
+            return self._table_update(reward, terminal, cut_after, next_state, next_selected)
         if terminal:
-            next_obs = sel = eff = NO_VALUES
-            given, values = NO_FEATURES, NO_VALUES
-        else:
-            values = q.grid_values(next_state) if agent.method.off_policy else NO_VALUES
-            if next_selected is None or next_effective is None:  # the Q family may omit it:
-                # its bootstrap is max_a Q; the successor's features formed are then unused
-                zero = np.zeros(q.action_dims) if not self.table else 0
-                next_selected = next_effective = zero
-            if self.table:
-                next_obs = sel = eff = NO_VALUES
-                given = q.features(next_state, next_selected)
-            else:
-                next_obs, given = self.check_state(next_state), NO_FEATURES
-                sel = self.action(next_selected)
-                eff = sel if next_effective is next_selected else self.action(next_effective)
-        return learning_step(self.coding, agent.method.off_policy, q.weights, t.index, t.value,
-                             t.ends, t.slot_of, feat, self.feat_next, float(reward),
-                             bool(terminal), bool(cut_after), next_obs, sel, eff, given, values,
-                             self.code, self.code_m, self.n_mem, self.n_tilings, self.mask,
-                             self.point_buf, self.point_buf_m, agent.gamma, agent.step_size,
-                             agent.decay, agent.trace_cutoff)
+            return learning_step(*self._head, reward, True, cut_after, NO_VALUES, NO_VALUES,
+                                 NO_VALUES, NO_FEATURES, NO_VALUES, *self._tail)
+        values = q.grid_values(next_state) if self.off_policy else NO_VALUES
+        if next_selected is None or next_effective is None:  # the Q family may omit it:
+            # its bootstrap is max_a Q; the successor's features formed are then unused
+            next_selected = next_effective = np.zeros(q.action_dims)
+        sel = self.action(next_selected)
+        eff = sel if next_effective is next_selected else self.action(next_effective)
+        return learning_step(*self._head, reward, False, cut_after, self.state(next_state), sel,
+                             eff, NO_FEATURES, values, *self._tail)
+
+    def _table_update(self, reward: float, terminal: bool, cut_after: bool, next_state,
+                      next_action) -> float:
+        """``table_step`` (a table's pair is one feature, ``q.features``)."""
+        q, t, a = self.q, self._agent_traces, self._tail
+        values = NO_VALUES
+        nxt = 0
+        if not terminal:
+            values = q.grid_values(next_state) if self.off_policy else NO_VALUES
+            nxt = int(q.features(next_state, next_action)[0]) if next_action is not None else 0
+        return table_step(self.off_policy, q.weights, t.index, t.value, t.ends, t.slot_of,
+                          self.feat, reward, terminal, cut_after, nxt, values, *a[7:])

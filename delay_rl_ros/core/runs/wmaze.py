@@ -14,7 +14,7 @@ import numpy as np
 
 from delay_rl_ros.core.envs.wmaze import GridMaze, maze_step
 from delay_rl_ros.core.learning.agents import Method
-from delay_rl_ros.core.learning.learning_step import CODING_SELECTED, NO_FEATURES, learning_step
+from delay_rl_ros.core.learning.learning_step import table_step
 from delay_rl_ros.core.learning.td import (
     argmax_random_ties,
     clear_traces,
@@ -60,10 +60,7 @@ def wmaze_run(next_cell, goal_mask, start_cells, off_policy, delay_aware, lam, a
     count = np.zeros(2, dtype=np.int64)  # trace ring [head, tail]
     slot_of = np.full(n_cells * N_ACTIONS, -1, dtype=np.int32)
     feat = np.zeros(1, dtype=np.int64)
-    feat_next = np.zeros(1, dtype=np.int64)
-    given = np.zeros(1, dtype=np.int64)
-    no_point = np.zeros(0)  # a table has no coding: its feature comes given
-    no_code = (no_point, no_point, np.zeros(0, dtype=np.int64))
+    no_values = np.zeros(0)
     history = np.zeros(delay + 1, dtype=np.int64)  # history[i] = a_{k−i}
     n_evals = n_steps // eval_every
     eval_steps = np.zeros(n_evals, dtype=np.int64)
@@ -86,21 +83,17 @@ def wmaze_run(next_cell, goal_mask, start_cells, off_policy, delay_aware, lam, a
             feat[0] = cell * N_ACTIONS + updated
             k_total += 1
             if done:
-                learning_step(CODING_SELECTED, off_policy, weights, index, value, count, slot_of,
-                              feat, feat_next, reward, True, False, no_point, no_point,
-                              no_point, NO_FEATURES, no_point, no_code, no_code, 0, 1, 0,
-                              no_point, no_point, gamma, alpha, decay, 0.01)
+                table_step(off_policy, weights, index, value, count, slot_of, feat, reward,
+                           True, False, 0, no_values, gamma, alpha, decay, 0.01)
             else:
                 row = weights[next_c * N_ACTIONS:(next_c + 1) * N_ACTIONS]
                 a, explored = epsilon_greedy(row, epsilon, np.random.random(), np.random.random())
                 history[1:] = history[:-1].copy()
                 history[0] = a
                 next_updated = history[delay] if delay_aware else a
-                given[0] = next_c * N_ACTIONS + next_updated  # the table's one feature
-                learning_step(CODING_SELECTED, off_policy, weights, index, value, count, slot_of,
-                              feat, feat_next, reward, False, off_policy and explored, no_point,
-                              no_point, no_point, given, row, no_code, no_code, 0, 1, 0,
-                              no_point, no_point, gamma, alpha, decay, 0.01)
+                table_step(off_policy, weights, index, value, count, slot_of, feat, reward,
+                           False, off_policy and explored, next_c * N_ACTIONS + next_updated,
+                           row, gamma, alpha, decay, 0.01)
             if not np.isfinite(weights[feat[0]]) or abs(weights[feat[0]]) > 1e12:
                 diverged = True
                 break
