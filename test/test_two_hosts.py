@@ -7,11 +7,10 @@ Everything is judged from the recorder's bag: see ``delay_rl_ros.bench.robustnes
 
 from __future__ import annotations
 
-import subprocess
-
 import pytest
 
-from delay_rl_ros.bench.robustness.two_hosts import NetnsUnavailableError, TwoHosts, stack_run
+from delay_rl_ros.bench.robustness.two_hosts import stack_run
+from delay_rl_ros.netns import NetnsUnavailableError, TwoHosts, namespaces_left
 
 pytestmark = pytest.mark.dds
 
@@ -29,8 +28,7 @@ def cut_run():
         yield stack_run(hosts, 9.0, cut_at=3.0, cut_s=CUT, h=H, command_timeout=TIMEOUT)
     finally:
         hosts.close()
-        listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
-        assert not any(n in listed for n in names.values()), "namespaces left behind"
+        assert not namespaces_left(names.values()), "namespaces left behind"
 
 
 def test_nothing_crashes_and_the_loop_closes_across_the_link(cut_run):

@@ -360,7 +360,8 @@ def live_rows(run_seconds: float = 6.0) -> list[Row]:
 
 def link_rows() -> list[Row]:
     """A 2 s cut of the link between two hosts (network namespaces), if they can be made."""
-    from delay_rl_ros.bench.robustness.two_hosts import NetnsUnavailableError, TwoHosts, stack_run
+    from delay_rl_ros.bench.robustness.two_hosts import stack_run
+    from delay_rl_ros.netns import NetnsUnavailableError, TwoHosts
 
     fault = ("network link cut for 2 s (sim + recorder on one host, delay node + learner on "
              "the other)")

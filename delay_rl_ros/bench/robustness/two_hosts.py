@@ -1,7 +1,7 @@
 """Two hosts (issue 9): sim + recorder on one "host", delay node + learner on another.
 
-The hosts are two Linux network namespaces joined by a veth pair (10.200.N.1 and .2/24, made
-here and deleted afterwards; needs root or CAP_NET_ADMIN). DDS runs over UDPv4 only
+The hosts are two Linux network namespaces joined by a veth pair (``delay_rl_ros.netns``,
+made here and deleted afterwards; needs root or CAP_NET_ADMIN). DDS runs over UDPv4 only
 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``: processes of one machine would otherwise talk through
 shared memory, which a cut link does not stop) with discovery over the subnet (multicast route
 on the veth). Optionally the link is cut (``ip link set down``) for ``cut_s`` seconds.
@@ -19,10 +19,7 @@ after the link was back: its reward came from a state after the cut).
 
 from __future__ import annotations
 
-import os
-import random
 import shutil
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -32,58 +29,11 @@ import numpy as np
 from delay_rl_ros.bench.stats import load_average, summarize
 from delay_rl_ros.bringup.node_processes import Processes, executable_command
 from delay_rl_ros.graph import NodeSpec, config_dir
+from delay_rl_ros.netns import NetnsUnavailableError, TwoHosts
 from delay_rl_ros.processes import spawn
 from delay_rl_ros.ros_env import isolated_ros_env
 
 RECORDED = ["/joint_states", "/actuation_echo", "/command", "/learner/effective_action"]
-
-
-class NetnsUnavailableError(RuntimeError):
-    """Network namespaces cannot be made here (not root, no ``ip``, no veth support)."""
-
-
-def _ip(*args: str) -> None:
-    proc = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
-    if proc.returncode != 0:
-        raise NetnsUnavailableError(f"ip {' '.join(args)}: {proc.stderr.strip()}")
-
-
-class TwoHosts:
-    """Two namespaces ``a`` and ``b`` joined by a veth pair; deleted by ``close``."""
-
-    def __init__(self) -> None:
-        if shutil.which("ip") is None:
-            raise NetnsUnavailableError("the 'ip' command is not installed")
-        tag = f"{os.getpid() % 10000}{random.randint(0, 99)}"
-        self.ns = {"a": f"drl_a{tag}", "b": f"drl_b{tag}"}
-        self.dev = {"a": f"drla{tag}", "b": f"drlb{tag}"}
-        subnet = random.randint(1, 254)
-        self.addr = {"a": f"10.200.{subnet}.1", "b": f"10.200.{subnet}.2"}
-        self._made: list[str] = []
-        try:
-            for side in "ab":
-                _ip("netns", "add", self.ns[side])
-                self._made.append(self.ns[side])
-            _ip("link", "add", self.dev["a"], "type", "veth", "peer", "name", self.dev["b"])
-            for side in "ab":
-                ns, dev = self.ns[side], self.dev[side]
-                _ip("link", "set", dev, "netns", ns)
-                _ip("-n", ns, "addr", "add", f"{self.addr[side]}/24", "dev", dev)
-                _ip("-n", ns, "link", "set", "lo", "up")
-                _ip("-n", ns, "link", "set", dev, "up")
-                _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)
-        except BaseException:
-            self.close()
-            raise
-
-    def link(self, up: bool) -> None:
-        """Bring side a's end of the link down (a cut cable) or up again."""
-        _ip("-n", self.ns["a"], "link", "set", self.dev["a"], "up" if up else "down")
-
-    def close(self) -> None:
-        for ns in self._made:  # deleting a namespace deletes its veth end and the peer
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
-        self._made.clear()
 
 
 class _NsProcesses(Processes):
