@@ -11,6 +11,7 @@ install and the module fails to import instead.
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 import shutil
@@ -283,6 +284,10 @@ def test_sweep_csv_is_the_same_on_ray(local_ray, tmp_path):
     assert local.count(b"\n") == 1 + 16
     assert (tmp_path / "ray/sweep.csv").read_bytes() == local
     assert (tmp_path / "ray/sweep.png").is_file()
+    # where the runs ran, each counted once: the pool, or this (one-node) Ray instance's node
+    per_node = {name: json.loads((tmp_path / name / "sweep.json").read_text())["timing"][
+        "tasks_per_node"] for name in ("local", "ray")}
+    assert per_node == {"local": {"local": 16}, "ray": {ray.util.get_node_ip_address(): 16}}
 
 
 # ---------------------------------------------------------------------- delay-rl train on Ray
@@ -323,6 +328,8 @@ def test_train_keeps_the_same_best_on_ray_as_on_the_local_pool(local_ray, tmp_pa
         [r.eval_mean for r in local.results]  # a real choice, not a tie
     assert local.best is best and states["local"]["trained_offline"]["run"]["run"] == best.run
     assert not remote.interrupted and remote.best.run == best.run
+    assert local.tasks_per_node == {"local": 3}
+    assert remote.tasks_per_node == {ray.util.get_node_ip_address(): 3}
     assert remote.best.seed == best.seed
     assert [(r.run, r.seed, r.episodes, r.final_mean, r.eval_mean) for r in remote.results] \
         == [(r.run, r.seed, r.episodes, r.final_mean, r.eval_mean) for r in local.results]
@@ -358,6 +365,28 @@ def test_train_on_ray_stopped_by_sigterm_keeps_the_finished_runs(local_ray, tmp_
     assert 1 <= len(outcome.results) < 3
     assert all(r.episodes == 2000 and not r.interrupted for r in outcome.results)
     assert load_checkpoint(out)["trained_offline"]["run"]["run"] == outcome.best.run
+
+
+def test_ray_address_in_the_environment_is_checked_like_address(tmp_path, monkeypatch):
+    """``RAY_ADDRESS`` (what Ray's job tools set) stands for --address with --backend ray; the
+    local pool ignores it."""
+    import argparse
+
+    from delay_rl_ros.cli.experiment import backend_spec
+    from delay_rl_ros.experiments.backends import BackendUnavailableError
+
+    address = f"127.0.0.1:{_free_port()}"
+    proc = subprocess.run([*CLI, "train", "arm", "--delay", "0.037", "--episodes", "10",
+                           "--runs", "2", "--table-size", str(2**14), "--out",
+                           str(tmp_path / "x.ckpt"), "--backend", "ray"], capture_output=True,
+                          text=True, timeout=60, env=os.environ | {"RAY_ADDRESS": address})
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr[-2000:]
+    assert f"RAY_ADDRESS {address}: no Ray cluster reachable" in proc.stderr, proc.stderr
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    with pytest.raises(BackendUnavailableError, match="RAY_ADDRESS"):
+        backend_spec(argparse.Namespace(backend="ray", address=None, workers=None), 2)
+    local = argparse.Namespace(backend="local", address=None, workers=2)
+    assert backend_spec(local, 2) == BackendSpec("local", 2, None)
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -18,6 +18,7 @@ its final and census (docs/EXPERIMENTS.md, "Per-run data").
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import types
@@ -95,14 +96,22 @@ def add_backend_options(p: argparse.ArgumentParser, resume: bool = True) -> None
 
 
 def backend_spec(args, workers: int):
-    """The BackendSpec of the parsed options (``--workers`` caps tasks on a cluster)."""
-    from delay_rl_ros.experiments.backends import BackendSpec
+    """The BackendSpec of the parsed options (``--workers`` caps tasks on a cluster).
+
+    ``--backend ray`` without ``--address`` joins the cluster in ``RAY_ADDRESS`` when that is
+    set (as Ray's own tools do: a job submitted to a cluster gets it), checked like --address.
+    """
+    from delay_rl_ros.experiments.backends import BackendSpec, check_reachable
 
     if args.address and args.backend != "ray":
         raise ValueError("--address needs --backend ray")
-    if args.backend == "ray" and args.address:
+    address = args.address
+    if args.backend == "ray" and not address and os.environ.get("RAY_ADDRESS", "").strip():
+        address = os.environ["RAY_ADDRESS"].strip()
+        check_reachable(address, what="RAY_ADDRESS")
+    if args.backend == "ray" and address:
         workers = args.workers or 0
-    return BackendSpec(args.backend, workers, args.address)
+    return BackendSpec(args.backend, workers, address)
 
 
 def register(subparsers) -> None:

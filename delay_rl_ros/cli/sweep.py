@@ -122,7 +122,8 @@ def run(args) -> int:
     steps = sum(j.agent_steps for j in computed)
     timing = {"wall_seconds": done.wall_seconds, "workers": done.workers,
               "runs_computed": len(computed), "runs_resumed": len(done.resumed),
-              "agent_steps": steps, "steps_per_second": steps / max(done.wall_seconds, 1e-9)}
+              "agent_steps": steps, "steps_per_second": steps / max(done.wall_seconds, 1e-9),
+              "tasks_per_node": done.tasks_per_node}
     meta = {"kind": kind, "complete": done.complete, "config": config,
             "not_result_options": list(NOT_RESULT_OPTIONS),
             "interrupted_by": None if done.signum is None else int(done.signum),

@@ -232,7 +232,7 @@ def run(args) -> int:
               "runs": [r.as_dict() for r in outcome.results],
               "best_run": outcome.best.run if outcome.best else None,
               "checkpoint": str(args.out) if outcome.best else None,
-              "interrupted": outcome.interrupted}
+              "interrupted": outcome.interrupted, "tasks_per_node": outcome.tasks_per_node}
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -246,6 +246,9 @@ def run(args) -> int:
         arm = spec.arm(spec.learner_params())
         starts = ("sim_node" if arm.start_low == (-math.pi,) * 2
                   and arm.start_high == (math.pi,) * 2 else "the description's")
+        if backend.name == "ray":
+            print("runs per node: " + ", ".join(f"{node} {n}" for node, n in
+                                                 sorted(outcome.tasks_per_node.items())))
         print(f"greedy: mean return over {spec.eval_episodes} evaluation episodes (ε = 0, "
               f"{starts} seed {spec.eval_seed} starts); * = kept")
     stopped = 128 + (outcome.signum or signal.SIGINT)

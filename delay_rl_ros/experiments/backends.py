@@ -88,10 +88,20 @@ class BackendSpec:
         return f"local Ray instance, {self.workers} CPU(s)"
 
 
+LOCAL_NODE = "local"  # the node name of the local pool's tasks in ``tasks_per_node``
+
+
 class Backend:
-    """The interface: ``map_unordered(fn, items)`` yields ``fn(item)`` for every item."""
+    """The interface: ``map_unordered(fn, items)`` yields ``fn(item)`` for every item.
+
+    ``tasks_per_node``: where the delivered results were computed, node → count (Ray: the IP
+    address of the node that ran the task's successful attempt; the local pool:
+    :data:`LOCAL_NODE`); a task Ray re-ran after its node was lost counts once, where it ran
+    last. A sweep or training records it, to show which machines did the work.
+    """
 
     workers: int
+    tasks_per_node: dict[str, int]
 
     def map_unordered(self, fn: Callable, items: Iterable) -> Iterator:  # pragma: no cover
         raise NotImplementedError
@@ -104,6 +114,7 @@ class _LocalBackend(Backend):
         self.pool = pool
         self.workers = workers
         self.processes: dict[int, object] = {}  # every worker process seen, by pid
+        self.tasks_per_node = {}
         self._note_workers()  # now: a worker that dies is reaped from the pool within 0.1 s
 
     def map_unordered(self, fn: Callable, items: Iterable) -> Iterator:
@@ -119,6 +130,7 @@ class _LocalBackend(Backend):
             if waiting:
                 self._check_workers()  # outside the except: no TimeoutError chained to it
             else:
+                self.tasks_per_node[LOCAL_NODE] = self.tasks_per_node.get(LOCAL_NODE, 0) + 1
                 yield result
 
     def _check_workers(self) -> None:
@@ -143,13 +155,16 @@ _initialized: set = set()  # in a Ray worker process: initializers already run
 
 
 def _ray_call(fn: Callable, item, initializer: Callable | None, initargs: tuple):
-    """What a Ray task runs: the worker's initializer once, then ``fn(item)``."""
+    """What a Ray task runs: the worker's initializer once, then ``fn(item)``; returns
+    ``(the node's IP address, fn(item))``."""
+    import ray
+
     if initializer is not None:
         key = (initializer.__module__, initializer.__qualname__, initargs)
         if key not in _initialized:
             initializer(*initargs)
             _initialized.add(key)
-    return fn(item)
+    return ray.util.get_node_ip_address(), fn(item)
 
 
 class _RayBackend(Backend):
@@ -161,6 +176,7 @@ class _RayBackend(Backend):
         self.initargs = tuple(initargs)
         self.remote = ray.remote(num_cpus=1, max_retries=spec.max_retries)(_ray_call)
         self.pending: list = []
+        self.tasks_per_node = {}
         self.workers = spec.workers if spec.workers > 0 else \
             int(ray.cluster_resources().get("CPU", 1))
 
@@ -183,12 +199,14 @@ class _RayBackend(Backend):
             submit()
             for ref in ready:
                 try:
-                    yield ray.get(ref)
+                    node, result = ray.get(ref)
                 except ray.exceptions.RayError as exc:
                     first = str(exc).strip().splitlines()
                     raise BackendError(f"a Ray task failed after {self.spec.max_retries} "
                                        f"retries: {type(exc).__name__}: "
                                        f"{first[-1] if first else ''}") from exc
+                self.tasks_per_node[node] = self.tasks_per_node.get(node, 0) + 1
+                yield result
 
     def cancel(self) -> None:
         """Forget the runs in flight (see the module docstring: no ``ray.cancel``); the
@@ -227,20 +245,20 @@ def _wait_deferring_signals(ray, pending: list, poll_s: float = 0.25) -> tuple[l
             return ready, rest
 
 
-def check_reachable(address: str, timeout: float = 5.0) -> None:
+def check_reachable(address: str, timeout: float = 5.0, what: str = "--address") -> None:
     """Raise :class:`BackendUnavailableError` unless ``host:port`` accepts a TCP connection (Ray
-    itself retries an unreachable address for minutes)."""
+    itself retries an unreachable address for minutes); ``what`` names where it came from."""
     if address == "auto" or "://" in address:
         return
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit():
-        raise BackendUnavailableError(f"--address {address!r}: expected HOST:PORT (e.g. "
+        raise BackendUnavailableError(f"{what} {address!r}: expected HOST:PORT (e.g. "
                                  "10.0.0.5:6379, what 'ray start --head' prints) or 'auto'")
     try:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
             pass
     except OSError as exc:
-        raise BackendUnavailableError(f"--address {address}: no Ray cluster reachable there "
+        raise BackendUnavailableError(f"{what} {address}: no Ray cluster reachable there "
                                  f"({exc.strerror or exc}); start one with 'ray start --head'"
                                  ) from None
 

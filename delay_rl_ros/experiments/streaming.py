@@ -137,6 +137,7 @@ class Streamed:
     signum: int | None
     wall_seconds: float
     workers: int
+    tasks_per_node: dict[str, int] = field(default_factory=dict)  # Backend.tasks_per_node
 
 
 def run_jobs(jobs: list[Job], execute: Callable, csv_path: Path, fmt: CsvFormat,
@@ -162,6 +163,7 @@ def run_jobs(jobs: list[Job], execute: Callable, csv_path: Path, fmt: CsvFormat,
     old_term = signal.getsignal(signal.SIGTERM)
     bar = None
     workers = backend.workers
+    tasks_per_node: dict[str, int] = {}
     with open(csv_path, "r+b" if done.end else "wb") as f:
         if done.end:
             f.truncate(done.end)
@@ -174,7 +176,7 @@ def run_jobs(jobs: list[Job], execute: Callable, csv_path: Path, fmt: CsvFormat,
                 complete = True
             else:
                 with open_backend(backend, initializer, initargs) as pool:
-                    workers = pool.workers
+                    workers, tasks_per_node = pool.workers, pool.tasks_per_node
                     raise_interrupted_on(*RUN_STOP_SIGNALS)
                     bar = _bar(progress, len(jobs), len(results), desc)
                     try:
@@ -197,7 +199,8 @@ def run_jobs(jobs: list[Job], execute: Callable, csv_path: Path, fmt: CsvFormat,
     finally:
         signal.signal(signal.SIGINT, old_int)
         signal.signal(signal.SIGTERM, old_term)
-    return Streamed(results, set(done.results), complete, signum, wall, workers)
+    return Streamed(results, set(done.results), complete, signum, wall, workers,
+                    dict(tasks_per_node))
 
 
 def _bar(progress: bool, total: int, initial: int, desc: str):

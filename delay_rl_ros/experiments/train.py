@@ -40,7 +40,12 @@ from delay_rl_ros.core.learner_parameters import build_learner
 from delay_rl_ros.core.live_learner import LiveLearner
 from delay_rl_ros.core.plant import random_start_state
 from delay_rl_ros.core.runs.arm import run_arm
-from delay_rl_ros.experiments.backends import BackendError, BackendSpec, open_backend
+from delay_rl_ros.experiments.backends import (
+    LOCAL_NODE,
+    BackendError,
+    BackendSpec,
+    open_backend,
+)
 from delay_rl_ros.experiments.delays import DelayDistribution
 from delay_rl_ros.processes import RUN_STOP_SIGNALS
 
@@ -328,6 +333,7 @@ class TrainOutcome:
     best: RunResult | None
     interrupted: bool
     signum: int | None = None  # the stop signal (SIGINT, SIGTERM) when interrupted
+    tasks_per_node: dict[str, int] = field(default_factory=dict)  # Backend.tasks_per_node
 
 
 _channel: tuple | None = None  # in a local pool worker: (progress queue, stop event)
@@ -434,7 +440,8 @@ def train(spec: TrainSpec, runs: int = 1, workers: int = 1, out: Path | None = N
     if errors:
         raise TrainRunError("; ".join(errors))
     kept.results.sort(key=lambda r: r.run)
-    return TrainOutcome(kept.results, kept.best, signum is not None, signum)
+    return TrainOutcome(kept.results, kept.best, signum is not None, signum,
+                        dict(kept.tasks_per_node))
 
 
 class _Kept:
@@ -444,6 +451,7 @@ class _Kept:
         self.out, self.progress = out, progress
         self.results: list[RunResult] = []
         self.best: RunResult | None = None
+        self.tasks_per_node: dict[str, int] = {}  # where the runs ran (the backend's)
 
     def __call__(self, result: RunResult, state: dict) -> None:
         self.results.append(result)
@@ -501,6 +509,7 @@ def _train_here(spec: TrainSpec, runs: int, progress: _Progress, kept: _Kept) ->
             result, learner = train_run(spec, run, partial(progress.chunk, run),
                                         lambda: stop.signum is not None)
             kept(result, checkpoint_of(learner, spec, result))
+    kept.tasks_per_node = {LOCAL_NODE: len(kept.results)}
     return stop.signum
 
 
@@ -524,6 +533,7 @@ def _train_on_pool(spec: TrainSpec, runs: int, backend: BackendSpec, progress: _
         try:
             with open_backend(backend, _pool_worker_init, (queue, event)) as pool:
                 progress.start()
+                kept.tasks_per_node = pool.tasks_per_node
                 drain.start()
                 for out in pool.map_unordered(_train_task, [(spec, r) for r in range(runs)]):
                     kept.outcome(out, errors)
@@ -555,6 +565,7 @@ def _train_on_ray(spec: TrainSpec, runs: int, backend: BackendSpec, progress: _P
     try:
         with open_backend(backend) as pool:
             progress.start()
+            kept.tasks_per_node = pool.tasks_per_node
             raise_interrupted_on(*RUN_STOP_SIGNALS)
             try:
                 for out in pool.map_unordered(_train_task, [(spec, r) for r in range(runs)]):
