@@ -17,6 +17,7 @@ SUITES = {name: f"delay_rl_ros.bench.speed.{name}" for name in (
     "bags", "identify", "hardware", "plants", "foxglove")} | {
     name: f"delay_rl_ros.bench.robustness.{module}" for name, module in (
         ("soak", "soak"), ("reliability", "reliability"), ("two_hosts", "two_hosts"),
+        ("ray_cluster", "ray_cluster"),
         ("faults", "faults"), ("fuzz", "fuzz_inputs"), ("fuzz_messages", "fuzz_messages"))}
 
 
