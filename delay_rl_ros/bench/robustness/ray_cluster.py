@@ -5,8 +5,8 @@ The hosts are two network namespaces joined by a veth pair (``delay_rl_ros.netns
 b, each with its own CPUs, temporary folder and this session's auth token; the driver (``delay-rl
 sweep`` / ``train`` with ``--address``) runs on host a, as docs/CLUSTER.md tells a user to run it
 on the head. The nodes get this process's environment with ``PYTHONPATH`` at this checkout, so
-their workers import the same code. The head detects a lost node within ~3 s (health checks
-every second, 3 failures; Ray's default is ~15 s).
+their workers import the same code. The head declares a node lost after 3 missed health checks
+1 s apart (Ray's defaults: 5 missed, 3 s apart).
 
 :class:`RayOnTwoHosts` makes the namespaces, starts and stops the nodes; ``close`` stops them by
 PID, SIGKILLs whatever is left in the namespaces and deletes them (also when the start failed).
