@@ -11,6 +11,7 @@ no ``ip``) or the Ray nodes do not start.
 from __future__ import annotations
 
 import json
+import time
 
 import psutil
 import pytest
@@ -35,6 +36,23 @@ SWEEP = ["sweep", "wmaze", "--grid", "alpha=0.2,1.0", "--methods", "dSARSA(0.8)"
 RUNS = 8
 
 
+def running(pids: list[int], wait_s: float = 5.0) -> list[int]:
+    """Those of ``pids`` still running after up to ``wait_s`` (a SIGKILLed process may take a
+    moment to go; a zombie waiting for its parent to reap it no longer runs)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        alive = []
+        for pid in pids:
+            try:
+                if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+                    alive.append(pid)
+            except psutil.NoSuchProcess:
+                pass
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.1)
+
+
 @pytest.fixture(scope="module")
 def cluster():
     try:
@@ -50,7 +68,36 @@ def cluster():
     finally:
         two.close()
         assert not namespaces_left(names), "namespaces left behind"
-        assert not [p for p in started if psutil.pid_exists(p)], "ray start left running"
+        assert not running(started), "ray start left running"
+
+
+def test_a_start_that_fails_after_the_head_is_up_leaves_nothing_behind(monkeypatch):
+    """The head's ``ray start`` dies abruptly (SIGKILL: no clean stop of its GCS, raylet and
+    agents) and the start fails: every process that was in the namespaces is gone afterwards,
+    and so are the namespaces."""
+    seen: dict = {}
+    close = RayOnTwoHosts.close
+
+    def spy(self, *args, **kwargs):
+        seen["ns"] = list(self.hosts.ns.values())
+        seen["pids"] = self.hosts.pids("a") + self.hosts.pids("b")
+        close(self, *args, **kwargs)
+
+    def failing_worker(self):
+        self.nodes["a"].kill()
+        self.nodes["a"].wait(10)
+        raise RayUnavailableError("the worker node did not start (test)")
+
+    monkeypatch.setattr(RayOnTwoHosts, "close", spy)
+    monkeypatch.setattr(RayOnTwoHosts, "start_worker", failing_worker)
+    try:
+        with pytest.raises(RayUnavailableError, match="did not start"):
+            RayOnTwoHosts()
+    except NetnsUnavailableError as exc:
+        pytest.skip(f"network namespaces cannot be made here: {exc}")
+    assert seen["pids"], "nothing outlived the head's ray start"  # (its agents do)
+    assert not running(seen["pids"])
+    assert not namespaces_left(seen["ns"])
 
 
 def test_a_sweep_finishes_on_the_head_when_the_worker_host_dies(cluster, tmp_path):

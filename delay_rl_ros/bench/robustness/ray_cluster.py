@@ -86,7 +86,7 @@ class RayOnTwoHosts:
             self._wait_nodes(1)
             self.start_worker()
         except BaseException:
-            self.close()
+            self.close(grace_s=2.0)  # a node that did not come up needs no clean stop
             raise
 
     def _start(self, side: str, cmd: list[str]) -> None:
@@ -117,9 +117,13 @@ class RayOnTwoHosts:
                 if proc.poll() is not None:
                     raise RayUnavailableError(f"ray start on host {side} exited "
                                               f"{proc.returncode}: {self.log_tail(side)}")
-            proc = subprocess.run([*self.hosts.exec_prefix("a"), ray_executable(), "status",
-                                   f"--address={self.address}"], capture_output=True,
-                                  text=True, env=self.env, timeout=60)
+            try:
+                proc = subprocess.run([*self.hosts.exec_prefix("a"), ray_executable(),
+                                       "status", f"--address={self.address}"],
+                                      capture_output=True, text=True, env=self.env,
+                                      timeout=max(1.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                continue  # the head's GCS not up yet: ray status waits for it
             text = proc.stdout
             active = text.split("Active:", 1)[-1].split("Pending:", 1)[0]
             if proc.returncode == 0 and active.count("node_") >= n:
@@ -178,15 +182,16 @@ class RayOnTwoHosts:
             proc.wait(10)
         return killed
 
-    def close(self) -> None:
-        """Stop the nodes (SIGTERM to ``ray start --block``, which stops its processes), kill
-        whatever is left in the namespaces by PID, delete the namespaces and the temp folder."""
+    def close(self, grace_s: float = 30.0) -> None:
+        """Stop the nodes (SIGTERM to ``ray start --block``, which stops its processes; SIGKILL
+        after ``grace_s``), kill whatever is left in the namespaces by PID, delete the
+        namespaces and the temp folder."""
         for side in ("b", "a"):
             proc = self.nodes.pop(side, None)
             if proc is not None and proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
                 try:
-                    proc.wait(30)
+                    proc.wait(grace_s)
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait(10)
