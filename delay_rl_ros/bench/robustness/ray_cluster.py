@@ -90,7 +90,7 @@ class RayOnTwoHosts:
             raise
 
     def _start(self, side: str, cmd: list[str]) -> None:
-        log = open(self.temp / f"ray_{side}.log", "ab")  # noqa: SIM115 - closed by the child
+        log = open(self.temp / f"ray_{side}.log", "ab")  # noqa: SIM115 - the child keeps its copy
         try:
             self.nodes[side] = spawn(
                 [*self.hosts.exec_prefix(side), *cmd, "--block", "--disable-usage-stats",
