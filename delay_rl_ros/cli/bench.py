@@ -18,6 +18,7 @@ SUITES = {name: f"delay_rl_ros.bench.speed.{name}" for name in (
     "learning")} | {
     name: f"delay_rl_ros.bench.robustness.{module}" for name, module in (
         ("soak", "soak"), ("reliability", "reliability"), ("two_hosts", "two_hosts"),
+        ("ray_cluster", "ray_cluster"),
         ("faults", "faults"), ("fuzz", "fuzz_inputs"), ("fuzz_messages", "fuzz_messages"))}
 
 
