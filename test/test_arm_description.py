@@ -124,9 +124,10 @@ def test_a_mujoco_model_gives_its_limits_keyframes_and_joint_count(tmp_path):
         if n == 3:  # limited joints: the range [-2, 2] in 20 tiles, no wrap
             assert d.continuous == (False,) * 3 and d.state_widths()[0] == pytest.approx(0.2)
             assert d.state_periods()[:3] == (0.0,) * 3
-    with pytest.raises(ValueError, match="every joint actuated"):
-        ArmDescription.from_engine(make_engine("mujoco", VERTICAL_ARM_MODEL,
-                                               joints=("joint2",)))
+    # a joint the engine does not actuate is left to the model (issue 28: it was refused)
+    elbow = ArmDescription.from_engine(make_engine("mujoco", VERTICAL_ARM_MODEL,
+                                                   joints=("joint2",)))
+    assert elbow.joints == ("joint2",) and elbow.n_joints == 1
 
 
 def test_randomization_draws_stay_in_range_differ_and_are_seeded():

@@ -349,37 +349,37 @@ class ArmDescription:
     @classmethod
     def from_engine(cls, engine, torque_steps: int = TORQUE_STEPS,
                     velocity_limit: float = VELOCITY_LIMIT) -> ArmDescription:
-        """The description a MuJoCo engine's model gives: its actuated joints (all state
-        joints must be actuated), torque limits from ``actuatorfrcrange``, position ranges
-        from joint ``range`` (unlimited hinges: continuous, [−π, π)), the ``goal`` keyframe
-        as the goal pose (else 0), the ``home`` keyframe ± ``HOME_START_SPREAD`` as the
-        start (else uniform over the ranges). Limits the model lacks are one-line errors
+        """The description a MuJoCo engine's model gives: its actuated joints (the model's
+        other joints, a target or passive joints, are not the learner's), torque limits from
+        ``actuatorfrcrange`` or the model's motors (``MujocoEngine.torque_limits``), position
+        ranges from joint ``range`` (unlimited hinges: continuous, [−π, π)), the ``goal``
+        keyframe as the goal pose (else 0), the ``home`` keyframe ± ``HOME_START_SPREAD`` as
+        the start (else uniform over the ranges). Limits the model lacks are one-line errors
         (a torque grid needs a range); velocities have no limit in MJCF: ``velocity_limit``."""
         m = engine.model
-        if tuple(engine.joint_names) != tuple(engine.state_joints):
-            raise ValueError(f"model {engine.model_path.name}: the learner needs every joint "
-                             f"actuated, in the model's order; joints "
-                             f"{list(engine.state_joints)}, actuated {list(engine.joint_names)}")
         limits = tuple(float(v) for v in engine.torque_limits)
         if not all(math.isfinite(v) and v > 0 for v in limits):
-            raise ValueError(f"model {engine.model_path.name}: every joint needs "
-                             f"actuatorfrcrange (the torque grid's range), got {list(limits)}")
+            raise ValueError(f"model {engine.model_path.name}: every actuated joint needs a "
+                             f"torque range (actuatorfrcrange, or a motor's gear × ctrlrange "
+                             f"or forcerange) for the torque grid, got {list(limits)}")
+        state = list(engine.state_joints)
+        continuous = [bool(engine.continuous[state.index(j)]) for j in engine.joint_names]
         ranges = []
-        for name, cont in zip(engine.joint_names, engine.continuous, strict=True):
+        for name, cont in zip(engine.joint_names, continuous, strict=True):
             j = m.joint(name)
             ranges.append((-math.pi, math.pi) if cont
                           else (float(j.range[0]), float(j.range[1])))
         n = len(ranges)
-        goal = engine.goal if engine.goal is not None else np.zeros(n)
-        home = engine.home
+        at = np.asarray(engine.qpos_index)
+        goal = engine.goal[at] if engine.goal is not None else np.zeros(n)
+        home = engine.home[at] if engine.home is not None else None
         if home is not None:
             low = tuple(float(h) - HOME_START_SPREAD for h in home)
             high = tuple(float(h) + HOME_START_SPREAD for h in home)
         else:
             low, high = tuple(r[0] for r in ranges), tuple(r[1] for r in ranges)
         return cls(joints=tuple(engine.joint_names), torque_limits=limits,
-                   torque_steps=torque_steps, continuous=tuple(bool(c) for c in
-                                                               engine.continuous),
+                   torque_steps=torque_steps, continuous=tuple(continuous),
                    position_ranges=tuple(ranges), velocity_limits=(velocity_limit,) * n,
                    goal_pose=tuple(float(g) for g in goal), start_low=low, start_high=high,
                    model=str(engine.model_path))

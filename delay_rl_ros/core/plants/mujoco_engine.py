@@ -1,9 +1,11 @@
 """The ``mujoco`` plant engine: any MJCF or URDF arm, stepped by MuJoCo (imported lazily).
 
 The model's hinge and slide joints are the state (``nq == nv``: no free or ball joints), in the
-model's order; ``joints`` names the actuated ones (default: all). The engine replaces the model's
-actuators by one torque motor per actuated joint (gear 1, what JointGroupEffortController
-commands), limited by the joint's ``actuatorfrcrange`` where the model gives one. It steps with
+model's order; ``joints`` names the actuated ones (default: all; the others, targets or passive
+joints, are left alone). The engine replaces the model's actuators by one torque motor per
+actuated joint (gear 1, what JointGroupEffortController commands), limited by the joint's
+``actuatorfrcrange`` or by what the model's own motor could give (``gear`` × ``ctrlrange``,
+``forcerange``). It steps with
 RK4 at sub-steps of at most ``max_substep`` (the analytic plant's 10 ms), all sub-steps of a call
 in one ``mj_step(..., nstep=n)`` so no Python runs between them.
 
@@ -42,6 +44,38 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _actuator_torque_limits(mj, spec, model_name: str, joints: Sequence[str]) -> np.ndarray:
+    """Per joint of ``joints``: the largest torque the model's own actuators on it can give,
+    ``|gear|`` × the smaller ``|ctrlrange|`` bound where the control is limited, capped by
+    ``forcerange`` where the force is; inf where the model has none (or does not limit it).
+    Read from the model as written, before the engine replaces its actuators."""
+    limits = np.full(len(joints), np.inf)
+    if not len(spec.actuators):
+        return limits
+    try:
+        m = spec.compile()
+    except Exception as exc:  # noqa: BLE001 - MuJoCo's compiler errors are many types
+        raise ValueError(f"model {model_name}: MuJoCo cannot compile it: "
+                         f"{str(exc).splitlines()[0]}") from exc
+    for a in range(m.nu):
+        if m.actuator_trntype[a] != mj.mjtTrn.mjTRN_JOINT:
+            continue
+        name = m.joint(int(m.actuator_trnid[a, 0])).name
+        if name not in joints:
+            continue
+        gear = abs(float(m.actuator_gear[a, 0]))
+        torque = math.inf
+        if m.actuator_ctrllimited[a]:
+            lo, hi = m.actuator_ctrlrange[a]
+            torque = gear * min(abs(float(lo)), abs(float(hi)))
+        if m.actuator_forcelimited[a]:
+            lo, hi = m.actuator_forcerange[a]
+            torque = min(torque, min(abs(float(lo)), abs(float(hi))))
+        j = joints.index(name)
+        limits[j] = torque if math.isinf(limits[j]) else max(limits[j], torque)
+    return limits
+
+
 class MujocoEngine:
     """A MuJoCo model as a plant engine (see ``plants.PlantEngine`` for the contract)."""
 
@@ -78,6 +112,7 @@ class MujocoEngine:
                              f"({', '.join(all_joints)}), got {list(joints)!r}")
         self.joint_names = joints
         self.state_joints = tuple(all_joints)
+        authored = _actuator_torque_limits(mj, spec, path.name, joints)
         for act in list(spec.actuators):
             spec.delete(act)
         k = self.knobs
@@ -110,7 +145,13 @@ class MujocoEngine:
         limited = m.jnt_actfrclimited[self._jnt].astype(bool)
         hi = np.minimum(np.abs(m.jnt_actfrcrange[self._jnt, 0]),
                         np.abs(m.jnt_actfrcrange[self._jnt, 1]))
-        self.torque_limits = np.where(limited, hi, np.inf)
+        self.torque_limits = np.minimum(np.where(limited, hi, np.inf), authored)
+        """Per actuated joint: the joint's ``actuatorfrcrange``, or what the model's own motor on
+        it could give (``gear`` × ``ctrlrange``, ``forcerange``), whichever is smaller."""
+        self.qpos_index = m.jnt_qposadr[self._jnt].copy()
+        """Per actuated joint: its position's index in ``qpos`` (other joints: targets,
+        objects, passive joints, are state joints the learner does not act on)."""
+        self.qvel_index = m.jnt_dofadr[self._jnt].copy()
         all_ids = np.arange(m.njnt)
         self.continuous = ((m.jnt_type[all_ids] == mj.mjtJoint.mjJNT_HINGE)
                            & ~m.jnt_limited[all_ids].astype(bool))

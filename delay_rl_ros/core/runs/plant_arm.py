@@ -212,17 +212,33 @@ class _MujocoStepper:
         self.mj_step = mujoco.mj_step
         self.engine, self.model, self.data = engine, engine.model, engine.data
         self.max_substep = engine.max_substep
-        if engine.n_joints != engine.nq:
-            raise ValueError("the plant run needs every joint actuated")
+        # the learner's joints are the actuated ones; the model's others (a target, passive
+        # joints) start each episode where the model puts them (qpos0, at rest)
+        self.qi, self.vi = engine.qpos_index, engine.qvel_index
+        self.all_actuated = (engine.n_joints == engine.nq  # in the model's order: no copies
+                             and np.array_equal(self.qi, np.arange(engine.nq))
+                             and np.array_equal(self.vi, np.arange(engine.nq)))
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.data
+        if self.all_actuated:
+            return d.qpos, d.qvel
+        return d.qpos[self.qi], d.qvel[self.vi]
 
     def reset(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d, nq = self.data, self.engine.nq
-        d.qpos[:] = x[:nq]
-        d.qvel[:] = x[nq:]
+        d, nj = self.data, self.engine.n_joints
+        if self.all_actuated:
+            d.qpos[:] = x[:nj]
+            d.qvel[:] = x[nj:]
+        else:
+            d.qpos[:] = self.model.qpos0
+            d.qvel[:] = 0.0
+            d.qpos[self.qi] = x[:nj]
+            d.qvel[self.vi] = x[nj:]
         d.ctrl[:] = 0.0
         if self.model.na:
             d.act[:] = 0.0
-        return d.qpos, d.qvel
+        return self._state()
 
     def run(self, seg_t: np.ndarray, seg_d: np.ndarray, m: int) -> tuple[np.ndarray,
                                                                         np.ndarray]:
@@ -234,7 +250,7 @@ class _MujocoStepper:
             model.opt.timestep = dur / n
             np.clip(seg_t[i], -lim, lim, out=d.ctrl)
             step(model, d, nstep=n)
-        return d.qpos, d.qvel
+        return self._state()
 
 
 class _EngineStepper:
