@@ -1,5 +1,7 @@
 """dSARSA(λ)/dQ(λ) updates against values computed by hand, and dQ(0)'s convergence claim."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -249,3 +251,32 @@ def test_one_module_makes_the_updates():
                 if name == "td_lambda_update":
                     callers.add(path.relative_to(root).as_posix())
     assert callers == {"core/learning/learning_step.py"}
+
+
+@pytest.mark.parametrize("n", [1, 3, 7])
+def test_the_learning_step_for_any_number_of_joints(n):
+    """Issue 27: the one learning step takes an n-joint arm's pair. Through the Python agent
+    (the kernel called from Python) one dSARSA update is eq. (8) by hand: the features are the
+    Q function's own, δ = r + γ·Q(s', â') − Q(s, â), every active weight moves α/16·δ."""
+    from delay_rl_ros.core.arm.arm_description import ArmDescription
+
+    desc = ArmDescription(joints=tuple(f"j{i}" for i in range(n)), torque_limits=(1.0,) * n,
+                          torque_steps=3, goal_pose=(0.0,) * n,
+                          position_ranges=((-math.pi, math.pi),) * n,
+                          velocity_limits=(2 * math.pi,) * n, continuous=(True,) * n,
+                          start_low=(-math.pi,) * n, start_high=(math.pi,) * n)
+    q = desc.q_function(table_size=2**16)
+    assert q.n_actions == 3**n
+    agent = TDAgent(q, "dSARSA(0.5)", alpha=0.4, gamma=0.9, epsilon=0.0, seed=0)
+    rng = np.random.default_rng(n)
+    q.weights[:] = rng.normal(size=q.weights.size)
+    s, s2 = rng.uniform(-3, 3, 2 * n), rng.uniform(-3, 3, 2 * n)
+    a, a2 = rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)
+    f, f2 = q.features(s, a), q.features(s2, a2)
+    before = q.weights.copy()
+    expected = -1.0 + 0.9 * before[f2].sum() - before[f].sum()
+    delta = agent.learn(s, a, -1.0, s2, a2)
+    assert delta == pytest.approx(expected, rel=1e-12)
+    moved = np.flatnonzero(q.weights != before)
+    assert set(moved) == set(f)
+    np.testing.assert_allclose(q.weights[f] - before[f], 0.4 / 16 * expected, rtol=1e-12)
