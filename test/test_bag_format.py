@@ -129,6 +129,18 @@ def mcap_file(folder: Path) -> Path:
     return folder / f"{folder.name}_0.mcap"
 
 
+def write_torn_bag(folder: Path) -> Path:
+    """A sample bag whose file is cut inside its first chunk, without metadata: no readable
+    message; returns the cut file."""
+    write_sample_bag(folder, per_type=40, compression="none", max_cache_messages=1000)
+    path = mcap_file(folder)
+    with open(path, "rb") as fh:
+        first = min(c.chunk_start_offset for c in make_reader(fh).get_summary().chunk_indexes)
+    path.write_bytes(path.read_bytes()[:first + 100])
+    (folder / "metadata.yaml").unlink()
+    return path
+
+
 def anyreader_messages(paths: list[Path]) -> list[tuple]:
     with AnyReader(paths) as reader:
         return [(c.topic, c.msgtype, t, plain(reader.deserialize(raw, c.msgtype)))
@@ -353,12 +365,7 @@ def test_truncated_file_is_read_as_far_as_valid_and_repaired(tmp_path):
 
 def test_file_cut_inside_its_first_chunk_is_an_empty_bag_repaired_only_by_force(tmp_path):
     bag = tmp_path / "torn"
-    write_sample_bag(bag, per_type=40, compression="none", max_cache_messages=1000)
-    path = mcap_file(bag)
-    with open(path, "rb") as fh:
-        first = min(c.chunk_start_offset for c in make_reader(fh).get_summary().chunk_indexes)
-    path.write_bytes(path.read_bytes()[:first + 100])
-    (bag / "metadata.yaml").unlink()
+    write_torn_bag(bag)
     with open_bag(bag) as r:
         assert r.truncated and r.message_count == 0 and list(r.messages()) == []
     with pytest.raises(BagError, match="would keep 0 messages"):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from cli_in_process import run_cli
 from mcap.reader import make_reader
-from test_bag_format import mcap_file, write_sample_bag
+from test_bag_format import mcap_file, write_sample_bag, write_torn_bag
 
 from delay_rl_ros.bag import BagError, open_bag, repair_bag
 
@@ -127,12 +127,7 @@ def test_repair_of_a_crash_cut_bag_goes_ahead_reports_and_keeps_the_original(tmp
 @pytest.mark.parametrize("verify", [False, True])
 def test_info_exits_2_on_a_bag_with_no_readable_message(corrupt_bag, tmp_path, verify):
     torn = tmp_path / "torn"
-    write_sample_bag(torn, per_type=40, compression="none", max_cache_messages=1000)
-    path = mcap_file(torn)
-    with open(path, "rb") as fh:
-        first = min(c.chunk_start_offset for c in make_reader(fh).get_summary().chunk_indexes)
-    path.write_bytes(path.read_bytes()[:first + 100])
-    (torn / "metadata.yaml").unlink()
+    write_torn_bag(torn)
     for bag in (corrupt_bag, torn):
         proc = _cli("info", *(["--verify"] if verify else []), str(bag))
         assert proc.returncode == 2, (bag, proc.stdout)
