@@ -15,8 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_in_process import run_cli
-from test_learn_from_bag import SAMPLE, _bad_inputs, write_rosbags_bag
+from test_learn_from_bag import (
+    BAD_INPUT_KINDS,
+    SAMPLE,
+    assert_bad_input_exits_2_in_one_line,
+    write_rosbags_bag,
+)
 
 from delay_rl_ros.analysis import (
     CdrError,
@@ -167,17 +171,10 @@ def test_a_cut_bag_is_analysed_as_far_as_valid(tmp_path):
     assert s["truncated"] and s["warnings"] and 100 < s["joint_states"]["count"] < 500
 
 
-@pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
+@pytest.mark.parametrize("kind", BAD_INPUT_KINDS)
 def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
-    path = _bad_inputs(tmp_path)[kind]
-    args = ["analyze", str(path), "--out", str(tmp_path / "out")]
-    # one case in a real process, the others in this one (cli_in_process)
-    r = run_cli(*args, real_process=kind == "empty")
-    assert r.returncode == 2, (r.stdout, r.stderr)
-    assert "Traceback" not in r.stderr
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and str(path) in lines[0], r.stderr
-    assert not Path(tmp_path / "out" / "summary.json").exists()
+    assert_bad_input_exits_2_in_one_line(tmp_path, kind, "analyze", tmp_path / "out",
+                                         written=tmp_path / "out" / "summary.json")
 
 
 def test_the_learners_goal_steps_per_episode_are_summarised(tmp_path):

@@ -480,17 +480,26 @@ def _bad_inputs(tmp_path: Path) -> dict[str, Path]:
     return bad
 
 
-@pytest.mark.parametrize("kind", ["empty", "not_mcap", "corrupt", "truncated"])
-def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
+BAD_INPUT_KINDS = ["empty", "not_mcap", "corrupt", "truncated"]
+
+
+def assert_bad_input_exits_2_in_one_line(tmp_path: Path, kind: str, command: str, out: Path,
+                                         written: Path | None = None) -> None:
+    """``delay-rl COMMAND BAD --out OUT`` on the bad input ``kind`` exits 2 with one line on
+    stderr naming the input, and writes nothing (``written``, default ``out``)."""
     path = _bad_inputs(tmp_path)[kind]
-    args = ["learn-from-bag", str(path), "--out", str(tmp_path / "x.ckpt")]
     # one case in a real process, the others in this one (cli_in_process)
-    r = run_cli(*args, real_process=kind == "empty")
+    r = run_cli(command, str(path), "--out", str(out), real_process=kind == "empty")
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and str(path) in lines[0], r.stderr
-    assert not (tmp_path / "x.ckpt").exists()
+    assert not (out if written is None else written).exists()
+
+
+@pytest.mark.parametrize("kind", BAD_INPUT_KINDS)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
+    assert_bad_input_exits_2_in_one_line(tmp_path, kind, "learn-from-bag", tmp_path / "x.ckpt")
 
 
 @pytest.mark.parametrize("log, has_command, returns, want", [
