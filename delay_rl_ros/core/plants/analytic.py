@@ -27,6 +27,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     arm_integrate,
     wrap_angle,
 )
+from delay_rl_ros.core.plants.engine_base import EngineBase
 from delay_rl_ros.core.plants.knobs import FRICTION_VELOCITY, PlantKnobs
 
 JOINT_NAMES = ("joint1", "joint2")
@@ -116,7 +117,7 @@ def arm_integrate_knobs(x: np.ndarray, u: np.ndarray, cmd: np.ndarray, duration:
     return out, out_u
 
 
-class AnalyticEngine:
+class AnalyticEngine(EngineBase):
     """The paper's arm as a plant engine (see ``plants.PlantEngine`` for the contract)."""
 
     name = "analytic"
@@ -136,11 +137,6 @@ class AnalyticEngine:
         self.n_joints = len(JOINT_NAMES)
         self.torque_limits = np.array(TORQUE_LIMITS, dtype=np.float64)
         self.continuous = np.ones(self.n_joints, dtype=bool)
-
-    def clamp(self, torque: np.ndarray) -> np.ndarray:
-        """The torque clamped to the arm's limits."""
-        return np.clip(np.asarray(torque, dtype=np.float64), -self.torque_limits,
-                       self.torque_limits)
 
     def advance(self, x: np.ndarray, motor: np.ndarray, torque: np.ndarray, duration: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -171,9 +167,3 @@ class AnalyticEngine:
         raw[0], raw[1] = wrap_angle(raw[0]), wrap_angle(raw[1])
         return raw, u, dq
 
-    def step(self, x: np.ndarray, torque: np.ndarray, h: float,
-             motor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """One control period: ``(x', motor')`` (``motor`` None: zero applied torque before)."""
-        x2, u, _ = self.advance(x, np.zeros(self.n_joints) if motor is None else motor,
-                                torque, h)
-        return x2, u

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from delay_rl_ros.core.envs.two_link_arm import DEFAULT_MAX_SUBSTEP
+from delay_rl_ros.core.plants.engine_base import EngineBase
 from delay_rl_ros.core.plants.knobs import PlantKnobs
 
 MOTOR_PREFIX = "delay_rl_motor_"
@@ -42,7 +43,7 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-class MujocoEngine:
+class MujocoEngine(EngineBase):
     """A MuJoCo model as a plant engine (see ``plants.PlantEngine`` for the contract)."""
 
     name = "mujoco"
@@ -151,11 +152,6 @@ class MujocoEngine:
                 return m.key_qpos[i].copy()
         return None
 
-    def clamp(self, torque: np.ndarray) -> np.ndarray:
-        """The torque clamped to the motors' limits (none where the model gives none)."""
-        return np.clip(np.asarray(torque, dtype=np.float64), -self.torque_limits,
-                       self.torque_limits)
-
     def advance(self, x: np.ndarray, motor: np.ndarray, torque: np.ndarray, duration: float
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x', motor', Δq)`` after ``duration`` s of the command ``torque`` (clamped).
@@ -182,9 +178,3 @@ class MujocoEngine:
         u = d.act.copy() if m.na else cmd
         return out, u, dq
 
-    def step(self, x: np.ndarray, torque: np.ndarray, h: float,
-             motor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """One control period: ``(x', motor')`` (``motor`` None: zero applied torque before)."""
-        x2, u, _ = self.advance(x, np.zeros(self.n_joints) if motor is None else motor,
-                                torque, h)
-        return x2, u
