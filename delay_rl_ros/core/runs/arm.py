@@ -408,6 +408,30 @@ def random_start_states(n: int, rng: np.random.Generator) -> np.ndarray:
     return x
 
 
+def checked_run_arguments(effective: str, delay_steps: float, jitter: float,
+                          n_episodes: int) -> tuple[int, float]:
+    """The arguments every arm run checks alike (ValueError if off); returns
+    ``split_delay(delay_steps)``."""
+    if effective not in ("measured", "constant"):
+        raise ValueError(f"effective must be 'measured' or 'constant', got {effective!r}")
+    n, f = split_delay(delay_steps)
+    if not jitter >= 0:
+        raise ValueError(f"jitter must be >= 0, got {jitter}")
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    return n, f
+
+
+def delay_sample_array(delay_samples) -> np.ndarray:
+    """``delay_samples`` (seconds, None: none) as the contiguous float64 array a run draws
+    from; ValueError unless finite and >= 0."""
+    samples = np.zeros(0) if delay_samples is None else np.ascontiguousarray(
+        delay_samples, dtype=np.float64).ravel()
+    if samples.size and not (np.all(np.isfinite(samples)) and samples.min() >= 0):
+        raise ValueError("delay_samples must be finite and >= 0")
+    return samples
+
+
 def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0.0,
             effective: str = "measured", n_episodes: int = 1000,
             episode_seconds: float = DEFAULT_EPISODE_SECONDS, alpha: float = 0.4,
@@ -436,13 +460,7 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
     collision rate) and, for ``trace_steps`` > 0, the first steps' ``trace`` (``arm_run``).
     """
     m = Method.parse(method) if isinstance(method, str) else method
-    if effective not in ("measured", "constant"):
-        raise ValueError(f"effective must be 'measured' or 'constant', got {effective!r}")
-    n, f = split_delay(delay_steps)
-    if not jitter >= 0:
-        raise ValueError(f"jitter must be >= 0, got {jitter}")
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    n, f = checked_run_arguments(effective, delay_steps, jitter, n_episodes)
     if not 0 < alpha:
         raise ValueError(f"alpha must be > 0, got {alpha}")
     absorbing = is_absorbing(goal_protocol)
@@ -450,10 +468,7 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
         aug_m = int(math.ceil(delay_steps - 1e-12)) if m.augmented else 0
         if m.hybrid:
             aug_m = max(1, aug_m)  # the hybrid's residual always sees a_{k−1}
-    samples = np.zeros(0) if delay_samples is None else np.ascontiguousarray(
-        delay_samples, dtype=np.float64).ravel()
-    if samples.size and not (np.all(np.isfinite(samples)) and samples.min() >= 0):
-        raise ValueError("delay_samples must be finite and >= 0")
+    samples = delay_sample_array(delay_samples)
     if q is None:
         q = paper_arm_q(aug_m, state_widths, table_size=table_size, hybrid=m.hybrid,
                         delay_steps=n + f)

@@ -46,9 +46,10 @@ from delay_rl_ros.core.runs.arm import (
     _draw_delay,
     _effective,
     _step_segments,
+    checked_run_arguments,
+    delay_sample_array,
     grid_row,
 )
-from delay_rl_ros.core.timing.effective_action import split_delay
 
 # ints[] slots of the loop state kept between the jitted calls
 _PEND, _M, _A, _K = 0, 1, 2, 3
@@ -309,20 +310,11 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
     if engine.n_joints != nj or tuple(engine.joint_names) != tuple(desc.joints):
         raise ValueError(f"the engine's joints {list(engine.joint_names)} are not the "
                          f"description's {list(desc.joints)}")
-    if effective not in ("measured", "constant"):
-        raise ValueError(f"effective must be 'measured' or 'constant', got {effective!r}")
-    n_fr, f_fr = split_delay(delay_steps)
-    if not jitter >= 0:
-        raise ValueError(f"jitter must be >= 0, got {jitter}")
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    n_fr, f_fr = checked_run_arguments(effective, delay_steps, jitter, n_episodes)
     absorbing = is_absorbing(goal_protocol)
     if aug_m is None or not meth.augmented:
         aug_m = int(math.ceil(delay_steps - 1e-12)) if meth.augmented else 0
-    samples = np.zeros(0) if delay_samples is None else np.ascontiguousarray(
-        delay_samples, dtype=np.float64).ravel()
-    if samples.size and not (np.all(np.isfinite(samples)) and samples.min() >= 0):
-        raise ValueError("delay_samples must be finite and >= 0")
+    samples = delay_sample_array(delay_samples)
     if q is None:
         q = desc.q_function(aug_m)
     c = q.coder
