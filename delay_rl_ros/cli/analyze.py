@@ -10,17 +10,16 @@ episode_returns.png, joint_trajectories.png. The definitions of "gap", "late" an
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
+from delay_rl_ros.cli.main import add_command
 from delay_rl_ros.core.timing.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("analyze", help="summarize a recorded run (table, JSON, PNGs)",
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "analyze", "summarize a recorded run (table, JSON, PNGs)",
+                    __doc__)
     p.add_argument("bag", metavar="BAG", help="bag folder or .mcap/.db3 file")
     p.add_argument("--out", required=True, type=Path, metavar="DIR",
                    help="folder for summary.json and the figures")

@@ -12,26 +12,25 @@ readable message) ends in one line and exit code 2.
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
 import sys
 
 from delay_rl_ros.bag import BagError, open_bag, repair_bag
+from delay_rl_ros.cli.main import add_command
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "bag", help="inspect (info) and repair bags",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Inspect and repair bags (rosbag2 folders, .mcap or .db3 files).\n\n"
-                    "  info BAG    what `ros2 bag info` shows, plus whether the MCAP index is\n"
-                    "              present (--json, --verify reads every message)\n"
-                    "  repair BAG  rewrite a crashed/cut MCAP bag with its index and\n"
-                    "              (re)write metadata.yaml; the originals are kept as\n"
-                    "              .orig; refuses (exit 2) to keep less than it drops\n"
-                    "              unless --force\n\n"
-                    "Bad input (missing, empty, not MCAP, corrupt) ends in one line, exit 2.")
+    p = add_command(
+        subparsers, "bag", "inspect (info) and repair bags",
+        "Inspect and repair bags (rosbag2 folders, .mcap or .db3 files).\n\n"
+        "  info BAG    what `ros2 bag info` shows, plus whether the MCAP index is\n"
+        "              present (--json, --verify reads every message)\n"
+        "  repair BAG  rewrite a crashed/cut MCAP bag with its index and\n"
+        "              (re)write metadata.yaml; the originals are kept as\n"
+        "              .orig; refuses (exit 2) to keep less than it drops\n"
+        "              unless --force\n\n"
+        "Bad input (missing, empty, not MCAP, corrupt) ends in one line, exit 2.")
     sub = p.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
     info = sub.add_parser("info", help="summary of a bag (like `ros2 bag info`)",
                           description="Summary of a bag folder or .mcap/.db3 file.")

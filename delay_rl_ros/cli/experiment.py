@@ -24,6 +24,7 @@ import sys
 import types
 from pathlib import Path
 
+from delay_rl_ros.cli.main import add_command
 from delay_rl_ros.experiments.specs import ARM_FIGURES, PRESETS, WMAZE_FIGURES, build_config
 
 
@@ -115,9 +116,8 @@ def backend_spec(args, workers: int):
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("experiment", help="the paper's offline experiments (CSV + plot)",
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "experiment", "the paper's offline experiments (CSV + plot)",
+                    __doc__)
     p.error = types.MethodType(_one_line_error, p)
     sub = p.add_subparsers(dest="experiment", metavar="KIND", parser_class=OneLineParser)
     w = sub.add_parser("wmaze", help="large W-maze: Fig. 3 (α sweep) and Fig. 4 (curves)",

@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 
+from delay_rl_ros.cli.main import add_command
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters
 from delay_rl_ros.core.identification.delay_identification import (
     IdentifierConfig,
@@ -37,10 +38,8 @@ MIN_IDENTIFIED = 10
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("identify", help="excite a ros2_control arm with small torque "
-                                               "steps and report its control delay",
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "identify", "excite a ros2_control arm with small torque "
+                                           "steps and report its control delay", __doc__)
     p.add_argument("--duration", type=float, default=5.0,
                    help="seconds of excitation (default 5)")
     p.add_argument("--control-period", type=float, default=0.05,

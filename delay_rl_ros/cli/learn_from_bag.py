@@ -11,16 +11,15 @@ recorded run and a complete bag, the weights equal those the live learner saved.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
+from delay_rl_ros.cli.main import add_command
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("learn-from-bag", help="learn offline from a recorded run",
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "learn-from-bag", "learn offline from a recorded run", __doc__)
     p.add_argument("bag", metavar="BAG", help="bag folder or .mcap/.db3 file")
     p.add_argument("--out", required=True, type=Path, metavar="CKPT",
                    help="checkpoint file to write")

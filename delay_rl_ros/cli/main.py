@@ -40,6 +40,14 @@ def words_stream(as_json: bool):
     return sys.stderr if as_json else sys.stdout
 
 
+def add_command(subparsers, name: str, help: str,  # noqa: A002 - argparse's word
+                description: str | None) -> argparse.ArgumentParser:
+    """A subcommand's parser whose ``--help`` shows ``description`` (its module docstring, as
+    a rule) as written."""
+    return subparsers.add_parser(name, help=help, description=description,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="delay-rl", description="Memoryless TD learning under control delay (ROS 2).")

@@ -24,11 +24,12 @@ import tempfile
 
 import yaml
 
+from delay_rl_ros.cli.main import add_command
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "replay", help="publish a bag with its original timing (like `ros2 bag play`)",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "replay",
+                    "publish a bag with its original timing (like `ros2 bag play`)", __doc__)
     p.add_argument("bag", metavar="BAG", help="bag folder or .mcap/.db3 file")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     p.add_argument("--start-offset", type=float, default=0.0, metavar="S",

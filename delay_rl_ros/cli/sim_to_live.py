@@ -4,18 +4,16 @@ deploy each live greedily from the same start states, print the table and write 
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
-from delay_rl_ros.cli.main import UsageError
+from delay_rl_ros.cli.main import UsageError, add_command
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("sim-to-live", help="measure the delay live, train offline at "
-                              "it, deploy live (the main job)", description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "sim-to-live", "measure the delay live, train offline at "
+                    "it, deploy live (the main job)", __doc__)
     p.add_argument("--methods", nargs="+", default=["dSARSA(0.92)", "SARSA(0.92)"],
                    metavar="METHOD", help="methods to train and deploy "
                    "(default: dSARSA(0.92) SARSA(0.92))")

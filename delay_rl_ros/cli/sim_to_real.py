@@ -16,20 +16,18 @@ episode), OUT/summary.json and OUT/sim_to_real.png, and prints the table.
 
 from __future__ import annotations
 
-import argparse
 import math
 from pathlib import Path
 
-from delay_rl_ros.cli.main import UsageError
+from delay_rl_ros.cli.main import UsageError, add_command
 
 
 def register(subparsers) -> None:
     from delay_rl_ros.experiments.sim_to_real import GOALS, StudyPlan
 
     d = StudyPlan(Path("."))
-    p = subparsers.add_parser("sim-to-real", help="train on the model, deploy and fine-tune on "
-                              "a different arm (MuJoCo), compare", description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "sim-to-real", "train on the model, deploy and fine-tune on "
+                    "a different arm (MuJoCo), compare", __doc__)
     p.add_argument("--policies", type=int, default=d.policies,
                    help=f"policies (training seeds 0 .. N-1) per arm and protocol "
                         f"(default {d.policies})")

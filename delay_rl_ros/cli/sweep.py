@@ -12,7 +12,6 @@ the grid has the seeds of ``delay-rl experiment`` with the same options.
 
 from __future__ import annotations
 
-import argparse
 import signal
 import sys
 import time
@@ -25,12 +24,11 @@ from delay_rl_ros.cli.experiment import (
     add_backend_options,
     backend_spec,
 )
+from delay_rl_ros.cli.main import add_command
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("sweep", help="grid of α × λ × delay: CSV + summary plot",
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "sweep", "grid of α × λ × delay: CSV + summary plot", __doc__)
     p.error = types.MethodType(_one_line_error, p)
     sub = p.add_subparsers(dest="sweep", metavar="KIND", parser_class=OneLineParser)
     for kind, text in (("arm", "two-link arm (Sec. IV-B), fractional delay"),

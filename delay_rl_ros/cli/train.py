@@ -26,24 +26,22 @@ local pool every run stops at its next chunk and is evaluated. Exit 130 (SIGINT)
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 from pathlib import Path
 
 from delay_rl_ros.cli.experiment import add_backend_options, backend_spec
-from delay_rl_ros.cli.main import UsageError, words_stream
+from delay_rl_ros.cli.main import UsageError, add_command, words_stream
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("train", help="train a policy offline (simulated arm) into a "
-                              "checkpoint the live learner loads", description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = add_command(subparsers, "train", "train a policy offline (simulated arm) into a "
+                    "checkpoint the live learner loads", __doc__)
     sub = p.add_subparsers(dest="task", metavar="TASK", required=True)
-    a = sub.add_parser("arm", help="the two-link arm of Sec. IV-B with the learner's Q layout",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    a = add_command(sub, "arm", "the two-link arm of Sec. IV-B with the learner's Q layout",
+                    __doc__)
     a.add_argument("--method", help="learner algorithm, e.g. 'dSARSA(0.92)', 'SARSA(0.92)+aug'"
                                     " (default: the params file's or the node's)")
     a.add_argument("--params-file", type=Path, metavar="YAML",
