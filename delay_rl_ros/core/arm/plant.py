@@ -364,6 +364,12 @@ MIN_WALL_PERIOD = 1e-4
 """Shortest wall-clock period (s) of the tick thread: 10 kHz is beyond what Python keeps up."""
 
 
+def _in_ns(name: str) -> property:
+    """A read-only property: the field ``name`` (seconds) in integer nanoseconds."""
+    return property(lambda self: seconds_to_ns(getattr(self, name)),
+                    doc=f"``{name}`` in integer nanoseconds.")
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """The simulator node's parameters, validated on construction (ValueError names the one)."""
@@ -551,21 +557,10 @@ class SimConfig:
             d += rng.uniform(-self.actuation_jitter, self.actuation_jitter)
         return seconds_to_ns(max(0.0, d))
 
-    @property
-    def period_ns(self) -> int:
-        return seconds_to_ns(self.publish_period)
-
-    @property
-    def late_tick_window_ns(self) -> int:
-        return seconds_to_ns(self.late_tick_window)
-
-    @property
-    def clock_period_ns(self) -> int:
-        return seconds_to_ns(self.clock_period)
-
-    @property
-    def command_timeout_ns(self) -> int:
-        return seconds_to_ns(self.command_timeout)
+    period_ns = _in_ns("publish_period")
+    late_tick_window_ns = _in_ns("late_tick_window")
+    clock_period_ns = _in_ns("clock_period")
+    command_timeout_ns = _in_ns("command_timeout")
 
     def start(self, rng: np.random.Generator, engine: PlantEngine | None = None) -> np.ndarray:
         """The configured start state, or a random one: angles U[−π, π) at rest, or with
