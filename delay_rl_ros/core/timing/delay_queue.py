@@ -74,6 +74,20 @@ def seconds_to_ns(seconds: float) -> int:
     return int(round(seconds * NS_PER_S))
 
 
+def _seconds_stored_in_ns(name: str, doc: str) -> property:
+    """A property in seconds kept as integer nanoseconds in ``_<name>_ns``; its setter
+    validates like ``validate_delay``."""
+    attr = f"_{name}_ns"
+
+    def get(self) -> float:
+        return getattr(self, attr) / NS_PER_S
+
+    def set_(self, value: float) -> None:
+        setattr(self, attr, seconds_to_ns(validate_delay(value, name)))
+
+    return property(get, set_, doc=doc)
+
+
 @dataclass
 class DelayCounters:
     """What happened to the messages handed to the queue."""
@@ -106,23 +120,8 @@ class DelayQueue(Generic[T]):
         self._last_release_ns: int | None = None
 
     # -- parameters (validated; apply to messages received afterwards) --------------------------
-    @property
-    def delay(self) -> float:
-        """Mean delay, seconds."""
-        return self._delay_ns / NS_PER_S
-
-    @delay.setter
-    def delay(self, value: float) -> None:
-        self._delay_ns = seconds_to_ns(validate_delay(value, "delay"))
-
-    @property
-    def jitter(self) -> float:
-        """Half-width of the uniform jitter, seconds."""
-        return self._jitter_ns / NS_PER_S
-
-    @jitter.setter
-    def jitter(self, value: float) -> None:
-        self._jitter_ns = seconds_to_ns(validate_delay(value, "jitter"))
+    delay = _seconds_stored_in_ns("delay", "Mean delay, seconds.")
+    jitter = _seconds_stored_in_ns("jitter", "Half-width of the uniform jitter, seconds.")
 
     @property
     def drop_probability(self) -> float:
