@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_live_learner import drive_closed_loop
 
 from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
 from delay_rl_ros.bench.speed.bags import simulate_stack
@@ -202,25 +203,6 @@ def test_the_jitted_arm_run_equals_the_hybrid_agent_step_by_step(goal_protocol, 
         run_arm(HYB, delay_steps=TAU, n_episodes=1, q=paper_arm_q(1, table_size=2**10))
 
 
-def _drive(learner, env, episodes, actions=None):
-    log = []
-    for ep in range(episodes):
-        x, _ = env.reset(seed=ep)
-        t = 0.0
-        while True:
-            d = learner.observe(t, x, action_index=None if actions is None else actions[len(log)])
-            log.append(d.action_index)
-            if d.episode_over:
-                learner.finish_episode(now=t)
-                break
-            learner.command_sent(d.stamp, receipt=t + 1e-4, sent=t + 2e-4)
-            x, _, _, _, info = env.step(d.torque)
-            learner.echo(d.stamp, d.stamp + info["command_delay"])
-            learner.process(now=t + H)
-            t = info["t"]
-    return log
-
-
 def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly():
     def learner(seed):
         return LiveLearner(_agent(seed=seed), LearnerConfig(h=H, episode_steps=12))
@@ -229,9 +211,9 @@ def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly():
         return DelayedTwoLinkArmEnv(delay_steps=TAU, jitter=0.004, episode_seconds=0.6, seed=5)
 
     live = learner(11)
-    actions = _drive(live, env(), 3)
+    _, actions = drive_closed_loop(live, env(), 3)
     replay = learner(999)
-    _drive(replay, env(), 3, actions)
+    drive_closed_loop(replay, env(), 3, actions)
     assert live.update_count == replay.update_count == 3 * 12
     # its scores predict â at the delay the learner estimated from the echoes
     assert live.agent.q.delay_steps == pytest.approx(live.delay_estimate / H)

@@ -21,7 +21,7 @@ def _learner(method="dSARSA(0.92)", seed=0, **cfg) -> LiveLearner:
     return LiveLearner(agent, LearnerConfig(h=H, **cfg))
 
 
-def _drive(learner, env, episodes=2, actions=None):
+def drive_closed_loop(learner, env, episodes=2, actions=None):
     """Closed loop learner ↔ env; echoes come back at each command's effect time.
 
     Returns the env's effective torque per (episode, k) and the log of what happened."""
@@ -56,7 +56,7 @@ def test_effective_actions_match_the_plant_under_jitter():
             seen[(learner.episode, s.k)] = s.effective
         return []
     learner.process = spy
-    truth, _ = _drive(learner, env, episodes=1)
+    truth, _ = drive_closed_loop(learner, env, episodes=1)
     assert len(seen) >= env.episode_steps - 3
     for key, eff in seen.items():
         np.testing.assert_allclose(eff, truth[key], atol=1e-9)
@@ -142,10 +142,10 @@ def test_replaying_the_recorded_commands_reproduces_the_weights():
     """Learning from a recording (issue 5) uses the same updates: identical final weights."""
     env = DelayedTwoLinkArmEnv(delay_steps=0.74, jitter=0.004, episode_seconds=0.6, seed=5)
     live = _learner(episode_steps=env.episode_steps, seed=11)
-    _, actions = _drive(live, env, episodes=3)
+    _, actions = drive_closed_loop(live, env, episodes=3)
     env2 = DelayedTwoLinkArmEnv(delay_steps=0.74, jitter=0.004, episode_seconds=0.6, seed=5)
     replay = _learner(episode_steps=env2.episode_steps, seed=999)
-    _drive(replay, env2, episodes=3, actions=actions)
+    drive_closed_loop(replay, env2, episodes=3, actions=actions)
     assert live.update_count == replay.update_count > 0
     np.testing.assert_array_equal(live.agent.q.weights, replay.agent.q.weights)
 
