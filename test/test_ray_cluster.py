@@ -15,6 +15,7 @@ import time
 
 import psutil
 import pytest
+from netns_skip import skip_without_netns
 
 pytest.importorskip("ray", reason="ray is not installed (pip install -r requirements.txt)")
 
@@ -27,7 +28,7 @@ from delay_rl_ros.bench.robustness.ray_cluster import (  # noqa: E402
     train_args,
 )
 from delay_rl_ros.cli.main import main  # noqa: E402
-from delay_rl_ros.netns import NetnsUnavailableError, namespaces_left  # noqa: E402
+from delay_rl_ros.netns import namespaces_left  # noqa: E402
 
 # 8 runs of ~0.7 s: host b's worker starts ~2 s after the head's (its lease is spilled over), so b
 # gets a run before the head has done them all, and the sweep is still over in ~20 s
@@ -55,12 +56,11 @@ def running(pids: list[int], wait_s: float = 5.0) -> list[int]:
 
 @pytest.fixture(scope="module")
 def cluster():
-    try:
-        two = RayOnTwoHosts()
-    except NetnsUnavailableError as exc:
-        pytest.skip(f"network namespaces cannot be made here: {exc}")
-    except RayUnavailableError as exc:
-        pytest.skip(f"the Ray nodes did not start: {exc}")
+    with skip_without_netns():
+        try:
+            two = RayOnTwoHosts()
+        except RayUnavailableError as exc:
+            pytest.skip(f"the Ray nodes did not start: {exc}")
     names = list(two.hosts.ns.values())
     started = [p.pid for p in two.nodes.values()]
     try:
@@ -90,11 +90,8 @@ def test_a_start_that_fails_after_the_head_is_up_leaves_nothing_behind(monkeypat
 
     monkeypatch.setattr(RayOnTwoHosts, "close", spy)
     monkeypatch.setattr(RayOnTwoHosts, "start_worker", failing_worker)
-    try:
-        with pytest.raises(RayUnavailableError, match="did not start"):
-            RayOnTwoHosts()
-    except NetnsUnavailableError as exc:
-        pytest.skip(f"network namespaces cannot be made here: {exc}")
+    with skip_without_netns(), pytest.raises(RayUnavailableError, match="did not start"):
+        RayOnTwoHosts()
     assert seen["pids"], "nothing outlived the head's ray start"  # (its agents do)
     assert not running(seen["pids"])
     assert not namespaces_left(seen["ns"])

@@ -8,9 +8,10 @@ Everything is judged from the recorder's bag: see ``delay_rl_ros.bench.robustnes
 from __future__ import annotations
 
 import pytest
+from netns_skip import skip_without_netns
 
 from delay_rl_ros.bench.robustness.two_hosts import stack_run
-from delay_rl_ros.netns import NetnsUnavailableError, TwoHosts, namespaces_left
+from delay_rl_ros.netns import TwoHosts, namespaces_left
 
 pytestmark = pytest.mark.dds
 
@@ -19,10 +20,8 @@ H, TIMEOUT, CUT = 0.05, 0.25, 2.0
 
 @pytest.fixture(scope="module")
 def cut_run():
-    try:
+    with skip_without_netns():
         hosts = TwoHosts()
-    except NetnsUnavailableError as exc:
-        pytest.skip(f"network namespaces cannot be made here: {exc}")
     names = dict(hosts.ns)
     try:
         yield stack_run(hosts, 9.0, cut_at=3.0, cut_s=CUT, h=H, command_timeout=TIMEOUT)
