@@ -505,36 +505,38 @@ def _real_arm_bag(folder: Path) -> None:
                 w.write(ch, data, t)
 
 
-def test_command_topics_are_recognised():
+@pytest.mark.parametrize(("name", "kind", "expected"), [
+    ("/command", "sensor_msgs/msg/JointState", True),
+    ("/ns/command_undelayed", "sensor_msgs/msg/JointState", True),
+    ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", True),
+    ("/x/joint_trajectory_controller/joint_trajectory", "trajectory_msgs/msg/JointTrajectory",
+     True),
+    ("/anything", "trajectory_msgs/JointTrajectory", True),
+    ("/joint_states", "sensor_msgs/msg/JointState", False),
+    ("/actuation_echo", "sensor_msgs/msg/TimeReference", False),
+    ("/learner/command_delay", "std_msgs/msg/Float64", False),
+    ("/commander/status", "std_msgs/msg/String", False),
+])
+def test_command_topics_are_recognised(name, kind, expected):
     from delay_rl_ros.analysis.replay_schedule import is_command_topic
 
-    for name, kind in (("/command", "sensor_msgs/msg/JointState"),
-                       ("/ns/command_undelayed", "sensor_msgs/msg/JointState"),
-                       ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray"),
-                       ("/x/joint_trajectory_controller/joint_trajectory",
-                        "trajectory_msgs/msg/JointTrajectory"),
-                       ("/anything", "trajectory_msgs/JointTrajectory")):
-        assert is_command_topic(name, kind), name
-    for name, kind in (("/joint_states", "sensor_msgs/msg/JointState"),
-                       ("/actuation_echo", "sensor_msgs/msg/TimeReference"),
-                       ("/learner/command_delay", "std_msgs/msg/Float64"),
-                       ("/commander/status", "std_msgs/msg/String")):
-        assert not is_command_topic(name, kind), name
+    assert bool(is_command_topic(name, kind)) is expected
 
 
-def test_learner_inputs_are_recognised():
+@pytest.mark.parametrize(("name", "kind", "expected"), [
+    ("/joint_states", "sensor_msgs/msg/JointState", True),
+    ("/replayed/joint_states", "sensor_msgs/JointState", True),
+    ("/arm1/actuation_echo", "sensor_msgs/msg/TimeReference", True),
+    ("/joint_states", "std_msgs/msg/Float64", False),
+    ("/actuation_echo", "sensor_msgs/msg/JointState", False),
+    ("/learner/control_delay", "std_msgs/msg/Float64", False),
+    ("/a", "sensor_msgs/msg/JointState", False),
+])
+def test_learner_inputs_are_recognised(name, kind, expected):
     """What the replay waits for the acknowledgements of by default (issue 29 §1)."""
     from delay_rl_ros.analysis.replay_schedule import is_learner_input
 
-    for name, kind in (("/joint_states", "sensor_msgs/msg/JointState"),
-                       ("/replayed/joint_states", "sensor_msgs/JointState"),
-                       ("/arm1/actuation_echo", "sensor_msgs/msg/TimeReference")):
-        assert is_learner_input(name, kind), name
-    for name, kind in (("/joint_states", "std_msgs/msg/Float64"),
-                       ("/actuation_echo", "sensor_msgs/msg/JointState"),
-                       ("/learner/control_delay", "std_msgs/msg/Float64"),
-                       ("/a", "sensor_msgs/msg/JointState")):
-        assert not is_learner_input(name, kind), name
+    assert bool(is_learner_input(name, kind)) is expected
 
 
 def test_replay_leaves_commands_out_unless_included(tmp_path, capsys):
