@@ -49,6 +49,16 @@ class NodeProcess:
         self._log.flush()
         return self.log_path.read_text(errors="replace")
 
+    def error_lines(self, timeout: float) -> list[str]:
+        """The non-blank lines it logged, once it has exited 2 within ``timeout`` s (bad input:
+        the one-line error); AssertionError with its log otherwise."""
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:  # reported by the assertion below
+            pass
+        assert self.proc.returncode == 2, self.log()
+        return [ln for ln in self.log().splitlines() if ln.strip()]
+
     def kill(self) -> None:
         """SIGKILL, as a crash would (the harness then no longer counts it as a failure)."""
         self.killed = True

@@ -380,12 +380,7 @@ def test_bad_yaml_value_exits_2_with_one_line(ros, tmp_path):
     params = tmp_path / "bad.yaml"
     params.write_text("sim_node:\n  ros__parameters:\n    publish_period: -0.05\n")
     proc = ros.start(SIM, ["--params-file", str(params)])
-    try:
-        proc.proc.wait(20)
-    except Exception:  # noqa: BLE001 - reported by the assertion below
-        pass
-    assert proc.proc.returncode == 2, proc.log()
-    lines = [ln for ln in proc.log().splitlines() if ln.strip()]
+    lines = proc.error_lines(20)
     assert len(lines) == 1, lines
     assert "publish_period" in lines[0] and "-0.05" in lines[0]
 

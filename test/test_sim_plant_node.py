@@ -80,10 +80,5 @@ def test_mujoco_plant_with_gravity_and_an_encoder_in_the_live_loop(ros):
 
 def test_a_missing_model_exits_2_with_one_line(ros):
     proc = ros.start(SIM, ["-p", "plant:=mujoco", "-p", "model:=no_such_arm.xml"])
-    try:
-        proc.proc.wait(30)
-    except Exception:  # noqa: BLE001 - reported by the assertion below
-        pass
-    assert proc.proc.returncode == 2, proc.log()
-    lines = [ln for ln in proc.log().splitlines() if ln.strip()]
+    lines = proc.error_lines(30)
     assert len(lines) == 1 and "no_such_arm.xml" in lines[0], lines
