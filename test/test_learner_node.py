@@ -7,7 +7,9 @@ directly (no traffic: what is tested is the adapter, not DDS, which test_closed_
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -20,23 +22,31 @@ from delay_rl_ros.nodes.learner_node import LearnerNode
 from delay_rl_ros.ros_env import isolated_ros_env
 
 
-@pytest.fixture
-def learner():
+@contextlib.contextmanager
+def learner_node(*parameters: Parameter) -> Iterator[LearnerNode]:
+    """A LearnerNode (no reset service, seed 3, then ``parameters``) on a context of its own on
+    an isolated domain; destroyed and its context shut down afterwards."""
     context = Context()
     rclpy.init(context=context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
     node = LearnerNode(context=context, parameter_overrides=[
-        Parameter("reset_service", value=""), Parameter("seed", value=3),
-        Parameter("publish_ros2_control", value=True)])
-    sent: list[tuple[float, list[float], str]] = []
-    node.command_pub.publish = lambda m: sent.append(
-        (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.effort), "command"))
-    node.ros2_control_pub.publish = lambda m: sent.append((math.nan, list(m.data), "ros2_control"))
-    node.sent = sent
+        Parameter("reset_service", value=""), Parameter("seed", value=3), *parameters])
     try:
         yield node
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def learner():
+    with learner_node(Parameter("publish_ros2_control", value=True)) as node:
+        sent: list[tuple[float, list[float], str]] = []
+        node.command_pub.publish = lambda m: sent.append(
+            (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, list(m.effort), "command"))
+        node.ros2_control_pub.publish = lambda m: sent.append(
+            (math.nan, list(m.data), "ros2_control"))
+        node.sent = sent
+        yield node
 
 
 def _now(node) -> float:
@@ -212,18 +222,12 @@ def test_a_zero_stamp_adds_no_missed_observations_and_bad_echoes_are_counted(lea
 
 @pytest.fixture
 def sim_time_learner():
-    context = Context()
-    rclpy.init(context=context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
-    node = LearnerNode(context=context, parameter_overrides=[
-        Parameter("reset_service", value=""), Parameter("seed", value=3),
-        Parameter("use_sim_time", value=True)])
-    node.command_pub.publish = lambda m: None
-    try:
-        yield node
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+    with learner_node(Parameter("use_sim_time", value=True)) as node:
+        node.command_pub.publish = lambda m: None
+        try:
+            yield node
+        finally:
+            node.close()
 
 
 def _set_clock(node, t: float) -> None:
