@@ -505,38 +505,35 @@ def _real_arm_bag(folder: Path) -> None:
                 w.write(ch, data, t)
 
 
-@pytest.mark.parametrize(("name", "kind", "expected"), [
-    ("/command", "sensor_msgs/msg/JointState", True),
-    ("/ns/command_undelayed", "sensor_msgs/msg/JointState", True),
-    ("/effort_controller/commands", "std_msgs/msg/Float64MultiArray", True),
-    ("/x/joint_trajectory_controller/joint_trajectory", "trajectory_msgs/msg/JointTrajectory",
-     True),
-    ("/anything", "trajectory_msgs/JointTrajectory", True),
-    ("/joint_states", "sensor_msgs/msg/JointState", False),
-    ("/actuation_echo", "sensor_msgs/msg/TimeReference", False),
-    ("/learner/command_delay", "std_msgs/msg/Float64", False),
-    ("/commander/status", "std_msgs/msg/String", False),
-])
-def test_command_topics_are_recognised(name, kind, expected):
-    from delay_rl_ros.analysis.replay_schedule import is_command_topic
+# (replay_schedule's predicate, topic, type, its answer): which topics the replay takes for
+# commands, and which for the learner's inputs (those whose acknowledgements it waits for by
+# default, issue 29 §1)
+TOPIC_CASES = [
+    ("is_command_topic", "/command", "sensor_msgs/msg/JointState", True),
+    ("is_command_topic", "/ns/command_undelayed", "sensor_msgs/msg/JointState", True),
+    ("is_command_topic", "/effort_controller/commands", "std_msgs/msg/Float64MultiArray", True),
+    ("is_command_topic", "/x/joint_trajectory_controller/joint_trajectory",
+     "trajectory_msgs/msg/JointTrajectory", True),
+    ("is_command_topic", "/anything", "trajectory_msgs/JointTrajectory", True),
+    ("is_command_topic", "/joint_states", "sensor_msgs/msg/JointState", False),
+    ("is_command_topic", "/actuation_echo", "sensor_msgs/msg/TimeReference", False),
+    ("is_command_topic", "/learner/command_delay", "std_msgs/msg/Float64", False),
+    ("is_command_topic", "/commander/status", "std_msgs/msg/String", False),
+    ("is_learner_input", "/joint_states", "sensor_msgs/msg/JointState", True),
+    ("is_learner_input", "/replayed/joint_states", "sensor_msgs/JointState", True),
+    ("is_learner_input", "/arm1/actuation_echo", "sensor_msgs/msg/TimeReference", True),
+    ("is_learner_input", "/joint_states", "std_msgs/msg/Float64", False),
+    ("is_learner_input", "/actuation_echo", "sensor_msgs/msg/JointState", False),
+    ("is_learner_input", "/learner/control_delay", "std_msgs/msg/Float64", False),
+    ("is_learner_input", "/a", "sensor_msgs/msg/JointState", False),
+]
 
-    assert bool(is_command_topic(name, kind)) is expected
 
+@pytest.mark.parametrize(("predicate", "name", "kind", "expected"), TOPIC_CASES)
+def test_command_topics_and_learner_inputs_are_recognised(predicate, name, kind, expected):
+    from delay_rl_ros.analysis import replay_schedule
 
-@pytest.mark.parametrize(("name", "kind", "expected"), [
-    ("/joint_states", "sensor_msgs/msg/JointState", True),
-    ("/replayed/joint_states", "sensor_msgs/JointState", True),
-    ("/arm1/actuation_echo", "sensor_msgs/msg/TimeReference", True),
-    ("/joint_states", "std_msgs/msg/Float64", False),
-    ("/actuation_echo", "sensor_msgs/msg/JointState", False),
-    ("/learner/control_delay", "std_msgs/msg/Float64", False),
-    ("/a", "sensor_msgs/msg/JointState", False),
-])
-def test_learner_inputs_are_recognised(name, kind, expected):
-    """What the replay waits for the acknowledgements of by default (issue 29 §1)."""
-    from delay_rl_ros.analysis.replay_schedule import is_learner_input
-
-    assert bool(is_learner_input(name, kind)) is expected
+    assert bool(getattr(replay_schedule, predicate)(name, kind)) is expected
 
 
 def test_replay_leaves_commands_out_unless_included(tmp_path, capsys):
