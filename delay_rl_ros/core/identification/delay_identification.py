@@ -79,6 +79,7 @@ from delay_rl_ros.core.identification.joint_delay import (
     smoothed_velocity,
     step_costs,
     step_terms,
+    window_polynomial_basis,
 )
 
 N_JOINTS = 2
@@ -215,29 +216,9 @@ def _window_costs(t: np.ndarray, q: np.ndarray, e: float, half_window: float,
     if (n < n_poly + 2 or t[lo] > e - 0.5 * half_window
             or t[hi - 1] < e + 0.5 * half_window):
         return math.inf, math.inf, n  # too few samples, or not on both sides of e
-    # orthonormal basis of the polynomial over the window (modified Gram-Schmidt)
-    basis = np.empty((n_poly, n))
-    for i in range(n):
-        s = (t[lo + i] - e) / half_window
-        v = 1.0
-        for a in range(n_poly):
-            basis[a, i] = v
-            v *= s
-    for a in range(n_poly):
-        for b in range(a):
-            dot = 0.0
-            for i in range(n):
-                dot += basis[a, i] * basis[b, i]
-            for i in range(n):
-                basis[a, i] -= dot * basis[b, i]
-        norm = 0.0
-        for i in range(n):
-            norm += basis[a, i] * basis[a, i]
-        norm = math.sqrt(norm)
-        if norm < 1e-12:
-            return math.inf, math.inf, n
-        for i in range(n):
-            basis[a, i] /= norm
+    basis, ok = window_polynomial_basis(t, lo, n, e, half_window, n_poly)
+    if not ok:
+        return math.inf, math.inf, n
     rss, rss0 = 0.0, 0.0
     y = np.empty(n)
     y0 = np.empty(n)

@@ -150,6 +150,37 @@ def smoothed_velocity(t: np.ndarray, q: np.ndarray, half_samples: int = 5) -> np
 
 
 @numba.njit(cache=True)
+def window_polynomial_basis(t: np.ndarray, lo: int, n: int, e: float, half: float,
+                            n_poly: int) -> tuple[np.ndarray, bool]:
+    """An orthonormal basis (n_poly × n, modified Gram-Schmidt) of the polynomials of degree
+    < ``n_poly`` in ``(t − e) / half`` over the ``n`` samples of ``t`` from ``lo``; False
+    with it where it degenerates (a norm below 1e-12)."""
+    basis = np.empty((n_poly, n))
+    for k in range(n):
+        s = (t[lo + k] - e) / half
+        p = 1.0
+        for a in range(n_poly):
+            basis[a, k] = p
+            p *= s
+    for a in range(n_poly):
+        for b in range(a):
+            dot = 0.0
+            for k in range(n):
+                dot += basis[a, k] * basis[b, k]
+            for k in range(n):
+                basis[a, k] -= dot * basis[b, k]
+        norm = 0.0
+        for k in range(n):
+            norm += basis[a, k] * basis[a, k]
+        norm = math.sqrt(norm)
+        if norm < 1e-12:
+            return basis, False
+        for k in range(n):
+            basis[a, k] /= norm
+    return basis, True
+
+
+@numba.njit(cache=True)
 def step_costs(t: np.ndarray, q: np.ndarray, v: np.ndarray, u: np.ndarray, use_v: bool,
                use_u: bool, friction: np.ndarray, focus: float, change_t: np.ndarray,
                dacc: np.ndarray, dtau: np.ndarray, first: float, resolution: float, m: int,
@@ -176,31 +207,8 @@ def step_costs(t: np.ndarray, q: np.ndarray, v: np.ndarray, u: np.ndarray, use_v
         if n < n_poly + 3 or lo >= n_all or t[lo] > e - 0.8 * half or t[hi - 1] < e + 0.8 * half:
             continue
         count[i] = n
-        basis = np.empty((n_poly, n))
-        for k in range(n):
-            s = (t[lo + k] - e) / half
-            p = 1.0
-            for a in range(n_poly):
-                basis[a, k] = p
-                p *= s
-        degenerate = False
-        for a in range(n_poly):  # orthonormal (modified Gram-Schmidt)
-            for b in range(a):
-                dot = 0.0
-                for k in range(n):
-                    dot += basis[a, k] * basis[b, k]
-                for k in range(n):
-                    basis[a, k] -= dot * basis[b, k]
-            norm = 0.0
-            for k in range(n):
-                norm += basis[a, k] * basis[a, k]
-            norm = math.sqrt(norm)
-            if norm < 1e-12:
-                degenerate = True
-                break
-            for k in range(n):
-                basis[a, k] /= norm
-        if degenerate:
+        basis, ok = window_polynomial_basis(t, lo, n, e, half, n_poly)
+        if not ok:
             continue
         y = np.empty((2, n))
         r = np.empty((2, n))
