@@ -1,6 +1,7 @@
 """sim_node over real DDS: joint states, stamped commands and echoes, drops, watchdog, reset,
 parameters from YAML, /clock faster than real time."""
 
+import contextlib
 import math
 import time
 from pathlib import Path
@@ -85,6 +86,19 @@ def publisher(ros, msg_type, topic):
     return pub
 
 
+@contextlib.contextmanager
+def probing(ros, topics, msg_type, topic):
+    """A ``Collector`` of ``topics`` and a ``publisher`` of ``msg_type`` on ``topic``, both
+    destroyed afterwards."""
+    col = Collector(ros, topics)
+    pub = publisher(ros, msg_type, topic)
+    try:
+        yield col, pub
+    finally:
+        ros.node.destroy_publisher(pub)
+        col.close()
+
+
 def publish_until(ros, pub, msg, condition, timeout, what, interval=0.1):
     """Publish ``msg`` every ``interval`` until ``condition()``: a best-effort reader may drop
     the first samples of a writer it has not matched yet (the writer matches first)."""
@@ -162,9 +176,8 @@ def test_params_file_joint_states_rate_and_fields(sim_a):
 
 def test_stamped_command_echo_and_clamped_effort(sim_a):
     ros, _ = sim_a
-    col = Collector(ros, {"joint_states": JointState, "actuation_echo": TimeReference})
-    pub = publisher(ros, JointState, "command")
-    try:
+    with probing(ros, {"joint_states": JointState, "actuation_echo": TimeReference},
+                 JointState, "command") as (col, pub):
         ros.wait_for(lambda: col["joint_states"], 10, "joint states")
         obs_stamp = ns(col["joint_states"][-1][1].header.stamp)
         sent = time.time_ns()
@@ -184,16 +197,12 @@ def test_stamped_command_echo_and_clamped_effort(sim_a):
         assert list(after.effort) == [1.5, -0.5]  # clamped, in joint_names order
         before = [m for _, m in col["joint_states"] if ns(m.header.stamp) < effect]
         assert before and list(before[-1].effort) == [0.0, 0.0]
-    finally:
-        ros.node.destroy_publisher(pub)
-        col.close()
 
 
 def test_float64multiarray_command_unstamped_echo(sim_a):
     ros, _ = sim_a
-    col = Collector(ros, {"joint_states": JointState, "actuation_echo": TimeReference})
-    pub = publisher(ros, Float64MultiArray, "effort_controller/commands")
-    try:
+    with probing(ros, {"joint_states": JointState, "actuation_echo": TimeReference},
+                 Float64MultiArray, "effort_controller/commands") as (col, pub):
         sent = time.time_ns()
         publish_until(ros, pub, Float64MultiArray(data=[0.25, -0.75]),
                       lambda: any(m.source == "unstamped" for _, m in col["actuation_echo"]), 5,
@@ -206,9 +215,6 @@ def test_float64multiarray_command_unstamped_echo(sim_a):
                      5, "joint state after the effect")
         after = next(m for _, m in col["joint_states"] if ns(m.header.stamp) >= effect)
         assert list(after.effort) == [0.25, -0.75]
-    finally:
-        ros.node.destroy_publisher(pub)
-        col.close()
 
 
 def test_bad_commands_are_dropped_counted_and_the_node_lives_on(sim_a):
@@ -274,18 +280,16 @@ def test_bad_commands_are_dropped_counted_and_the_node_lives_on(sim_a):
 
 def test_watchdog_zeroes_torque_after_the_command_source_stops(sim_a):
     ros, proc = sim_a
-    col = Collector(ros, {"joint_states": JointState, "actuation_echo": TimeReference,
-                          "/diagnostics": DiagnosticArray})
-    pub = publisher(ros, JointState, "command")
-    sent = []
+    with probing(ros, {"joint_states": JointState, "actuation_echo": TimeReference,
+                       "/diagnostics": DiagnosticArray}, JointState, "command") as (col, pub):
+        sent = []
 
-    def send():
-        t = time.time_ns()
-        sent.append(t)
-        pub.publish(command(["shoulder", "elbow"], [0.8, 0.4], t))
+        def send():
+            t = time.time_ns()
+            sent.append(t)
+            pub.publish(command(["shoulder", "elbow"], [0.8, 0.4], t))
 
-    source = ros.node.create_timer(0.02, send)
-    try:
+        source = ros.node.create_timer(0.02, send)
         ros.wait_for(lambda: len(sent) >= 15, 5, "commands sent")
         ros.node.destroy_timer(source)  # the command source stops (a learner killed)
         last_sent = sent[-1]
@@ -304,43 +308,37 @@ def test_watchdog_zeroes_torque_after_the_command_source_stops(sim_a):
             col["/diagnostics"][-1][1])["watchdog_state"] == "tripped", 5,
             "watchdog_state tripped in /diagnostics")
         assert "watchdog: no valid command" in proc.log()
-    finally:
-        ros.node.destroy_publisher(pub)
-        col.close()
 
 
 def test_reset_returns_to_the_configured_start_state(sim_a):
     ros, proc = sim_a
-    col = Collector(ros, {"joint_states": JointState})
-    pub = publisher(ros, JointState, "command")
-    client = ros.node.create_client(Trigger, "/sim_node/reset")
-    try:
-        def moved():
-            return col["joint_states"] and abs(
-                col["joint_states"][-1][1].position[0] - START[0]) > 0.01
+    with probing(ros, {"joint_states": JointState}, JointState, "command") as (col, pub):
+        client = ros.node.create_client(Trigger, "/sim_node/reset")
+        try:
+            def moved():
+                return col["joint_states"] and abs(
+                    col["joint_states"][-1][1].position[0] - START[0]) > 0.01
 
-        publish_until(ros, pub, command([], [1.5, -1.0], time.time_ns()), moved, 5,
-                      "the arm moving away from the start state")
-        # No command in flight any more: the watchdog has zeroed the torque.
-        ros.wait_for(lambda: list(col["joint_states"][-1][1].effort) == [0.0, 0.0], 5,
-                     "the watchdog to stop the torque")
-        ros.wait_for(client.service_is_ready, 10, "reset service")
-        future = client.call_async(Trigger.Request())
-        ros.wait_for(future.done, 5, "reset response")
-        answered = time.time_ns()
-        assert future.result().success
-        assert "reset to" in future.result().message
-        ros.wait_for(lambda: ns(col["joint_states"][-1][1].header.stamp) > answered, 5,
-                     "joint state after the reset")
-        after = [m for _, m in col["joint_states"] if ns(m.header.stamp) > answered]
-        for m in after:
-            np.testing.assert_array_equal(list(m.position) + list(m.velocity), START)
-            assert list(m.effort) == [0.0, 0.0]
-        assert proc.alive()
-    finally:
-        ros.node.destroy_client(client)
-        ros.node.destroy_publisher(pub)
-        col.close()
+            publish_until(ros, pub, command([], [1.5, -1.0], time.time_ns()), moved, 5,
+                          "the arm moving away from the start state")
+            # No command in flight any more: the watchdog has zeroed the torque.
+            ros.wait_for(lambda: list(col["joint_states"][-1][1].effort) == [0.0, 0.0], 5,
+                         "the watchdog to stop the torque")
+            ros.wait_for(client.service_is_ready, 10, "reset service")
+            future = client.call_async(Trigger.Request())
+            ros.wait_for(future.done, 5, "reset response")
+            answered = time.time_ns()
+            assert future.result().success
+            assert "reset to" in future.result().message
+            ros.wait_for(lambda: ns(col["joint_states"][-1][1].header.stamp) > answered, 5,
+                         "joint state after the reset")
+            after = [m for _, m in col["joint_states"] if ns(m.header.stamp) > answered]
+            for m in after:
+                np.testing.assert_array_equal(list(m.position) + list(m.velocity), START)
+                assert list(m.effort) == [0.0, 0.0]
+            assert proc.alive()
+        finally:
+            ros.node.destroy_client(client)
 
 
 # --- tests with their own sim --------------------------------------------------------------
