@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
 from delay_rl_ros.analysis.cdr import CdrError, header_stamp_ns
-from delay_rl_ros.bringup.node_processes import executable_command
+from delay_rl_ros.bringup.node_processes import node_command
 from delay_rl_ros.bringup.probe import ProbeNode
 from delay_rl_ros.bringup.session import START_ORDER
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
@@ -123,9 +123,8 @@ class Stack:
         self.started_at[name] = time.time()
         log = open(self.out / "logs" / f"{name}.{n}.log", "w")  # noqa: SIM115 - closed in stop
         self._logs.append(log)
-        cmd = [*executable_command(spec.executable), "--ros-args", *spec.ros_args()]
-        self.procs[name] = spawn(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL)
+        self.procs[name] = spawn(node_command(spec), env=self.env, stdout=log,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
     def start_all(self) -> None:
         for name in self.names:

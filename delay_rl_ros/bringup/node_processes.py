@@ -30,6 +30,11 @@ def executable_command(exe: str) -> list[str]:
     return [found] if found else [sys.executable, "-m", f"delay_rl_ros.nodes.{exe}"]
 
 
+def node_command(spec: NodeSpec) -> list[str]:
+    """The command line that starts ``spec``'s node: its executable, then ``--ros-args``."""
+    return [*executable_command(spec.executable), "--ros-args", *spec.ros_args()]
+
+
 class Processes:
     """The started nodes; ``stop`` sends SIGINT, waits, then SIGKILLs what is left."""
 
@@ -40,8 +45,7 @@ class Processes:
 
     def start(self, spec: NodeSpec) -> None:
         log = open(self.log_dir / f"{spec.name}.log", "w")  # noqa: SIM115 - closed in stop()
-        cmd = [*executable_command(spec.executable), "--ros-args", *spec.ros_args()]
-        proc = spawn(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+        proc = spawn(node_command(spec), env=self.env, stdout=log, stderr=subprocess.STDOUT,
                      stdin=subprocess.DEVNULL)
         self.procs.append((spec, proc, log))
 

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from delay_rl_ros.bench.stats import load_average, summarize
-from delay_rl_ros.bringup.node_processes import Processes, executable_command
+from delay_rl_ros.bringup.node_processes import Processes, node_command
 from delay_rl_ros.graph import NodeSpec, config_dir
 from delay_rl_ros.netns import NetnsUnavailableError, TwoHosts
 from delay_rl_ros.processes import spawn
@@ -47,8 +47,7 @@ class _NsProcesses(Processes):
         import subprocess as sp
         log = open(self.log_dir / f"{spec.name}.log", "w")  # noqa: SIM115 - closed in stop()
         ns = self.ns_of.get(spec.name)
-        cmd = [*(["ip", "netns", "exec", ns] if ns else []),
-               *executable_command(spec.executable), "--ros-args", *spec.ros_args()]
+        cmd = [*(["ip", "netns", "exec", ns] if ns else []), *node_command(spec)]
         proc = spawn(cmd, env=self.env, stdout=log, stderr=sp.STDOUT, stdin=sp.DEVNULL)
         self.procs.append((spec, proc, log))
 
