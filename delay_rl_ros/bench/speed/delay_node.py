@@ -17,21 +17,18 @@ release error (actual − scheduled send time) in /diagnostics. Cases:
 from __future__ import annotations
 
 import statistics
-import subprocess
-import sys
-import time
+import tempfile
+from pathlib import Path
 
 import psutil
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from delay_rl_ros.bench.stats import summarize
+from delay_rl_ros.bringup.node_processes import Processes
+from delay_rl_ros.bringup.probe import ProbeNode
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
-from delay_rl_ros.processes import spawn
+from delay_rl_ros.graph import NodeSpec
 from delay_rl_ros.ros_env import isolated_ros_env
 
 IN, OUT = "/bench_delay_in", "/bench_delay_out"
@@ -41,27 +38,23 @@ def _ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def _spin_until(executor, condition, timeout: float, what: str) -> None:
-    end = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > end:
-            raise RuntimeError(f"delay_node bench: timed out waiting for {what}")
-        executor.spin_once(timeout_sec=0.01)
+def _spin_until(probe: ProbeNode, condition, timeout: float, what: str) -> None:
+    if not probe.spin_until(condition, timeout):
+        raise RuntimeError(f"delay_node bench: timed out waiting for {what}")
 
 
-def run_case(delay: float, rate_hz: float, seconds: float, params: list[str]) -> dict:
+def run_case(delay: float, rate_hz: float, seconds: float, params: dict) -> dict:
     """One delay_node process, one probe; latency summary, node diagnostics and node CPU."""
     env = isolated_ros_env()
-    args = [a for p in [f"delay:={delay}", "diagnostics_period:=0.5", *params] for a in ("-p", p)]
-    proc = spawn(
-        [sys.executable, "-m", "delay_rl_ros.nodes.delay_node", "--ros-args", *args,
-         "-r", f"input:={IN}", "-r", f"output:={OUT}"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    context = Context()
-    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = Node("delay_bench_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    spec = NodeSpec("delay_node", "delay_node", None,
+                    {"delay": float(delay), "diagnostics_period": 0.5} | params,
+                    {"input": IN, "output": OUT})
+    logs = tempfile.TemporaryDirectory(prefix="bench_delay_node_")
+    procs = Processes(env, Path(logs.name))
+    procs.start(spec)
+    probe = ProbeNode("delay_bench_probe", int(env["ROS_DOMAIN_ID"]))
+    probe.spin_step = 0.01
+    node = probe.node
     latencies: list[float] = []
     diag: dict[str, str] = {}
 
@@ -78,7 +71,7 @@ def run_case(delay: float, rate_hz: float, seconds: float, params: list[str]) ->
         pub = node.create_publisher(JointState, IN, 10)
         node.create_subscription(JointState, OUT, on_out, 10)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-        _spin_until(executor, lambda: pub.get_subscription_count() > 0
+        _spin_until(probe, lambda: pub.get_subscription_count() > 0
                     and node.count_publishers(OUT) > 0, 30, "the delay node to match")
         msg = JointState(name=["j1", "j2"], position=[0.0, 0.0], velocity=[0.0, 0.0])
 
@@ -86,16 +79,16 @@ def run_case(delay: float, rate_hz: float, seconds: float, params: list[str]) ->
             msg.header.stamp = node.get_clock().now().to_msg()
             pub.publish(msg)
 
-        cpu = psutil.Process(proc.pid)
+        cpu = psutil.Process(procs.procs[0][1].pid)
         cpu.cpu_percent()
         timer = node.create_timer(1.0 / rate_hz, tick)
-        executor_end = time.monotonic() + seconds
-        _spin_until(executor, lambda: time.monotonic() > executor_end, seconds + 5, "the run")
+        probe.spin(seconds)
         timer.cancel()
         node_cpu = cpu.cpu_percent()
-        _spin_until(executor, lambda: len(diag) > 0, 5, "diagnostics")
+        _spin_until(probe, lambda: len(diag) > 0, 5, "diagnostics")
         return {
-            "delay_s": delay, "rate_hz": rate_hz, "params": params,
+            "delay_s": delay, "rate_hz": rate_hz,
+            "params": params,
             "receipt_minus_stamp": summarize(latencies, "ms"),
             "added_over_delay_ms_median": (statistics.median(latencies) - delay) * 1e3,
             "node_release_error": {k: float(diag[f"release_error_{k}"]) * 1e3
@@ -105,25 +98,19 @@ def run_case(delay: float, rate_hz: float, seconds: float, params: list[str]) ->
             "node_cpu_percent": node_cpu,
         }
     finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        procs.stop()
+        probe.close()
+        logs.cleanup()
 
 
 def run(quick: bool) -> dict:
     """All cases; ``quick`` runs each for 3 s instead of 15 s."""
     seconds = 3.0 if quick else 15.0
     return {
-        "relay_delay0": run_case(0.0, 20.0, seconds, []),
-        "delay_37ms_thread_20hz": run_case(PAPER_DELAY, 20.0, seconds, []),
-        "delay_37ms_timer_20hz": run_case(PAPER_DELAY, 20.0, seconds, ["release_thread:=false"]),
-        "delay_37ms_thread_1khz": run_case(PAPER_DELAY, 1000.0, seconds, []),
+        "relay_delay0": run_case(0.0, 20.0, seconds, {}),
+        "delay_37ms_thread_20hz": run_case(PAPER_DELAY, 20.0, seconds, {}),
+        "delay_37ms_timer_20hz": run_case(PAPER_DELAY, 20.0, seconds, {"release_thread": False}),
+        "delay_37ms_thread_1khz": run_case(PAPER_DELAY, 1000.0, seconds, {}),
         "delay_37ms_thread_1khz_nospin": run_case(PAPER_DELAY, 1000.0, seconds,
-                                                  ["release_spin_max:=0.0"]),
+                                                  {"release_spin_max": 0.0}),
     }
