@@ -18,8 +18,6 @@ p50/p99/max in µs, sample counts, and the CPU time the publisher used per wall 
 from __future__ import annotations
 
 import argparse
-import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -28,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from delay_rl_ros.processes import spawn
+from delay_rl_ros.processes import spawn, stop_process_group
 from delay_rl_ros.ros_env import isolated_ros_env
 
 H_PAPER = 0.05
@@ -49,58 +47,43 @@ def _stats_us(dev_ns: np.ndarray) -> dict[str, float]:
 def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> dict[str, Any]:
     """Run one publisher process, collect ``periods`` joint states, return the jitter stats."""
     import psutil
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
     from sensor_msgs.msg import JointState
+
+    from delay_rl_ros.bringup.probe import ProbeNode
 
     env = isolated_ros_env()
     log = tempfile.TemporaryFile()
     proc = spawn(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
-    context = Context()
-    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
-    node = Node("bench_probe", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    probe = ProbeNode("bench_probe", int(env["ROS_DOMAIN_ID"]))
+    probe.spin_step = 0.01
     rx: list[tuple[int, int]] = []
     diags: list[dict[str, str]] = []
-    node.create_subscription(
+    probe.node.create_subscription(
         JointState, "joint_states",
         lambda m: rx.append((time.monotonic_ns(),
                              m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)), 1000)
-    node.create_subscription(
+    probe.node.create_subscription(
         DiagnosticArray, "/diagnostics",
         lambda m: diags.append({kv.key: kv.value for kv in m.status[0].values}), 10)
     try:
-        deadline = time.monotonic() + 30
-        while not rx and time.monotonic() < deadline and proc.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
+        probe.spin_until(lambda: bool(rx) or proc.poll() is not None, 30)
         if not rx:
             log.seek(0)
             raise RuntimeError(f"no joint_states from {cmd}: {log.read()[-2000:]!r}")
-        warm = time.monotonic() + 1.0  # let discovery settle
-        while time.monotonic() < warm:
-            executor.spin_once(timeout_sec=0.01)
+        probe.spin(1.0)  # let discovery settle
         rx.clear()
         ps = psutil.Process(proc.pid)
         cpu0, wall0 = sum(ps.cpu_times()[:2]), time.monotonic()
-        end = time.monotonic() + periods * h * 1.5 + 5
-        while len(rx) < periods + 1 and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
+        probe.spin_until(lambda: len(rx) >= periods + 1, periods * h * 1.5 + 5)
         cpu = (sum(ps.cpu_times()[:2]) - cpu0) / (time.monotonic() - wall0)
         if from_diagnostics:
             n_diag = len(diags)
-            end = time.monotonic() + 3
-            while len(diags) == n_diag and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.01)
+            probe.spin_until(lambda: len(diags) > n_diag, 3)
     finally:
-        _stop(proc)
+        stop_process_group(proc)
         log.close()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        probe.close()
     h_ns = int(round(h * 1e9))
     arrivals = np.array([r for r, _ in rx[:periods + 1]], dtype=np.int64)
     stamps = np.array([s for _, s in rx[:periods + 1]], dtype=np.int64)
@@ -128,26 +111,14 @@ def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> 
     return result
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    """SIGINT the publisher's process group, SIGKILL if it does not end within 5 s."""
-    for sig in (signal.SIGINT, signal.SIGKILL):
-        if proc.poll() is not None:
-            return
-        try:
-            os.killpg(proc.pid, sig)
-            proc.wait(5)
-        except ProcessLookupError:
-            return
-        except subprocess.TimeoutExpired:
-            continue
-
-
 def _sim_cmd(h: float, priority: int | None) -> list[str]:
-    cmd = [sys.executable, "-m", "delay_rl_ros.nodes.sim_node", "--ros-args",
-           "-p", f"publish_period:={h}", "-p", "command_timeout:=1.0"]
-    if priority is not None:
-        cmd += ["-p", f"thread_priority:={priority}"]
-    return cmd
+    """sim_node with its built-in defaults (no parameters file), publishing every ``h``."""
+    from delay_rl_ros.bringup.node_processes import node_command
+    from delay_rl_ros.graph import NodeSpec
+
+    return node_command(NodeSpec("sim_node", "sim_node", None, {
+        "publish_period": float(h), "command_timeout": 1.0}
+        | ({} if priority is None else {"thread_priority": int(priority)})))
 
 
 def run(quick: bool) -> dict:
@@ -178,8 +149,7 @@ def run(quick: bool) -> dict:
 
 def _timer_baseline(h: float) -> int:
     """A minimal rclpy node publishing JointState from create_timer(h), stamped at publish."""
-    import rclpy
-    from rclpy.node import Node
+    from rclpy.node import Node  # the baseline measured: a plain rclpy node and its timer
     from sensor_msgs.msg import JointState
 
     from delay_rl_ros.nodes.common import run_node
@@ -197,7 +167,6 @@ def _timer_baseline(h: float) -> int:
             self.msg.header.stamp.sec, self.msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
             self.pub.publish(self.msg)
 
-    del rclpy
     return run_node(TimerBaseline, [sys.argv[0]])
 
 
