@@ -55,33 +55,6 @@ def _guard(fault: str, action: str, measure: Callable[[], tuple[str, str]]) -> R
 # ---------------------------------------------------------------------------- in-process nodes
 
 
-class _InProcess:
-    """Nodes of this package built in one rclpy context on an isolated domain."""
-
-    def __init__(self) -> None:
-        import rclpy
-        from rclpy.context import Context
-
-        from delay_rl_ros.ros_env import isolated_ros_env
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
-        self.nodes: list = []
-
-    def make(self, cls, *params: str, **kwargs):
-        args = ["--ros-args", *(a for p in params for a in ("-p", p))]
-        node = cls(context=self.context, cli_args=args, **kwargs)
-        self.nodes.append(node)
-        return node
-
-    def close(self) -> None:
-        import rclpy
-        for node in self.nodes:
-            if hasattr(node, "close"):
-                node.close()
-            node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
 def _joint_state(t: float, names, position, velocity):
     from sensor_msgs.msg import JointState
     m = JointState(name=list(names), position=list(position), velocity=list(velocity))
@@ -90,8 +63,7 @@ def _joint_state(t: float, names, position, velocity):
 
 
 def node_rows() -> list[Row]:
-    from rclpy.parameter import Parameter
-
+    from delay_rl_ros.bench.in_process import InProcessNodes
     from delay_rl_ros.nodes.delay_node import DelayNode
     from delay_rl_ros.nodes.learner_node import LearnerNode
     from delay_rl_ros.nodes.recorder_node import RecorderNode
@@ -99,7 +71,7 @@ def node_rows() -> list[Row]:
     from delay_rl_ros.nodes.sim_node import SimNode
 
     rows: list[Row] = []
-    nodes = _InProcess()
+    nodes = InProcessNodes()
     tmp = Path(tempfile.mkdtemp(prefix="reliability_nodes_"))
     try:
         learner = nodes.make(LearnerNode, "reset_service:=''", "table_size:=4096", "seed:=1")
@@ -132,9 +104,8 @@ def node_rows() -> list[Row]:
         def bad_sets() -> tuple[str, str]:
             cases = [("alpha", -1.0), ("alpha", math.nan), ("epsilon", 5.0), ("gamma", 2.0),
                      ("control_period", -0.05), ("checkpoint", "/nonexistent/c.npz")]
-            refused = [n for n, v in cases
-                       if not learner.set_parameters([Parameter(n, value=v)])[0].successful]
-            ok = learner.set_parameters([Parameter("alpha", value=1)])[0].successful
+            refused = [n for n, v in cases if not nodes.set_parameter(learner, n, v)]
+            ok = nodes.set_parameter(learner, "alpha", 1)
             return (f"{len(refused)} of {len(cases)} refused with a reason; alpha:=1 accepted "
                     f"({ok}) and applied (alpha={learner.learner.agent.alpha})", "0")
 

@@ -19,9 +19,7 @@ import time
 
 import numpy as np
 import psutil
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
 from sensor_msgs.msg import JointState, TimeReference
 
 from delay_rl_ros.bench.stats import summarize
@@ -234,15 +232,11 @@ def cold_call_baseline(n: int = 200) -> dict:
 def learner_in_process(period: float, n: int) -> dict:
     """The learner node's observation→command time inside its process (callback entry → command
     published), with observations ``period`` s apart (0: back to back)."""
+    from delay_rl_ros.bench.in_process import InProcessNodes
     from delay_rl_ros.nodes.learner_node import LearnerNode
 
-    context = Context()
-    rclpy.init(context=context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
-    from rclpy.parameter import Parameter
-
-    node = LearnerNode(context=context,
-                       parameter_overrides=[Parameter("reset_service", value=""),
-                                            Parameter("seed", value=1)])
+    nodes = InProcessNodes()
+    node = nodes.make(LearnerNode, "reset_service:=''", "seed:=1")
     rng = np.random.default_rng(0)
     try:
         for k in range(n):
@@ -255,8 +249,7 @@ def learner_in_process(period: float, n: int) -> dict:
                 time.sleep(period)
         times = node.compute_times[-min(len(node.compute_times), n - n // 10):]
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        nodes.close()
     return summarize(times, "us") | {"period_s": period}
 
 
