@@ -56,6 +56,18 @@ def stop_process_group(proc: subprocess.Popen, timeout: float = 5.0) -> int | No
     return proc.returncode
 
 
+def interrupt_and_read(proc: subprocess.Popen, timeout: float = 10.0) -> str:
+    """SIGINT to ``proc`` (a child that prints its result when interrupted, started with
+    ``stdout=PIPE``), then what it printed; SIGKILL if it has not ended within ``timeout``."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out
+
+
 def exec_bound_to_parent(parent_pid: int, cmd: Sequence[str]) -> None:
     """Set the parent-death signal, check the parent is still ``parent_pid``, then exec ``cmd``."""
     libc = ctypes.CDLL(None, use_errno=True)

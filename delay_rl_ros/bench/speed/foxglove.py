@@ -24,6 +24,7 @@ import psutil
 from delay_rl_ros.bench.speed.live import closed_loop_run
 from delay_rl_ros.bench.stats import load_average
 from delay_rl_ros.graph import NodeSpec, config_dir
+from delay_rl_ros.processes import interrupt_and_read, spawn
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 RATES = (("at_20hz", 0.05), ("at_500hz", 0.002))
@@ -108,8 +109,8 @@ def _row(result: dict) -> dict:
 def with_view(period: float, seconds: float) -> dict:
     """The loop at ``period`` with a foxglove_node and a connected, reading client."""
     port = _free_port()
-    client = subprocess.Popen([sys.executable, "-m", "delay_rl_ros.bench.speed.foxglove",
-                               f"ws://127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
+    client = spawn([sys.executable, "-m", "delay_rl_ros.bench.speed.foxglove",
+                    f"ws://127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
     started = time.monotonic()
     cpu_percent = float("nan")
     try:
@@ -119,12 +120,7 @@ def with_view(period: float, seconds: float) -> dict:
         times = psutil.Process(client.pid).cpu_times()
         cpu_percent = 100 * (times.user + times.system) / (time.monotonic() - started)
     finally:
-        client.send_signal(signal.SIGINT)
-        try:
-            out, _ = client.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            client.kill()
-            out, _ = client.communicate()
+        out = interrupt_and_read(client)
     counts = json.loads(out.strip().splitlines()[-1]) if out.strip() else {"error": "no counts"}
     return _row(result) | {"client": counts | {"cpu_percent_of_one_core": cpu_percent}}
 

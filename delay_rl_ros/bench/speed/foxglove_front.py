@@ -25,6 +25,7 @@ import numpy as np
 import psutil
 
 from delay_rl_ros.bench.stats import load_average, summarize
+from delay_rl_ros.processes import interrupt_and_read, spawn
 
 POLL_PERIOD = 0.01  # [s] foxglove_node's default poll_period
 MESSAGES_PER_POLL = 28  # 2,800 messages/s
@@ -76,9 +77,8 @@ def _wait(condition, timeout: float, what: str) -> None:
 def measure(view, port: int, subprotocol: str, seconds: float) -> dict:
     """One run: a client on ``port`` offering ``subprotocol`` while ``view`` forwards for
     ``seconds`` (after :data:`WARMUP`)."""
-    client = subprocess.Popen([sys.executable, "-m", "delay_rl_ros.bench.speed.foxglove_front",
-                               f"ws://127.0.0.1:{port}", subprotocol],
-                              stdout=subprocess.PIPE, text=True)
+    client = spawn([sys.executable, "-m", "delay_rl_ros.bench.speed.foxglove_front",
+                    f"ws://127.0.0.1:{port}", subprotocol], stdout=subprocess.PIPE, text=True)
     try:
         _wait(lambda: view.subscriptions == 1 or client.poll() is not None, 20, "no subscriber")
         if client.poll() is not None:
@@ -107,12 +107,7 @@ def measure(view, port: int, subprotocol: str, seconds: float) -> dict:
         cpu_end, client_end = process.cpu_times(), client_process.cpu_times()
         time.sleep(0.2)  # the last batch's way to the client
     finally:
-        client.send_signal(signal.SIGINT)
-        try:
-            out, _ = client.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            client.kill()
-            out, _ = client.communicate()
+        out = interrupt_and_read(client)
     _wait(lambda: view.subscriptions == 0, 10, "the client's subscription did not end")
     latency = json.loads(out.strip().splitlines()[-1])
 
