@@ -17,7 +17,6 @@ import subprocess
 import time
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64
 
@@ -48,9 +47,7 @@ class Probe(ProbeNode):
         self.commands: list[float] = []               # wall
         self.echoes: list[float] = []                 # wall
         self.returns: list[float] = []
-        self.diag: dict[str, dict[str, str]] = {}
-        self.levels: dict[str, int] = {}
-        self.level_log: list[tuple[float, str, int]] = []  # (wall, node, level)
+        self.watch_diagnostics()
         n = self.node
         n.create_subscription(JointState, "joint_states", self._on_state, sensor_qos(1000),
                               raw=True)
@@ -60,20 +57,12 @@ class Probe(ProbeNode):
                               lambda _m: self.echoes.append(time.monotonic()), 1000, raw=True)
         n.create_subscription(Float64, "learner/episode_return",
                               lambda m: self.returns.append(m.data), 100)
-        n.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
 
     def _on_state(self, data: bytes) -> None:
         try:
             self.states.append((time.monotonic(), _stamp(data)))
         except CdrError:  # a fuzzer's random bytes
             pass
-
-    def _on_diag(self, m) -> None:
-        for status in m.status:
-            name = status.name.split(":")[0].strip().lstrip("/")
-            self.diag[name] = {kv.key: kv.value for kv in status.values}
-            self.levels[name] = int.from_bytes(status.level, "little")
-            self.level_log.append((time.monotonic(), name, self.levels[name]))
 
     def value(self, node: str, key: str, default: float = float("nan")) -> float:
         try:

@@ -16,7 +16,8 @@ from collections.abc import Callable
 
 class ProbeNode:
     """A node named ``name`` in a fresh ``rclpy`` ``Context`` on ``domain_id``, with its own
-    ``SingleThreadedExecutor``; subclasses add subscriptions to ``self.node``.
+    ``SingleThreadedExecutor``; subclasses and callers add subscriptions and publishers to
+    ``self.node`` (``watch_diagnostics``: every node's last ``/diagnostics``).
 
     ``spin_step``: the longest single wait of the executor in ``spin``/``spin_until`` [s].
     """
@@ -34,6 +35,28 @@ class ProbeNode:
         self.node = Node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+
+    def watch_diagnostics(self, depth: int = 100) -> None:
+        """Subscribe to ``/diagnostics`` and keep, per node (the fully qualified name of its
+        status without the leading ``/``: one status per node, ``nodes.common.Diagnostics``),
+        its last key/values in ``self.diag[node]`` and level in ``self.levels[node]``, every
+        (wall, node, level) in ``self.level_log``; ``self.diag_count``: statuses received."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.diag: dict[str, dict[str, str]] = {}
+        self.levels: dict[str, int] = {}
+        self.level_log: list[tuple[float, str, int]] = []
+        self.diag_count = 0
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics,
+                                      depth)
+
+    def _on_diagnostics(self, msg) -> None:
+        for status in msg.status:
+            name = status.name.split(":")[0].strip().lstrip("/")
+            self.diag[name] = {kv.key: kv.value for kv in status.values}
+            self.levels[name] = int.from_bytes(status.level, "little")
+            self.level_log.append((time.monotonic(), name, self.levels[name]))
+            self.diag_count += 1
 
     def spin(self, seconds: float) -> None:
         """Run the callbacks for ``seconds`` (wall time)."""

@@ -21,7 +21,6 @@ import tempfile
 from pathlib import Path
 
 import psutil
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 from delay_rl_ros.bench.stats import summarize
@@ -56,21 +55,14 @@ def run_case(delay: float, rate_hz: float, seconds: float, params: dict) -> dict
     probe.spin_step = 0.01
     node = probe.node
     latencies: list[float] = []
-    diag: dict[str, str] = {}
 
     def on_out(msg: JointState, info) -> None:
         latencies.append((info["received_timestamp"] - _ns(msg.header.stamp)) * 1e-9)
 
-    def on_diag(msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name.startswith("/delay_node:"):
-                diag.clear()
-                diag.update({kv.key: kv.value for kv in status.values})
-
     try:
         pub = node.create_publisher(JointState, IN, 10)
         node.create_subscription(JointState, OUT, on_out, 10)
-        node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+        probe.watch_diagnostics()
         _spin_until(probe, lambda: pub.get_subscription_count() > 0
                     and node.count_publishers(OUT) > 0, 30, "the delay node to match")
         msg = JointState(name=["j1", "j2"], position=[0.0, 0.0], velocity=[0.0, 0.0])
@@ -85,7 +77,8 @@ def run_case(delay: float, rate_hz: float, seconds: float, params: dict) -> dict
         probe.spin(seconds)
         timer.cancel()
         node_cpu = cpu.cpu_percent()
-        _spin_until(probe, lambda: len(diag) > 0, 5, "diagnostics")
+        _spin_until(probe, lambda: "delay_node" in probe.diag, 5, "diagnostics")
+        diag = probe.diag["delay_node"]
         return {
             "delay_s": delay, "rate_hz": rate_hz,
             "params": params,

@@ -19,7 +19,6 @@ import time
 
 import numpy as np
 import psutil
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState, TimeReference
 
 from delay_rl_ros.bench.stats import summarize
@@ -53,13 +52,12 @@ class _Probe(ProbeNode):
     def __init__(self, domain_id: int) -> None:
         super().__init__("bench_probe", domain_id)
         self.loop: list[float] = []
-        self.diag: dict[str, dict[str, str]] = {}
         self.states = 0
         # Raw subscriptions: at 500 Hz a deserialising Python probe takes a good part of a core
         # from the two the measured nodes share; the echo's two stamps are read from the CDR.
         self.node.create_subscription(TimeReference, "actuation_echo", self._on_echo, 1000,
                                       raw=True)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
+        self.watch_diagnostics()
         self.node.create_subscription(JointState, "joint_states", self._on_state,
                                       sensor_qos(1000), raw=True)
 
@@ -67,19 +65,13 @@ class _Probe(ProbeNode):
         effect, command = echo_stamps(data)
         self.loop.append(effect - command)
 
-    def _on_diag(self, m) -> None:
-        for status in m.status:
-            self.diag[status.name] = {kv.key: kv.value for kv in status.values}
-
     def _on_state(self, _m) -> None:
         self.states += 1
 
 
 def _diag_of(probe: _Probe, node_name: str) -> dict[str, str]:
-    """The last diagnostics of ``node_name`` (status names "<node>: <what>", e.g.
-    "/learner_node: learner")."""
-    return next((v for k, v in probe.diag.items()
-                 if k.split(":")[0].strip().endswith(node_name)), {})
+    """The last diagnostics of the node whose name ends in ``node_name``."""
+    return next((v for k, v in probe.diag.items() if k.endswith(node_name)), {})
 
 
 def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,

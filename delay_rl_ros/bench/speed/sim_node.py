@@ -47,7 +47,6 @@ def _stats_us(dev_ns: np.ndarray) -> dict[str, float]:
 def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> dict[str, Any]:
     """Run one publisher process, collect ``periods`` joint states, return the jitter stats."""
     import psutil
-    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
     from delay_rl_ros.bringup.probe import ProbeNode
@@ -58,14 +57,11 @@ def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> 
     probe = ProbeNode("bench_probe", int(env["ROS_DOMAIN_ID"]))
     probe.spin_step = 0.01
     rx: list[tuple[int, int]] = []
-    diags: list[dict[str, str]] = []
     probe.node.create_subscription(
         JointState, "joint_states",
         lambda m: rx.append((time.monotonic_ns(),
                              m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)), 1000)
-    probe.node.create_subscription(
-        DiagnosticArray, "/diagnostics",
-        lambda m: diags.append({kv.key: kv.value for kv in m.status[0].values}), 10)
+    probe.watch_diagnostics()
     try:
         probe.spin_until(lambda: bool(rx) or proc.poll() is not None, 30)
         if not rx:
@@ -78,8 +74,8 @@ def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> 
         probe.spin_until(lambda: len(rx) >= periods + 1, periods * h * 1.5 + 5)
         cpu = (sum(ps.cpu_times()[:2]) - cpu0) / (time.monotonic() - wall0)
         if from_diagnostics:
-            n_diag = len(diags)
-            probe.spin_until(lambda: len(diags) > n_diag, 3)
+            n_diag = probe.diag_count
+            probe.spin_until(lambda: probe.diag_count > n_diag, 3)
     finally:
         stop_process_group(proc)
         log.close()
@@ -93,7 +89,7 @@ def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> 
         "publisher_cpu_fraction": round(cpu, 3),
     }
     if from_diagnostics:
-        d = diags[-1] if diags else {}
+        d = probe.diag.get("sim_node", {})
         result["send"] = {
             "count": int(d.get("period_samples", 0)),
             "p50_us": float(d.get("period_jitter_p50_us", "nan")),
