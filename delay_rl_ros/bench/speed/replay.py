@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from delay_rl_ros.bench.stats import load_average, summarize
-from delay_rl_ros.graph import config_dir
+from delay_rl_ros.graph import NodeSpec, config_dir
 from delay_rl_ros.processes import spawn, stop_process_group
 
 MESSAGES = 40
@@ -72,9 +72,9 @@ def replay_round(bag: Path, replays: int, mode: str, rate: float = 4.0,
     """``replays`` replays of ``bag`` started together on an isolated domain in ``mode``; per
     replay: exit code, messages its subscriber got, its ack wait (ms, None: it did not wait),
     its wall time (s) and its log. Every process is stopped, also on failure."""
-    from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
 
+    from delay_rl_ros.bringup.node_processes import node_command
     from delay_rl_ros.bringup.probe import ProbeNode
     from delay_rl_ros.ros_env import isolated_ros_env
 
@@ -85,7 +85,7 @@ def replay_round(bag: Path, replays: int, mode: str, rate: float = 4.0,
     for k in range(replays):
         probe.node.create_subscription(
             JointState, f"/r{k}/joint_states",
-            lambda _m, k=k: heard.__setitem__(k, heard[k] + 1), QoSProfile(depth=1000),
+            lambda _m, k=k: heard.__setitem__(k, heard[k] + 1), 1000,  # reliable, keep 1000
             raw=True)
     logs = Path(tempfile.mkdtemp(prefix="bench_replay_"))
     procs: list[tuple[subprocess.Popen, Path, float]] = []
@@ -94,12 +94,10 @@ def replay_round(bag: Path, replays: int, mode: str, rate: float = 4.0,
         for k in range(replays):
             log = logs / f"replay{k}.log"
             with open(log, "w") as out:
-                procs.append((spawn(
-                    [sys.executable, "-m", "delay_rl_ros.nodes.replay_node", "--ros-args",
-                     "--params-file", str(config_dir() / "replay_node.yaml"),
-                     "-p", f"bag:={bag}", "-r", f"/a:=/r{k}/joint_states",
-                     "-p", f"rate:={float(rate)}", "-p", "wait_for_subscribers:=1",
-                     "-p", f"wait_for_acked:={mode}"],
+                procs.append((spawn(node_command(NodeSpec(
+                    "replay_node", "replay_node", config_dir() / "replay_node.yaml",
+                    {"bag": str(bag), "rate": float(rate), "wait_for_subscribers": 1,
+                     "wait_for_acked": mode}, {"/a": f"/r{k}/joint_states"})),
                     env=env, stdout=out, stderr=subprocess.STDOUT), log, time.monotonic()))
 
         def all_ended() -> bool:
