@@ -106,14 +106,14 @@ def _publish_main(argv: list[str]) -> int:
                         "(at most 30 s; default %(default)s)")
     a = p.parse_args(argv)
 
-    import rclpy
-    from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    rclpy.init()
-    node = rclpy.create_node("recorder_bench_publisher")
-    qos = QoSProfile(depth=10000)
+    from delay_rl_ros.bringup.probe import ProbeNode
+
+    probe = ProbeNode("recorder_bench_publisher", int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    node = probe.node
+    qos = 10000  # reliable, volatile, keep the last 10000
     js_pub = node.create_publisher(JointState, JS_TOPIC, qos)
     pubs = [js_pub]
     cmd_pub = None
@@ -125,7 +125,7 @@ def _publish_main(argv: list[str]) -> int:
         if time.monotonic() > deadline:
             print(json.dumps({"error": "no subscriber matched within 30 s"}), flush=True)
             return 1
-        rclpy.spin_once(node, timeout_sec=0.02)
+        probe.spin(0.02)
     js = JointState(name=["shoulder", "elbow"], position=[0.0, 0.0], velocity=[0.0, 0.0],
                     effort=[0.0, 0.0])
     cmd = Float64MultiArray(data=[0.0, 0.0])
@@ -154,8 +154,7 @@ def _publish_main(argv: list[str]) -> int:
                       "achieved_rate_hz": n / elapsed, "max_lag_s": lag_max}), flush=True)
     # Keep the writers alive until the recorder confirms receipt (reliable resends need them).
     sys.stdin.readline()
-    node.destroy_node()
-    rclpy.try_shutdown()
+    probe.close()
     return 0
 
 
@@ -173,12 +172,14 @@ def _bag_total(folder: Path, topics: tuple[str, ...]) -> int:
 
 
 def live_run(rate: float, duration: float, commands: bool, rss_every: float | None = None,
-             recorder_params: tuple[str, ...] = ()) -> dict:
+             recorder_parameters: dict | None = None) -> dict:
     """Publisher process → recorder_node process; counts, rates, RSS samples, CPU."""
     import threading
 
     import psutil
 
+    from delay_rl_ros.bringup.node_processes import node_command
+    from delay_rl_ros.graph import NodeSpec
     from delay_rl_ros.processes import spawn
     from delay_rl_ros.ros_env import isolated_ros_env
 
@@ -186,10 +187,9 @@ def live_run(rate: float, duration: float, commands: bool, rss_every: float | No
     topics = (JS_TOPIC, CMD_TOPIC) if commands else (JS_TOPIC,)
     with tempfile.TemporaryDirectory(prefix="bench_rec_live_") as tmp:
         out = Path(tmp) / "bag"
-        rec = spawn(
-            [sys.executable, "-m", "delay_rl_ros.nodes.recorder_node", "--ros-args",
-             "-p", f"output:={out}", "-p", "topic_regex:=^/bench/",
-             *[x for kv in recorder_params for x in ("-p", kv)]],
+        rec = spawn(node_command(NodeSpec(
+            "recorder_node", "recorder_node", None,
+            {"output": str(out), "topic_regex": "^/bench/"} | (recorder_parameters or {}))),
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         pub = spawn(
             [sys.executable, "-m", "delay_rl_ros.bench.speed.recorder", "publish", "--rate",
