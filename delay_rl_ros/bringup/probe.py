@@ -1,7 +1,9 @@
 """``ProbeNode``: one rclpy node in its own context on a given domain, spun by the caller.
 
 The in-process observers of a running stack — bringup's ``Monitor``, the fault benchmarks'
-``bench.stack.Probe``, ``bench live``'s probe — are this plus their subscriptions. It lives
+``bench.stack.Probe``, ``bench live``'s probe, the probes (and publishers) of ``bench
+delay_node``, ``sim_node``, ``replay`` and ``recorder`` — are this plus their subscriptions and
+publishers; the benchmarks and bringup write no rclpy node of their own. It lives
 here, beside the ``Monitor`` that started it, and not in ``nodes/common/``: that package is the
 plumbing of the node executables (and imports rclpy at import time), while a probe is a helper
 for the driver process (a command, a benchmark, a test) that watches those nodes from outside.
