@@ -19,9 +19,6 @@ import time
 
 import numpy as np
 import psutil
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
 from sensor_msgs.msg import JointState, TimeReference
 
 from delay_rl_ros.bench.stats import summarize
@@ -55,13 +52,12 @@ class _Probe(ProbeNode):
     def __init__(self, domain_id: int) -> None:
         super().__init__("bench_probe", domain_id)
         self.loop: list[float] = []
-        self.diag: dict[str, dict[str, str]] = {}
         self.states = 0
         # Raw subscriptions: at 500 Hz a deserialising Python probe takes a good part of a core
         # from the two the measured nodes share; the echo's two stamps are read from the CDR.
         self.node.create_subscription(TimeReference, "actuation_echo", self._on_echo, 1000,
                                       raw=True)
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
+        self.watch_diagnostics()
         self.node.create_subscription(JointState, "joint_states", self._on_state,
                                       sensor_qos(1000), raw=True)
 
@@ -69,19 +65,13 @@ class _Probe(ProbeNode):
         effect, command = echo_stamps(data)
         self.loop.append(effect - command)
 
-    def _on_diag(self, m) -> None:
-        for status in m.status:
-            self.diag[status.name] = {kv.key: kv.value for kv in status.values}
-
     def _on_state(self, _m) -> None:
         self.states += 1
 
 
 def _diag_of(probe: _Probe, node_name: str) -> dict[str, str]:
-    """The last diagnostics of ``node_name`` (status names "<node>: <what>", e.g.
-    "/learner_node: learner")."""
-    return next((v for k, v in probe.diag.items()
-                 if k.split(":")[0].strip().endswith(node_name)), {})
+    """The last diagnostics of the node whose name ends in ``node_name``."""
+    return next((v for k, v in probe.diag.items() if k.endswith(node_name)), {})
 
 
 def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,
@@ -234,15 +224,11 @@ def cold_call_baseline(n: int = 200) -> dict:
 def learner_in_process(period: float, n: int) -> dict:
     """The learner node's observation→command time inside its process (callback entry → command
     published), with observations ``period`` s apart (0: back to back)."""
+    from delay_rl_ros.bench.in_process import InProcessNodes
     from delay_rl_ros.nodes.learner_node import LearnerNode
 
-    context = Context()
-    rclpy.init(context=context, domain_id=int(isolated_ros_env()["ROS_DOMAIN_ID"]))
-    from rclpy.parameter import Parameter
-
-    node = LearnerNode(context=context,
-                       parameter_overrides=[Parameter("reset_service", value=""),
-                                            Parameter("seed", value=1)])
+    nodes = InProcessNodes()
+    node = nodes.make(LearnerNode, "reset_service:=''", "seed:=1")
     rng = np.random.default_rng(0)
     try:
         for k in range(n):
@@ -255,8 +241,7 @@ def learner_in_process(period: float, n: int) -> dict:
                 time.sleep(period)
         times = node.compute_times[-min(len(node.compute_times), n - n // 10):]
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        nodes.close()
     return summarize(times, "us") | {"period_s": period}
 
 
