@@ -14,9 +14,11 @@ import numpy as np
 import psutil
 import pytest
 
+from delay_rl_ros.core.arm.plant import SimConfig
 from delay_rl_ros.processes import spawn
 
 pytestmark = pytest.mark.dds
+CLOCK_PERIOD = SimConfig.clock_period  # sim_node's /clock period (sim s), as bringup runs it
 
 NODES = 3  # sim_node, cmd_delay, learner_node (+ recorder_node with --record)
 
@@ -106,7 +108,11 @@ def _assert_results_written(out: Path, sources: set[str], ran_steadily: bool = T
     # machine is 0.5 s of sim time, and a stall at start-up (seen in a clean-clone CI run on a
     # fresh VM: 0.53, 0.51, 0.47, 0.42, ... s, the queued states answered one by one) can
     # fill half of a run that is signalled as soon as the loop closed
-    assert all(d >= 0.037 for d in echo), sorted(echo)[:5]
+    # The floor is the injected 37 ms less one /clock period (sim_node's clock_period, 10 ms):
+    # at 5x real time delay_node schedules on sim time, which it knows from the last /clock it
+    # got, so a command that reaches it just before the next /clock is held from a time up to
+    # one period behind the sim's (28.1 ms seen once, in a clean-clone run of the whole suite)
+    assert all(d >= 0.037 - CLOCK_PERIOD for d in echo), sorted(echo)[:5]
     if ran_steadily:
         assert not echo or min(echo) < 0.1, sorted(echo)[:5]
     assert (out / "episode_returns.csv").read_text().startswith("episode,wall_time_s,return")
