@@ -19,15 +19,38 @@ from pathlib import Path
 
 PACKAGE_ROOT = Path(__file__).resolve().parent
 DOMAIN_IDS = 232  # Fast DDS's default port mapping allows domains 0..232; 0 is ROS's default
+DOMAIN_SLICE_VAR = "DELAY_RL_DOMAIN_SLICE"
 
-_next_domain = random.randint(1, DOMAIN_IDS)
+
+def domain_round() -> list[int]:
+    """The domains this process hands out: 1..232, or only the slice ``k/n`` named by
+    ``DELAY_RL_DOMAIN_SLICE`` (the domains d with (d - 1) mod n = k), so that n test workers
+    running side by side never draw the same domain (``test/conftest.py`` sets it per worker)."""
+    spec = os.environ.get(DOMAIN_SLICE_VAR, "")
+    if not spec:
+        return list(range(1, DOMAIN_IDS + 1))
+    try:
+        k, n = (int(part) for part in spec.split("/"))
+        if not 0 <= k < n <= DOMAIN_IDS:
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"{DOMAIN_SLICE_VAR}={spec!r}: expected k/n with 0 <= k < n <= "
+                         f"{DOMAIN_IDS}") from None
+    return [d for d in range(1, DOMAIN_IDS + 1) if (d - 1) % n == k]
+
+
+_round: list[int] = []
+_next_index = 0
 
 
 def fresh_domain_id() -> int:
-    """The next domain of this process's round over 1..232 (from a random start)."""
-    global _next_domain
-    domain = _next_domain
-    _next_domain = domain % DOMAIN_IDS + 1
+    """The next domain of this process's round over ``domain_round()`` (from a random start)."""
+    global _round, _next_index
+    domains = domain_round()
+    if domains != _round:
+        _round, _next_index = domains, random.randrange(len(domains))
+    domain = _round[_next_index]
+    _next_index = (_next_index + 1) % len(_round)
     return domain
 
 

@@ -3,11 +3,20 @@
 
 A failing test is also reported at once on stderr, in a few lines (test id and the assertion),
 so a CI log that is cut short still names every failure before the cut.
+
+Under ``pytest -n N`` (pytest-xdist, as ``scripts/test.sh`` runs the suite) each worker hands out
+only its own slice of the DDS domains (``delay_rl_ros.ros_env.domain_round``), set here before
+any test imports the product; the node processes a test starts inherit it.
 """
 
+import os
 import sys
 
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER", "").startswith("gw"):
+    os.environ["DELAY_RL_DOMAIN_SLICE"] = "{}/{}".format(
+        int(os.environ["PYTEST_XDIST_WORKER"][2:]), int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
 
 
 @pytest.fixture

@@ -22,16 +22,7 @@ from test_learn_from_bag import (
     write_rosbags_bag,
 )
 
-from delay_rl_ros.analysis import (
-    CdrError,
-    decode_float64,
-    decode_joint_state,
-    decode_time_reference,
-    encode_float64,
-    encode_joint_state,
-    encode_time_reference,
-    read_run,
-)
+from delay_rl_ros.analysis import cdr, read_run
 from delay_rl_ros.analysis.analyze import FIGURES, analyze_bag, format_summary
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.bench.speed.bags import simulate_stack
@@ -44,18 +35,18 @@ def test_fast_cdr_agrees_with_rosbags_and_falls_back():
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_JAZZY)
-    js = encode_joint_state(12 * 10**9 + 345, ("a", "bcd"), (1.5, -2.0), (0.25, 3.0), (),
+    js = cdr.encode_joint_state(12 * 10**9 + 345, ("a", "bcd"), (1.5, -2.0), (0.25, 3.0), (),
                             frame_id="base")
     m = ts.deserialize_cdr(js, "sensor_msgs/msg/JointState")
-    d = decode_joint_state(js)
+    d = cdr.decode_joint_state(js)
     assert (m.header.stamp.sec, m.header.stamp.nanosec) == (12, 345)
     assert d.stamp_ns == 12 * 10**9 + 345 and d.frame_id == m.header.frame_id == "base"
     assert d.name == tuple(m.name) and d.position == tuple(m.position)
     assert d.velocity == tuple(m.velocity) and d.effort == () == tuple(m.effort)
-    tr = encode_time_reference(7 * 10**9 + 1, 6 * 10**9 + 2, "sim_node")
+    tr = cdr.encode_time_reference(7 * 10**9 + 1, 6 * 10**9 + 2, "sim_node")
     m = ts.deserialize_cdr(tr, "sensor_msgs/msg/TimeReference")
-    assert decode_time_reference(tr) == (7 * 10**9 + 1, 6 * 10**9 + 2, m.source)
-    assert decode_float64(encode_float64(0.037)) == 0.037
+    assert cdr.decode_time_reference(tr) == (7 * 10**9 + 1, 6 * 10**9 + 2, m.source)
+    assert cdr.decode_float64(cdr.encode_float64(0.037)) == 0.037
     assert len(js) % 4 == 0 and len(tr) % 4 == 0  # as DDS carries (and a recorder stores) them
     # rosbags' own serialization decodes the same way
     msg = ts.types["sensor_msgs/msg/JointState"](
@@ -63,13 +54,13 @@ def test_fast_cdr_agrees_with_rosbags_and_falls_back():
             stamp=ts.types["builtin_interfaces/msg/Time"](sec=3, nanosec=4), frame_id=""),
         name=["x", "y"], position=np.array([1.0, 2.0]), velocity=np.array([3.0, 4.0]),
         effort=np.array([5.0, 6.0]))
-    d = decode_joint_state(bytes(ts.serialize_cdr(msg, "sensor_msgs/msg/JointState")))
+    d = cdr.decode_joint_state(bytes(ts.serialize_cdr(msg, "sensor_msgs/msg/JointState")))
     assert d.position == (1.0, 2.0) and d.effort == (5.0, 6.0) and d.stamp_ns == 3 * 10**9 + 4
     big_endian = b"\x00\x00" + js[2:]
-    with pytest.raises(CdrError):
-        decode_joint_state(big_endian)
-    with pytest.raises(CdrError):
-        decode_joint_state(js[:30])
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_joint_state(big_endian)
+    with pytest.raises(cdr.CdrError):
+        cdr.decode_joint_state(js[:30])
 
 
 def test_read_run_falls_back_to_the_bags_definitions(tmp_path):
@@ -178,7 +169,6 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, kind):
 
 
 def test_the_learners_goal_steps_per_episode_are_summarised(tmp_path):
-    from delay_rl_ros.analysis import encode_float64, encode_joint_state
     from delay_rl_ros.bag import BagWriter
 
     with BagWriter(tmp_path / "g") as w:
@@ -187,9 +177,9 @@ def test_the_learners_goal_steps_per_episode_are_summarised(tmp_path):
         goal = w.add_topic("/learner/episode_goal_steps", "std_msgs/msg/Float64")
         for i, g in enumerate([0, 3, 0, 12]):
             t = 10**9 * (i + 1)
-            w.write(js, encode_joint_state(t, ("joint1", "joint2"), (0, 0), (0, 0)), t)
-            w.write(ret, encode_float64(101.0 * g - 60), t + 1)
-            w.write(goal, encode_float64(float(g)), t + 2)
+            w.write(js, cdr.encode_joint_state(t, ("joint1", "joint2"), (0, 0), (0, 0)), t)
+            w.write(ret, cdr.encode_float64(101.0 * g - 60), t + 1)
+            w.write(goal, cdr.encode_float64(float(g)), t + 2)
     s = analyze_bag(tmp_path / "g", tmp_path / "out", figures=False)
     assert s["episodes"]["goal_steps"] | {"topic": None} == {
         "topic": None, "count": 4, "reached": 2, "reached_pct": 50.0, "mean": 3.75}
@@ -211,8 +201,8 @@ def _sim_time_bag(folder: Path) -> Path:
             w.write(status, encode_string(f"starting {i}"), 0)
         for k in range(100):
             t = t0 + k * 50_000_000
-            w.write(js, encode_joint_state(t, ("joint1", "joint2"), (0.1, 0.2), (0, 0)), t)
-            w.write(echo, encode_time_reference(t + 37_000_000, t, "sim_node"), t + 38_000_000)
+            w.write(js, cdr.encode_joint_state(t, ("joint1", "joint2"), (0.1, 0.2), (0, 0)), t)
+            w.write(echo, cdr.encode_time_reference(t + 37_000_000, t, "sim_node"), t + 38_000_000)
     return folder
 
 

@@ -126,13 +126,30 @@ def test_the_domains_of_one_process_do_not_repeat_until_all_are_used():
     """Drawn independently, two of a CI run's ~300 DDS tests would share a domain about once
     per run (CI saw a lingering sim's states mixed into a later test's); handed out in a round
     over 1..232, none repeats within 232 environments."""
-    from delay_rl_ros.ros_env import DOMAIN_IDS, fresh_domain_id, isolated_ros_env
+    from delay_rl_ros.ros_env import domain_round, fresh_domain_id, isolated_ros_env
 
+    domains = domain_round()
     first = [int(isolated_ros_env()["ROS_DOMAIN_ID"]) for _ in range(3)]
-    rest = [fresh_domain_id() for _ in range(DOMAIN_IDS - 3)]
-    assert sorted(first + rest) == list(range(1, DOMAIN_IDS + 1))
+    rest = [fresh_domain_id() for _ in range(len(domains) - 3)]
+    assert sorted(first + rest) == domains
     assert isolated_ros_env()["ROS_DOMAIN_ID"] == str(first[0])  # the round starts again
     assert isolated_ros_env(7)["ROS_DOMAIN_ID"] == "7"
+
+
+def test_side_by_side_test_workers_draw_disjoint_domains(monkeypatch):
+    """Under ``pytest -n 2`` each worker hands out only its slice of the domains, so two DDS
+    tests running at the same time never meet on one domain; a malformed slice is one line."""
+    from delay_rl_ros import ros_env
+
+    drawn = []
+    for k in range(2):
+        monkeypatch.setenv(ros_env.DOMAIN_SLICE_VAR, f"{k}/2")
+        drawn.append({ros_env.fresh_domain_id() for _ in range(ros_env.DOMAIN_IDS)})
+    assert drawn[0].isdisjoint(drawn[1])
+    assert sorted(drawn[0] | drawn[1]) == list(range(1, ros_env.DOMAIN_IDS + 1))
+    monkeypatch.setenv(ros_env.DOMAIN_SLICE_VAR, "2/2")
+    with pytest.raises(ValueError, match="expected k/n"):
+        ros_env.fresh_domain_id()
 
 
 def test_every_node_publishes_diagnostics_through_the_base_class():

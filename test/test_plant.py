@@ -22,13 +22,7 @@ from delay_rl_ros.core.arm.plant import (
 )
 from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
 from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm, arm_integrate_piecewise
-from delay_rl_ros.core.timing.sim_clock import (
-    JitterStats,
-    SimClock,
-    TickSchedule,
-    seconds_to_ns,
-    sleep_until,
-)
+from delay_rl_ros.core.timing import sim_clock
 
 H = 0.05
 H_NS = 50_000_000
@@ -39,7 +33,8 @@ NAMES = ("joint1", "joint2")
 
 
 def _plant(timeout_s=10.0, x0=X0, t0=0, record=True):
-    return EventDrivenPlant(TwoLinkArm(), x0, t0, seconds_to_ns(timeout_s), record_segments=record)
+    return EventDrivenPlant(TwoLinkArm(), x0, t0, sim_clock.seconds_to_ns(timeout_s),
+                            record_segments=record)
 
 
 # --- event-driven integration -----------------------------------------------------------------
@@ -169,7 +164,7 @@ def test_watchdog_regular_commands_never_trip_and_deadline_tie_keeps_torque():
         plant.command(k * 240 * MS, np.array([0.2, 0.2]))  # gaps just below the timeout
         kinds = [t.kind for t in plant.advance_to(k * 240 * MS + 100 * MS).transitions]
         assert kinds == (["started"] if k == 0 else [])
-    wd = Watchdog(seconds_to_ns(0.25))
+    wd = Watchdog(sim_clock.seconds_to_ns(0.25))
     assert wd.state == IDLE and wd.deadline() is None
     assert wd.feed(0) == IDLE
     assert wd.deadline() == 250 * MS
@@ -259,7 +254,7 @@ class FakeBase:
 
 def test_sim_clock_mapping_faster_than_real_time():
     base = FakeBase(1_000)
-    clock = SimClock(5.0, base_ns=base, sim0_ns=7_000_000_000)
+    clock = sim_clock.SimClock(5.0, base_ns=base, sim0_ns=7_000_000_000)
     assert clock.publishes_clock
     assert clock.now_ns() == 7_000_000_000
     base.t += 1_000_000_000  # one second of base time
@@ -272,10 +267,10 @@ def test_sim_clock_mapping_faster_than_real_time():
 
 def test_sim_clock_slower_than_real_time_and_identity():
     base = FakeBase(0)
-    slow = SimClock(0.5, base_ns=base, sim0_ns=0)
+    slow = sim_clock.SimClock(0.5, base_ns=base, sim0_ns=0)
     base.t = 2_000_000_000
     assert slow.now_ns() == 1_000_000_000
-    real = SimClock(1.0)
+    real = sim_clock.SimClock(1.0)
     assert not real.publishes_clock
     before = time.time_ns()
     now = real.now_ns()
@@ -286,11 +281,11 @@ def test_sim_clock_slower_than_real_time_and_identity():
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
 def test_sim_clock_rejects_bad_factor(bad):
     with pytest.raises(ValueError, match="real_time_factor"):
-        SimClock(bad)
+        sim_clock.SimClock(bad)
 
 
 def test_sim_clock_default_fast_starts_at_system_time_on_steady_base():
-    clock = SimClock(5.0)
+    clock = sim_clock.SimClock(5.0)
     assert abs(clock.now_ns() - time.time_ns()) < 50 * MS
     t0 = clock.now_ns()
     time.sleep(0.02)
@@ -300,7 +295,7 @@ def test_sim_clock_default_fast_starts_at_system_time_on_steady_base():
 # --- tick grid -------------------------------------------------------------------------------
 
 def test_tick_schedule_state_only_and_skips_when_late():
-    s = TickSchedule(1000, H_NS)
+    s = sim_clock.TickSchedule(1000, H_NS)
     assert s.next_tick().t_ns == 1000
     assert s.consume(1000).t_ns == 1000
     assert s.consume(1000 + H_NS + 5).t_ns == 1000 + H_NS
@@ -311,7 +306,7 @@ def test_tick_schedule_state_only_and_skips_when_late():
 
 
 def test_tick_schedule_catch_up_publishes_missed_ticks_oldest_first():
-    s = TickSchedule(0, H_NS, catch_up_ns=3 * H_NS)
+    s = sim_clock.TickSchedule(0, H_NS, catch_up_ns=3 * H_NS)
     assert s.consume(0).t_ns == 0
     now = 2 * H_NS + 7  # woke up late: ticks 1 and 2 are due
     assert [s.consume(now).t_ns for _ in range(2)] == [H_NS, 2 * H_NS]
@@ -325,7 +320,7 @@ def test_tick_schedule_catch_up_publishes_missed_ticks_oldest_first():
 
 def _random_late_wakeups(catch_up_ns: int) -> tuple[list[int], int]:
     rng = np.random.default_rng(1)
-    s = TickSchedule(0, 50, 7, catch_up_ns=catch_up_ns)
+    s = sim_clock.TickSchedule(0, 50, 7, catch_up_ns=catch_up_ns)
     last, states, now = -1, [], 0
     for _ in range(3000):
         tick = s.next_tick()
@@ -348,7 +343,7 @@ def test_tick_schedule_catch_up_with_clock_ticks_stays_monotonic():
 
 
 def test_tick_schedule_merges_clock_ticks():
-    s = TickSchedule(0, 50, 20)
+    s = sim_clock.TickSchedule(0, 50, 20)
     seen = []
     for _ in range(8):
         tick = s.next_tick()
@@ -361,7 +356,7 @@ def test_tick_schedule_merges_clock_ticks():
 
 def test_tick_schedule_random_late_wakeups_stay_monotonic():
     rng = np.random.default_rng(0)
-    s = TickSchedule(0, 50, 7)
+    s = sim_clock.TickSchedule(0, 50, 7)
     last, states = -1, []
     for _ in range(2000):
         tick = s.next_tick()
@@ -378,15 +373,15 @@ def test_tick_schedule_random_late_wakeups_stay_monotonic():
 
 def test_tick_schedule_rejects_bad_periods():
     with pytest.raises(ValueError):
-        TickSchedule(0, 0)
+        sim_clock.TickSchedule(0, 0)
     with pytest.raises(ValueError):
-        TickSchedule(0, 10, 0)
+        sim_clock.TickSchedule(0, 10, 0)
 
 
 # --- jitter statistics and sleeping ---------------------------------------------------------
 
 def test_jitter_stats_percentiles():
-    st = JitterStats(1000 * 1000)  # 1 ms nominal
+    st = sim_clock.JitterStats(1000 * 1000)  # 1 ms nominal
     assert math.isnan(st.percentile_us(50))
     t = 0
     st.add(t)
@@ -404,14 +399,14 @@ def test_jitter_stats_percentiles():
 
 def test_sleep_until_reaches_deadline_and_honours_stop():
     deadline = time.monotonic_ns() + 20 * MS
-    assert sleep_until(deadline, time.monotonic_ns, spin_margin_ns=300_000)
+    assert sim_clock.sleep_until(deadline, time.monotonic_ns, spin_margin_ns=300_000)
     now = time.monotonic_ns()
     assert now >= deadline
     assert now - deadline < 20 * MS  # generous: a loaded CI machine
     stop = threading.Event()
     threading.Timer(0.02, stop.set).start()
     t0 = time.monotonic()
-    assert not sleep_until(time.monotonic_ns() + 10_000 * MS, time.monotonic_ns, 0, stop,
+    assert not sim_clock.sleep_until(time.monotonic_ns() + 10_000 * MS, time.monotonic_ns, 0, stop,
                            max_chunk_ns=10 * MS)
     assert time.monotonic() - t0 < 1.0
 

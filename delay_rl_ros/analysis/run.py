@@ -15,14 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from delay_rl_ros.analysis.cdr import (
-    NS,
-    CdrError,
-    JointStateData,
-    decode_float64,
-    decode_joint_state,
-    decode_time_reference,
-)
+from delay_rl_ros.analysis import cdr
 from delay_rl_ros.bag import BagError, BagReader
 from delay_rl_ros.core.live.learner_loop import ZERO_TORQUE_FRAME
 
@@ -30,9 +23,9 @@ from delay_rl_ros.core.live.learner_loop import ZERO_TORQUE_FRAME
 def stamp_seconds(ns) -> np.ndarray | float:
     """Integer ns → float seconds exactly as the nodes compute them (``sec + nanosec * 1e-9``)."""
     if isinstance(ns, np.ndarray):
-        sec, nsec = np.divmod(ns.astype(np.int64), NS)
+        sec, nsec = np.divmod(ns.astype(np.int64), cdr.NS)
         return sec.astype(np.float64) + nsec.astype(np.float64) * 1e-9
-    sec, nsec = divmod(int(ns), NS)
+    sec, nsec = divmod(int(ns), cdr.NS)
     return sec + nsec * 1e-9
 
 
@@ -136,30 +129,30 @@ class _Decoder:
         self.reader = reader
         self.slow = 0
 
-    def joint_state(self, msg) -> JointStateData:
+    def joint_state(self, msg) -> cdr.JointStateData:
         try:
-            return decode_joint_state(msg.data)
-        except CdrError:
+            return cdr.decode_joint_state(msg.data)
+        except cdr.CdrError:
             self.slow += 1
             m = self.reader.decode(msg)
-            return JointStateData(int(m.header.stamp.sec) * NS + int(m.header.stamp.nanosec),
-                                  tuple(m.name), tuple(float(v) for v in m.position),
-                                  tuple(float(v) for v in m.velocity),
-                                  tuple(float(v) for v in m.effort), str(m.header.frame_id))
+            stamp = int(m.header.stamp.sec) * cdr.NS + int(m.header.stamp.nanosec)
+            return cdr.JointStateData(stamp, tuple(m.name), tuple(float(v) for v in m.position),
+                                      tuple(float(v) for v in m.velocity),
+                                      tuple(float(v) for v in m.effort), str(m.header.frame_id))
 
     def time_reference(self, msg) -> tuple[int, int, str]:
         try:
-            return decode_time_reference(msg.data)
-        except CdrError:
+            return cdr.decode_time_reference(msg.data)
+        except cdr.CdrError:
             self.slow += 1
             m = self.reader.decode(msg)
-            return (int(m.header.stamp.sec) * NS + int(m.header.stamp.nanosec),
-                    int(m.time_ref.sec) * NS + int(m.time_ref.nanosec), str(m.source))
+            return (int(m.header.stamp.sec) * cdr.NS + int(m.header.stamp.nanosec),
+                    int(m.time_ref.sec) * cdr.NS + int(m.time_ref.nanosec), str(m.source))
 
     def float64(self, msg) -> float:
         try:
-            return decode_float64(msg.data)
-        except CdrError:
+            return cdr.decode_float64(msg.data)
+        except cdr.CdrError:
             self.slow += 1
             return float(self.reader.decode(msg).data)
 

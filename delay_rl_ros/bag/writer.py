@@ -37,20 +37,14 @@ import os
 import struct
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 from mcap import __version__ as _mcap_version
 from mcap.writer import CompressionType, IndexType, Writer
 
+from delay_rl_ros.bag import metadata as meta
 from delay_rl_ros.bag.errors import BagError, BagWriteError
-from delay_rl_ros.bag.metadata import (
-    ROS_DISTRO,
-    FileSummary,
-    TopicSummary,
-    build_metadata,
-    dump_yaml,
-    write_metadata_file,
-)
 from delay_rl_ros.bag.schema import (
     DefinitionNotFoundError,
     message_definition,
@@ -151,20 +145,18 @@ class _CrashSafeFile:
                 self._fd = -1
 
 
+@dataclass(slots=True)
 class _Topic:
-    __slots__ = ("name", "type", "channel_id", "qos", "type_hash", "serialization_format",
-                 "committed", "pending")
+    """A topic of the bag: its channel, and how many of its messages are committed/pending."""
 
-    def __init__(self, name: str, type_name: str, channel_id: int, qos: list[dict],
-                 type_hash: str, serialization_format: str) -> None:
-        self.name = name
-        self.type = type_name
-        self.channel_id = channel_id
-        self.qos = qos
-        self.type_hash = type_hash
-        self.serialization_format = serialization_format
-        self.committed = 0
-        self.pending = 0
+    name: str
+    type: str
+    channel_id: int
+    qos: list[dict]
+    type_hash: str
+    serialization_format: str
+    committed: int = 0
+    pending: int = 0
 
 
 class BagWriter:
@@ -177,7 +169,7 @@ class BagWriter:
     def __init__(self, folder: str | Path, *, compression: str = "zstd",
                  chunk_size: int = 1 << 20, flush_period: float = 0.5,
                  max_cache_messages: int = 10_000, fsync: bool = False,
-                 ros_distro: str = ROS_DISTRO, custom_data: dict[str, str] | None = None,
+                 ros_distro: str = meta.ROS_DISTRO, custom_data: dict[str, str] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if compression not in COMPRESSIONS:
             raise BagError(f"compression must be one of {', '.join(COMPRESSIONS)}, "
@@ -396,11 +388,11 @@ class BagWriter:
     def _metadata(self) -> dict:
         start, end = self._committed_range or (0, 0)
         count = self.committed_count
-        files = [FileSummary(self.mcap_path.name, start if count else 0,
+        files = [meta.FileSummary(self.mcap_path.name, start if count else 0,
                              (end - start) if count else 0, count)]
-        topics = [TopicSummary(t.name, t.type, t.committed, t.serialization_format, t.qos,
+        topics = [meta.TopicSummary(t.name, t.type, t.committed, t.serialization_format, t.qos,
                                t.type_hash) for t in self._topics.values()]
-        return build_metadata(files, topics, ros_distro=self._ros_distro,
+        return meta.build_metadata(files, topics, ros_distro=self._ros_distro,
                               custom_data=self._custom)
 
     def close(self) -> Path:
@@ -419,7 +411,7 @@ class BagWriter:
                 if self._file.dirty:
                     self._commit()
                 self._mcap.add_metadata("rosbag2",
-                                        {"serialized_metadata": dump_yaml(self._metadata())})
+                                        {"serialized_metadata": meta.dump_yaml(self._metadata())})
                 self._mcap.finish()
                 self._file.finalize()
             except OSError as exc:
@@ -430,7 +422,7 @@ class BagWriter:
                     f"(`delay-rl bag repair` adds the index)")
         self._file.close()
         try:
-            path = write_metadata_file(self.folder, self._metadata())
+            path = meta.write_metadata_file(self.folder, self._metadata())
         except OSError as exc:
             if self._failed is None:
                 raise BagWriteError(f"cannot write {self.folder / 'metadata.yaml'}: "

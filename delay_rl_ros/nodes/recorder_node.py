@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -86,16 +87,16 @@ def offered_profile(qos: QoSProfile) -> dict:
         qos.liveliness_lease_duration.nanoseconds, qos.avoid_ros_namespace_conventions)
 
 
+@dataclass(slots=True)
 class _Recording:
-    __slots__ = ("name", "type_name", "msg_type", "channel", "sub", "count")
+    """A recorded topic: its message class, its bag channel, its subscription and count."""
 
-    def __init__(self, name: str, type_name: str, msg_type: type, channel: int) -> None:
-        self.name = name
-        self.type_name = type_name
-        self.msg_type = msg_type
-        self.channel = channel
-        self.sub = None
-        self.count = 0
+    name: str
+    type_name: str
+    msg_type: type
+    channel: int
+    sub: Any = None
+    count: int = 0
 
 
 class RecorderNode(RelayNode):

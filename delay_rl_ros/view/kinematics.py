@@ -11,10 +11,11 @@ robot_state_publisher does. The URDF is parsed with ``xml.etree`` (no entities, 
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+
+from delay_rl_ros.core.arm.urdf import robot_element
 
 Quaternion = tuple[float, float, float, float]
 Vector = tuple[float, float, float]
@@ -63,11 +64,9 @@ def _floats(text: str | None, default: Vector, what: str) -> Vector:
 def parse_urdf(text: str) -> list[Joint]:
     """The joints of the URDF document ``text`` in file order; UrdfError if unusable."""
     try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise UrdfError(f"robot description is not XML: {exc}") from None
-    if root.tag != "robot":
-        raise UrdfError(f"robot description's root is <{root.tag}>, not <robot>")
+        root = robot_element(text, "robot description")
+    except ValueError as exc:
+        raise UrdfError(str(exc)) from None
     joints = []
     for j in root.findall("joint"):
         name, kind = j.get("name", ""), j.get("type", "")

@@ -6,29 +6,8 @@ Importing this package registers them with Gymnasium when it is installed, so
 """
 
 from delay_rl_ros.core.envs.delayed_arm import DelayedTwoLinkArmEnv
-from delay_rl_ros.core.envs.two_link_arm import (
-    ArmParameters,
-    TwoLinkArm,
-    arm_delayed_step,
-    arm_derivatives,
-    arm_in_goal,
-    arm_integrate,
-    arm_integrate_piecewise,
-    arm_kinetic_energy,
-    arm_reward,
-    clamp_torque,
-    torque_grid,
-    wrap_angle,
-)
-from delay_rl_ros.core.envs.wmaze import (
-    LARGE_WMAZE,
-    WMAZE,
-    DelayedGridMazeEnv,
-    GridMaze,
-    maze_step,
-    optimal_total_trial_time,
-    shortest_path_lengths,
-)
+from delay_rl_ros.core.envs.two_link_arm import ArmParameters, TwoLinkArm
+from delay_rl_ros.core.envs.wmaze import LARGE_WMAZE, WMAZE, DelayedGridMazeEnv, GridMaze
 
 GYM_IDS = {
     "delay_rl_ros/TwoLinkArm-v0": ("delay_rl_ros.core.envs.delayed_arm:DelayedTwoLinkArmEnv", {}),
@@ -52,27 +31,9 @@ def register_gymnasium_envs() -> bool:
 
 register_gymnasium_envs()
 
+# The environments and their parameters; the jitted kernels (arm_derivatives, maze_step, ...)
+# are imported from their modules, two_link_arm and wmaze.
 __all__ = [
-    "GYM_IDS",
-    "LARGE_WMAZE",
-    "WMAZE",
-    "ArmParameters",
-    "DelayedGridMazeEnv",
-    "DelayedTwoLinkArmEnv",
-    "GridMaze",
-    "TwoLinkArm",
-    "arm_delayed_step",
-    "arm_derivatives",
-    "arm_in_goal",
-    "arm_integrate",
-    "arm_integrate_piecewise",
-    "arm_kinetic_energy",
-    "arm_reward",
-    "clamp_torque",
-    "maze_step",
-    "optimal_total_trial_time",
-    "register_gymnasium_envs",
-    "shortest_path_lengths",
-    "torque_grid",
-    "wrap_angle",
+    "GYM_IDS", "LARGE_WMAZE", "WMAZE", "ArmParameters", "DelayedGridMazeEnv",
+    "DelayedTwoLinkArmEnv", "GridMaze", "TwoLinkArm", "register_gymnasium_envs",
 ]

@@ -41,10 +41,11 @@ turns freely.
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
+
+from delay_rl_ros.core.arm.urdf import robot_element
 
 TWO_PI = 2.0 * math.pi
 #: default least-squares window (s): 10 samples at 500 Hz, 2–3 at 100 Hz; lag ≈ 10 ms
@@ -192,13 +193,6 @@ def continuous_joints_from_urdf(urdf: str | Path, joint_names: Sequence[str] | N
             text = Path(urdf).read_text()
         except OSError as exc:
             raise ValueError(f"URDF {urdf}: {exc.strerror or exc}") from None
-    if "<!ENTITY" in text:  # no entity expansion (billion laughs)
-        raise ValueError("URDF declares XML entities: refused")
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise ValueError(f"URDF is not XML ({exc})") from None
-    if root.tag != "robot":
-        raise ValueError(f"URDF root is <{root.tag}>, expected <robot>")
+    root = robot_element(text)
     names = [j.get("name", "") for j in root.iter("joint") if j.get("type") == "continuous"]
     return [n for n in names if joint_names is None or n in joint_names]
