@@ -9,4 +9,7 @@ ruff check delay_rl_ros test launch setup.py
 # Each test run gets its own DDS domain; tests that start nodes pick their own on top of this.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
-exec python -m pytest -q "$@"
+# Two workers (pytest-xdist): most tests wait on node processes, so a second runs in the wait.
+# test/conftest.py keeps the tests with wall-clock bounds in one group, one after another.
+# DELAY_RL_TEST_WORKERS=0 runs everything in this one process.
+exec python -m pytest -q -n "${DELAY_RL_TEST_WORKERS:-2}" --dist loadgroup "$@"

@@ -46,6 +46,31 @@ def live_run(tmp_path_factory):
         harness.close()
 
 
+# Under ``pytest -n N --dist loadgroup`` the tests of one group run one after another on one
+# worker. "timed": the files whose bounds are milliseconds of wall-clock time (the measured
+# delay within 2 ms, identify's torque steps and tracking, the replay's timing, the sim's 1 ms
+# period) and the two that keep cores busy on purpose: none of them runs beside another of
+# them. Tests of the shared recorded live run (a session fixture) join them, so that one worker
+# records it. Per file: those sharing a module fixture (a local Ray instance).
+TIMED = {"test_closed_loop", "test_identify_cli", "test_identify_deploy",
+         "test_identify_tracking", "test_replay", "test_replay_delivery", "test_sim_node"}
+BUSY = {"test_bringup.py::test_a_recorded_run_is_complete_from_the_first_state[busy cores]"}
+BY_FILE = {"test_ray_backend"}
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        module = item.path.stem
+        if (module in TIMED or "live_run" in getattr(item, "fixturenames", ())
+                or item.nodeid.split("/")[-1] in BUSY):
+            group = "timed"
+        elif module in BY_FILE:
+            group = module
+        else:
+            continue
+        item.add_marker(pytest.mark.xdist_group(group))
+
+
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
     if not report.failed:
         return
