@@ -171,3 +171,51 @@ def test_every_node_publishes_diagnostics_through_the_base_class():
         if "start_diagnostics" in calls:
             assert "diagnostic_status" in defined, f"{path.name} starts diagnostics with no status"
     assert own_setups == []
+
+
+def test_the_base_sends_zero_torque_first_on_close_and_waits_for_it(local):
+    """Issue 27, item 4: a node that commands torque says so once (``commands_torque``); the
+    base's ``close`` publishes zero torque before anything else and waits for the reader's
+    acknowledgement, so the last command a reliable reader gets is zero. A node that commands
+    nothing sends nothing. No node waits for zero torque's acknowledgement itself."""
+    import ast
+    from pathlib import Path
+
+    import delay_rl_ros.nodes as nodes
+    from delay_rl_ros.nodes.common import ZERO_TORQUE_ACK_S  # noqa: F401 - the one bound
+
+    reader, executor = local
+    got: list[list[float]] = []
+    reader.create_subscription(Int32, "torque", lambda m: got.append(m.data), 10)
+
+    class Commander(DelayRlNode):
+        def __init__(self, **kw):
+            super().__init__("commander_probe", **kw)
+            pub = self.create_publisher(Int32, "torque", 10)
+            self.commands_torque(lambda: pub.publish(Int32(data=0)), [pub, None])
+            self.pub = pub
+
+    node = Commander(context=reader.context)
+    silent = DelayRlNode("silent_probe", context=reader.context)
+    try:
+        deadline = time.monotonic() + 10
+        while node.pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        node.pub.publish(Int32(data=7))
+        silent.close()  # commands nothing: publishes nothing
+        node.close()
+        deadline = time.monotonic() + 5
+        while len(got) < 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert got == [7, 0]
+    finally:
+        node.destroy_node()
+        silent.destroy_node()
+    for path in sorted(Path(nodes.__file__).parent.glob("*_node.py")):
+        text = path.read_text()
+        assert "ZERO_TORQUE_ACK_S =" not in text, path.name
+        tree = ast.parse(text)
+        closes = [f for f in ast.walk(tree) if isinstance(f, ast.FunctionDef)
+                  and f.name == "close" and "zero" in ast.unparse(f).lower()]
+        for f in closes:
+            assert "super().close()" in ast.unparse(f), f"{path.name}: close skips the base"

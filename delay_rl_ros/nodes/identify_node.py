@@ -11,16 +11,12 @@ from __future__ import annotations
 
 import time
 
-from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from delay_rl_ros.core.identification.delay_identification import IdentifierConfig
 from delay_rl_ros.core.identification.identify_run import IdentifyPlan, IdentifyRun
 from delay_rl_ros.nodes.common import DelayRlNode, sensor_qos
-
-#: How long the last zero-torque command may wait for its subscribers' acknowledgement.
-ZERO_TORQUE_ACK_S = 0.1
 
 
 class IdentifyNode(DelayRlNode):
@@ -33,7 +29,8 @@ class IdentifyNode(DelayRlNode):
         self.timeout = timeout
         self.report: dict | None = None
         self._pub = self.create_publisher(Float64MultiArray, "effort_controller/commands", 10)
-        self._zero = [0.0] * len(plan.joint_names)
+        zero = [0.0] * len(plan.joint_names)
+        self.commands_torque(lambda: self._send(zero), [self._pub])
         self._start = time.monotonic()
         self._first: float | None = None
         self.create_subscription(JointState, "joint_states", self._on_state, sensor_qos(1000))
@@ -64,7 +61,6 @@ class IdentifyNode(DelayRlNode):
                       f"{self.timeout} s", 2)
 
     def close(self) -> None:
-        """Zero torque (waited for), then the report."""
-        self._send(self._zero)
-        self._pub.wait_for_all_acked(Duration(seconds=ZERO_TORQUE_ACK_S))
+        """Zero torque (waited for: the base), then the report."""
+        super().close()
         self.report = self.run.summary()

@@ -55,6 +55,7 @@ from delay_rl_ros.core.live.learner_parameters import (
 )
 from delay_rl_ros.graph import COMMAND_HISTORY
 from delay_rl_ros.nodes.common import (
+    ZERO_TORQUE_ACK_S,
     DelayRlNode,
     apply_realtime,
     drain,
@@ -64,8 +65,6 @@ from delay_rl_ros.nodes.common import (
 )
 
 NS = 1_000_000_000
-#: How long the last zero-torque command may wait for its subscribers' acknowledgement.
-ZERO_TORQUE_ACK_S = 0.1
 
 
 def _time(ns: int) -> Time:
@@ -108,6 +107,7 @@ class LearnerNode(DelayRlNode):
         self.ros2_control_pub = (self.create_publisher(Float64MultiArray,
                                                        "effort_controller/commands", 10)
                                  if p["publish_ros2_control"] else None)
+        self.commands_torque(self._send_zero_torque, [self.command_pub, self.ros2_control_pub])
         self.delay_pub = self.create_publisher(Float64, "learner/control_delay", 10)
         self.return_pub = self.create_publisher(Float64, "learner/episode_return", 10)
         self.goal_steps_pub = self.create_publisher(Float64, "learner/episode_goal_steps", 10)
@@ -212,16 +212,12 @@ class LearnerNode(DelayRlNode):
             self._ros2_control_msg.data = effort
             self.ros2_control_pub.publish(self._ros2_control_msg)
 
-    def zero_torque(self, wait: bool = False) -> None:
-        """Command zero torque now (stamped with the node clock, ``frame_id``
-        ``ZERO_TORQUE_FRAME``: it answers no observation); ``wait``: for the acks."""
+    def _send_zero_torque(self) -> None:
+        """Zero torque now, stamped with the node clock; ``frame_id`` ``ZERO_TORQUE_FRAME``: it
+        answers no observation (the base's ``zero_torque`` and ``close`` call it)."""
         self._command_msg.header.frame_id = ZERO_TORQUE_FRAME
         self._publish_effort(self._clock.now().to_msg(), self._zero)
         self._command_msg.header.frame_id = ""
-        if wait:
-            for pub in (self.command_pub, self.ros2_control_pub):
-                if pub is not None:
-                    pub.wait_for_all_acked(Duration(seconds=ZERO_TORQUE_ACK_S))
 
     def _publish_outbox(self) -> None:
         out, loop = self.loop.out, self.loop
@@ -349,9 +345,9 @@ class LearnerNode(DelayRlNode):
                                f"episode {self.learner.episode}{'; ' + arm if arm else ''}")
 
     def close(self) -> None:
-        """Zero torque first (waited for), the journal's tail, then the checkpoint."""
+        """Zero torque first (the base, waited for), the journal's tail, then the checkpoint."""
         try:
-            self.zero_torque(wait=True)
+            super().close()  # zero torque first, waited for
             data = self.loop.journal.take()
             if data is not None:
                 self.journal_pub.publish(Int64MultiArray(data=data))

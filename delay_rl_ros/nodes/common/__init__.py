@@ -11,7 +11,12 @@
 
 A node imports what it uses from here (``from delay_rl_ros.nodes.common import ...``)."""
 
-from delay_rl_ros.nodes.common.base import DelayRlNode, RelayNode, StopRequested
+from delay_rl_ros.nodes.common.base import (
+    ZERO_TORQUE_ACK_S,
+    DelayRlNode,
+    RelayNode,
+    StopRequested,
+)
 from delay_rl_ros.nodes.common.diagnostics import HARDWARE_ID, Diagnostics, level_name
 from delay_rl_ros.nodes.common.messages import (
     DropCounter,
@@ -41,7 +46,8 @@ from delay_rl_ros.nodes.common.process import (
 from delay_rl_ros.nodes.common.realtime import apply_realtime, parse_cpu_list
 
 __all__ = [
-    "HARDWARE_ID", "INPUT_ERRORS", "STOP_SIGNALS", "DelayRlNode", "Diagnostics", "DropCounter",
+    "HARDWARE_ID", "INPUT_ERRORS", "STOP_SIGNALS", "ZERO_TORQUE_ACK_S", "DelayRlNode",
+    "Diagnostics", "DropCounter",
     "LiveChecks", "ParameterTable", "RelayNode", "StopRequested", "apply_realtime",
     "check_bool", "check_number", "check_params_files", "clock_qos", "coerce_float",
     "declare_parameters", "drain", "import_message_type", "level_name", "parse_cpu_list",

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 
 from delay_rl_ros.nodes.common.diagnostics import Diagnostics
@@ -17,6 +18,9 @@ from delay_rl_ros.nodes.common.parameters import (
     check_number,
     declare_parameters,
 )
+
+#: How long the last zero-torque command may wait for its subscribers' acknowledgement.
+ZERO_TORQUE_ACK_S = 0.1
 
 
 class StopRequested(BaseException):  # noqa: N818 - a request, not an error
@@ -30,7 +34,9 @@ class DelayRlNode(Node):
     ``callback_errors``, the stop request of a signal (``request_stop``) and ``close`` — and
     the plumbing each node shares: its parameter table (``declare``), its drop counter and its
     ``/diagnostics`` status on a steady timer of ``diagnostics_period`` s (``start_diagnostics``;
-    subclasses return the status from ``diagnostic_status``).
+    subclasses return the status from ``diagnostic_status``); and, for a node that commands
+    torque (``commands_torque``), zero torque on every way out: ``close`` sends it first and
+    waits for its subscribers' acknowledgements (docs/REAL_ARM.md).
     """
 
     def __init__(self, node_name: str, **kwargs: Any) -> None:
@@ -42,6 +48,8 @@ class DelayRlNode(Node):
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.drops = DropCounter(self)
         self.diagnostics: Diagnostics | None = None
+        self._send_zero: Callable[[], None] | None = None
+        self._command_pubs: list = []
         self._stop_guard = self.create_guard_condition(self._on_stop_request)
 
     def declare(self, table: ParameterTable, live: LiveChecks | None = None) -> dict[str, Any]:
@@ -75,6 +83,22 @@ class DelayRlNode(Node):
             self.diagnostics.publish(values, losses, level, message,
                                      stamp=self.diagnostics_stamp())
 
+    def commands_torque(self, send_zero: Callable[[], None], publishers: Iterable) -> None:
+        """This node commands torque: ``send_zero`` publishes zero torque on ``publishers``
+        (None entries are skipped); ``zero_torque`` and ``close`` use it."""
+        self._send_zero = send_zero
+        self._command_pubs = [p for p in publishers if p is not None]
+
+    def zero_torque(self, wait: bool = False) -> None:
+        """Command zero torque now; ``wait``: for each subscriber's acknowledgement, at most
+        ``ZERO_TORQUE_ACK_S`` per publisher. Nothing for a node that commands nothing."""
+        if self._send_zero is None:
+            return
+        self._send_zero()
+        if wait:
+            for pub in self._command_pubs:
+                pub.wait_for_all_acked(Duration(seconds=ZERO_TORQUE_ACK_S))
+
     def fail(self, message: str, exit_code: int = 1) -> None:
         """Stop the node on an unrecoverable error: ``run_node`` prints it and exits."""
         if self.fatal_error is None:
@@ -90,7 +114,9 @@ class DelayRlNode(Node):
         raise StopRequested(self.stop_signal)
 
     def close(self) -> None:
-        """Last words before the node is destroyed (the context is still valid)."""
+        """Last words before the node is destroyed (the context is still valid): zero torque,
+        waited for, where the node commands. A subclass's ``close`` calls this first."""
+        self.zero_torque(wait=True)
 
 
 class RelayNode(DelayRlNode):
