@@ -41,6 +41,10 @@
     # Release thread: wake up to this much [s] early and yield-spin the rest; the margin adapts
     # to the measured wake-up lateness (p90) and this caps it. 0 = never spin.
     release_spin_max: 0.001
+    # SCHED_FIFO priority (1-99) of the release thread, so releases keep time on a loaded
+    # machine (the equalizer's accuracy is the release's); 0 = normal scheduling. Without the
+    # permission (CAP_SYS_NICE or an rtprio limit) the node warns and runs on.
+    thread_priority: 0
     # KEEP_LAST depth of the input subscription and the output publisher. Reliability and
     # durability are copied from the discovered publishers (reliable / transient_local only if
     # all publishers are); with `type` set and no publisher yet: subscription BEST_EFFORT,
@@ -52,3 +56,26 @@
     # received, relayed, dropped_random, dropped_overflow, dropped_malformed, queue_depth,
     # release_error_p50/p99/max [s].
     diagnostics_period: 1.0
+    # The equalizer (a play-back buffer, core/timing/equalizer.py): off | fixed | quantile.
+    # On, each stamped message (the learner's JointState command) leaves at its header stamp
+    # + D, after the injected delay above; one ready after that deadline leaves at once and is
+    # counted late (late, late_fraction, late_mean/p99/max in /diagnostics). A zero_torque
+    # command is never held. The stamps must be on the node clock (use_wall_clock false).
+    equalize: "off"
+    # fixed: D [s] > 0 (must not be below delay - jitter). quantile: the starting D (0: the
+    # first estimate).
+    equalize_target: 0.0
+    # quantile: D follows this quantile of the measured delay (stamp to ready), in (0, 1).
+    equalize_quantile: 0.99
+    # quantile: measured delays in the estimate (and in the measured minimum).
+    equalize_window: 200
+    # quantile: fraction of the gap between D and the estimate closed per message (slow).
+    equalize_rate: 0.02
+    # quantile: bounds of D [s]; a message stamped ahead of the clock is held at most the upper.
+    equalize_min_target: 0.0
+    equalize_max_target: 0.5
+    # quantile: messages measured before D is first set (until then they pass unheld).
+    equalize_warmup: 20
+    # same: relay the bytes. float64_multi_array (with equalize): publish each JointState's
+    # effort as std_msgs/Float64MultiArray, the ros2_control effort controller's command.
+    output_format: same

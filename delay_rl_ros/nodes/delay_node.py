@@ -14,16 +14,30 @@ fraction of a millisecond (release error p50 ≈ 0.1 ms here); under ``use_sim_t
 (p50 ≈ 0.7 ms late on wall time). Backward clock jumps (a simulator reset) shift the schedule
 so held messages keep their remaining wait.
 
+Equalizer (``equalize: fixed | quantile``, ``core.timing.equalizer``): each message (a
+stamped one, e.g. the learner's JointState command) leaves at its header stamp + D, D fixed
+(``equalize_target``) or a slowly adapted, bounded quantile of the measured delay (stamp to the
+time it would leave: DDS receipt plus the injected delay); one that would leave later than that
+leaves at once and is counted late, with its lateness in /diagnostics. A ``zero_torque``
+command is never held: it brings every held command forward to its own time. With
+``output_format: float64_multi_array`` the effort of each JointState goes out as
+std_msgs/Float64MultiArray (a ros2_control effort controller's command). The stamps must be on
+the node clock (not ``use_wall_clock``).
+
 Parameters (see ``config/delay_node.yaml``): input_topic, output_topic, type, delay, jitter,
 drop_probability, keep_order, max_queue, seed, use_wall_clock, release_thread,
-release_spin_max, qos_depth, discovery_period, diagnostics_period. ``delay``, ``jitter`` and
+release_spin_max, thread_priority, qos_depth, discovery_period, diagnostics_period, equalize,
+equalize_target, equalize_quantile, equalize_window, equalize_rate, equalize_min_target,
+equalize_max_target, equalize_warmup, output_format. ``delay``, ``jitter`` and
 ``drop_probability`` can be changed at run time (they apply to messages received afterwards);
 the others are read-only.
 
 Diagnostics: one ``diagnostic_msgs/DiagnosticStatus`` on ``/diagnostics`` every
 ``diagnostics_period`` s (steady clock) with the counters received, relayed, dropped_random,
 dropped_overflow, dropped_malformed, publish_errors, the queue depth and the release error
-(actual − scheduled send time) p50/p99/max [s] over the last 1000 releases.
+(actual − scheduled send time) p50/p99/max [s] over the last 1000 releases; with the
+equalizer also its mode, D, the measured minimum and quantile delay, on_time, late,
+late_fraction, late_mean/p99/max [s], warmup, future_stamps, unstamped and zero_torque_flushes.
 """
 
 # A little under 400 lines: one node whose receive callback, release thread (or re-armed timer) and
@@ -33,6 +47,7 @@ dropped_overflow, dropped_malformed, publish_errors, the queue depth and the rel
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -42,6 +57,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
 from rclpy.duration import Duration
 
+from delay_rl_ros.analysis.cdr import CdrError, decode_joint_state, header_stamp_ns
 from delay_rl_ros.core.timing.delay_queue import (
     PARAMETERS,
     RUNTIME_VALIDATORS,
@@ -54,9 +70,11 @@ from delay_rl_ros.core.timing.delay_queue import (
     validate_max_queue,
     validate_seed,
 )
+from delay_rl_ros.core.timing.equalizer import Equalizer, EqualizerConfig
 from delay_rl_ros.nodes.common import (
     DropCounter,
     RelayNode,
+    apply_realtime,
     declare_parameters,
     import_message_type,
     qos_for_publishers,
@@ -65,6 +83,9 @@ from delay_rl_ros.nodes.common import (
 
 #: Shortest CDR payload: the 4-byte encapsulation header. Anything shorter is not a message.
 CDR_HEADER_BYTES = 4
+#: the learner's zero-torque commands (``frame_id``): never held by the equalizer
+ZERO_TORQUE_FRAME = "zero_torque"
+OUTPUT_FORMATS = ("same", "float64_multi_array")
 #: A DDS reception stamp older than this (system clock stepped?) is ignored for the receipt time.
 MAX_RECEIPT_AGE_NS = 1_000_000_000
 
@@ -94,6 +115,30 @@ class DelayNode(RelayNode):
             max_queue=validate_max_queue(p["max_queue"]), keep_order=p["keep_order"],
             seed=validate_seed(p["seed"]))
 
+        self._equalizer = Equalizer(EqualizerConfig(
+            mode=p["equalize"], target=p["equalize_target"], quantile=p["equalize_quantile"],
+            window=p["equalize_window"], rate=p["equalize_rate"],
+            min_target=p["equalize_min_target"], max_target=p["equalize_max_target"],
+            warmup=p["equalize_warmup"]))
+        if p["output_format"] not in OUTPUT_FORMATS:
+            raise ValueError(f"parameter 'output_format' must be one of "
+                             f"{', '.join(OUTPUT_FORMATS)}, got {p['output_format']!r}")
+        self._to_float64_array = p["output_format"] == "float64_multi_array"
+        if self._to_float64_array and not self._equalizer.enabled:
+            raise ValueError("parameter 'output_format': float64_multi_array converts the "
+                             "equalizer's JointState commands; set equalize too")
+        if self._equalizer.enabled and p["use_wall_clock"]:
+            raise ValueError("parameter 'equalize' needs the clock the stamps are on (the node "
+                             "clock): set use_wall_clock false")
+        if self._equalizer.enabled and self._equalizer.config.mode == "fixed":
+            low = max(0.0, p["delay"] - p["jitter"])
+            if p["equalize_target"] < low:
+                raise ValueError(f"parameter 'equalize_target' ({p['equalize_target']:g} s) is "
+                                 f"below the injected minimum delay {low:g} s (delay − jitter): "
+                                 "every command would come late")
+        self._unstamped = 0
+        self._flushes = 0
+        self._below_logged = False
         self._steady = self.steady_clock
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
         self._sched_clock = self._steady if p["use_wall_clock"] else self.get_clock()
@@ -106,6 +151,10 @@ class DelayNode(RelayNode):
         self._cv = threading.Condition()
         self._running = True
         self._release_thread_enabled = p["release_thread"]
+        self._thread_priority = p["thread_priority"]
+        if isinstance(self._thread_priority, bool) or not 0 <= self._thread_priority <= 99:
+            raise ValueError(f"parameter 'thread_priority' must be 0 (normal) or 1-99, got "
+                             f"{self._thread_priority!r}")
         self._wake = WakeMargin(seconds_to_ns(
             validate_delay(p["release_spin_max"], "release_spin_max")))
         self._type_name: str | None = None
@@ -187,7 +236,12 @@ class DelayNode(RelayNode):
                 "QoS falls back to defaults (subscription BEST_EFFORT, publisher RELIABLE, "
                 "both VOLATILE)")
         self._type_name = type_name
-        self._pub = self.create_publisher(msg_type, self._output, pub_qos)
+        out_type = msg_type
+        if self._to_float64_array:
+            from std_msgs.msg import Float64MultiArray
+
+            out_type = self._float64_array = Float64MultiArray
+        self._pub = self.create_publisher(out_type, self._output, pub_qos)
         self._sub = self.create_subscription(msg_type, self._input, self._on_message, sub_qos,
                                              raw=True)
         self.stop_discovery()
@@ -222,6 +276,9 @@ class DelayNode(RelayNode):
                 self._queue.counters.received += 1
             self._malformed.drop(f"{len(data)}-byte payload is shorter than a CDR header")
             return
+        if self._equalizer.enabled:
+            self._on_equalized(data, info)
+            return
         with self._cv:
             now = self._sched_clock.now().nanoseconds
             release = self._queue.push(data, self._receipt_ns(now, info))
@@ -238,6 +295,59 @@ class DelayNode(RelayNode):
                 self._release_due()
             else:
                 self._arm(now)
+
+    def _on_equalized(self, data: bytes, info: dict) -> None:
+        """Equalizer: hold the message until its stamp + D (after the injected delay)."""
+        try:
+            if self._to_float64_array or self._type_name == "sensor_msgs/msg/JointState":
+                js = decode_joint_state(data)
+                stamp, frame = js.stamp_ns, js.frame_id
+            else:
+                js, stamp, frame = None, header_stamp_ns(data), ""
+        except CdrError as exc:
+            with self._cv:
+                self._queue.counters.received += 1
+            self._unstamped += 1
+            self._malformed.drop(f"the equalizer needs a stamped message: {exc}")
+            return
+        out = data
+        if self._to_float64_array:
+            from rclpy.serialization import serialize_message
+
+            out = serialize_message(self._float64_array(data=list(js.effort)))
+        with self._cv:
+            now = self._sched_clock.now().nanoseconds
+            receipt = self._receipt_ns(now, info)
+            if frame == ZERO_TORQUE_FRAME:  # never held: what is held goes out with it
+                release = self._queue.push(out, receipt, adjust=self._flush_until)
+            else:
+                release = self._queue.push(
+                    out, receipt, adjust=lambda ready: self._equalizer.schedule(stamp, ready))
+            below = self._equalizer.below_minimum()
+            if not self._timer_mode:
+                self._cv.notify()
+        if below and not self._below_logged:
+            self._below_logged = True
+            low = self._equalizer.measured_minimum_ns() * 1e-9
+            self.get_logger().error(
+                f"equalize target {self._equalizer.target * 1e3:.3f} ms is below the measured "
+                f"minimum delay {low * 1e3:.3f} ms: every command comes late (raise "
+                "equalize_target or use equalize: quantile)")
+        if self._timer_mode and release is not None:
+            now = self._sched_clock.now().nanoseconds
+            with self._cv:
+                nxt = self._queue.next_release_ns()
+            if nxt is not None and nxt <= now:
+                self._release_due()
+            else:
+                self._arm(now)
+
+    def _flush_until(self, ready_ns: int) -> int:
+        """A zero-torque command: everything held leaves no later than it (in order)."""
+        self._flushes += 1
+        self._queue.cap_pending(ready_ns)
+        self._equalizer.forget_order()
+        return ready_ns
 
     def _publish(self, due: list[tuple[int, bytes]]) -> bool:
         """Send released messages; False once the context is shut down (stop releasing)."""
@@ -260,6 +370,8 @@ class DelayNode(RelayNode):
 
     def _release_loop(self) -> None:
         """Release thread: sleep until the head message is due, publish what is due, repeat."""
+        if self._thread_priority:
+            apply_realtime(self, "release", self._thread_priority)
         cv = self._cv
         while True:
             with cv:
@@ -326,6 +438,7 @@ class DelayNode(RelayNode):
         self._pre_jump_ns = None
         with self._cv:
             self._queue.shift(delta)
+            self._equalizer.shift(delta)
             self._timer_mode = self._use_timer()
             self._cv.notify()
         self.get_logger().info(f"clock jumped by {delta * 1e-9:+.6f} s "
@@ -360,10 +473,31 @@ class DelayNode(RelayNode):
                   "drop_probability": self._queue.drop_probability,
                   "release_error_p50": late["p50"], "release_error_p99": late["p99"],
                   "release_error_max": late["max"], "release_error_samples": late["n"]}
+        if self._equalizer.enabled:
+            with self._cv:
+                values |= self._equalizer_values()
+            if self._equalizer.below_minimum():
+                level = DiagnosticStatus.ERROR
+                message = "equalize target below the measured minimum delay: every command late"
         # dropped_random is the fault the user asked for, not a loss
         return values, {"dropped (queue overflow)": counts["dropped_overflow"],
                         "dropped (malformed)": counts["dropped_malformed"],
                         "failed sends": counts["publish_errors"]}, level, message
+
+    def _equalizer_values(self) -> dict:
+        eq = self._equalizer
+        c = eq.counters
+        low, q = eq.measured_minimum_ns(), eq.measured_quantile_ns()
+        late = eq.lateness_summary()
+        return {"equalize": eq.config.mode, "equalize_target": eq.target,
+                "equalize_quantile": eq.config.quantile,
+                "measured_min_delay": math.nan if low is None else low * 1e-9,
+                "measured_quantile_delay": math.nan if q is None else q * 1e-9,
+                "on_time": c.on_time, "late": c.late, "late_fraction": late["late_fraction"],
+                "late_mean": late["late_mean"], "late_p99": late["late_p99"],
+                "late_max": late["late_max"], "warmup": c.warmup,
+                "future_stamps": c.future_stamps, "unstamped": self._unstamped,
+                "zero_torque_flushes": self._flushes}
 
     def close(self) -> None:
         """Stop the release thread and drop the jump callback before the node is destroyed."""

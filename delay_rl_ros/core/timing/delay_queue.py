@@ -135,10 +135,12 @@ class DelayQueue(Generic[T]):
     def __len__(self) -> int:
         return len(self._alive)
 
-    def push(self, item: T, now_ns: int) -> int | None:
+    def push(self, item: T, now_ns: int, adjust=None) -> int | None:
         """Take a message received at ``now_ns``; its release time, or None if dropped at random.
 
         If the queue is full the oldest held message is evicted (counted as overflow).
+        ``adjust`` (the equalizer's ``schedule`` bound to the message's stamp): maps the release
+        time the delay and jitter give to the one used (before the order rule).
         """
         c = self.counters
         c.received += 1
@@ -149,6 +151,8 @@ class DelayQueue(Generic[T]):
         if self._jitter_ns > 0:
             wait += round(self._rng.uniform(-self._jitter_ns, self._jitter_ns))
         release = now_ns + max(0, wait)
+        if adjust is not None:
+            release = adjust(release)
         if self.keep_order and self._last_release_ns is not None:
             release = max(release, self._last_release_ns)
         if len(self._alive) >= self.max_queue:
@@ -191,6 +195,21 @@ class DelayQueue(Generic[T]):
             arrival.popleft()
         self.counters.relayed += len(out)
         return out
+
+    def cap_pending(self, cap_ns: int) -> int:
+        """Bring every held message due after ``cap_ns`` forward to ``cap_ns`` (ties leave in
+        arrival order): a zero-torque command flushes what the equalizer holds, so nothing
+        older acts after it. How many were moved."""
+        moved = 0
+        for entry in self._heap:
+            if entry[0] > cap_ns and entry[1] in self._alive:
+                entry[0] = cap_ns
+                moved += 1
+        if moved:
+            heapq.heapify(self._heap)
+        if self._last_release_ns is not None:
+            self._last_release_ns = min(self._last_release_ns, cap_ns)
+        return moved
 
     def shift(self, delta_ns: int) -> None:
         """Move every pending release time by ``delta_ns`` (the clock jumped by that much).
@@ -285,10 +304,31 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "release_spin_max": (0.001, "Release thread: wake up to this much [s] before a message "
                          "is due and yield-spin the rest; the margin adapts to the measured "
                          "wake-up lateness (p90), this caps it. 0 = never spin."),
+    "thread_priority": (0, "SCHED_FIFO priority (1-99) of the release thread, so releases keep "
+                        "time on a loaded machine; 0 = normal scheduling (without the "
+                        "permission the node warns and runs on)."),
     "qos_depth": (10, "KEEP_LAST depth of the input subscription and output publisher."),
     "discovery_period": (0.2, "Seconds between looks for a publisher on input_topic while "
                          "none has been found."),
     "diagnostics_period": (1.0, "Seconds between /diagnostics messages (0 disables)."),
+    # the equalizer (core/timing/equalizer.py): each command acts at its state's stamp + D
+    "equalize": ("off", "off | fixed | quantile: hold each stamped message (JointState "
+                 "command) until its header stamp + D (a play-back buffer); a message ready "
+                 "after that deadline leaves at once and is counted late."),
+    "equalize_target": (0.0, "fixed: D [s] > 0; quantile: the starting D (0: the first "
+                        "estimate)."),
+    "equalize_quantile": (0.99, "quantile: D follows this quantile of the measured delay "
+                          "(stamp to ready), strictly in (0, 1)."),
+    "equalize_window": (200, "quantile: measured delays in the estimate (and the minimum)."),
+    "equalize_rate": (0.02, "quantile: fraction of the gap to the estimate D closes per "
+                      "message, in (0, 1] (slow adaptation)."),
+    "equalize_min_target": (0.0, "quantile: lower bound of D [s]."),
+    "equalize_max_target": (0.5, "quantile: upper bound of D [s]; also the longest a message "
+                            "stamped ahead of the clock is held."),
+    "equalize_warmup": (20, "quantile: messages measured before D is first set."),
+    "output_format": ("same", "same (relay the bytes) | float64_multi_array (equalize on a "
+                      "JointState input: publish its effort as std_msgs/Float64MultiArray, "
+                      "the ros2_control effort controller's command)."),
 }
 
 RUNTIME_VALIDATORS = {
