@@ -1,0 +1,224 @@
+"""The equalizer over DDS with real node processes (sim_node, delay_node): ±10 ms of injected
+jitter becomes a constant delay D at the arm; late commands are counted; none is lost or
+reordered; both profiles (``command`` with its echo, ros2_control's Float64MultiArray).
+
+The test's probe plays the learner: it answers every joint state (sim profile) or, at 20 Hz,
+the newest one (ros2_control profile, 500 Hz states) with a command stamped with that state's
+stamp whose effort carries a sequence number, so order and loss are checked on what arrives.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState, TimeReference
+from std_msgs.msg import Float64MultiArray
+
+from delay_rl_ros.ros_env import isolated_ros_env
+
+SIM = "delay_rl_ros.nodes.sim_node"
+DELAY = "delay_rl_ros.nodes.delay_node"
+NAMES = ["joint1", "joint2"]
+INJECTED, JITTER = 0.020, 0.010
+SEQ = 1e-4  # effort per sequence number (well inside the torque limits)
+
+
+def ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Learner:
+    """Commands answering the sim's states; what came back."""
+
+    def __init__(self, ros, profile: str) -> None:
+        self.ros, self.profile = ros, profile
+        node = ros.node
+        self.pub = node.create_publisher(JointState, "command_undelayed", 100)
+        self.sent: list[int] = []  # stamps, in sending order
+        self.lag: list[int] = []  # send time − stamp (ns): how late the probe itself answered
+        self.echo: dict[int, int] = {}  # time_ref → effect (sim profile)
+        self.arrived: list[tuple[int, int]] = []  # (sequence, DDS receipt ns) at the arm's input
+        self.diag: dict[str, str] | None = None
+        self.latest_state: int | None = None
+        self.running = False
+        # the newest state only (a 500 Hz stream backs up in a starved probe otherwise)
+        node.create_subscription(JointState, "joint_states", self._on_state,
+                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        if profile == "sim":
+            node.create_subscription(TimeReference, "actuation_echo", self._on_echo, 200)
+            node.create_subscription(JointState, "command", self._on_command, 200)
+        else:
+            node.create_subscription(Float64MultiArray, "effort_controller/commands",
+                                     self._on_array, 200)
+            self.timer = node.create_timer(0.05, self._answer_latest, autostart=False)
+
+    def _send(self, stamp_ns: int) -> None:
+        msg = JointState(name=NAMES, effort=[len(self.sent) * SEQ, 0.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        self.sent.append(stamp_ns)
+        self.lag.append(self.ros.node.get_clock().now().nanoseconds - stamp_ns)
+        self.pub.publish(msg)
+
+    def _on_state(self, msg: JointState) -> None:
+        self.latest_state = ns(msg.header.stamp)
+        if self.running and self.profile == "sim":
+            self._send(self.latest_state)
+
+    def _answer_latest(self) -> None:
+        if self.running and self.latest_state is not None:
+            self._send(self.latest_state)
+
+    def _on_echo(self, msg: TimeReference) -> None:
+        if msg.source == "sim_node" or msg.source == "":
+            self.echo[ns(msg.time_ref)] = ns(msg.header.stamp)
+
+    def _on_command(self, msg: JointState, info) -> None:
+        self.arrived.append((round(msg.effort[0] / SEQ), info["received_timestamp"]))
+
+    def _on_array(self, msg: Float64MultiArray, info) -> None:
+        self.arrived.append((round(msg.data[0] / SEQ), info["received_timestamp"]))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.startswith("/cmd_equalizer:"):
+                self.diag = {kv.key: kv.value for kv in status.values}
+
+
+def run_loop(ros, profile: str, target: float, seconds: float) -> Learner:
+    sim_args = ["-p", "diagnostics_period:=0.5"]
+    out = "command"
+    extra = []
+    if profile == "ros2_control":
+        sim_args += ["-p", "hardware_profile:=ros2_control"]
+        out = "effort_controller/commands"
+        extra = ["-p", "output_format:=float64_multi_array"]
+    ros.start(SIM, sim_args)
+    learner = Learner(ros, profile)  # first: the delay node copies its publisher's QoS
+    ros.start(DELAY, ["-r", "__node:=cmd_equalizer", "-p", "input_topic:=command_undelayed",
+                      "-p", f"output_topic:={out}",
+                      "-p", f"delay:={INJECTED}", "-p", f"jitter:={JITTER}", "-p", "seed:=5",
+                      "-p", "qos_depth:=100", "-p", "equalize:=fixed",
+                      "-p", f"equalize_target:={target}", "-p", "diagnostics_period:=0.5",
+                      "-p", "thread_priority:=60"] + extra)
+    ros.wait_for(lambda: learner.pub.get_subscription_count() > 0
+                 and ros.node.count_publishers(out) > 0, 20, "the delay node matched")
+    ros.wait_for(lambda: learner.latest_state is not None, 20, "the sim publishing")
+    learner.running = True
+    if profile == "ros2_control":
+        learner.timer.reset()
+    ros.spin_for(seconds)
+    learner.running = False
+    if profile == "ros2_control":
+        learner.timer.cancel()
+    n = len(learner.sent)
+    if profile == "sim":
+        ros.wait_for(lambda: len(learner.echo) >= n and len(learner.arrived) >= n, 5,
+                     f"echoes of all {n} commands")
+    else:
+        ros.wait_for(lambda: len(learner.arrived) >= n, 5, f"all {n} commands at the arm")
+    ros.wait_for(lambda: learner.diag is not None and int(learner.diag["relayed"]) >= n,
+                 5, "diagnostics counting every command")
+    return learner
+
+
+def delays_of(learner: Learner, echoed: bool = True) -> np.ndarray:
+    """Effect − state stamp per command (s), in sending order: echoed (the sim's effect
+    instant) or as DDS delivered it to the arm's input (``echoed`` False, ros2_control)."""
+    if learner.profile == "sim" and echoed:
+        return np.array([(learner.echo[s] - s) * 1e-9 for s in learner.sent])
+    receipt = dict(learner.arrived)
+    return np.array([(receipt[k] - s) * 1e-9 for k, s in enumerate(learner.sent)])
+
+
+def assert_none_lost_or_reordered(learner: Learner) -> None:
+    seq = [k for k, _ in learner.arrived]
+    assert seq == list(range(len(learner.sent))), f"order/loss: {seq[:20]}…"
+    d = learner.diag
+    assert int(d["dropped_overflow"]) == int(d["dropped_random"]) == 0
+    assert int(d["dropped_malformed"]) == 0 and int(d["unstamped"]) == 0
+
+
+def spread_line(name: str, d: np.ndarray, target: float) -> str:
+    p5, p50, p95, p99 = np.quantile(d, [0.05, 0.5, 0.95, 0.99]) * 1e3
+    return (f"{name}: {len(d)} commands, effect − stamp median {p50:.3f} ms (D {target * 1e3:g}),"
+            f" p5–p95 {p5:.3f}–{p95:.3f} ms (spread {p95 - p5:.3f}), p99 {p99:.3f}, "
+            f"max {d.max() * 1e3:.3f}")
+
+
+#: D of the done-when test: the injected 30 ms maximum + 15 ms for the probe's answer and DDS
+TARGET = 0.045
+#: a command the probe itself sent later than this after its state's stamp may reach the delay
+#: node after its deadline through no fault of the equalizer (a starved test process)
+PROBE_LAG_MAX = TARGET - INJECTED - JITTER - 0.005
+
+
+@pytest.mark.dds
+@pytest.mark.parametrize("profile", ["sim", "ros2_control"])
+def test_jitter_of_10ms_becomes_a_constant_delay(ros, profile):
+    learner = run_loop(ros, profile, TARGET, 4.0)
+    d = delays_of(learner)
+    diag = learner.diag
+    prompt = np.array(learner.lag) <= PROBE_LAG_MAX * 1e9
+    print(spread_line(profile, d, TARGET), {k: diag[k] for k in (
+        "on_time", "late", "late_max", "received", "release_error_p50", "release_error_p99")},
+        f"probe answered late: {int(np.sum(~prompt))}")
+    print(spread_line(profile + ", promptly answered", d[prompt], TARGET))
+    assert len(d) >= 60
+    assert_none_lost_or_reordered(learner)
+    assert d.min() >= TARGET  # never early
+    assert int(diag["on_time"]) + int(diag["late"]) == len(d)
+    assert int(diag["late"]) <= int(np.sum(d > TARGET + 0.0005))  # a late one arrives late
+    assert float(diag["equalize_target"]) == pytest.approx(TARGET)
+    assert prompt.mean() >= 0.8, (f"the machine starved the test's probe: "
+                                  f"{int(np.sum(~prompt))} of {len(d)} commands were sent "
+                                  f"more than {PROBE_LAG_MAX * 1e3:g} ms after their state")
+    p5, p50, p95 = np.quantile(d[prompt], [0.05, 0.5, 0.95])
+    assert p95 - p5 <= 0.002, f"p5–p95 spread {(p95 - p5) * 1e3:.3f} ms"
+    assert abs(p50 - TARGET) <= 0.001, f"median {p50 * 1e3:.3f} ms"
+
+
+@pytest.mark.dds
+def test_commands_past_their_deadline_leave_at_once_and_are_counted(ros):
+    target = 0.025  # inside the injected 10–30 ms: roughly a third comes late
+    learner = run_loop(ros, "sim", target, 3.0)
+    d = delays_of(learner)
+    diag = learner.diag
+    late = int(diag["late"])
+    print(spread_line("late", d, target), {k: diag[k] for k in
+                                           ("on_time", "late", "late_fraction", "late_max")})
+    assert_none_lost_or_reordered(learner)
+    assert int(diag["on_time"]) + late == len(d)
+    assert 0.15 * len(d) <= late <= 0.7 * len(d)
+    assert late == pytest.approx(int(np.sum(d > target + 0.0015)), abs=max(3, 0.1 * len(d)))
+    on_time = d[d <= target + 0.0015]
+    assert np.quantile(on_time, 0.95) - np.quantile(on_time, 0.05) <= 0.002
+    # the lateness in /diagnostics is what the echoes show, less the last hop
+    assert float(diag["late_max"]) == pytest.approx(d.max() - target, abs=0.003)
+    assert float(diag["late_fraction"]) == pytest.approx(late / len(d))
+
+
+@pytest.mark.dds
+@pytest.mark.parametrize("ros_args, named", [
+    (["-p", "equalize:=quantile", "-p", "equalize_quantile:=1.0"], "'equalize_quantile'"),
+    (["-p", "equalize:=quantile", "-p", "equalize_quantile:=0.0"], "'equalize_quantile'"),
+    (["-p", "equalize:=fixed", "-p", "equalize_target:=0.005", "-p", "delay:=0.02",
+      "-p", "jitter:=0.01"], "below the injected minimum delay"),
+    (["-p", "equalize:=fixed", "-p", "equalize_target:=0.05", "-p", "use_wall_clock:=true"],
+     "use_wall_clock"),
+    (["-p", "output_format:=float64_multi_array"], "'output_format'"),
+    (["-p", "equalize:=sometimes"], "'equalize'"),
+])
+def test_bad_equalizer_parameters_exit_2_with_one_line(ros_args, named, tmp_path):
+    from ros_harness import NodeProcess
+
+    proc = NodeProcess(DELAY, isolated_ros_env(), ros_args=ros_args, log_dir=tmp_path)
+    try:
+        lines = proc.error_lines(20)
+        code = proc.proc.wait(timeout=20)
+    finally:
+        proc.stop()
+    assert code == 2 and len(lines) == 1, lines
+    assert lines[0].startswith("error:") and named in lines[0], lines
