@@ -136,3 +136,63 @@ def test_bringup_reads_a_slash_star_params_file_into_the_run_s_learner_parameter
     assert "use_sim_time" not in values
     params, _ = load_learner_parameters(tmp_path / "p.yaml")
     assert params["joint_names"] == ["shoulder_joint", "elbow_joint"]
+
+
+def test_the_launch_switch_equalize_puts_an_equalizer_before_the_controller(monkeypatch):
+    learner, equalizer, recorder = _launched(monkeypatch, equalize="0.06")
+    assert equalizer["executable"] == "delay_node" and equalizer["name"] == "cmd_equalizer"
+    p = equalizer["parameters"][-1]
+    assert (p["equalize"], p["equalize_target"], p["output_format"]) == (
+        "fixed", 0.06, "float64_multi_array")
+    assert p["input_topic"] == "command_unequalized"
+    assert p["output_topic"] == "/effort_controller/commands"
+    lp = learner["parameters"][1]
+    assert lp["publish_ros2_control"] is False  # the equalizer publishes the array
+    assert lp["delay_source"] == "fixed" and lp["fixed_delay_steps"] == pytest.approx(1.2)
+    assert dict(learner["remappings"])["command"] == "command_unequalized"
+    assert recorder["executable"] == "recorder_node"
+    with pytest.raises(ValueError, match="fixed D in seconds only"):
+        _launched(monkeypatch, equalize="p99")
+
+
+def test_the_real_arm_equalizer_refuses_a_params_file_telling_another_tau(tmp_path):
+    params = tmp_path / "arm.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    delay_source: fixed\n"
+                      "    fixed_delay_steps: 0.74\n    control_period: 0.05\n")
+    real_arm_graph(params_file=params, equalize="0.037")
+    with pytest.raises(ValueError, match="learner is told τ = 0.74") as exc:
+        real_arm_graph(params_file=params, equalize="0.06")
+    assert "\n" not in str(exc.value)
+
+
+def test_the_closed_loop_switch_equalize_tells_the_learner_d():
+    from delay_rl_ros.graph import closed_loop_graph
+
+    nodes = {n.name: n for n in closed_loop_graph(jitter=0.01, equalize="0.05")}
+    assert nodes["cmd_delay"].parameters["equalize"] == "fixed"
+    assert nodes["cmd_delay"].parameters["equalize_target"] == 0.05
+    assert nodes["learner_node"].parameters["delay_source"] == "fixed"
+    assert nodes["learner_node"].parameters["fixed_delay_steps"] == pytest.approx(1.0)
+    nodes = {n.name: n for n in closed_loop_graph(jitter=0.01, equalize="p90")}
+    assert nodes["cmd_delay"].parameters["equalize_quantile"] == pytest.approx(0.9)
+    assert nodes["learner_node"].parameters["effective_action"] == "median"
+    off = {n.name: n for n in closed_loop_graph(jitter=0.01)}
+    assert "equalize" not in off["cmd_delay"].parameters
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    (dict(jitter=0.01, equalize="0.02"), "below the minimum delay 27.000 ms"),
+    (dict(equalize="p100"), "strictly between 0 and 1"),
+    (dict(equalize="q0"), "strictly between 0 and 1"),
+    (dict(equalize="0.05", learner_parameters={"delay_source": "fixed",
+                                                "fixed_delay_steps": 0.74}), "told τ = 0.74"),
+    (dict(equalize="p99", learner_parameters={"delay_source": "fixed",
+                                               "fixed_delay_steps": 0.74}), "adapts"),
+    (dict(equalize="p99", learner_parameters={"effective_action": "measured"}), "adapts"),
+])
+def test_bad_equalizer_input_to_the_closed_loop_is_one_line(kwargs, named):
+    from delay_rl_ros.graph import closed_loop_graph
+
+    with pytest.raises(ValueError, match=named) as exc:
+        closed_loop_graph(**kwargs)
+    assert "\n" not in str(exc.value)

@@ -31,6 +31,12 @@ def register(subparsers) -> None:
     p.add_argument("--delay", type=float, default=PAPER_DELAY,
                    help=f"command-path delay, s (default {PAPER_DELAY})")
     p.add_argument("--jitter", type=float, default=0.0, help="± uniform jitter, s")
+    p.add_argument("--equalize", default="off", metavar="D|pNN",
+                   help="hold each command to its state's stamp + D (a play-back buffer in "
+                        "the delay node): a fixed D in seconds (0.05; the learner is told "
+                        "τ = D/h), or pNN (p90, p99) for D = that quantile of the measured "
+                        "delay, adapted slowly (the learner takes τ from the echoed median); "
+                        "off (default)")
     p.add_argument("--duration", type=float, default=60.0, help="wall-clock seconds to run")
     p.add_argument("--episodes", type=int,
                    help="stop after this many episodes (or --duration, whichever is first)")
@@ -118,7 +124,7 @@ def run(args) -> int:
                               args.record, args.seed, learner_parameters=learner_overrides(args),
                               sim_parameters=checkpoint_deployment(args)[1],
                               monitors=1,  # the Monitor reads states and echoes
-                              foxglove=foxglove_parameters(args))
+                              foxglove=foxglove_parameters(args), equalize=args.equalize)
     from delay_rl_ros.core.learning.agents import Method
 
     Method.parse(args.algorithm)  # one-line error for a bad name before anything starts
