@@ -265,7 +265,8 @@ class LiveRun:
     recorder is stopped once the bag holds every command the probe saw.
     """
 
-    def __init__(self, ros, tmp_path: Path, seconds: float, learner_parameters: dict) -> None:
+    def __init__(self, ros, tmp_path: Path, seconds: float, learner_parameters: dict,
+                 graph: dict | None = None) -> None:
         import threading
 
         import rclpy
@@ -281,6 +282,7 @@ class LiveRun:
         self.open = False
         self.relayed = {"joint_states": 0, "actuation_echo": 0}
         self.last_relayed_stamp: int | None = None
+        self.graph = dict(graph or {})  # closed_loop_graph's other options (jitter, equalize)
         self._placeholders = [node.create_publisher(cls, name, QoSProfile(depth=10))
                               for name, cls in LEARNER_TOPICS.items()]
         node.create_subscription(JointState, "/command_undelayed", self._on_command,
@@ -309,7 +311,8 @@ class LiveRun:
     def _run(self, ros, seconds: float, learner_parameters: dict) -> None:
         specs = {s.name: s for s in closed_loop_graph(
             delay=0.037, seed=7, record=str(self.bag),
-            learner_parameters=learner_parameters | {"checkpoint": str(self.checkpoint)})}
+            learner_parameters=learner_parameters | {"checkpoint": str(self.checkpoint)},
+            **self.graph)}
         start = ros.start
         self.recorder = start("delay_rl_ros.nodes.recorder_node",
                               ros_args=specs["recorder_node"].ros_args())
@@ -407,6 +410,40 @@ def test_learning_from_the_bag_of_a_live_run_equals_its_checkpoint(ros, tmp_path
                          f"{live['episode']}" in proc.log(), 30, "the resumed learner's log")
     assert proc.stop() == 0
     assert load_checkpoint(out)["updates"] == live["updates"]  # saved again at shutdown
+
+
+@pytest.mark.dds
+def test_an_equalized_run_replays_bit_for_bit(ros, tmp_path):
+    """±10 ms of jitter held to D = 50 ms by the equalizer, the learner told τ = D/h: the
+    learning rebuilt from the bag equals the live checkpoint (issue 30)."""
+    run = LiveRun(ros, tmp_path, 6.0, LIVE_PARAMETERS, {"jitter": 0.01, "equalize": "0.05"})
+    live = load_checkpoint(run.checkpoint)
+    assert live["updates"] > 50, live["updates"]
+    told = {"delay_source": "fixed", "fixed_delay_steps": 1.0}
+    params = _params(seed=7, **LIVE_PARAMETERS, **told)
+    topics = RunTopics(joint_states=GATED["joint_states"], echo=GATED["actuation_echo"])
+    out = tmp_path / "learned.ckpt"
+    _, report = learn_from_bag(run.bag, params, out, topics=topics)
+    print("\n".join(report.lines()))
+    learned = load_checkpoint(out)
+    assert report.commands_without_state == 0 and report.episode_end_mismatches == 0
+    assert learned["updates"] == live["updates"]
+    np.testing.assert_array_equal(learned["weights"], live["weights"])
+    # the echoes in the bag: no command answering a state acted before its stamp + 50 ms (the
+    # zero-torque ones at episode ends are never held)
+    with open_bag(run.bag) as r:
+        echoes = [r.decode(m) for m in r.messages(["/actuation_echo"])]
+
+    def ns(t) -> int:
+        return t.sec * NS + t.nanosec
+
+    period = 50_000_000  # the sim stamps its states on its grid; zero-torque commands are
+    delays = np.array([(ns(e.header.stamp) - ns(e.time_ref)) * 1e-9 for e in echoes  # not
+                       if e.source == "sim_node" and ns(e.time_ref) % period == 0])
+    assert len(delays) > 50
+    print(f"echoed delay: median {np.median(delays) * 1e3:.3f} ms, p5–p95 "
+          f"{np.quantile(delays, 0.05) * 1e3:.3f}–{np.quantile(delays, 0.95) * 1e3:.3f} ms")
+    assert delays.min() >= 0.05
 
 
 # ------------------------------------------------------------------------------------------------
