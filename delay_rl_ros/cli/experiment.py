@@ -18,6 +18,7 @@ its final and census (docs/EXPERIMENTS.md, "Per-run data").
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import sys
@@ -231,6 +232,24 @@ def register(subparsers) -> None:
     pj.add_argument("--out", type=Path, default=Path("out/projection"), metavar="DIR",
                     help="folder for projection.json (default out/projection)")
     pj.set_defaults(func=run_projection)
+    eq = sub.add_parser("equalize", help="the equalizer study: nominal τ, measured â and "
+                                         "equalized at p90/p99 under three jitter models",
+                        description="Per jitter model (uniform ±10 ms, log-normal, the loop "
+                                    "measured beside a CPU-bound job), dSARSA(0.92) with the "
+                                    "nominal τ, the measured effective action, and the "
+                                    "commands equalized to D = p90 / p99 with τ = D/h, the same "
+                                    "seeds in every cell (experiments/equalize.py).")
+    eq.add_argument("--runs", type=int, default=20, help="runs per cell (default 20)")
+    eq.add_argument("--episodes", type=int, default=10_000,
+                    help="episodes per run (default 10000)")
+    eq.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    eq.add_argument("--models", nargs="+", default=None, metavar="MODEL",
+                    help="jitter models (default: uniform lognormal loaded)")
+    eq.add_argument("--out", type=Path, default=Path("out/equalize"), metavar="DIR",
+                    help="folder for equalize_<model>_runs.npz and equalize.json")
+    eq.add_argument("--report-again", action="store_true",
+                    help="only re-derive DIR/equalize.json's summary from the per-run files")
+    eq.set_defaults(func=run_equalize)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 
@@ -356,6 +375,32 @@ def run_runs(args) -> int:
     path, data = convert(args.csv, args.out, args.json)
     print(f"wrote {path}: {len(data)} runs of fig{data.figure}, "
           f"{path.stat().st_size:,} bytes")
+    return 0
+
+
+def run_equalize(args) -> int:
+    from delay_rl_ros.experiments.equalize import MODELS, report_again, run_study
+
+    models = tuple(args.models or MODELS)
+    if args.report_again:
+        report = report_again(args.out, models)
+        for m, s in report["summary"].items():
+            print(m, json.dumps(s["learners"]))
+        return 0
+    unknown = sorted(set(models) - set(MODELS))
+    if unknown:
+        print(f"delay-rl experiment equalize: error: --models: unknown {', '.join(unknown)} "
+              f"(known: {', '.join(MODELS)})", file=sys.stderr)
+        return 2
+    if args.runs < 2 or args.episodes < 1 or args.workers < 1:
+        print("delay-rl experiment equalize: error: --runs must be >= 2, --episodes and "
+              "--workers >= 1", file=sys.stderr)
+        return 2
+    report = run_study(args.out, args.runs, args.episodes, args.workers, models,
+                       log=lambda t: print(t, flush=True))
+    for m, s in report["summary"].items():
+        print(m, json.dumps(s["learners"]))
+    print(f"wrote {args.out}; {report['wall_s']:.0f} s wall")
     return 0
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from delay_rl_ros.experiments.results import Group, labels
 from delay_rl_ros.experiments.stats import mean_confidence_band, moving_average
 
-BAND_FIGURES = ("7", "jitter", "delay1.5")
+BAND_FIGURES = ("7", "jitter", "delay1.5", "equalize")
 
 
 def _pyplot():

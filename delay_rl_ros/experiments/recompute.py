@@ -240,6 +240,21 @@ def recompute_entry(entry: dict, base: Path, out: Path) -> tuple[str, dict]:
                              f"{c['distinct_weights_mean']:,.0f}, table fill "
                              f"{100 * c['table_fill_mean']:.1f} %, collision rate "
                              f"{100 * c['collision_rate_mean']:.1f} %")
+    if data.figure == "equalize":  # the equalizer study: delays, goal steps, paired tests
+        from delay_rl_ros.experiments.equalize import equalize_report
+
+        text, eq = equalize_report(data)
+        result["equalize"] = eq
+        lines.append(text)
+        if entry.get("equalize_reference"):
+            name, _, key = entry["equalize_reference"].partition("#")
+            committed = json.loads((base / name).read_text())["summary"][key]
+            same = json.dumps(committed, sort_keys=True) == json.dumps(
+                json.loads(json.dumps(eq)), sort_keys=True)
+            result["equalize_check"] = {"reference": entry["equalize_reference"],
+                                        "equal_exactly": same}
+            lines.append(f"  against {entry['equalize_reference']}: "
+                         f"{'equal exactly' if same else 'DIFFERENT'}")
     if entry.get("summary"):
         check = check_summary(summary, _reference(base, entry["summary"]))
         result["check"] = check | {"reference": entry["summary"]}

@@ -85,7 +85,8 @@ def labels(groups: list[Group]) -> dict[GroupKey, str]:
         if vary["method"] or not any(vary.values()):
             parts.append(k.method)
         if vary["effective"] and k.effective != "none":
-            parts.append("measured â" if k.effective == "measured" else "constant-τ â")
+            parts.append(k.effective if k.effective.startswith("equalized") else
+                         "measured â" if k.effective == "measured" else "constant-τ â")
         if vary["alpha"]:
             parts.append(f"α={k.alpha:g}")
         if vary["delay"]:
