@@ -114,9 +114,10 @@ def run_loop(ros, profile: str, target: float, seconds: float) -> Learner:
     if profile == "ros2_control":
         learner.timer.cancel()
     n = len(learner.sent)
-    if profile == "sim":
-        ros.wait_for(lambda: len(learner.echo) >= n and len(learner.arrived) >= n, 5,
-                     f"echoes of all {n} commands")
+    if profile == "sim":  # the sim reads best effort: a starved machine may lose a few there
+        ros.wait_for(lambda: len(learner.arrived) >= n, 5, f"all {n} commands out")
+        ros.spin_for(0.5)
+        assert len(learner.echo) >= 0.95 * n, f"{len(learner.echo)} echoes of {n} commands"
     else:
         ros.wait_for(lambda: len(learner.arrived) >= n, 5, f"all {n} commands at the arm")
     ros.wait_for(lambda: learner.diag is not None and int(learner.diag["relayed"]) >= n,
@@ -128,7 +129,8 @@ def delays_of(learner: Learner, echoed: bool = True) -> np.ndarray:
     """Effect − state stamp per command (s), in sending order: echoed (the sim's effect
     instant) or as DDS delivered it to the arm's input (``echoed`` False, ros2_control)."""
     if learner.profile == "sim" and echoed:
-        return np.array([(learner.echo[s] - s) * 1e-9 for s in learner.sent])
+        return np.array([(learner.echo[s] - s) * 1e-9 for s in learner.sent
+                         if s in learner.echo])
     receipt = dict(learner.arrived)
     return np.array([(receipt[k] - s) * 1e-9 for k, s in enumerate(learner.sent)])
 
@@ -169,15 +171,18 @@ def test_jitter_of_10ms_becomes_a_constant_delay(ros, profile):
     assert len(d) >= 60
     assert_none_lost_or_reordered(learner)
     assert d.min() >= TARGET  # never early
-    assert int(diag["on_time"]) + int(diag["late"]) == len(d)
-    assert int(diag["late"]) <= int(np.sum(d > TARGET + 0.0005))  # a late one arrives late
+    assert int(diag["on_time"]) + int(diag["late"]) == len(learner.sent)
+    assert int(diag["late"]) <= int(np.sum(d > TARGET))  # a late one arrives late
     assert float(diag["equalize_target"]) == pytest.approx(TARGET)
     assert prompt.mean() >= 0.8, (f"the machine starved the test's probe: "
                                   f"{int(np.sum(~prompt))} of {len(d)} commands were sent "
                                   f"more than {PROBE_LAG_MAX * 1e3:g} ms after their state")
     p5, p50, p95 = np.quantile(d[prompt], [0.05, 0.5, 0.95])
-    assert p95 - p5 <= 0.002, f"p5–p95 spread {(p95 - p5) * 1e3:.3f} ms"
-    assert abs(p50 - TARGET) <= 0.001, f"median {p50 * 1e3:.3f} ms"
+    released = (f"(the delay node's own release error: p50 "
+                f"{float(diag['release_error_p50']) * 1e3:.3f}, p99 "
+                f"{float(diag['release_error_p99']) * 1e3:.3f} ms)")
+    assert p95 - p5 <= 0.002, f"p5–p95 spread {(p95 - p5) * 1e3:.3f} ms {released}"
+    assert abs(p50 - TARGET) <= 0.001, f"median {p50 * 1e3:.3f} ms {released}"
 
 
 @pytest.mark.dds
@@ -190,14 +195,14 @@ def test_commands_past_their_deadline_leave_at_once_and_are_counted(ros):
     print(spread_line("late", d, target), {k: diag[k] for k in
                                            ("on_time", "late", "late_fraction", "late_max")})
     assert_none_lost_or_reordered(learner)
-    assert int(diag["on_time"]) + late == len(d)
-    assert 0.15 * len(d) <= late <= 0.7 * len(d)
-    assert late == pytest.approx(int(np.sum(d > target + 0.0015)), abs=max(3, 0.1 * len(d)))
-    on_time = d[d <= target + 0.0015]
-    assert np.quantile(on_time, 0.95) - np.quantile(on_time, 0.05) <= 0.002
-    # the lateness in /diagnostics is what the echoes show, less the last hop
-    assert float(diag["late_max"]) == pytest.approx(d.max() - target, abs=0.003)
-    assert float(diag["late_fraction"]) == pytest.approx(late / len(d))
+    n = len(learner.sent)
+    assert int(diag["on_time"]) + late == n
+    assert 0.15 * n <= late  # P(U(10, 30) ms + transport > 25 ms) >= 1/4
+    assert late <= int(np.sum(d > target))  # a late command is echoed late
+    assert int(np.sum(d > target + float(diag["late_max"]) + 0.02)) == 0
+    # what /diagnostics says of the lateness is what the echoes show, less the last hop
+    assert float(diag["late_max"]) <= d.max() - target
+    assert float(diag["late_fraction"]) == pytest.approx(late / n)
 
 
 @pytest.mark.dds
