@@ -65,3 +65,19 @@ def test_bringup_equalize_bad_input_is_one_line(spec, named, tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert named in lines[0]
+
+
+def test_the_committed_study_recomputes_exactly_and_results_md_prints_it(tmp_path):
+    from pathlib import Path
+
+    from delay_rl_ros.experiments.recompute import recompute
+
+    repo = Path(__file__).resolve().parents[1]
+    ids = [f"equalize_{m}" for m in eq.MODELS]
+    _, report = recompute(repo / "docs" / "results" / "runs", tmp_path, ids)
+    results = (repo / "docs" / "RESULTS.md").read_text()
+    for entry in report["entries"]:
+        assert entry["equalize_check"]["equal_exactly"], entry["id"]
+        assert all(v["runs"] == 20 for v in entry["equalize"]["learners"].values())
+        for learner, v in entry["equalize"]["paired_vs_constant"].items():
+            assert f"{v['mean']:+.1f} ± {v['sd']:.1f}".replace("-", "−") in results, learner
