@@ -227,3 +227,66 @@ def test_bad_equalizer_parameters_exit_2_with_one_line(ros_args, named, tmp_path
         proc.stop()
     assert code == 2 and len(lines) == 1, lines
     assert lines[0].startswith("error:") and named in lines[0], lines
+
+
+# -- in-process, no other processes ----------------------------------------------------------------
+def _equalizer_node(ros, **params):
+    from rclpy.parameter import Parameter
+
+    from delay_rl_ros.nodes.delay_node import DelayNode
+
+    values = {"type": "sensor_msgs/msg/JointState", "input_topic": "/eq_in",
+              "output_topic": "/eq_out", "equalize": "fixed"} | params
+    node = DelayNode(context=ros.context,
+                     parameter_overrides=[Parameter(k, value=v) for k, v in values.items()])
+    node.discover()
+    return node
+
+
+def _wait(predicate, seconds: float) -> bool:
+    import time
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.005)
+    return predicate()
+
+
+def test_a_target_below_the_measured_minimum_is_an_error_in_diagnostics(ros):
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from delay_rl_ros.analysis.cdr import encode_joint_state
+
+    node = _equalizer_node(ros, equalize_target=0.002)
+    try:
+        for _ in range(25):  # each stamped 20 ms before it arrives: all late for D = 2 ms
+            stamp = node.get_clock().now().nanoseconds - 20_000_000
+            node._on_message(encode_joint_state(stamp, NAMES, effort=[0.0, 0.0]), {})
+        values, _, level, message = node.diagnostic_status()
+        assert level == DiagnosticStatus.ERROR and "below the measured minimum" in message
+        assert values["late"] == 25 and values["on_time"] == 0
+        assert values["measured_min_delay"] >= 0.019
+    finally:
+        node.close()
+        node.destroy_node()
+
+
+def test_a_zero_torque_command_is_not_held_and_takes_the_held_ones_with_it(ros):
+    from delay_rl_ros.analysis.cdr import encode_joint_state
+
+    node = _equalizer_node(ros, equalize_target=0.5)
+    try:
+        now = node.get_clock().now().nanoseconds
+        for k in range(3):
+            node._on_message(encode_joint_state(now, NAMES, effort=[k * SEQ, 0.0]), {})
+        assert node.counters()["queue_depth"] == 3
+        assert not _wait(lambda: node.counters()["relayed"] > 0, 0.1)  # held for 0.5 s
+        node._on_message(encode_joint_state(node.get_clock().now().nanoseconds, NAMES,
+                                            effort=[0.0, 0.0], frame_id="zero_torque"), {})
+        assert _wait(lambda: node.counters()["relayed"] == 4, 0.2)  # all four at once
+        assert node.diagnostic_status()[0]["zero_torque_flushes"] == 1
+    finally:
+        node.close()
+        node.destroy_node()
