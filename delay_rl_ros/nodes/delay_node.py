@@ -285,16 +285,19 @@ class DelayNode(RelayNode):
             is_head = release is not None and self._queue.next_release_ns() == release
             if is_head and not self._timer_mode:
                 self._cv.notify()
-        if self._queue.counters.dropped_overflow != self._overflow_seen:
-            self._overflow_seen = self._queue.counters.dropped_overflow
-            self.get_logger().warning(
-                f"queue full (max_queue={self._queue.max_queue}): dropped the oldest held "
-                f"message ({self._overflow_seen} so far)", throttle_duration_sec=2.0)
+        self._warn_overflow()
         if is_head and self._timer_mode:
             if release <= now:
                 self._release_due()
             else:
                 self._arm(now)
+
+    def _warn_overflow(self) -> None:
+        if self._queue.counters.dropped_overflow != self._overflow_seen:
+            self._overflow_seen = self._queue.counters.dropped_overflow
+            self.get_logger().warning(
+                f"queue full (max_queue={self._queue.max_queue}): dropped the oldest held "
+                f"message ({self._overflow_seen} so far)", throttle_duration_sec=2.0)
 
     def _on_equalized(self, data: bytes, info: dict) -> None:
         """Equalizer: hold the message until its stamp + D (after the injected delay)."""
@@ -326,6 +329,7 @@ class DelayNode(RelayNode):
             below = self._equalizer.below_minimum()
             if not self._timer_mode:
                 self._cv.notify()
+        self._warn_overflow()
         if below and not self._below_logged:
             self._below_logged = True
             low = self._equalizer.measured_minimum_ns() * 1e-9
