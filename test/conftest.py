@@ -52,8 +52,9 @@ def live_run(tmp_path_factory):
 # period) and the two that keep cores busy on purpose: none of them runs beside another of
 # them. Tests of the shared recorded live run (a session fixture) join them, so that one worker
 # records it. Per file: those sharing a module fixture (a local Ray instance).
-TIMED = {"test_closed_loop", "test_identify_cli", "test_identify_deploy",
-         "test_identify_tracking", "test_replay", "test_replay_delivery", "test_sim_node"}
+TIMED = {"test_closed_loop", "test_delay_node", "test_delay_node_equalize", "test_identify_cli",
+         "test_identify_deploy", "test_identify_tracking", "test_replay", "test_replay_delivery",
+         "test_sim_node"}
 BUSY = {"test_bringup.py::test_a_recorded_run_is_complete_from_the_first_state[busy cores]"}
 BY_FILE = {"test_ray_backend"}
 
