@@ -24,6 +24,13 @@ from delay_rl_ros.core.learning.agents import (
     TDAgent,
     make_agent,
 )
+from delay_rl_ros.core.learning.learning_step import (
+    CODING_EFFECTIVE,
+    CODING_HYBRID,
+    CODING_HYBRID_PREVIOUS,
+    CODING_SELECTED,
+    coding_of,
+)
 from delay_rl_ros.core.learning.q_functions import HybridTileQ
 from delay_rl_ros.core.learning.td import epsilon_greedy
 from delay_rl_ros.core.live.learner_parameters import build_learner, load_learner_parameters
@@ -31,13 +38,14 @@ from delay_rl_ros.core.live.live_learner import LearnerConfig, LiveLearner
 from delay_rl_ros.core.runs.arm import paper_arm_q, random_start_states, run_arm
 
 HYB = "dSARSA(0.92)+hyb"
+PREV = "dSARSA(0.92)+hyb-prev"  # the memoryless half codes (s, a_{k−1}) (issue 30)
 H = 0.05
 TAU = 0.74
 
 
-def _agent(table_size=2**16, seed=0) -> HybridAgent:
-    q = paper_arm_q(1, table_size=table_size, hybrid=True)
-    return make_agent(q, HYB, alpha=0.4, gamma=0.98, epsilon=0.05, seed=seed)
+def _agent(table_size=2**16, seed=0, method=HYB) -> HybridAgent:
+    q = paper_arm_q(1, table_size=table_size, hybrid=True, previous=method == PREV)
+    return make_agent(q, method, alpha=0.4, gamma=0.98, epsilon=0.05, seed=seed)
 
 
 def test_the_method_parses_and_only_after_dsarsa():
@@ -136,12 +144,12 @@ WIDE = (1.0, 2.0)  # a goal region a nearly random policy reaches within a few s
 
 
 def _python_hybrid_run(seed: int, n_episodes: int, episode_seconds: float, table_size: int,
-                       goal_protocol: str, goal: tuple[float, float]):
+                       goal_protocol: str, goal: tuple[float, float], method: str = HYB):
     """The jitted run's protocol step by step through the public API (constant τ, eq. 9)."""
     rng = np.random.default_rng(seed)
     starts = random_start_states(n_episodes, rng)
     draws = np.random.RandomState(int(rng.integers(2**31)))  # = numba's np.random stream
-    agent = _agent(table_size)
+    agent = _agent(table_size, method=method)
     q, grid = agent.q, agent.q.action_grid
     f = (TAU * H) / H  # the jitted run's nominal fraction
     q.delay_steps = f  # the scores predict â at it, as the jitted run's do
@@ -182,15 +190,18 @@ def _python_hybrid_run(seed: int, n_episodes: int, episode_seconds: float, table
     return np.array(returns), q.weights
 
 
-@pytest.mark.parametrize("goal_protocol, goal, episodes", [("hold", (0.17, 0.2), 10),
-                                                          ("absorbing", WIDE, 40)])
-def test_the_jitted_arm_run_equals_the_hybrid_agent_step_by_step(goal_protocol, goal, episodes):
+@pytest.mark.parametrize("goal_protocol, goal, episodes, method",
+                         [("hold", (0.17, 0.2), 10, HYB), ("absorbing", WIDE, 40, HYB),
+                          ("hold", (0.17, 0.2), 10, PREV), ("absorbing", WIDE, 40, PREV)])
+def test_the_jitted_arm_run_equals_the_hybrid_agent_step_by_step(goal_protocol, goal, episodes,
+                                                                 method):
     kwargs = dict(seed=5, n_episodes=episodes, episode_seconds=1.0, table_size=2**14,
                   goal_protocol=goal_protocol, goal=goal)
-    ref_returns, ref_weights = _python_hybrid_run(**kwargs)
+    ref_returns, ref_weights = _python_hybrid_run(**kwargs, method=method)
     info = {}
-    returns, _, q = run_arm(HYB, delay_steps=TAU, effective="constant", info=info,
+    returns, _, q = run_arm(method, delay_steps=TAU, effective="constant", info=info,
                             count_tiles=True, **kwargs)
+    assert q.previous == (method == PREV)
     assert isinstance(q, HybridTileQ)
     if goal_protocol == "absorbing":
         assert (info["episode_steps"] < 20).sum() >= 3, "the test needs terminal updates"
@@ -200,7 +211,95 @@ def test_the_jitted_arm_run_equals_the_hybrid_agent_step_by_step(goal_protocol, 
     # the census counts the tiles of both codings: more than 16 per step of one pair
     assert info["tiles"]["distinct_tiles"] > 16 * info["steps"] * 1.2
     with pytest.raises(ValueError, match="HybridTileQ"):
-        run_arm(HYB, delay_steps=TAU, n_episodes=1, q=paper_arm_q(1, table_size=2**10))
+        run_arm(method, delay_steps=TAU, n_episodes=1, q=paper_arm_q(1, table_size=2**10))
+    with pytest.raises(ValueError, match="previous"):  # the Q's coding must be the method's
+        run_arm(method, delay_steps=TAU, n_episodes=1,
+                q=paper_arm_q(1, table_size=2**10, hybrid=True, previous=method != PREV))
+
+
+def test_the_previous_coding_parses_and_is_the_hybrids_only():
+    m = Method.parse(PREV)
+    assert (m.hybrid, m.previous, m.augmented, m.delay_aware) == (True, True, True, True)
+    assert m.name == PREV and not Method.parse(HYB).previous
+    for bad in ("SARSA(0.92)+hyb-prev", "dQ(0.8)+hyb-prev"):
+        with pytest.raises(ValueError, match="'\\+hyb-prev' applies to dSARSA"):
+            Method.parse(bad)
+    with pytest.raises(ValueError, match="previous"):
+        Method("SARSA", True, 0.92, augmented=True, previous=True)
+    with pytest.raises(ValueError, match="previous=True"):  # a Q of the other coding
+        make_agent(paper_arm_q(1, table_size=2**10, hybrid=True), PREV, alpha=0.4,
+                   gamma=0.98, epsilon=0.05)
+
+
+def test_the_previous_coding_codes_a_k_minus_1_for_every_action():
+    q = paper_arm_q(1, table_size=2**12, hybrid=True, previous=True)
+    assert q.previous and q.n_active == 32
+    q.weights[:] = np.random.default_rng(2).normal(size=q.weights.size)
+    i = np.array([0.3, -1.2, 0.5, -0.1, 0.75, -0.5])  # (s, a_{k−1})
+    mem, aug = q.memoryless, q.augmented
+    prev_feats = mem.features(i[:4], i[4:])
+    for a in q.action_grid[[0, 7, 24]]:
+        feats = q.features(i, a)
+        np.testing.assert_array_equal(feats[:16], prev_feats)  # the memoryless half: a_{k−1}
+        np.testing.assert_array_equal(feats[16:], aug.features(i, a))
+        # the measured effective action does not enter it
+        np.testing.assert_array_equal(q.features(i, a, effective=np.array([0.1, 0.2])), feats)
+        assert q.value(i, a) == pytest.approx(mem.value(i[:4], i[4:]) + aug.value(i, a),
+                                              abs=1e-12)
+    # one memoryless value for every grid action: the scores' differences are the augmented
+    # half's, so its greedy action is the augmented half's
+    np.testing.assert_allclose(q.grid_values(i), mem.value(i[:4], i[4:]) + aug.grid_values(i),
+                               atol=1e-12)
+    assert np.argmax(q.grid_values(i)) == np.argmax(aug.grid_values(i))
+    # the â coding of the same pair is another one
+    old = paper_arm_q(1, table_size=2**12, hybrid=True)
+    old.weights[:] = q.weights
+    a = q.action_grid[3]
+    assert not np.array_equal(old.features(i, a)[:16], prev_feats)
+    np.testing.assert_array_equal(old.features(i, a)[:16],
+                                  mem.features(i[:4], old.predicted_effective(i, a)))
+
+
+def test_the_learning_step_codes_a_k_minus_1_and_keeps_the_other_codings():
+    assert [coding_of(d, h, p) for d, h, p in ((False, False, False), (True, False, False),
+                                               (True, True, False), (True, True, True))] == \
+        [CODING_SELECTED, CODING_EFFECTIVE, CODING_HYBRID, CODING_HYBRID_PREVIOUS] == [0, 1, 2, 3]
+    agent = _agent(method=PREV)
+    q = agent.q
+    assert agent._step.coding == CODING_HYBRID_PREVIOUS
+    assert _agent()._step.coding == CODING_HYBRID
+    i0, i1 = np.array([0.2, 0.1, 0.0, 0.0, 0.75, 0.0]), np.array([0.21, 0.1, 0.1, 0.0, 0.0, 0.5])
+    a0, a1 = q.action_grid[7], q.action_grid[12]
+    eff0 = TAU * i0[4:] + (1 - TAU) * a0
+    eff1 = TAU * a0 + (1 - TAU) * a1
+    prev_feats = q.memoryless.features(i0[:4], i0[4:])
+    delta = agent.learn(i0, eff0, 1.0, i1, eff1, selected=(a0, a1))
+    assert delta == pytest.approx(1.0)
+    step = 0.4 / 32
+    np.testing.assert_allclose(q.weights[prev_feats], step)  # (s, a_{k−1}) moved by α/32 · δ
+    np.testing.assert_allclose(q.weights[q.augmented.features(i0, a0)], step)
+    assert np.count_nonzero(q.weights) == 32  # and nothing else: not the tiles of (s, â)
+    assert q.value(i0, a0) == pytest.approx(0.4)
+
+
+# Short runs of every older coding, recorded with the code before the 'previous' coding was
+# added (commit f36bff3): (method, τ_d, sum of returns, sum of weights, sum of |weights|).
+OLD_CODINGS = [
+    ("dSARSA(0.92)", 0.74, 107.0, -585.0306152755086, 1357.5612947920736),
+    ("SARSA(0.92)+aug", 0.24, 3541.0, 6809.446396672375, 9813.65143404051),
+    ("dSARSA(0.92)+hyb", 0.24, 3642.0, 6311.140779649972, 8715.599404666453),
+    ("SARSA(0.92)", 0.5, 2127.0, 3011.6015727119275, 4908.497908108915),
+    ("dQ(0.92)", 0.5, 1218.0, 4682.231552046624, 4848.964405934192),
+]
+
+
+@pytest.mark.parametrize("method, tau, returns, w_sum, w_abs", OLD_CODINGS)
+def test_the_older_codings_learn_as_before_the_previous_coding(method, tau, returns, w_sum,
+                                                               w_abs):
+    r, _, q = run_arm(method, delay_steps=tau, n_episodes=30, seed=7, table_size=2**12,
+                      episode_seconds=1.0, goal=(1.0, 2.0))
+    assert (float(r.sum()), float(q.weights.sum()), float(np.abs(q.weights).sum())) == \
+        (returns, w_sum, w_abs)
 
 
 def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly():

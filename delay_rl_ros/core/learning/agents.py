@@ -35,20 +35,22 @@ from delay_rl_ros.core.learning.td import (
     trace_capacity,
 )
 
-_METHOD_RE = re.compile(r"^(d?)(SARSA|Q)\(([0-9]*\.?[0-9]+)\)(\+aug|\+hyb)?$")
+_METHOD_RE = re.compile(r"^(d?)(SARSA|Q)\(([0-9]*\.?[0-9]+)\)(\+aug|\+hyb-prev|\+hyb)?$")
 
 
 @dataclass(frozen=True)
 class Method:
     """A learning method as the paper names it: ``dSARSA(0.8)``, ``dQ(0)``, ``SARSA(0.92)+aug``,
     or the hybrid ``dSARSA(0.92)+hyb`` (``augmented`` is True for it too: it reads the
-    augmented state)."""
+    augmented state). ``dSARSA(0.92)+hyb-prev`` is the hybrid whose memoryless half codes
+    ``(s, a_{k−1})`` instead of ``(s, â)`` (``previous``; issue 30, docs/RESULTS.md)."""
 
     family: str  # "SARSA" or "Q"
     delay_aware: bool
     lam: float
     augmented: bool = False
     hybrid: bool = False
+    previous: bool = False  # the hybrid's memoryless half: (s, a_{k−1}), not (s, â)
 
     @classmethod
     def parse(cls, name: str) -> Method:
@@ -56,13 +58,15 @@ class Method:
         if m is None:
             raise ValueError(
                 f"unknown method {name!r}: expected e.g. 'dSARSA(0.8)', 'SARSA(0.8)', 'dQ(0)', "
-                "'Q(0.8)', 'dQ(0.8)', 'SARSA(0.92)+aug' or 'dSARSA(0.92)+hyb'")
+                "'Q(0.8)', 'dQ(0.8)', 'SARSA(0.92)+aug', 'dSARSA(0.92)+hyb' or "
+                "'dSARSA(0.92)+hyb-prev'")
         d, family, lam, suffix = m.groups()
         if suffix == "+aug" and (d or family != "SARSA"):
             raise ValueError(f"unknown method {name!r}: '+aug' applies to SARSA(λ) only")
-        if suffix == "+hyb" and not (d and family == "SARSA"):
-            raise ValueError(f"unknown method {name!r}: '+hyb' applies to dSARSA(λ) only")
-        return cls(family, bool(d), float(lam), bool(suffix), suffix == "+hyb")
+        if suffix in ("+hyb", "+hyb-prev") and not (d and family == "SARSA"):
+            raise ValueError(f"unknown method {name!r}: '{suffix}' applies to dSARSA(λ) only")
+        return cls(family, bool(d), float(lam), bool(suffix), suffix in ("+hyb", "+hyb-prev"),
+                   suffix == "+hyb-prev")
 
     def __post_init__(self) -> None:
         if self.family not in ("SARSA", "Q"):
@@ -72,11 +76,14 @@ class Method:
         if self.hybrid and not (self.augmented and self.delay_aware and self.family == "SARSA"):
             raise ValueError("the hybrid is dSARSA(λ) on the augmented state: it needs "
                              "family 'SARSA', delay_aware and augmented")
+        if self.previous and not self.hybrid:
+            raise ValueError("'previous' (the memoryless half codes a_{k−1}) is the hybrid's")
 
     @property
     def name(self) -> str:
         prefix = "d" if self.delay_aware else ""
-        suffix = "+hyb" if self.hybrid else "+aug" if self.augmented else ""
+        suffix = ("+hyb-prev" if self.previous else "+hyb" if self.hybrid
+                  else "+aug" if self.augmented else "")
         return f"{prefix}{self.family}({self.lam:g}){suffix}"
 
     @property
@@ -267,6 +274,9 @@ class HybridAgent(TDAgent):
             raise ValueError(f"HybridAgent needs a '+hyb' method, got {self.method.name}")
         if not hasattr(q, "memoryless"):
             raise ValueError("HybridAgent needs a HybridTileQ (q_functions)")
+        if q.previous != self.method.previous:
+            raise ValueError(f"{self.method.name} needs a HybridTileQ with "
+                             f"previous={self.method.previous}")
 
     def learn(self, state, action, reward: float, next_state, next_action,
               terminal: bool = False, next_exploratory: bool = False,

@@ -14,7 +14,11 @@ A step is about the pair ``(s_k, u_k)`` whose features are in ``feat`` and its s
 * ``EFFECTIVE``: the effective action ``â_k`` that acted on the plant (dSARSA, dQ: eq. 7/9, or
   the time-weighted mean of the measured segments);
 * ``HYBRID``: both, in one table: the memoryless coding of ``(s, â)`` (the first ``n_mem``
-  state values) then the augmented one of ``(i, a)`` (``q_functions.HybridTileQ``).
+  state values) then the augmented one of ``(i, a)`` (``q_functions.HybridTileQ``);
+* ``HYBRID_PREVIOUS``: the hybrid whose memoryless half codes ``(s, a_{k−1})`` instead, the
+  previous selected action as the augmented state holds it (its values ``n_mem`` on): a
+  coding of the augmented *state*, the same for every current action (``dSARSA(λ)+hyb-prev``,
+  issue 30).
 
 The bootstrap is ``Q(s_{k+1}, u_{k+1})`` (the SARSA family) or ``max_a Q(s_{k+1}, a)`` over the
 caller's ``next_values`` (the Q family); a terminal step has none (absorbing goal). Any number
@@ -32,6 +36,7 @@ from delay_rl_ros.core.learning.td import q_value, td_lambda_update
 CODING_SELECTED = 0
 CODING_EFFECTIVE = 1
 CODING_HYBRID = 2
+CODING_HYBRID_PREVIOUS = 3
 #: An empty feature row: the kernel hashes the selected action's pair itself.
 NO_FEATURES = np.zeros(0, dtype=np.int64)
 #: Empty values: the SARSA family's bootstrap needs none.
@@ -39,10 +44,11 @@ NO_VALUES = np.zeros(0)
 
 
 @numba.njit(cache=True)
-def coding_of(delay_aware: bool, hybrid: bool) -> int:
-    """The pair coding a method updates (module docstring)."""
+def coding_of(delay_aware: bool, hybrid: bool, previous: bool) -> int:
+    """The pair coding a method updates (module docstring); ``previous``: the hybrid's
+    memoryless half codes ``a_{k−1}``."""
     if hybrid:
-        return CODING_HYBRID
+        return CODING_HYBRID_PREVIOUS if previous else CODING_HYBRID
     return CODING_EFFECTIVE if delay_aware else CODING_SELECTED
 
 
@@ -53,7 +59,8 @@ def pair_features(coding, obs, selected, effective, given, code, code_m, n_mem, 
 
     ``code`` / ``code_m`` are (inv_widths, periods, wrap_tiles) of the main and (hybrid) the
     memoryless coding; ``given``, when not empty, is the selected action's pair's features,
-    already hashed (the grid's, or a table's), and is copied instead of hashed again."""
+    already hashed (the grid's, or a table's), and is copied instead of hashed again.
+    ``HYBRID_PREVIOUS`` reads ``a_{k−1}`` from ``obs`` (its values ``n_mem`` on)."""
     if coding == CODING_EFFECTIVE:
         tile_q_features(obs, effective, code[0], code[1], code[2], n_tilings, mask, point_buf,
                         out)
@@ -62,6 +69,10 @@ def pair_features(coding, obs, selected, effective, given, code, code_m, n_mem, 
     if coding == CODING_HYBRID:
         tile_q_features(obs[:n_mem], effective, code_m[0], code_m[1], code_m[2], n_tilings,
                         mask, point_buf_m, out[:n_tilings])
+        start = n_tilings
+    elif coding == CODING_HYBRID_PREVIOUS:
+        tile_q_features(obs[:n_mem], obs[n_mem:n_mem + selected.shape[0]], code_m[0],
+                        code_m[1], code_m[2], n_tilings, mask, point_buf_m, out[:n_tilings])
         start = n_tilings
     if given.shape[0] > 0:
         for i in range(given.shape[0]):
@@ -135,7 +146,8 @@ class StepCoding:
         else:
             main, mem = (q.augmented, q.memoryless) if self.hybrid else (q, q)
             c, cm = main.coder, mem.coder
-            coding = coding_of(agent.method.delay_aware, self.hybrid)
+            coding = coding_of(agent.method.delay_aware, self.hybrid,
+                               self.hybrid and q.previous)
             n_mem = mem.state_dims if self.hybrid else 0
             code = (c.inv_widths, c.periods, c.wrap_tiles)
             code_m = (cm.inv_widths, cm.periods, cm.wrap_tiles)

@@ -215,10 +215,15 @@ class HybridTileQ:
     eq. (9) at ``delay_steps`` (``predicted_effective_grid``); for an update it is the
     measured one (``features(..., effective=â)``). Both hash into one table (the same memory
     as the other methods); ``n_active`` counts both codings' features.
+
+    ``previous`` (``dSARSA(λ)+hyb-prev``): ``memoryless`` codes ``(s, a_{k−1})`` instead, the
+    newest previous action of ``i``: a coding of the augmented state alone, the same for every
+    grid action (so it moves no score difference; ``effective`` and ``delay_steps`` are then
+    unused).
     """
 
     def __init__(self, memoryless: TileCodedQ, augmented: TileCodedQ,
-                 delay_steps: float) -> None:
+                 delay_steps: float, previous: bool = False) -> None:
         if augmented.state_dims <= memoryless.state_dims:
             raise ValueError("the augmented coding must have more state dimensions "
                              f"({augmented.state_dims}) than the memoryless one "
@@ -237,6 +242,7 @@ class HybridTileQ:
         self.state_dims = augmented.state_dims
         self.action_dims = augmented.action_dims
         self.delay_steps = delay_steps
+        self.previous = bool(previous)
         self._predicted = np.empty((self.n_actions, self.action_dims))
         self._values_m = np.empty(self.n_actions)
         self._state_buf = np.empty(memoryless.state_dims)
@@ -269,10 +275,20 @@ class HybridTileQ:
         predicted_effective_grid(i[self.memoryless.state_dims:], a, self._n, self._f, out)
         return out[0]
 
+    def previous_action(self, state) -> np.ndarray:
+        """``a_{k−1}`` of the augmented state ``i`` (what ``previous`` codes)."""
+        i = self.augmented._state(state)
+        n = self.memoryless.state_dims
+        return i[n:n + self.action_dims]
+
     def features(self, state, action, effective=None) -> np.ndarray:
         """Active features of the pair: the memoryless ones of ``(s, â)`` (``effective``, or
-        predicted when None), then the augmented ones of ``(i, a)`` (``Q = Σ w``)."""
-        eff = self.predicted_effective(state, action) if effective is None else effective
+        predicted when None; ``previous``: of ``(s, a_{k−1})``), then the augmented ones of
+        ``(i, a)`` (``Q = Σ w``)."""
+        if self.previous:
+            eff = self.previous_action(state)
+        else:
+            eff = self.predicted_effective(state, action) if effective is None else effective
         return np.concatenate([self.memoryless.features(self.memoryless_state(state), eff),
                                self.augmented.features(state, action)])
 
@@ -280,6 +296,9 @@ class HybridTileQ:
         """Q(i, a) for every grid action, ``â`` predicted (the policy's scores)."""
         i = self.augmented._state(state)
         s = i[:self.memoryless.state_dims]
+        if self.previous:
+            base = self.memoryless.value(s, self.previous_action(i))
+            return base + self.augmented.grid_values(i)
         rows = self.n_actions if predicted_effective_grid(
             i[self.memoryless.state_dims:], self.action_grid, self._n, self._f,
             self._predicted) else 1

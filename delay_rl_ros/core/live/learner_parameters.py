@@ -380,7 +380,8 @@ def build_learner(params: dict[str, Any]) -> LiveLearner:
     aug_m = config.augment_steps if method.augmented else 0
     q = paper_arm_q(aug_m, STATE_WIDTHS[params["state_widths"]],
                     table_size=int(params["table_size"]), action_grid=learner_torque_grid(params),
-                    hybrid=method.hybrid, delay_steps=config.fixed_delay_steps)
+                    hybrid=method.hybrid, delay_steps=config.fixed_delay_steps,
+                    previous=method.previous)
     agent = make_agent(q, method, alpha=params["alpha"], gamma=params["gamma"],
                        epsilon=params["epsilon"],
                        seed=None if params["seed"] < 0 else params["seed"])

@@ -30,7 +30,9 @@ Every update is ``learning_step.learning_step`` (the kernel of the Python agents
 method's pair coding (``learning_step.coding_of``). The hybrid (``dSARSA(λ)+hyb``,
 ``agents.HybridAgent``) runs in the same loop: its pair has the augmented coding's features of
 ``(i, a)`` and the memoryless coding's of ``(s, â)`` (32 in all), its scores predict ``â`` of
-each grid action at the nominal τ, its update uses the measured ``â``.
+each grid action at the nominal τ, its update uses the measured ``â``. ``dSARSA(λ)+hyb-prev``
+(``previous``) codes ``(s, a_{k−1})`` in the memoryless half instead: one value per step,
+added to every grid action's score.
 
 ``count_tiles`` keeps the set of distinct tiles the updates touched (``tile_coding`` census), so
 a run can report how many weights it used and how many of its tiles share one.
@@ -70,7 +72,7 @@ from delay_rl_ros.core.learning.q_functions import (
     tile_q_features,
     tile_q_grid_values,
 )
-from delay_rl_ros.core.learning.td import clear_traces, epsilon_greedy, trace_capacity
+from delay_rl_ros.core.learning.td import clear_traces, epsilon_greedy, q_value, trace_capacity
 from delay_rl_ros.core.learning.tile_coding import (
     TILE_ID_MASK,
     census_add,
@@ -187,11 +189,22 @@ def _add_effective_scores(weights, obs, grid, n_nom, f_nom, m_coding, n_tilings,
 
 
 @numba.njit(cache=True)
+def _add_previous_scores(weights, obs, m_coding, n_tilings, mask, point_buf_m, feat_prev,
+                         values):
+    """Hybrid, ``previous``: ``values`` += Q_m(s, a_{k−1}), one value for every grid action."""
+    tile_q_features(obs[:4], obs[4:6], m_coding[0], m_coding[1], m_coding[2], n_tilings, mask,
+                    point_buf_m, feat_prev)
+    base = q_value(weights, feat_prev)
+    for a in range(values.shape[0]):
+        values[a] += base
+
+
+@numba.njit(cache=True)
 def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, jitter,
             effective_mode, off_policy, delay_aware, aug_m, lam, alpha, gamma, epsilon,
             inv_widths, periods, wrap_tiles, grid, grid_coords, n_tilings, mask, weights,
             trace_cap, seed, goal_angle, goal_velocity, delay_samples, delay_trace, absorbing,
-            count_tiles, trace, hybrid, m_coding):
+            count_tiles, trace, hybrid, m_coding, previous):
     """Learn for ``n_episodes`` episodes; returns (per-episode returns, mean measured delay,
     per-episode steps, tile census table, distinct tiles).
 
@@ -202,7 +215,8 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     census (else it stays empty). ``trace`` (rows × 9, may have 0 rows): the first steps as
     ``episode, k, action index, x_{k+1} (4), r_{k+1}, terminal``. ``hybrid``: the weights
     also hold the memoryless coding ``m_coding`` = (inv_widths, periods, wrap tiles) of
-    ``(s, â)``, and the other coding arguments are the augmented one's (module docstring).
+    ``(s, â)``, and the other coding arguments are the augmented one's (module docstring);
+    ``previous``: the memoryless coding is of ``(s, a_{k−1})``.
     """
     np.random.seed(seed)
     code = (inv_widths, periods, wrap_tiles)
@@ -234,7 +248,7 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     n_active = 2 * n_tilings if hybrid else n_tilings
     feat = np.zeros(n_active, dtype=np.int64)  # the pair the next update is about
     feat_next = np.zeros(n_active, dtype=np.int64)
-    coding = coding_of(delay_aware, hybrid)
+    coding = coding_of(delay_aware, hybrid, previous)
     n_mem = 4  # the hybrid's memoryless state: the arm's x
     a_eff = np.zeros(2)
     a_eff_next = np.zeros(2)
@@ -250,6 +264,7 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     values_m = np.zeros(n_actions)
     point_buf_m = np.zeros(6)
     keys_r = np.zeros(n_tilings, dtype=np.int64)
+    feat_prev = np.zeros(n_tilings, dtype=np.int64)
     census = census_new(1 << 16 if count_tiles else 1)
     n_tiles = 0
     trace_row = 0
@@ -273,7 +288,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         _observe(x, hist, 0, aug_m, obs)
         tile_q_grid_values(weights, obs, inv_widths, periods, wrap_tiles, grid_coords, n_tilings,
                            mask, state_buf, grid_feat, values)
-        if hybrid:
+        if hybrid and previous:
+            _add_previous_scores(weights, obs, m_coding, n_tilings, mask, point_buf_m,
+                                 feat_prev, values)
+        elif hybrid:
             _add_effective_scores(weights, obs, grid, n_nom, f_nom, m_coding, n_tilings, mask,
                                   state_buf_m, coords_m, feat_m, predicted, values_m, values)
         a, _ = epsilon_greedy(values, epsilon, np.random.random(), np.random.random())
@@ -294,8 +312,8 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
         pair_features(coding, obs, grid_row(grid, a, act), a_eff, grid_feat[a], code, m_coding,
                       n_mem, n_tilings, mask, point_buf, point_buf_m, feat)
         if count_tiles and hybrid:
-            _tile_ids(obs[:4], a_eff, m_coding[0], m_coding[1], m_coding[2], n_tilings,
-                      point_buf_m, keys)
+            _tile_ids(obs[:4], obs[4:6] if previous else a_eff, m_coding[0], m_coding[1],
+                      m_coding[2], n_tilings, point_buf_m, keys)
             _tile_ids(obs, grid_row(grid, a, act), inv_widths, periods, wrap_tiles, n_tilings,
                       point_buf, keys_r)
         elif count_tiles:
@@ -328,7 +346,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
             _observe(x, hist, k + 1, aug_m, obs_next)
             tile_q_grid_values(weights, obs_next, inv_widths, periods, wrap_tiles, grid_coords,
                                n_tilings, mask, state_buf, grid_feat, values)
-            if hybrid:
+            if hybrid and previous:
+                _add_previous_scores(weights, obs_next, m_coding, n_tilings, mask,
+                                     point_buf_m, feat_prev, values)
+            elif hybrid:
                 _add_effective_scores(weights, obs_next, grid, n_nom, f_nom, m_coding,
                                       n_tilings, mask, state_buf_m, coords_m, feat_m,
                                       predicted, values_m, values)
@@ -358,8 +379,8 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
                           code, m_coding, n_mem, n_tilings, mask, point_buf, point_buf_m, gamma,
                           step_size, decay, 0.01)
             if count_tiles and hybrid:
-                _tile_ids(obs_next[:4], a_eff_next, m_coding[0], m_coding[1], m_coding[2],
-                          n_tilings, point_buf_m, keys)
+                _tile_ids(obs_next[:4], obs_next[4:6] if previous else a_eff_next,
+                          m_coding[0], m_coding[1], m_coding[2], n_tilings, point_buf_m, keys)
                 _tile_ids(obs_next, grid_row(grid, a, act), inv_widths, periods, wrap_tiles,
                           n_tilings, point_buf, keys_r)
             elif count_tiles:
@@ -379,7 +400,8 @@ def paper_arm_q(aug_m: int = 0, state_widths=(math.pi / 10, math.pi / 10, math.p
                 n_tilings: int = 16, table_size: int = 2**22,
                 action_grid: np.ndarray | None = None,
                 hybrid: bool = False,
-                delay_steps: float = PAPER_DELAY_STEPS) -> TileCodedQ | HybridTileQ:
+                delay_steps: float = PAPER_DELAY_STEPS,
+                previous: bool = False) -> TileCodedQ | HybridTileQ:
     """The paper's tile coding (Sec. IV-B): 16 tilings, 1 Nm action tiles, 5×5 torque grid.
 
     State tile widths default to π/10 rad and π rad/s (the group's later code); the paper's text
@@ -387,14 +409,15 @@ def paper_arm_q(aug_m: int = 0, state_widths=(math.pi / 10, math.pi / 10, math.p
     Augmented-state SARSA adds 1 Nm tiles for each previous torque. ``action_grid`` replaces
     the paper's 5×5 grid over ±1.5 Nm × ±1 Nm (another arm's torque range). ``hybrid``: the
     hybrid's ``HybridTileQ``, the memoryless coding plus the ``aug_m`` one (>= 1) in one table,
-    predicting effective actions at ``delay_steps``.
+    predicting effective actions at ``delay_steps`` (``previous``: the memoryless coding is of
+    ``(s, a_{k−1})``, ``dSARSA(λ)+hyb-prev``).
     """
     if hybrid:
         if aug_m < 1:
             raise ValueError(f"the hybrid needs >= 1 previous action in its state, got {aug_m}")
         return HybridTileQ(paper_arm_q(0, state_widths, n_tilings, table_size, action_grid),
                            paper_arm_q(aug_m, state_widths, n_tilings, table_size, action_grid),
-                           delay_steps)
+                           delay_steps, previous)
     widths = list(state_widths) + [1.0, 1.0] * aug_m
     periods = [TWO_PI, TWO_PI, 0.0, 0.0] + [0.0, 0.0] * aug_m
     grid = torque_grid() if action_grid is None else action_grid
@@ -471,9 +494,11 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
     samples = delay_sample_array(delay_samples)
     if q is None:
         q = paper_arm_q(aug_m, state_widths, table_size=table_size, hybrid=m.hybrid,
-                        delay_steps=n + f)
+                        delay_steps=n + f, previous=m.previous)
     if m.hybrid != isinstance(q, HybridTileQ):
         raise ValueError(f"{m.name} needs {'a HybridTileQ' if m.hybrid else 'a TileCodedQ'}")
+    if m.hybrid and q.previous != m.previous:
+        raise ValueError(f"{m.name} needs a HybridTileQ with previous={m.previous}")
     if m.hybrid:
         q.delay_steps = n + f  # the scores the run learns with are the ones q gives after it
     q_main = q.augmented if m.hybrid else q  # the coding of the loop's main arguments
@@ -497,7 +522,7 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
         q.action_grid, q_main.grid_coords, c.n_tilings, c.mask, q.weights, cap,
         int(rng.integers(2**31)), float(goal[0]), float(goal[1]), samples,
         np.zeros(0) if delay_trace is None else delay_trace, absorbing, bool(count_tiles),
-        trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles))
+        trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles), m.previous)
     if info is not None:
         info["steps"] = int(lengths.sum())
         info["episode_steps"] = lengths

@@ -122,7 +122,7 @@ def _begin_episode(qpos, qvel, continuous, ints, flts, hist, pend_time, pend_tor
     if delay_aware:
         _effective(mode, seg_t, seg_d, m, h, hist, 0, n_frac, f_frac, a_eff)
     code = (inv_widths, periods, wrap_tiles)
-    pair_features(coding_of(delay_aware, False), obs, grid_row(grid, a, act), a_eff,
+    pair_features(coding_of(delay_aware, False, False), obs, grid_row(grid, a, act), a_eff,
                   grid_feat[a], code, code, 0, n_tilings, mask, point_buf, point_buf, feat)
     return m
 
@@ -143,7 +143,7 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
     inside = in_goal_region(obs_next, goal_pose, continuous, goal_angle, goal_velocity)
     r = GOAL_REWARD if inside else STEP_REWARD
     terminal = absorbing and inside
-    coding = coding_of(delay_aware, False)
+    coding = coding_of(delay_aware, False, False)
     code = (inv_widths, periods, wrap_tiles)
     if terminal:
         learning_step(coding, off_policy, weights, index, value, count, slot_of, feat,
