@@ -302,9 +302,11 @@ def test_the_older_codings_learn_as_before_the_previous_coding(method, tau, retu
         (returns, w_sum, w_abs)
 
 
-def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly():
+@pytest.mark.parametrize("method", [HYB, PREV])
+def test_the_live_learner_feeds_the_hybrid_and_replays_it_exactly(method):
     def learner(seed):
-        return LiveLearner(_agent(seed=seed), LearnerConfig(h=H, episode_steps=12))
+        return LiveLearner(_agent(seed=seed, method=method),
+                           LearnerConfig(h=H, episode_steps=12))
 
     def env():
         return DelayedTwoLinkArmEnv(delay_steps=TAU, jitter=0.004, episode_seconds=0.6, seed=5)
@@ -325,6 +327,8 @@ def test_build_learner_and_learn_from_bag_rebuild_the_hybrid(tmp_path):
     params = {"algorithm": HYB, "table_size": 2**16}
     built = build_learner(load_learner_parameters(overrides=params | {"seed": 1})[0])
     assert isinstance(built.agent, HybridAgent) and isinstance(built.agent.q, HybridTileQ)
+    prev = build_learner(load_learner_parameters(overrides=params | {"algorithm": PREV})[0])
+    assert prev.agent.method.previous and prev.agent.q.previous
     sim = simulate_stack(tmp_path / "run", 20.0, params=params, seed=13)
     learner, report = learn_from_bag(tmp_path / "run",
                                      load_learner_parameters(overrides=params | {"seed": 13})[0],

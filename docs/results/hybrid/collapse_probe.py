@@ -31,8 +31,12 @@ on ``--sample`` of the block's episodes (every step but the last of each):
 
 Usage (what docs/RESULTS.md ran, ``nice -n 19``):
 
-    python docs/results/hybrid/collapse_probe.py run --out docs/results/hybrid/collapse_probe.npz
-    python docs/results/hybrid/collapse_probe.py table docs/results/hybrid/collapse_probe.npz \
+    python docs/results/hybrid/collapse_probe.py run --runs 1 --sample 12 \
+        --out docs/results/hybrid/collapse_probe.npz
+    python docs/results/hybrid/collapse_probe.py run --runs 1 --sample 12 --seed 302 \
+        --cells 'dSARSA(0.92)+hyb@0.24' 'dSARSA(0.92)@0.24' 'dSARSA(0.92)@0.5' \
+        'SARSA(0.92)+aug@0.24' --out docs/results/hybrid/collapse_probe_302.npz
+    python docs/results/hybrid/collapse_probe.py table docs/results/hybrid/collapse_probe*.npz \
         --png docs/results/hybrid/collapse_probe.png --json docs/results/hybrid/collapse_probe.json
 """
 
@@ -223,10 +227,19 @@ def collapse_blocks(ret: np.ndarray, high: float = 100.0, low: float = -40.0) ->
     return np.concatenate([[False], above[:-1]]) & (ret < low)
 
 
-def summarize(path: Path) -> dict:
-    """Per cell: the metrics' means over the blocks of its runs, split into blocks that are
-    'collapsed' (below −40 after a block above 100), 'learned' (above 100) and the rest."""
-    d = np.load(path)
+def load(paths) -> dict[str, np.ndarray]:
+    """One or more probe files, their runs pooled (the settings of the first)."""
+    parts = [np.load(p) for p in paths]
+    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0].files if k != "settings"}
+    out["settings"] = parts[0]["settings"]
+    return out
+
+
+def summarize(paths) -> dict:
+    """Per cell: the metrics' means over the blocks of its runs: all blocks, the blocks from a
+    run's first block above 100 on ('since_learned', with their maximum), blocks above 100
+    ('learned'), 'collapsed' ones (below −40 after a block above 100) and the last block."""
+    d = load(paths)
     out = {"settings": json.loads(str(d["settings"])), "cells": []}
     keys = sorted({(str(m), float(t)) for m, t in zip(d["method"], d["tau"], strict=True)},
                   key=lambda c: (c[1], c[0]))
@@ -239,10 +252,14 @@ def summarize(path: Path) -> dict:
                 "seeds": d["seed"][sel].tolist(), "blocks": int(ret.size),
                 "collapsed_blocks": int(col.sum()), "learned_blocks": int(good.sum()),
                 "final_block_returns": ret[:, -1].round(1).tolist(), "metrics": {}}
+        since = np.maximum.accumulate(good, axis=1)  # from a run's first block above 100 on
+        cell["blocks_since_learned"] = int(since.sum())
         for k in METRICS:
             v = d[k][sel]
             cell["metrics"][k] = {
                 "all": float(np.mean(v)),
+                "since_learned": float(np.mean(v[since])) if since.any() else None,
+                "max_since_learned": float(np.max(v[since])) if since.any() else None,
                 "learned": float(np.mean(v[good])) if good.any() else None,
                 "collapsed": float(np.mean(v[col])) if col.any() else None,
                 "last": float(np.mean(v[:, -1]))}
@@ -256,7 +273,7 @@ def cmd_table(args) -> int:
             "churn", "pred_wrong", "w_max", "new_tiles")
     print("| cell | runs | blocks learned / collapsed | " + " | ".join(show) + " |")
     for c in s["cells"]:
-        for part in ("all", "learned", "collapsed"):
+        for part in ("all", "since_learned", "max_since_learned", "learned", "collapsed"):
             vals = [c["metrics"][k][part] for k in show]
             if all(v is None for v in vals):
                 continue
@@ -270,12 +287,12 @@ def cmd_table(args) -> int:
     return 0
 
 
-def _plot(npz: Path, png: str) -> None:
+def _plot(npz, png: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    d = np.load(npz)
+    d = load(npz)
     block = json.loads(str(d["settings"]))["block"]
     panels = ("ret", "td_abs", "spread_m", "m_decides", "churn", "new_tiles")
     cells = sorted({(str(m), float(t)) for m, t in zip(d["method"], d["tau"], strict=True)},
@@ -314,7 +331,7 @@ def main(argv=None) -> int:
     r.add_argument("--table-size", type=int, default=2**22)
     r.add_argument("--out", type=Path, required=True)
     t = sub.add_parser("table")
-    t.add_argument("npz", type=Path)
+    t.add_argument("npz", type=Path, nargs="+", help="probe files (runs pooled)")
     t.add_argument("--png")
     t.add_argument("--json")
     args = ap.parse_args(argv)
