@@ -427,3 +427,26 @@ def test_the_redesigned_hybrids_committed_runs_recompute_the_published_numbers()
     ratio = table.final(absorbing[HYB]).mean() / table.final(absorbing[table.AUG]).mean()
     assert ratio == pytest.approx(1.05, abs=0.005)
     assert table.episodes_to_zero(absorbing[table.DS]) == 5900
+
+
+def test_the_previous_codings_committed_sweep_recomputes_the_published_numbers():
+    """docs/RESULTS.md's "The hybrid's collapse" tables come from the committed per-run files
+    (docs/results/hybrid/hybrid_prev_table.py; a sample)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs/results/hybrid/hybrid_prev_table.py"
+    spec = importlib.util.spec_from_file_location("hybrid_prev_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+    rows = {r["tau"]: r for r in table.table()["rows"]}
+    new = {tau: r["learners"][PREV] for tau, r in rows.items()}
+    assert new[0.24]["runs"] == new[0.74]["runs"] == 20
+    assert new[0.24]["mean"] == pytest.approx(1858.2, abs=0.05)
+    assert new[0.74]["mean"] == pytest.approx(1683.1, abs=0.05)
+    assert new[0.24]["unlearned_blocks"] == 0
+    assert rows[0.24]["learners"][HYB]["unlearned_blocks"] == 192
+    assert rows[0.24]["learners"]["dSARSA(0.92)"]["unlearned_blocks"] == 20
+    better = rows[0.74]["against_better"]
+    assert better["better"] == "SARSA(0.92)+aug"
+    assert better["difference"] == pytest.approx(948.0, abs=0.05)

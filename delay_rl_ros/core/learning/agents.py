@@ -12,7 +12,8 @@ All but the hybrid are one ``TDAgent`` with a ``Method``:
   Engelbrecht 2003); the caller builds the augmented state with ``AugmentedState``;
 * ``+hyb`` marks the hybrid (``HybridAgent``, after dSARSA only): SARSA(λ) on the augmented
   state whose Q adds dSARSA(λ)'s effective-action coding, see ``HybridAgent``. It takes the
-  augmented state like ``+aug``.
+  augmented state like ``+aug``; ``+hyb-prev`` is the hybrid whose added coding is of
+  ``(s, a_{k−1})``.
 
 Selection is ε-greedy (eq. 5) over the action grid at the learner's state (``s_k``, or the
 augmented one).
@@ -263,8 +264,12 @@ class HybridAgent(TDAgent):
 
     Measured (docs/RESULTS.md): at τ_d = 0.74 it ends above both dSARSA(λ) and SARSA(λ)+aug
     under both goal protocols; at τ_d ≤ 0.5 under ``hold`` it learns and unlearns and ends below
-    both. The first hybrid (2026-12-18, a separate memoryless part learned by dSARSA(λ)'s own
-    error, the residual by the sum's) plateaued under ``hold``: RESULTS.md keeps its study.
+    both. ``dSARSA(λ)+hyb-prev`` (``q.previous``) codes ``(s, a_{k−1})`` in the memoryless half
+    instead: a baseline of the augmented state that changes no decision; it does not unlearn and
+    ends far above both at τ_d 0.24, 0.5 and 0.74, below dSARSA(λ) at 1.5 in a pilot (issue 30,
+    docs/RESULTS.md "The hybrid's collapse"). The first hybrid (2026-12-18, a separate
+    memoryless part learned by dSARSA(λ)'s own error, the residual by the sum's) plateaued
+    under ``hold``: RESULTS.md keeps its study.
     """
 
     def __init__(self, q, method: Method | str, alpha: float, gamma: float, epsilon: float,

@@ -31,7 +31,7 @@ NEW, DS, AUG, HYB = ("dSARSA(0.92)+hyb-prev", "dSARSA(0.92)", "SARSA(0.92)+aug",
                      "dSARSA(0.92)+hyb")
 #: the per-run files of the sweep: the new learner's per τ_d, then the committed baselines
 NEW_FILES = ("hybrid_prev_tau0.24_runs.npz", "hybrid_prev_tau0.74_runs.npz",
-             "hybrid_prev_tau0.5_runs.npz", "hybrid_prev_tau1.5_runs.npz",
+             "hybrid_prev_tau0.5_runs.npz", "hybrid_prev_tau1.5_pilot_runs.npz",
              "hybrid_prev_tau0_runs.npz")
 BASE_FILES = ("tau_sweep_hold_runs.npz", "tau_sweep_hold_seed1_runs.npz", "tau0_hold_runs.npz",
               "tau0_hold_seed1_runs.npz", "figdelay1.5_runs.npz",
