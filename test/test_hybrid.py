@@ -441,8 +441,12 @@ def test_the_previous_codings_committed_sweep_recomputes_the_published_numbers()
     spec.loader.exec_module(table)
     rows = {r["tau"]: r for r in table.table()["rows"]}
     new = {tau: r["learners"][PREV] for tau, r in rows.items()}
-    assert new[0.24]["runs"] == new[0.74]["runs"] == 20
+    assert new[0.24]["runs"] == new[0.5]["runs"] == new[0.74]["runs"] == 20
+    assert new[1.5]["runs"] == 4  # the pilot
     assert new[0.24]["mean"] == pytest.approx(1858.2, abs=0.05)
+    assert new[0.5]["mean"] == pytest.approx(1823.6, abs=0.05)
+    assert rows[1.5]["against_better"]["better"] == "dSARSA(0.92)"
+    assert rows[1.5]["against_better"]["p_worse_holm"] == pytest.approx(0.19, abs=0.005)
     assert new[0.74]["mean"] == pytest.approx(1683.1, abs=0.05)
     assert new[0.24]["unlearned_blocks"] == 0
     assert rows[0.24]["learners"][HYB]["unlearned_blocks"] == 192
