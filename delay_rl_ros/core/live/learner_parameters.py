@@ -43,7 +43,8 @@ ARM_FIELDS_DEFAULT = tuple(float(getattr(ArmParameters(), f)) for f in ARM_FIELD
 
 LEARNER_PARAMETERS: dict[str, tuple[Any, str]] = {
     "algorithm": ("dSARSA(0.92)", "paper name: dSARSA(λ), SARSA(λ), dQ(λ), dQ(0), Q(λ), "
-                                  "SARSA(λ)+aug, dSARSA(λ)+hyb (the hybrid)"),
+                                  "SARSA(λ)+aug, dSARSA(λ)+hyb (the hybrid), "
+                                  "dSARSA(λ)+hyb-prev (the hybrid coding (s, a_{k−1}))"),
     "alpha": (0.4, "learning rate α (per tiling: α/16)", (0.0, 1e3)),
     "gamma": (0.98, "discount γ", (0.0, 1.0)),
     "epsilon": (0.05, "ε of the ε-greedy policy", (0.0, 1.0)),
