@@ -31,22 +31,18 @@ NEW, DS, AUG, HYB = ("dSARSA(0.92)+hyb-prev", "dSARSA(0.92)", "SARSA(0.92)+aug",
                      "dSARSA(0.92)+hyb")
 #: the per-run files of the sweep: the new learner's per τ_d, then the committed baselines
 NEW_FILES = ("hybrid_prev_tau0.24_runs.npz", "hybrid_prev_tau0.74_runs.npz",
-             "hybrid_prev_tau0.5_runs.npz", "hybrid_prev_tau1.5_pilot_runs.npz",
-             "hybrid_prev_tau0_runs.npz")
+             "hybrid_prev_tau0.5_runs.npz", "hybrid_prev_tau1.5_pilot_runs.npz")
 BASE_FILES = ("tau_sweep_hold_runs.npz", "tau_sweep_hold_seed1_runs.npz", "tau0_hold_runs.npz",
-              "tau0_hold_seed1_runs.npz", "figdelay1.5_runs.npz",
-              "tau_sweep_hold_hybrid_runs.npz", "tau_sweep_hold_hybrid_seed1_runs.npz")
+              "figdelay1.5_runs.npz", "tau_sweep_hold_hybrid_runs.npz",
+              "tau_sweep_hold_hybrid_seed1_runs.npz")
 
 
 def load(files) -> dict[tuple[str, float], dict]:
     """(method, τ_d) → finals, 100-episode block curves and seeds of every run in ``files``
-    that exist (hold, 20,000 episodes, α 0.4, 2²²: checked)."""
+    (hold, 20,000 episodes, α 0.4, 2²²: checked)."""
     cells: dict[tuple[str, float], dict] = {}
     for name in files:
-        path = RUNS / name
-        if not path.exists():
-            continue
-        d = run_data.load(path)
+        d = run_data.load(RUNS / name)
         r = d.runs
         for i in range(len(d)):
             if str(r["goal"][i]) != "hold" or int(r["length"][i]) != 20000 \
