@@ -12,7 +12,8 @@ All but the hybrid are one ``TDAgent`` with a ``Method``:
   Engelbrecht 2003); the caller builds the augmented state with ``AugmentedState``;
 * ``+hyb`` marks the hybrid (``HybridAgent``, after dSARSA only): SARSA(λ) on the augmented
   state whose Q adds dSARSA(λ)'s effective-action coding, see ``HybridAgent``. It takes the
-  augmented state like ``+aug``.
+  augmented state like ``+aug``; ``+hyb-prev`` is the hybrid whose added coding is of
+  ``(s, a_{k−1})``.
 
 Selection is ε-greedy (eq. 5) over the action grid at the learner's state (``s_k``, or the
 augmented one).
@@ -35,20 +36,22 @@ from delay_rl_ros.core.learning.td import (
     trace_capacity,
 )
 
-_METHOD_RE = re.compile(r"^(d?)(SARSA|Q)\(([0-9]*\.?[0-9]+)\)(\+aug|\+hyb)?$")
+_METHOD_RE = re.compile(r"^(d?)(SARSA|Q)\(([0-9]*\.?[0-9]+)\)(\+aug|\+hyb-prev|\+hyb)?$")
 
 
 @dataclass(frozen=True)
 class Method:
     """A learning method as the paper names it: ``dSARSA(0.8)``, ``dQ(0)``, ``SARSA(0.92)+aug``,
     or the hybrid ``dSARSA(0.92)+hyb`` (``augmented`` is True for it too: it reads the
-    augmented state)."""
+    augmented state). ``dSARSA(0.92)+hyb-prev`` is the hybrid whose memoryless half codes
+    ``(s, a_{k−1})`` instead of ``(s, â)`` (``previous``; issue 30, docs/RESULTS.md)."""
 
     family: str  # "SARSA" or "Q"
     delay_aware: bool
     lam: float
     augmented: bool = False
     hybrid: bool = False
+    previous: bool = False  # the hybrid's memoryless half: (s, a_{k−1}), not (s, â)
 
     @classmethod
     def parse(cls, name: str) -> Method:
@@ -56,13 +59,15 @@ class Method:
         if m is None:
             raise ValueError(
                 f"unknown method {name!r}: expected e.g. 'dSARSA(0.8)', 'SARSA(0.8)', 'dQ(0)', "
-                "'Q(0.8)', 'dQ(0.8)', 'SARSA(0.92)+aug' or 'dSARSA(0.92)+hyb'")
+                "'Q(0.8)', 'dQ(0.8)', 'SARSA(0.92)+aug', 'dSARSA(0.92)+hyb' or "
+                "'dSARSA(0.92)+hyb-prev'")
         d, family, lam, suffix = m.groups()
         if suffix == "+aug" and (d or family != "SARSA"):
             raise ValueError(f"unknown method {name!r}: '+aug' applies to SARSA(λ) only")
-        if suffix == "+hyb" and not (d and family == "SARSA"):
-            raise ValueError(f"unknown method {name!r}: '+hyb' applies to dSARSA(λ) only")
-        return cls(family, bool(d), float(lam), bool(suffix), suffix == "+hyb")
+        if suffix in ("+hyb", "+hyb-prev") and not (d and family == "SARSA"):
+            raise ValueError(f"unknown method {name!r}: '{suffix}' applies to dSARSA(λ) only")
+        return cls(family, bool(d), float(lam), bool(suffix), suffix in ("+hyb", "+hyb-prev"),
+                   suffix == "+hyb-prev")
 
     def __post_init__(self) -> None:
         if self.family not in ("SARSA", "Q"):
@@ -72,11 +77,14 @@ class Method:
         if self.hybrid and not (self.augmented and self.delay_aware and self.family == "SARSA"):
             raise ValueError("the hybrid is dSARSA(λ) on the augmented state: it needs "
                              "family 'SARSA', delay_aware and augmented")
+        if self.previous and not self.hybrid:
+            raise ValueError("'previous' (the memoryless half codes a_{k−1}) is the hybrid's")
 
     @property
     def name(self) -> str:
         prefix = "d" if self.delay_aware else ""
-        suffix = "+hyb" if self.hybrid else "+aug" if self.augmented else ""
+        suffix = ("+hyb-prev" if self.previous else "+hyb" if self.hybrid
+                  else "+aug" if self.augmented else "")
         return f"{prefix}{self.family}({self.lam:g}){suffix}"
 
     @property
@@ -256,8 +264,12 @@ class HybridAgent(TDAgent):
 
     Measured (docs/RESULTS.md): at τ_d = 0.74 it ends above both dSARSA(λ) and SARSA(λ)+aug
     under both goal protocols; at τ_d ≤ 0.5 under ``hold`` it learns and unlearns and ends below
-    both. The first hybrid (2026-12-18, a separate memoryless part learned by dSARSA(λ)'s own
-    error, the residual by the sum's) plateaued under ``hold``: RESULTS.md keeps its study.
+    both. ``dSARSA(λ)+hyb-prev`` (``q.previous``) codes ``(s, a_{k−1})`` in the memoryless half
+    instead: a baseline of the augmented state that changes no decision; it does not unlearn and
+    ends far above both at τ_d 0.24, 0.5 and 0.74, below dSARSA(λ) at 1.5 in a pilot (issue 30,
+    docs/RESULTS.md "The hybrid's collapse"). The first hybrid (2026-12-18, a separate
+    memoryless part learned by dSARSA(λ)'s own error, the residual by the sum's) plateaued
+    under ``hold``: RESULTS.md keeps its study.
     """
 
     def __init__(self, q, method: Method | str, alpha: float, gamma: float, epsilon: float,
@@ -267,6 +279,9 @@ class HybridAgent(TDAgent):
             raise ValueError(f"HybridAgent needs a '+hyb' method, got {self.method.name}")
         if not hasattr(q, "memoryless"):
             raise ValueError("HybridAgent needs a HybridTileQ (q_functions)")
+        if q.previous != self.method.previous:
+            raise ValueError(f"{self.method.name} needs a HybridTileQ with "
+                             f"previous={self.method.previous}")
 
     def learn(self, state, action, reward: float, next_state, next_action,
               terminal: bool = False, next_exploratory: bool = False,
