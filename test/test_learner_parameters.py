@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,9 @@ from delay_rl_ros.core.envs.two_link_arm import torque_grid
 from delay_rl_ros.core.live.learner_parameters import (
     LEARNER_DEFAULTS,
     LEARNER_PARAMETERS,
+    LearnerParameters,
     build_learner,
+    load_learner_parameters,
 )
 
 
@@ -36,17 +40,29 @@ def test_torque_grid_follows_limits_and_steps():
 @pytest.mark.parametrize("name, value, message", [
     ("torque_limits", [1.0], "torque_limits must be 2 positive numbers"),
     ("torque_limits", [1.0, -1.0], "torque_limits must be 2 positive numbers"),
-    ("torque_steps", 1, "torque_steps must be >= 2"),
+    ("torque_steps", 1, "'torque_steps' must be in [2, 101]"),
     ("state_widths", "wide", "state_widths must be 'pi' or 'paper'"),
-    ("joint_names", ["a"], "joint_names must name 2 joints"),
+    ("joint_names", ["a"], "torque_limits must be 1 positive numbers"),
+    ("joint_names", ["a", "a"], "joint_names must be 1 or more distinct names"),
+    ("joint_names", [], "joint_names must be 1 or more distinct names"),
     ("algorithm", "TD(7)", "TD(7)"),
-    ("control_period", 0.0, "control_period must be > 0"),
-    ("control_period", float("nan"), "control_period must be > 0"),
+    ("control_period", 0.0, "'control_period' must be in [0.0001, 10]"),
+    ("control_period", float("nan"), "'control_period' must be in [0.0001, 10]"),
+    ("goal_pose", [0.1], "goal_pose must be empty (the pose 0) or 2 angles"),
+    ("alpha", "fast", "'alpha' must be like 0.4"),
+    ("delay_source", "identify", None),
     ("delay_source", "guess", "delay_source must be one of"),
 ])
 def test_bad_parameter_is_one_clear_error(name, value, message):
-    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    """One check for every giver: building a learner, the typed set and the file reader."""
+    if message is None:  # valid for the paper's arm
         build_learner(params(**{name: value}))
+        return
+    for make in (build_learner, LearnerParameters.from_dict,
+                 lambda p: load_learner_parameters(overrides=p)):
+        with pytest.raises(ValueError, match=re.escape(message)) as err:
+            make(params(**{name: value}))
+        assert "\n" not in str(err.value)
 
 
 @pytest.mark.parametrize("overrides", [

@@ -385,21 +385,25 @@ class ArmDescription:
                    model=str(engine.model_path))
 
     @classmethod
-    def from_learner_parameters(cls, params: dict[str, Any]) -> ArmDescription:
-        """The paper's arm as the learner parameters set it up (joint names, torque grid,
-        goal pose and region, ``state_widths``): what ``train arm`` on the analytic plant uses."""
-        from delay_rl_ros.core.runs.arm import STATE_WIDTHS
-
+    def from_learner_parameters(cls, params) -> ArmDescription:
+        """The paper's arm shape as the learner parameters set it up, for their number of
+        joints: ``joint_names``, the torque grid, goal pose and region, ``state_widths``
+        (pi: from the ranges; paper: 1/12 rad and 1/6 rad/s), every joint wrapped at 2π with
+        ±2π rad/s; with two joints what ``train arm`` on the analytic plant uses."""
         widths = params.get("state_widths", "pi")
-        if widths not in STATE_WIDTHS:
+        if widths not in ("pi", "paper"):
             raise ValueError(f"state_widths must be 'pi' or 'paper', got {widths!r}")
+        n = len(params["joint_names"])
+        paper = (1 / 12,) * n + (1 / 6,) * n  # core.runs.arm.STATE_WIDTHS["paper"] for n = 2
         return cls(joints=tuple(params["joint_names"]),
                    torque_limits=tuple(float(v) for v in params["torque_limits"]),
-                   torque_steps=params["torque_steps"], goal_angle=float(params["goal_angle"]),
+                   torque_steps=params["torque_steps"], continuous=(True,) * n,
+                   position_ranges=_pi_pair(n), velocity_limits=(VELOCITY_LIMIT,) * n,
+                   goal_angle=float(params["goal_angle"]),
                    goal_velocity=float(params["goal_velocity"]),
                    goal_pose=tuple(float(v) for v in params.get("goal_pose") or ())
-                   or (0.0,) * len(params["joint_names"]),
-                   tile_widths=() if widths == "pi" else STATE_WIDTHS[widths])
+                   or (0.0,) * n, start_low=(-math.pi,) * n, start_high=(math.pi,) * n,
+                   tile_widths=() if widths == "pi" else paper)
 
     def with_changes(self, **changes: Any) -> ArmDescription:
         """A copy with some fields changed (validated)."""

@@ -145,7 +145,8 @@ class Decision:
 class LiveLearner:
     """Turns a stream of stamped observations and echoes into commands and dSARSA/... updates."""
 
-    def __init__(self, agent: TDAgent, config: LearnerConfig | None = None) -> None:
+    def __init__(self, agent: TDAgent, config: LearnerConfig | None = None,
+                 arm: ArmDescription | None = None) -> None:
         self.agent = agent
         self.config = config or LearnerConfig()
         grid = agent.q.action_grid if hasattr(agent.q, "action_grid") else None
@@ -171,14 +172,21 @@ class LiveLearner:
         self.last_updates: deque[Step] = deque(maxlen=64)
         self.arm: dict | None = None  # the arm it was trained on (checkpoint.arm_metadata)
         self.trained_offline: dict | None = None  # how its checkpoint was trained (train arm)
-        # the goal test: eq. (14) around the pose 0 (``arm_goal_step``), or around ``goal_pose``
-        # as the description tests it (the training runs' test; both joints wrap at 2π, as the
-        # learner's tile coding does)
+        # the goal test: eq. (14) around the pose 0 (``arm_goal_step``) on the paper's two
+        # wrapped joints, else around ``goal_pose`` as the arm description tests it (the
+        # training runs' test; limited joints unwrapped)
         cfg = self.config
-        self.goal_arm = (ArmDescription(goal_pose=tuple(float(v) for v in cfg.goal_pose),
-                                        goal_angle=cfg.goal_angle,
-                                        goal_velocity=cfg.goal_velocity)
-                         if cfg.goal_pose else None)
+        n = self.grid.shape[1]
+        arm = arm or ArmDescription()
+        if arm.n_joints != n:
+            raise ValueError(f"the arm description has {arm.n_joints} joints, the torque grid "
+                             f"{n}")
+        pose = tuple(float(v) for v in cfg.goal_pose) or (0.0,) * n
+        paper = n == 2 and all(arm.continuous)
+        self.goal_arm = (None if paper and not cfg.goal_pose
+                         else arm.with_changes(goal_pose=pose, goal_angle=cfg.goal_angle,
+                                               goal_velocity=cfg.goal_velocity))
+        self.state_size = 2 * n
         self.begin_episode()
 
     # ------------------------------------------------------------------ episode bookkeeping
@@ -232,8 +240,9 @@ class LiveLearner:
         ``finish_episode``.
         """
         x = np.asarray(joint_state, dtype=np.float64).ravel()
-        if x.size != 4 or not np.all(np.isfinite(x)):
-            raise ValueError(f"joint state must be 4 finite numbers, got {x.tolist()}")
+        if x.size != self.state_size or not np.all(np.isfinite(x)):
+            raise ValueError(f"joint state must be {self.state_size} finite numbers, got "
+                             f"{x.tolist()}")
         if self.steps and stamp <= self.steps[-1].stamp:
             raise ValueError(f"observation stamp {stamp:.6f} is not after the previous one "
                              f"({self.steps[-1].stamp:.6f})")
