@@ -3,6 +3,7 @@ old pickles only on explicit trust, and a refusal naming what a policy was not t
 
 from __future__ import annotations
 
+import math
 import os
 import pickle
 
@@ -151,6 +152,26 @@ def test_rates_and_timeouts_may_differ():
 def test_several_differences_are_named_on_one_line():
     with pytest.raises(ValueError) as err:
         check_compatible(policy_metadata(SMALL), SMALL | {"control_period": 0.1,
-                                                          "joint_names": ["a", "b"]})
-    assert "control_period" in str(err.value) and "joint_names" in str(err.value)
+                                                          "table_size": 2048})
+    assert "control_period" in str(err.value) and "table_size" in str(err.value)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("joints, limits", [(["a", "b"], [1.5, 1.0]), (["j"], [1.0]),
+                                            (["a", "b", "c"], [1.0, 1.0, 1.0])])
+def test_a_checkpoint_for_other_joints_is_refused_in_one_line_naming_them(joints, limits):
+    """Whatever else differs with them (the grid, the tiles), the joints are the one reason."""
+    with pytest.raises(ValueError) as err:
+        check_compatible(policy_metadata(SMALL), SMALL | {"joint_names": joints,
+                                                          "torque_limits": limits})
+    message = str(err.value)
+    assert f"joint_names [joint1, joint2] (this learner: [{', '.join(joints)}])" in message
+    assert "deploys only on the joints it was trained for" in message
+    assert "\n" not in message and "torque_grid" not in message
+
+
+def test_the_checkpoint_records_its_joints_and_tiles():
+    meta = policy_metadata(SMALL)
+    assert meta["joint_names"] == ["joint1", "joint2"]
+    assert meta["tiles"] == {"widths": [math.pi / 10, math.pi / 10, math.pi, math.pi],
+                             "wrapped": [True, True]}

@@ -147,22 +147,23 @@ def test_train_arm_on_the_mujoco_plant_writes_the_arm_into_the_checkpoint():
     assert meta["plant"] == {"plant": "mujoco", "model": VERTICAL_ARM_MODEL, "joints": [],
                              "randomize": True}
     assert meta["params"]["torque_limits"] == [4.0, 2.0]
-    # the URDF's joints are limited to ±π: the learner's 2π wrap is never crossed, accepted
-    from delay_rl_ros.core.live.learner_parameters import build_learner
+    # the URDF's joints are limited to ±π: unwrapped tiles, the description's, not the
+    # parameters' (which wrap every joint at 2π)
+    from delay_rl_ros.core.live.learner_parameters import LearnerParameters, build_learner
     from delay_rl_ros.core.plants import models_dir
     from delay_rl_ros.experiments.train import check_layout
 
     urdf = ArmDescription.from_engine(make_engine(
         "mujoco", str(models_dir().parent / "urdf" / "two_link_arm.urdf")))
     assert urdf.continuous == (False, False)
-    check_layout(build_learner(params | urdf.learner_overrides()), urdf)
+    check_layout(build_learner(LearnerParameters.for_arm(params, urdf)), urdf)
+    with pytest.raises(ValueError, match="could not deploy"):
+        check_layout(build_learner(params | urdf.learner_overrides()), urdf)
 
 
 @pytest.mark.parametrize("args, match", [
     (["--model", VERTICAL_ARM_MODEL], "for --plant mujoco"),
     (["--plant", "mujoco", "--model", "urdf_nowhere.xml"], "no file"),
-    (["--plant", "mujoco", "--model", "{chain3}"], "3 joints"),
-    (["--plant", "mujoco", "--model", "{chain2}"], "tile coding"),
 ])
 def test_train_cli_refuses_an_arm_the_learner_cannot_deploy(tmp_path, capsys, args, match):
     from delay_rl_ros.cli.main import main
@@ -176,6 +177,51 @@ def test_train_cli_refuses_an_arm_the_learner_cannot_deploy(tmp_path, capsys, ar
     err = capsys.readouterr().err
     assert code == 2 and match in err and err.count("\n") == 1
     assert not (tmp_path / "x.ckpt").exists()
+
+
+@pytest.mark.parametrize("n, limited", [(3, False), (2, True), (1, True)])
+def test_train_cli_trains_any_chain_and_its_checkpoint_deploys_from_itself(tmp_path, capsys,
+                                                                           n, limited):
+    """A 3-joint chain, joints limited to ±2 rad (0.2 rad tiles, not π/10), one joint: each
+    was refused before; now it trains, the report says to deploy with ``arm_description:
+    <checkpoint>`` where the parameters alone would not give the tiles, and a learner built
+    from what the checkpoint says rebuilds them and resumes (issue 28, item 1)."""
+    import json
+
+    from delay_rl_ros.cli.main import main
+    from delay_rl_ros.core.live.checkpoint import (
+        deployment_parameters,
+        load_checkpoint,
+        resume_learner,
+    )
+    from delay_rl_ros.core.live.learner_parameters import build_learner
+
+    model = tmp_path / "chain.xml"
+    model.write_text(chain_mjcf(n, limited=limited))
+    out = tmp_path / "c.ckpt"
+    code = main(["train", "arm", "--plant", "mujoco", "--model", str(model), "--episodes", "2",
+                 "--eval-episodes", "1", "--table-size", "1024", "--workers", "1",
+                 "--no-progress", "--json", "--out", str(out)])
+    report = json.loads(capsys.readouterr().out)
+    assert code == 0 and out.exists()
+    deploy = report["deploy_learner_parameters"]
+    assert deploy["joint_names"] == [f"j{i}" for i in range(n)]
+    state = load_checkpoint(out)
+    learner_params, _ = deployment_parameters(state, out)
+    if limited:  # the parameters alone would wrap every joint at 2π in π/10 tiles
+        assert deploy["arm_description"] == str(out)
+        assert learner_params["arm_description"] == str(out.resolve())
+    else:  # they give this arm's tiles: nothing more to say
+        assert "arm_description" not in deploy and not learner_params.get("arm_description")
+    live = build_learner(dict(LEARNER_DEFAULTS) | learner_params | {"train": False})
+    assert live.grid.shape == (5 ** n, n)
+    assert live.agent.q.coder.inv_widths[0] == pytest.approx(1 / 0.2 if limited else 10 / math.pi)
+    resume_learner(live, out)
+    np.testing.assert_array_equal(live.agent.q.weights, state["weights"])
+    plain = build_learner(dict(LEARNER_DEFAULTS) | deployment_parameters(state)[0])
+    if limited:  # without the checkpoint's arm the tiles are not the trained ones
+        with pytest.raises(ValueError, match="was trained for another setup: tiles"):
+            resume_learner(plain, out)
 
 
 def test_train_cli_on_the_vertical_arm_reports_the_plant(tmp_path, capsys):

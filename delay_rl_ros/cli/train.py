@@ -135,10 +135,16 @@ def arm_description(args, params: dict):
             base = ArmDescription.from_yaml(args.description, base)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    if base is not None and base.n_joints != 2:
-        raise UsageError(f"the arm has {base.n_joints} joints; learner_node (and so a "
-                         "deployable checkpoint) takes 2 (core.runs.plant_arm runs any number)")
     return base
+
+
+def _plain_arm(spec) -> bool:
+    """Whether the learner parameters alone give the arm's tiles (else the checkpoint does)."""
+    from delay_rl_ros.core.live.checkpoint import same_layout
+    from delay_rl_ros.core.live.learner_parameters import LearnerParameters
+
+    params = spec.learner_params()
+    return same_layout(spec.arm(params), LearnerParameters.from_dict(params).arm())
 
 
 def learner_params(args) -> dict:
@@ -197,8 +203,8 @@ def run(args) -> int:
         from delay_rl_ros.experiments.train import check_layout
 
         try:
-            check_layout(build_learner(spec.learner_params() | {"table_size": 2**10}),
-                         description)
+            check_layout(build_learner(spec.typed_parameters(
+                spec.learner_params() | {"table_size": 2**10})), description)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
     if args.runs < 1:
@@ -216,6 +222,8 @@ def run(args) -> int:
     if args.plant != "analytic" or args.randomize or description is not None:
         arm = spec.arm(spec.learner_params())
         deploy_with = arm.learner_overrides()
+        if not _plain_arm(spec):
+            deploy_with["arm_description"] = str(args.out)  # the checkpoint records its arm
         print(f"plant {args.plant} {args.model}{' randomized' if args.randomize else ''}; "
               f"goal pose {[round(g, 4) for g in arm.goal_pose]}; deploy with the learner "
               f"parameters {json.dumps(deploy_with)}", file=words)

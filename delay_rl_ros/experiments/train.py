@@ -37,7 +37,7 @@ import numpy as np
 from delay_rl_ros.core.arm.arm_description import ArmDescription
 from delay_rl_ros.core.arm.plant import random_start_state
 from delay_rl_ros.core.live.checkpoint import arm_metadata, checkpoint_state, save_checkpoint
-from delay_rl_ros.core.live.learner_parameters import build_learner
+from delay_rl_ros.core.live.learner_parameters import LearnerParameters, build_learner
 from delay_rl_ros.core.live.live_learner import LiveLearner
 from delay_rl_ros.core.runs.arm import run_arm
 from delay_rl_ros.experiments.backends import (
@@ -100,6 +100,14 @@ class TrainSpec:
         if self.description is None:
             return dict(self.params)
         return dict(self.params) | self.description.learner_overrides()
+
+    def typed_parameters(self, params: dict[str, Any] | None = None) -> LearnerParameters:
+        """The learner's parameters (``params``, default ``learner_params()``), typed, with the
+        description's tiles (``LearnerParameters.for_arm``) when there is one."""
+        params = self.learner_params() if params is None else params
+        if self.description is None:
+            return LearnerParameters.from_dict(params)
+        return LearnerParameters.for_arm(params, self.description)
 
     def arm(self, params: dict[str, Any] | None = None) -> ArmDescription:
         """The arm trained on (``params``: the learner parameters used)."""
@@ -181,21 +189,21 @@ def _arm_kwargs(learner: LiveLearner, delays: DelayDistribution) -> dict:
 
 def check_layout(learner: LiveLearner, arm: ArmDescription) -> None:
     """The learner's Q (what training updates and learner_node deploys) must fit the
-    description: the same tile widths and torque grid; joints wrapped at 2π, or limited to a
-    range inside [−π, π] (the learner's wrap is then never crossed)."""
+    description: the same tile widths, wraps and torque grid (a learner built with
+    ``TrainSpec.typed_parameters`` has them by construction)."""
     q, want = learner.agent.q, arm.q_function(table_size=64)
+    q = getattr(q, "memoryless", q)  # the hybrid: its memoryless coding
     n = arm.n_joints
-    wraps = all(c or (lo >= -math.pi and hi <= math.pi)
-                for c, (lo, hi) in zip(arm.continuous, arm.position_ranges, strict=True))
-    same = (np.allclose(q.coder.inv_widths[:2 * n], want.coder.inv_widths[:2 * n], rtol=1e-12)
-            and np.array_equal(q.coder.periods[n:2 * n], want.coder.periods[n:2 * n])
-            and wraps and np.array_equal(q.action_grid, want.action_grid))
+    same = (q.coder.inv_widths.size >= 2 * n
+            and np.allclose(q.coder.inv_widths[:2 * n], want.coder.inv_widths[:2 * n],
+                            rtol=1e-12)
+            and np.array_equal(q.coder.periods[:2 * n], want.coder.periods[:2 * n])
+            and np.array_equal(q.action_grid, want.action_grid))
     if not same:
         raise ValueError("the arm description's tile coding (widths "
                          f"{[round(w, 4) for w in arm.state_widths()]}, ranges "
                          f"{[[round(v, 3) for v in r] for r in arm.position_ranges]}) is not "
-                         "the learner's (state_widths pi|paper, every joint wrapped at 2π): "
-                         "learner_node could not deploy the checkpoint")
+                         "the learner's: learner_node could not deploy the checkpoint")
 
 
 class PlantRunner:
@@ -274,8 +282,8 @@ def train_run(spec: TrainSpec, run: int = 0,
     """Train run ``run`` of ``spec`` chunk by chunk; ``progress(episodes, mean_return)`` after
     each; ``stop()`` True ends it early. Returns the result and the trained learner."""
     seed = spec.run_seed(run)
-    params = spec.learner_params()
-    learner = build_learner(params | {"seed": seed % 2**31})
+    learner = build_learner(spec.typed_parameters(spec.learner_params()
+                                                  | {"seed": seed % 2**31}))
     runner = PlantRunner(spec, learner)
     if spec.description is not None:
         check_layout(learner, runner.arm)

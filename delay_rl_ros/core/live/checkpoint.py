@@ -153,26 +153,29 @@ def load_agent_checkpoint(path: Path, agent, trust_pickle: bool = False) -> dict
 
 
 # ------------------------------------------------------------------------- what it was for
-def policy_metadata(params: dict[str, Any]) -> dict[str, Any]:
-    """What a policy trained with the learner parameters ``params`` is for: the entries that
-    fix the meaning of its weights and of its task (``check_compatible`` compares them)."""
+def policy_metadata(params) -> dict[str, Any]:
+    """What a policy trained with the learner parameters ``params`` (a ``LearnerParameters`` or
+    a mapping of them) is for: the entries that fix the meaning of its weights and of its task
+    (``check_compatible`` compares them), the joints and tiles its arm description gives."""
     from delay_rl_ros.core.learning.agents import Method
-    from delay_rl_ros.core.live.learner_parameters import ARM_FIELDS, learner_torque_grid
+    from delay_rl_ros.core.live.learner_parameters import ARM_FIELDS, LearnerParameters
 
-    method = Method.parse(params["algorithm"])
+    p = LearnerParameters.from_dict(params)
+    method = Method.parse(p.algorithm)
+    arm = p.arm()
     return {
         "method": method.name,
-        "arm": dict(zip(ARM_FIELDS, (float(v) for v in params["identify_arm"]), strict=True)),
-        "torque_grid": learner_torque_grid(params).tolist(),
-        "h": float(params["control_period"]),
-        "goal_protocol": "absorbing" if params["end_on_goal"] else "hold",
-        "goal_region": [float(params["goal_angle"]), float(params["goal_velocity"])],
-        "goal_pose": [float(v) for v in params.get("goal_pose") or ()]
-        or [0.0] * len(params["joint_names"]),
-        "joint_names": [str(n) for n in params["joint_names"]],
-        "table_size": int(params["table_size"]),
-        "state_widths": str(params["state_widths"]),
-        "augment_steps": int(params["augment_steps"]) if method.augmented else 0,
+        "arm": dict(zip(ARM_FIELDS, p.identify_arm, strict=True)),
+        "torque_grid": arm.torque_grid().tolist(),
+        "h": p.control_period,
+        "goal_protocol": "absorbing" if p.end_on_goal else "hold",
+        "goal_region": [p.goal_angle, p.goal_velocity],
+        "goal_pose": list(p.goal_pose) or [0.0] * p.n_joints,
+        "joint_names": list(p.joint_names),
+        "table_size": p.table_size,
+        "state_widths": p.state_widths,
+        "augment_steps": p.augment_steps if method.augmented else 0,
+        "tiles": {"widths": list(arm.state_widths()), "wrapped": list(arm.continuous)},
     }
 
 
@@ -183,6 +186,7 @@ _PARAMETER_OF = {
     "goal_region": "goal_angle/goal_velocity", "goal_pose": "goal_pose",
     "joint_names": "joint_names",
     "table_size": "table_size", "state_widths": "state_widths", "augment_steps": "augment_steps",
+    "tiles": "arm_description",
 }
 
 
@@ -252,16 +256,41 @@ def describe_arm(meta: dict[str, Any] | None) -> str:
             f"randomize {'on' if on else 'off'}")
 
 
-def deployment_parameters(state: dict) -> tuple[dict[str, Any], dict[str, Any]]:
+def checkpoint_arm(state: dict):
+    """The ``ArmDescription`` a checkpoint records (``trained_for``'s ``arm_description``, or
+    ``trained_offline``'s); None when it records none. A malformed record is a ValueError."""
+    from delay_rl_ros.core.arm.arm_description import ArmDescription
+
+    meta = _trained_for(state)
+    desc = meta.get("arm_description") if isinstance(meta, dict) else None
+    offline = state.get("trained_offline")
+    if not isinstance(desc, dict) and isinstance(offline, dict):
+        desc = offline.get("arm_description")
+    if not isinstance(desc, dict):
+        return None
+    return ArmDescription.from_dict(desc)
+
+
+def deployment_parameters(state: dict, path: str | Path | None = None
+                          ) -> tuple[dict[str, Any], dict[str, Any]]:
     """What a checkpoint written by ``train arm`` needs where it is deployed: the learner
     parameters its ``trained_for`` compares (``trained_offline.params``'s) and, for a policy
     trained on a MuJoCo model, sim_node's ``plant``, ``model``, ``joints`` and
-    ``start_distribution: model``. ``({}, {})`` for a checkpoint that does not say."""
+    ``start_distribution: model``. ``({}, {})`` for a checkpoint that does not say. With its
+    ``path``, an arm whose tiles the parameters alone do not give (limited joints, other
+    ranges) is deployed by ``arm_description: <the checkpoint>``."""
     offline = state.get("trained_offline")
     if not isinstance(offline, dict) or not isinstance(offline.get("params"), dict):
         return {}, {}
     names = {n for v in _PARAMETER_OF.values() for n in v.split("/")}
     learner = {k: v for k, v in offline["params"].items() if k in names}
+    if path is not None and not learner.get("arm_description"):
+        from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, LearnerParameters
+
+        arm = checkpoint_arm(state)
+        plain = LearnerParameters.from_dict(LEARNER_DEFAULTS | learner).arm()
+        if arm is not None and not same_layout(arm, plain):
+            learner["arm_description"] = str(Path(path).resolve())
     plant = offline.get("plant") or {}
     sim: dict[str, Any] = {}
     if isinstance(plant, dict) and plant.get("plant") == "mujoco":
@@ -272,6 +301,13 @@ def deployment_parameters(state: dict) -> tuple[dict[str, Any], dict[str, Any]]:
         if plant.get("joints"):
             sim["joints"] = [str(j) for j in plant["joints"]]
     return learner, sim
+
+
+def same_layout(a, b) -> bool:
+    """Whether two arm descriptions give the same Q layout (tiles, wraps, grid)."""
+    return (a.joints == b.joints and _same(a.state_widths(), b.state_widths())
+            and a.continuous == b.continuous
+            and _same(a.torque_grid().tolist(), b.torque_grid().tolist()))
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -315,6 +351,11 @@ def check_compatible(meta: dict[str, Any] | None, params: dict[str, Any],
     if not isinstance(meta, dict):
         raise ValueError(f"{where}: trained_for is not a mapping")
     want = policy_metadata(params)
+    joints = meta.get("joint_names")
+    if joints is not None and not _same(joints, want["joint_names"]):
+        raise ValueError(f"{where} was trained for another setup: joint_names {_short(joints)} "
+                         f"(this learner: {_short(want['joint_names'])}); a checkpoint deploys "
+                         "only on the joints it was trained for (joint_names, arm_description)")
     diffs = [f"{key} {_short(meta[key])} (this learner: {_short(value)}, "
              f"parameter {_PARAMETER_OF[key]})"
              for key, value in want.items() if key in meta and not _same(meta[key], value)]
@@ -375,7 +416,10 @@ def checkpoint_state(learner, weights_out=None) -> dict:
     state = learner.agent.state_dict(weights_out) | {"episode": learner.episode}
     params = learner_parameters_of(learner)
     if params is not None:
-        state["trained_for"] = policy_metadata(params) | (getattr(learner, "arm", None) or {})
+        arm = getattr(learner, "arm", None)
+        if not arm and params.get("arm_description"):  # a live arm of its own: say which
+            arm = {"arm_description": arm_metadata(params.arm())["arm_description"]}
+        state["trained_for"] = policy_metadata(params) | (arm or {})
     if getattr(learner, "trained_offline", None):
         state["trained_offline"] = learner.trained_offline
     return state

@@ -39,7 +39,7 @@ class InputError(ValueError):
 
 
 class JointStateReader:
-    """``(φ1, φ2, φ̇1, φ̇2)`` in ``joint_names`` order from a JointState's fields.
+    """``(φ1, …, φn, φ̇1, …, φ̇n)`` in ``joint_names`` order from a JointState's fields.
 
     With names, the arrays must have one entry per name (the JointState convention) and the
     names must hold each of ``joint_names`` once; without names the arrays are in
@@ -55,10 +55,10 @@ class JointStateReader:
         self.joint_names = list(joint_names)
         self.estimate_velocity = estimate_velocity
         self._seen: list[str] = []
-        self._order = tuple(range(len(self.joint_names)))
+        self._order = self._identity = tuple(range(len(self.joint_names)))
 
     def read(self, names: Sequence[str], position: Sequence[float],
-             velocity: Sequence[float]) -> tuple[float, float, float, float]:
+             velocity: Sequence[float]) -> tuple[float, ...]:
         n = len(names) if names else len(self.joint_names)
         no_velocity = self.estimate_velocity and len(velocity) == 0
         if len(position) != n or (len(velocity) != n and not no_velocity):
@@ -67,7 +67,7 @@ class JointStateReader:
                 raise InputError(f"joint_states needs one position and one velocity (or no "
                                  f"velocities) {what}")
             raise InputError(f"joint_states needs one position and one velocity {what}")
-        i, j = 0, 1
+        order = self._identity  # no names: the arrays are in joint_names order
         if names:
             if names != self._seen:
                 listed = list(names)
@@ -76,12 +76,12 @@ class JointStateReader:
                                      f"{self.joint_names} once")
                 self._seen, self._order = listed, tuple(listed.index(n) for n in
                                                         self.joint_names)
-            i, j = self._order
+            order = self._order
+        q = tuple(position[k] for k in order)
         if self.estimate_velocity:
-            return self._positions_checked(position[i], position[j],
-                                           *((math.nan, math.nan) if no_velocity
-                                             else (velocity[i], velocity[j])))
-        x = (position[i], position[j], velocity[i], velocity[j])
+            v = (math.nan,) * len(order) if no_velocity else tuple(velocity[k] for k in order)
+            return self._positions_checked(q, v)
+        x = q + tuple(velocity[k] for k in order)
         for v in x:
             if not math.isfinite(v):
                 raise InputError("joint_states contains NaN or inf")
@@ -98,20 +98,19 @@ class JointStateReader:
         return out if all(math.isfinite(v) for v in out) else None
 
     @staticmethod
-    def _positions_checked(q1: float, q2: float, v1: float, v2: float
-                           ) -> tuple[float, float, float, float]:
+    def _positions_checked(q: tuple[float, ...], v: tuple[float, ...]) -> tuple[float, ...]:
         """Positions finite and bounded; velocities bounded or NaN (to be estimated)."""
-        for q in (q1, q2):
-            if not math.isfinite(q):
+        for p in q:
+            if not math.isfinite(p):
                 raise InputError("joint_states position is NaN or inf")
-            if abs(q) > MAX_ABS_STATE:
+            if abs(p) > MAX_ABS_STATE:
                 raise InputError(f"joint_states value beyond ±{MAX_ABS_STATE:g}")
-        for v in (v1, v2):
-            if math.isinf(v):
+        for w in v:
+            if math.isinf(w):
                 raise InputError("joint_states contains NaN or inf")
-            if abs(v) > MAX_ABS_STATE:
+            if abs(w) > MAX_ABS_STATE:
                 raise InputError(f"joint_states value beyond ±{MAX_ABS_STATE:g}")
-        return q1, q2, v1, v2
+        return q + v
 
 
 ACCEPT = "accept"

@@ -163,11 +163,12 @@ class JointStateFilter:
             v_out.append(v)
         return q_out, v_out
 
-    def state(self, stamp: float, x: Sequence[float]) -> tuple[float, float, float, float]:
-        """The learner's ``(φ1, φ2, φ̇1, φ̇2)`` from ``JointStateReader.read``'s output (NaN
-        velocities where none was sent)."""
-        q, v = self.update(stamp, x[:2], x[2:])
-        return q[0], q[1], v[0], v[1]
+    def state(self, stamp: float, x: Sequence[float]) -> tuple[float, ...]:
+        """The learner's ``(φ1, …, φn, φ̇1, …, φ̇n)`` from ``JointStateReader.read``'s output
+        (NaN velocities where none was sent)."""
+        n = len(self.estimators)
+        q, v = self.update(stamp, x[:n], x[n:])
+        return (*q, *v)
 
 
 def continuous_flags(joint_names: Sequence[str], continuous_joints: Sequence[str]

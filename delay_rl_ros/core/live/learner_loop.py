@@ -236,7 +236,7 @@ class LearnerLoop:
             self.last_state_wall = self.io.wall()
         raw = x  # the identifier fits the positions as the hardware reports them
         if self.filter is not None:
-            missing = not (math.isfinite(x[2]) and math.isfinite(x[3]))
+            missing = not all(math.isfinite(v) for v in x[len(x) // 2:])
             x = self.filter.state(stamp, x)
             if missing and not self.filter.ready:
                 out.drops.append("joint_states velocity not yet estimable (a first position)")
@@ -313,7 +313,7 @@ class LearnerLoop:
     def _identify(self, stamp: float, x, effort) -> None:
         """A state to the delay identification: positions as reported, the velocity only where
         the hardware measured it (not estimated), the effort where it is reported."""
-        velocity = x[2:] if all(math.isfinite(v) for v in x[2:]) else None
+        velocity = x[len(x) // 2:] if all(math.isfinite(v) for v in x[len(x) // 2:]) else None
         for res in self.learner.measurement(stamp, x, velocity, self.reader.pick(effort)):
             if res.effect_time is not None:
                 self.out.identified.append((round(res.stamp * NS), round(res.effect_time * NS)))

@@ -222,6 +222,20 @@ class LearnerParameters:
             raise ValueError(f"learner parameter '{unknown[0]}' does not exist")
         return cls(**dict(values))
 
+    @classmethod
+    def for_arm(cls, values: Any, arm) -> LearnerParameters:
+        """The parameters for an ``ArmDescription`` given in code (``train arm``'s: a model's,
+        a YAML over it): its joints, grid and goal region replace the parameters', and its
+        tiles are the learner's. Not a parameter itself: a checkpoint records the arm, and
+        deploys it by ``arm_description: <the checkpoint>``."""
+        plain = dict(values.as_dict() if isinstance(values, LearnerParameters) else values)
+        paper = (1 / 12,) * arm.n_joints + (1 / 6,) * arm.n_joints
+        widths = "paper" if tuple(arm.tile_widths) == paper else "pi"  # what it says of them
+        plain |= arm.learner_overrides() | {"arm_description": "", "state_widths": widths}
+        params = cls.from_dict(plain)
+        object.__setattr__(params, "_arm", arm)
+        return params
+
     def as_dict(self) -> dict[str, Any]:
         """Plain data (lists, as the node declares them): YAML, JSON, checkpoints."""
         return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v
