@@ -274,7 +274,7 @@ def _state_lookup(run: RunStreams):
         if i is None:
             return None
         row = x[i].tolist()
-        return names, row[:2], row[2:], effort[i].tolist()
+        return names, row[:len(names)], row[len(names):], effort[i].tolist()
     return state_of
 
 

@@ -88,7 +88,7 @@ def _empty(shape=(0,), dtype=np.float64) -> np.ndarray:
 class RunStreams:
     """The streams of one run, each sorted by log time (ns).
 
-    ``js_x`` are ``[φ1, φ2, φ̇1, φ̇2]`` in ``joint_names`` order (NaN where a message lacks
+    ``js_x`` are ``[φ1, …, φn, φ̇1, …, φ̇n]`` in ``joint_names`` order (NaN where a message lacks
     them); ``stop_*`` are the learner's zero-torque safety commands (``frame_id``
     ``ZERO_TORQUE_FRAME``), apart from ``cmd_*``, its answers to observations; ``*_stamp``
     are header stamps in ns; ``echo_ref`` is the echoed command stamp,
@@ -166,7 +166,7 @@ class _Decoder:
 
 def _order_of(names: tuple[str, ...], joint_names: tuple[str, ...]) -> list[int] | None:
     if not names:
-        return [0, 1]
+        return list(range(len(joint_names)))
     try:
         return [names.index(n) for n in joint_names]
     except ValueError:
@@ -242,14 +242,15 @@ def read_run(reader: BagReader, topics: RunTopics | None = None,
                      topic_seq=topic_seq, extra=extra)
 
     stops: list[bool] = []
+    n_joints = len(joint_names)
 
     def joint_rows(msgs, want_state: bool):
         n = len(msgs)
         stops.clear()
         log = np.empty(n, np.int64)
         stamp = np.empty(n, np.int64)
-        x = np.full((n, 4), np.nan)
-        eff = np.full((n, 2), np.nan)
+        x = np.full((n, 2 * n_joints), np.nan)
+        eff = np.full((n, n_joints), np.nan)
         valid = np.zeros(n, bool)
         cache: dict[tuple, list[int] | None] = {}
         for i, m in enumerate(msgs):
@@ -262,12 +263,13 @@ def read_run(reader: BagReader, topics: RunTopics | None = None,
                 order = cache[d.name] = _order_of(d.name, joint_names)
             if order is None:
                 continue
-            if want_state and len(d.position) == 2 and len(d.velocity) == 2:
-                x[i] = (d.position[order[0]], d.position[order[1]], d.velocity[order[0]],
-                        d.velocity[order[1]])
+            m = len(d.name) if d.name else n_joints  # one entry per name (or per joint)
+            if want_state and len(d.position) == m and len(d.velocity) == m:
+                x[i, :n_joints] = [d.position[k] for k in order]
+                x[i, n_joints:] = [d.velocity[k] for k in order]
                 valid[i] = True
-            if len(d.effort) == 2:
-                eff[i] = (d.effort[order[0]], d.effort[order[1]])
+            if len(d.effort) == m:
+                eff[i] = [d.effort[k] for k in order]
                 if not want_state:
                     valid[i] = True
         return log, stamp, x, eff, valid

@@ -73,8 +73,8 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
               ) -> FineTuneResult:
     """Run the learner (``params``: learner_node parameters over the defaults, e.g.
     ``{"train": True, "epsilon": 0.02}``) resumed from ``checkpoint`` (None: fresh weights)
-    for ``seconds`` of plant time on ``engine`` (a two-joint ``PlantEngine``), or until
-    ``max_episodes`` episodes ended (0: no limit); ``sensors``: what the encoders report
+    for ``seconds`` of plant time on ``engine`` (a ``PlantEngine`` of the learner's joints), or
+    until ``max_episodes`` episodes ended (0: no limit); ``sensors``: what the encoders report
     (noise, quantization; None: the true state), drawn from their own random stream so that
     every policy run with the same ``seed`` sees the same start states; ``save_to``: write the
     learner's checkpoint there at the end (as the node does at shutdown); ``description``: draw
@@ -99,13 +99,14 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
               if sensors is not None else None)
     h_ns = round(learner.config.h * NS)
     names = list(p["joint_names"])
+    n = len(names)
     t0 = clock[0]
     end = t0 + round(seconds * NS)
 
     def start() -> np.ndarray:
         if description is not None:
             return description.start_states(1, rng)[0]
-        return np.r_[rng.uniform(-math.pi, math.pi, 2), 0.0, 0.0]
+        return np.r_[rng.uniform(-math.pi, math.pi, n), np.zeros(n)]
 
     plant = EventDrivenPlant(engine, start(), t0, None)
     events: list = []
@@ -127,7 +128,7 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
                  (stamp, learner.grid[action].copy()))
         sent.clear()
         if out.zero_torque:
-            plant.command(clock[0], np.zeros(2))
+            plant.command(clock[0], np.zeros(n))
         for _episode, ret, goal in out.episodes:
             returns.append(ret)
             goals.append(goal)
@@ -147,9 +148,9 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
                 continue
             s = plant.advance_to(t_ns)
             if sensor is None:
-                loop.state(t_ns, names, s.x[:2].tolist(), s.x[2:].tolist())
+                loop.state(t_ns, names, s.x[:n].tolist(), s.x[n:].tolist())
             else:
-                loop.state(t_ns, names, *sensor.measure(s.x[:2], s.positions, s.x[2:]))
+                loop.state(t_ns, names, *sensor.measure(s.x[:n], s.positions, s.x[n:]))
             push(t_ns + h_ns, 2, "tick")
         else:  # the command acts now, and its echo reaches the learner
             stamp, torque = payload

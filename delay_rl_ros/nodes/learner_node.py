@@ -50,6 +50,7 @@ from delay_rl_ros.core.live.learner_loop import ZERO_TORQUE_FRAME, LoopIO
 from delay_rl_ros.core.live.learner_parameters import (
     LEARNER_PARAMETERS,
     LIVE_LEARNER_PARAMETERS,
+    LearnerParameters,
     build_loop,
     warm_up,
 )
@@ -78,7 +79,9 @@ class LearnerNode(DelayRlNode):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__("learner_node", **node_kwargs)  # kwargs: context, overrides (bench)
-        p = self.declare(LEARNER_PARAMETERS, LIVE_LEARNER_PARAMETERS)
+        # one typed, validated set (a bad one: one line, exit 2); an arm_description supplies
+        # the joints, grid and goal, so everything below reads them from here
+        p = LearnerParameters.from_dict(self.declare(LEARNER_PARAMETERS, LIVE_LEARNER_PARAMETERS))
         self._clock = self.get_clock()
         # the same construction as learn-from-bag: build_loop
         self.loop = build_loop(p, LoopIO(node_clock_ns=lambda: self._clock.now().nanoseconds,

@@ -38,7 +38,7 @@ from delay_rl_ros.bag import BagWriter, qos_profile_dict
 from delay_rl_ros.core.envs.two_link_arm import PAPER_DELAY
 
 NS = 1_000_000_000
-JOINTS = ("joint1", "joint2")
+JOINTS = ("joint1", "joint2")  # the paper arm's (the default joint_names)
 
 _RELIABLE = [qos_profile_dict("unknown", 0, "reliable", "volatile")]
 _BEST_EFFORT = [qos_profile_dict("unknown", 0, "best_effort", "volatile")]
@@ -94,7 +94,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
                    late_joint_states: float = 0.0, executor_window: float = 0.0,
                    late_effects: float = 0.0, recorder_jitter: float = 0.0,
                    journal: bool = True, compression: str = "zstd",
-                   diagnostics: bool = True) -> SimulatedRun:
+                   diagnostics: bool = True, integrate=None) -> SimulatedRun:
     """Run the stack's message flow for ``duration`` s of plant time and record it as a bag.
 
     The learner is ``learner_node``'s own ``LearnerLoop``, its clocks the simulated time.
@@ -113,7 +113,9 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
     command up turns on fractions of a millisecond; ``recorder_jitter``: the recorder gets each
     of the learner's messages up to this much later than it was sent. ``journal``: record
     ``learner/journal`` as the node does (False: a bag of a node from before it did).
-    ``params`` are learner_node parameters (defaults: the node's, seed = ``seed``).
+    ``params`` are learner_node parameters (defaults: the node's, seed = ``seed``); their
+    ``joint_names`` are the plant's joints. ``integrate(x, torque, dt)``: the plant (None: the
+    paper's two-link arm, ``TwoLinkArm.integrate``; another arm needs its own).
     """
     from delay_rl_ros.analysis.cdr import encode_int64_array
     from delay_rl_ros.core.envs.two_link_arm import TwoLinkArm
@@ -137,7 +139,9 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
     h = learner.config.h
     h_ns = round(h * NS)
     rng = np.random.default_rng(seed + 1)
-    arm = TwoLinkArm()
+    integrate = integrate or TwoLinkArm().integrate
+    joint = list(p["joint_names"])
+    n = len(joint)
     record_drop = dict(record_drop or {})
     folder = Path(folder)
     out: list[tuple[int, int, str, bytes, int]] = []  # (log, order, topic, data, publish)
@@ -155,8 +159,8 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
         out.append((int(log_ns), order[0], topic, data, int(publish_ns or log_ns), seq[topic]))
 
     def start_state() -> np.ndarray:
-        x = np.zeros(4)
-        x[:2] = rng.uniform(-math.pi, math.pi, 2)
+        x = np.zeros(2 * n)
+        x[:n] = rng.uniform(-math.pi, math.pi, n)
         return x
 
     # event heap: (time_ns, priority, counter, kind, payload)
@@ -189,7 +193,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
             command(stamp_ns, grid[action], now_ns, True)
         sent_commands.clear()
         if o.zero_torque:
-            command(now_ns, np.zeros(2), now_ns, False)
+            command(now_ns, np.zeros(n), now_ns, False)
         for s_ns, eff in o.effective:
             emit("/learner/effective_action", out_ns + skew(),
                  encode_joint_state(s_ns, joint, (), (), eff.tolist()), now_ns)
@@ -207,7 +211,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
         o.clear()
 
     x = start_state()
-    torque = np.zeros(2)
+    torque = np.zeros(n)
     t_plant = start_ns
     end_ns = start_ns + round(duration * NS)
     k = 0
@@ -216,12 +220,11 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
     true_delays: list[float] = []
     late_count = echoes_dropped = 0
     next_diag = start_ns + NS
-    joint = list(JOINTS)
 
     def advance(t_ns: int) -> None:
         nonlocal x, t_plant
         if t_ns > t_plant:
-            x = arm.integrate(x, torque, (t_ns - t_plant) / NS)
+            x = integrate(x, torque, (t_ns - t_plant) / NS)
             t_plant = t_ns
 
     while events:
@@ -230,7 +233,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
             if t_ns > end_ns:
                 continue
             advance(t_ns)
-            data = encode_joint_state(t_ns, joint, x[:2].tolist(), x[2:].tolist(),
+            data = encode_joint_state(t_ns, joint, x[:n].tolist(), x[n:].tolist(),
                                       torque.tolist())
             arrive = t_ns + round(transport * NS)
             late = bool(late_joint_states) and rng.random() < late_joint_states
@@ -243,7 +246,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
             stamp_ns, xs, effort = payload
             clock[0] = t_ns
             c0 = time.perf_counter()
-            loop.state(stamp_ns, joint, xs[:2].tolist(), xs[2:].tolist(), effort.tolist())
+            loop.state(stamp_ns, joint, xs[:n].tolist(), xs[n:].tolist(), effort.tolist())
             learner_s += time.perf_counter() - c0
             publish_outbox(clock[0])
         elif kind == "effect":
@@ -276,7 +279,7 @@ def simulate_stack(folder: str | Path, duration: float, *, delay: float = PAPER_
         elif kind == "reset":
             advance(t_ns)
             x = start_state()
-            torque = np.zeros(2)
+            torque = np.zeros(n)
             clock[0] = max(clock[0], t_ns)
             loop.reset_result(RESET_DONE)
             publish_outbox(clock[0])

@@ -1,0 +1,164 @@
+"""Any number of joints through the learner path (issue 28, item 1), offline: the live loop, its
+checkpoint, learn-from-bag and train arm + fine-tuning, each with 1 and 3 joints (2 joints are
+the paper's arm, tested everywhere else bit for bit)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_arm_description import chain_mjcf
+
+from delay_rl_ros.core.live.checkpoint import (
+    checkpoint_state,
+    load_checkpoint,
+    resume_learner,
+    save_checkpoint,
+)
+from delay_rl_ros.core.live.learner_loop import LoopIO
+from delay_rl_ros.core.live.learner_parameters import (
+    LEARNER_DEFAULTS,
+    build_learner,
+    build_loop,
+    load_learner_parameters,
+)
+
+NS = 1_000_000_000
+H_NS = 50_000_000
+
+
+def _params(n: int, **more) -> dict:
+    return load_learner_parameters(overrides={
+        "joint_names": [f"j{i}" for i in range(n)], "torque_limits": [1.0] * n,
+        "torque_steps": 3, "table_size": 2**12, "seed": 5, "reset_service": "",
+        "episode_duration": 0.5} | more)[0]
+
+
+def toy_plant(x: np.ndarray, torque: np.ndarray, dt: float) -> np.ndarray:
+    """n decoupled damped unit inertias: q̈ = τ − 0.5 q̇ (exact for constant τ over dt)."""
+    n = x.size // 2
+    q, v = x[:n], x[n:]
+    decay = np.exp(-0.5 * dt)
+    v_end = 2.0 * torque + (v - 2.0 * torque) * decay
+    q_end = q + 2.0 * torque * dt + (v - 2.0 * torque) * (1.0 - decay) / 0.5
+    return np.r_[(q_end + np.pi) % (2 * np.pi) - np.pi, v_end]
+
+
+def _drive(loop, steps: int, n: int, seed: int = 0) -> list[int]:
+    """The loop on the toy plant: each command echoed 0.74 h after its state."""
+    rng = np.random.default_rng(seed)
+    clock, sent = loop.io.node_clock_ns, []
+    x = np.r_[rng.uniform(-3, 3, n), np.zeros(n)]
+    torque = np.zeros(n)
+    names = [f"j{i}" for i in range(n)]
+    for k in range(steps):
+        t = NS + k * H_NS
+        clock.t = t
+        loop.state(t, names, x[:n].tolist(), x[n:].tolist())
+        if loop.io.sent:
+            stamp, action = loop.io.sent.pop()
+            sent.append(action)
+            clock.t = stamp + round(0.74 * H_NS)
+            x = toy_plant(x, torque, 0.74 * H_NS / NS)
+            torque = loop.learner.grid[action]
+            loop.echo(stamp, clock.t)
+            x = toy_plant(x, torque, 0.26 * H_NS / NS)
+        else:
+            x = toy_plant(x, torque, H_NS / NS)
+        if loop.out.reset:
+            x = np.r_[rng.uniform(-3, 3, n), np.zeros(n)]
+            torque = np.zeros(n)
+            loop.reset_result(0)
+        loop.out.clear()
+    return sent
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = NS
+
+    def __call__(self) -> int:
+        return self.t
+
+
+def _loop(params: dict):
+    clock, sent = _Clock(), []
+    loop = build_loop(params, LoopIO(node_clock_ns=clock, send=lambda s, a, *t: sent.append(
+        (s, a)), wall=lambda: clock.t / NS, perf=lambda: clock.t / NS))
+    loop.io.sent = sent
+    return loop
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_the_live_loop_learns_an_n_joint_arm_and_its_checkpoint_resumes(tmp_path, n):
+    params = _params(n)
+    loop = _loop(params)
+    assert loop.learner.grid.shape == (3 ** n, n)
+    sent = _drive(loop, 60, n)
+    learner = loop.learner
+    assert len(sent) >= 50 and learner.update_count > 30 and learner.episode >= 4
+    assert np.count_nonzero(learner.agent.q.weights) > 0
+    assert not loop.out.drops
+    path = tmp_path / "n.ckpt"
+    save_checkpoint(path, checkpoint_state(learner))
+    state = load_checkpoint(path)
+    assert state["trained_for"]["joint_names"] == [f"j{i}" for i in range(n)]
+    again = build_learner(params)
+    resume_learner(again, path)
+    np.testing.assert_array_equal(again.agent.q.weights, learner.agent.q.weights)
+    with pytest.raises(ValueError, match="deploys only on the joints it was trained for") as err:
+        resume_learner(build_learner(dict(LEARNER_DEFAULTS) | {"table_size": 2**12}), path)
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_a_state_of_other_joints_is_dropped_not_fatal(n):
+    loop = _loop(_params(n))
+    loop.state(NS, ["j0"] * 2, [0.0, 0.0], [0.0, 0.0])  # duplicate names, not the joints
+    loop.state(NS + H_NS, [f"j{i}" for i in range(n)], [0.0] * (n + 1), [0.0] * n)
+    assert len(loop.out.drops) == 2 and not loop.io.sent
+    loop.out.clear()
+    loop.state(NS + 2 * H_NS, [f"j{i}" for i in range(n)], [0.1] * n, [0.0] * n)
+    assert len(loop.io.sent) == 1 and not loop.out.drops
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_learning_from_the_bag_of_an_n_joint_run_equals_the_live_learner(tmp_path, n):
+    from delay_rl_ros.analysis.learn_from_bag import learn_from_bag
+    from delay_rl_ros.bench.speed.bags import simulate_stack
+
+    params = _params(n, episode_duration=1.0)
+    sim = simulate_stack(tmp_path / "run", 6.0, seed=5, params=params, integrate=toy_plant,
+                         diagnostics=False)
+    learner, report = learn_from_bag(tmp_path / "run", params, tmp_path / "out.ckpt")
+    assert sim.learner.agent.updates > 80
+    np.testing.assert_array_equal(learner.agent.q.weights, sim.learner.agent.q.weights)
+    assert report.updates == sim.learner.agent.updates
+    assert learner.episode == sim.learner.episode
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_train_arm_checkpoint_of_an_n_joint_model_fine_tunes(tmp_path, n):
+    pytest.importorskip("mujoco")
+    from delay_rl_ros.core.arm.arm_description import ArmDescription
+    from delay_rl_ros.core.live.checkpoint import deployment_parameters
+    from delay_rl_ros.core.plants import make_engine
+    from delay_rl_ros.experiments.delays import constant_delay
+    from delay_rl_ros.experiments.fine_tune import fine_tune
+    from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
+
+    model = tmp_path / "chain.xml"
+    model.write_text(chain_mjcf(n, limited=n == 1))
+    desc = ArmDescription.from_engine(make_engine("mujoco", str(model)), torque_steps=3)
+    spec = TrainSpec(dict(LEARNER_DEFAULTS) | {"table_size": 2**12, "torque_steps": 3},
+                     constant_delay(0.037), episodes=4, eval_episodes=2, plant="mujoco",
+                     model=str(model), description=desc)
+    result, learner = train_run(spec)
+    path = tmp_path / "chain.ckpt"
+    save_checkpoint(path, checkpoint_of(learner, spec, result))
+    deploy, sim = deployment_parameters(load_checkpoint(path), path)
+    assert deploy["joint_names"] == [f"j{i}" for i in range(n)]
+    assert bool(deploy.get("arm_description")) == (n == 1)  # limited: the checkpoint's tiles
+    r = fine_tune(deploy | {"train": True, "epsilon": 0.05, "reset_service": ""}, path, 6.0,
+                  make_engine("mujoco", str(model)), description=desc)
+    assert np.array_equal(r.weights_before, learner.agent.q.weights)
+    assert r.updates_after - r.updates_before > 50 and len(r.returns) >= 1
