@@ -165,9 +165,11 @@ def test_a_checkpoint_for_other_joints_is_refused_in_one_line_naming_them(joints
         check_compatible(policy_metadata(SMALL), SMALL | {"joint_names": joints,
                                                           "torque_limits": limits})
     message = str(err.value)
-    assert f"joint_names [joint1, joint2] (this learner: [{', '.join(joints)}])" in message
+    assert f"joint_names [joint1, joint2] (this learner: [{', '.join(joints)}]" in message
     assert "deploys only on the joints it was trained for" in message
-    assert "\n" not in message and "torque_grid" not in message
+    assert "\n" not in message
+    if len(joints) != 2:  # the grid, the pose and the tiles differ with the joint count
+        assert "torque_grid" not in message and "tiles" not in message
 
 
 def test_the_checkpoint_records_its_joints_and_tiles():

@@ -154,6 +154,11 @@ def learner_params(args) -> dict:
         load_learner_parameters,
     )
 
+    if args.method:
+        try:
+            Method.parse(args.method)
+        except ValueError as exc:
+            raise UsageError(f"--method: {exc}") from None
     overrides = command_line_overrides(args.method, args.param)
     if args.table_size is not None:
         if args.table_size < 1:

@@ -352,15 +352,20 @@ def check_compatible(meta: dict[str, Any] | None, params: dict[str, Any],
         raise ValueError(f"{where}: trained_for is not a mapping")
     want = policy_metadata(params)
     joints = meta.get("joint_names")
-    if joints is not None and not _same(joints, want["joint_names"]):
+    hint = ("; a checkpoint deploys only on the joints it was trained for (joint_names, "
+            "arm_description)")
+    if isinstance(joints, list) and len(joints) != len(want["joint_names"]):
+        # another number of joints: the grid, the pose and the tiles differ with it
         raise ValueError(f"{where} was trained for another setup: joint_names {_short(joints)} "
-                         f"(this learner: {_short(want['joint_names'])}); a checkpoint deploys "
-                         "only on the joints it was trained for (joint_names, arm_description)")
+                         f"(this learner: {_short(want['joint_names'])}){hint}")
+    want = dict(sorted(want.items(), key=lambda kv: kv[0] != "joint_names"))  # joints first
     diffs = [f"{key} {_short(meta[key])} (this learner: {_short(value)}, "
              f"parameter {_PARAMETER_OF[key]})"
              for key, value in want.items() if key in meta and not _same(meta[key], value)]
     if diffs:
-        raise ValueError(f"{where} was trained for another setup: {'; '.join(diffs)}")
+        other_joints = joints is not None and not _same(joints, want["joint_names"])
+        raise ValueError(f"{where} was trained for another setup: {'; '.join(diffs)}"
+                         f"{hint if other_joints else ''}")
     return arm_notes(meta, arm)
 
 
