@@ -30,6 +30,9 @@
     augment_steps: 1            # previous actions in the state of SARSA(λ)+aug
     state_widths: "pi"          # pi: π/10 rad, π rad/s | paper: 1/12 rad, 1/6 rad/s
     table_size: 4194304         # tile-coding hash table (2^22 weights)
+    arm_description: ""         # the arm: an arm_description YAML, a MuJoCo model, or a checkpoint
+    #                           # (its arm; what train arm says to deploy with); "": the paper's
+    #                           # arm shape from joint_names, torque_limits/steps, goal_*, state_widths
     joint_names: ["joint1", "joint2"]
     torque_limits: [1.5, 1.0]   # torque grid range per joint, ±Nm (the paper's arm)
     torque_steps: 5             # torques per joint: 5 × 5 = 25 actions

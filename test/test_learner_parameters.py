@@ -103,3 +103,49 @@ def test_every_default_has_one_source():
     args = parser.parse_args(["analyze", "bag", "--out", "x"])
     assert args.echo_timeout == LEARNER_DEFAULTS["echo_timeout"] == config.echo_timeout
     assert args.delay_window == LEARNER_DEFAULTS["delay_window"] == config.delay_window
+
+
+def test_the_shipped_yaml_holds_every_parameter_with_its_default():
+    """config/learner_node.yaml lists every parameter at its default (the empty typed lists,
+    which YAML cannot type, are commented there)."""
+    import yaml
+
+    shipped = yaml.safe_load(open("config/learner_node.yaml"))["/**"]["ros__parameters"]
+    unset = {k for k, v in LEARNER_PARAMETERS.items() if getattr(v[0], "ros_type", None)}
+    assert set(shipped) == set(LEARNER_DEFAULTS) - unset
+    assert all(shipped[k] == LEARNER_DEFAULTS[k] for k in shipped)
+
+
+def test_the_typed_set_round_trips_and_is_typed():
+    p = LearnerParameters.from_dict({"alpha": 1, "torque_limits": [2, 1],
+                                     "joint_names": ["a", "b"]})
+    assert p.alpha == 1.0 and isinstance(p.alpha, float)
+    assert p.torque_limits == (2.0, 1.0) and p.joint_names == ("a", "b")
+    assert LearnerParameters.from_dict(p.as_dict()) == p
+    assert p.as_dict()["torque_limits"] == [2.0, 1.0] and dict(p) == p.as_dict()
+    assert p.with_changes(alpha=0.2).alpha == 0.2 and p.alpha == 1.0
+    assert set(p.as_dict()) == set(LEARNER_DEFAULTS)
+    with pytest.raises(ValueError, match="learner parameter 'alhpa' does not exist"):
+        LearnerParameters.from_dict({"alhpa": 0.3})
+    arm = p.arm()
+    assert arm.joints == ("a", "b") and arm.torque_limits == (2.0, 1.0)
+
+
+def test_an_arm_description_yaml_supplies_the_arm(tmp_path):
+    f = tmp_path / "arm.yaml"
+    f.write_text("arm_description:\n  joints: [hip, knee, ankle]\n  torque_limits: [3, 2, 1]\n"
+                 "  torque_steps: 3\n  continuous: [false, false, true]\n"
+                 "  position_ranges: [[-1, 1], [-2, 0], [-pi, pi]]\n"
+                 "  goal: {pose: [0.5, -1, 0]}\n")
+    p = LearnerParameters.from_dict({"arm_description": str(f), "table_size": 2**10})
+    assert p.joint_names == ("hip", "knee", "ankle") and p.torque_steps == 3
+    assert p.goal_pose == (0.5, -1.0, 0.0)
+    learner = build_learner(p)
+    assert learner.grid.shape == (27, 3)
+    widths = 1 / learner.agent.q.coder.inv_widths[:3]
+    np.testing.assert_allclose(widths, [0.1, 0.1, np.pi / 10])
+    assert list(learner.agent.q.coder.periods[:3]) == [0.0, 0.0, 2 * np.pi]
+    with pytest.raises(ValueError, match="state_widths: the arm_description gives the tiles"):
+        LearnerParameters.from_dict({"arm_description": str(f), "state_widths": "paper"})
+    with pytest.raises(ValueError, match=r"^arm_description .*nowhere.yaml"):
+        LearnerParameters.from_dict({"arm_description": str(tmp_path / "nowhere.yaml")})
