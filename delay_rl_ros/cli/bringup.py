@@ -71,7 +71,7 @@ def checkpoint_deployment(args) -> tuple[dict, dict]:
     if not args.checkpoint or not args.checkpoint.is_file():
         return {}, {}
     try:
-        return deployment_parameters(load_checkpoint(args.checkpoint))
+        return deployment_parameters(load_checkpoint(args.checkpoint), args.checkpoint)
     except ValueError:
         return {}, {}
 

@@ -7,8 +7,9 @@ two continuous joints, the 5×5 grid over ±1.5 × ±1 N·m, tiles of π/10 rad 
 |φ̇| < 0.2 rad/s around the pose 0, starts at rest with angles uniform in [−π, π).
 ``from_yaml`` reads a small YAML file (``arm_description:`` section, ``EXAMPLE_YAML``),
 ``from_engine`` a MuJoCo model's limits and keyframes (``goal``: the goal pose; ``home``:
-the start pose). Any number of joints; what still needs exactly two is said where it is
-(``core/runs/plant_arm.py``, ``experiments/train.py``).
+the start pose). Any number of joints (the live learner's too: ``LearnerParameters.arm``);
+what still needs exactly two says so where it is (the paper's figures, the delay
+identification).
 
 The goal test is around the goal pose: ``|wrap(q − goal)| < goal_angle`` on continuous
 joints (``|q − goal|`` on limited ones), ``|q̇| < goal_velocity``; with the pose 0 it is eq. (14)
