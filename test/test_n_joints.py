@@ -162,3 +162,52 @@ def test_train_arm_checkpoint_of_an_n_joint_model_fine_tunes(tmp_path, n):
                   make_engine("mujoco", str(model)), description=desc)
     assert np.array_equal(r.weights_before, learner.agent.q.weights)
     assert r.updates_after - r.updates_before > 50 and len(r.returns) >= 1
+
+
+@pytest.mark.dds
+def test_learner_node_commands_a_three_joint_arm_its_description_names(ros, tmp_path):
+    """A learner_node process given a 3-joint arm_description answers the states of those
+    joints (named in any order, among others) with 3-joint commands, and drops a state that
+    lacks one of them without dying."""
+    import time
+
+    from sensor_msgs.msg import JointState
+
+    from delay_rl_ros.nodes.common import sensor_qos
+
+    arm = tmp_path / "arm3.yaml"
+    arm.write_text("arm_description:\n  joints: [hip, knee, ankle]\n"
+                   "  torque_limits: [3, 2, 1]\n  torque_steps: 3\n"
+                   "  continuous: [false, false, true]\n"
+                   "  position_ranges: [[-1, 1], [-2, 0], [-pi, pi]]\n")
+    commands: list[JointState] = []
+    node = ros.node
+    node.create_subscription(JointState, "command", commands.append, 100)  # not remapped
+    states = node.create_publisher(JointState, "joint_states", sensor_qos(10))
+    learner = ros.start("delay_rl_ros.nodes.learner_node", ros_args=[
+        "-p", f"arm_description:={arm}", "-p", "reset_service:=''", "-p", "table_size:=4096",
+        "-p", "seed:=1"])
+    ros.wait_for(lambda: states.get_subscription_count() > 0, 30, "the learner's reader")
+
+    def publish(names, n: int) -> None:
+        stamp = node.get_clock().now().to_msg()
+        msg = JointState(name=names, position=[0.1] * n, velocity=[0.0] * n)
+        msg.header.stamp = stamp
+        states.publish(msg)
+
+    names = ["torso", "ankle", "hip", "knee"]  # another joint, and another order
+    for _ in range(3):  # a state without the ankle: dropped, counted, not fatal
+        publish(["torso", "hip", "knee"], 3)
+        ros.spin_for(0.06)
+    deadline = time.monotonic() + 30
+    while len(commands) < 5 and time.monotonic() < deadline:
+        publish(names, 4)
+        ros.spin_for(0.06)
+    assert learner.alive(), learner.log()[-2000:]
+    answers = [c for c in commands if c.header.frame_id != "zero_torque"]
+    assert len(answers) >= 5, learner.log()[-2000:]
+    assert all(list(c.name) == ["hip", "knee", "ankle"] and len(c.effort) == 3
+               for c in answers)
+    assert all(abs(c.effort[0]) in (0.0, 3.0) and abs(c.effort[2]) in (0.0, 1.0)
+               for c in answers)  # on the 3 × 3 × 3 grid over ±3, ±2, ±1 N·m
+    assert learner.stop() == 0
