@@ -177,3 +177,21 @@ def test_the_checkpoint_records_its_joints_and_tiles():
     assert meta["joint_names"] == ["joint1", "joint2"]
     assert meta["tiles"] == {"widths": [math.pi / 10, math.pi / 10, math.pi, math.pi],
                              "wrapped": [True, True]}
+
+
+def test_a_checkpoint_from_before_joints_and_tiles_were_checked_still_loads(tmp_path):
+    """An .npz written before ``trained_for`` recorded the tiles loads as before (what it does
+    not say is not compared); one before it recorded anything too."""
+    _, trained = _saved(tmp_path)
+    state = checkpoint_state(trained)
+    for drop in (("tiles",), ("tiles", "joint_names")):
+        old = dict(state) | {"trained_for": {k: v for k, v in state["trained_for"].items()
+                                             if k not in drop}}
+        path = tmp_path / f"old{len(drop)}.ckpt"
+        save_checkpoint(path, old)
+        live = _learner()
+        resume_learner(live, path)
+        np.testing.assert_array_equal(live.agent.q.weights, trained.agent.q.weights)
+    path = tmp_path / "older.ckpt"
+    save_checkpoint(path, {k: v for k, v in state.items() if k != "trained_for"})
+    resume_learner(_learner(), path)

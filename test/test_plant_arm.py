@@ -222,6 +222,10 @@ def test_train_cli_trains_any_chain_and_its_checkpoint_deploys_from_itself(tmp_p
     if limited:  # without the checkpoint's arm the tiles are not the trained ones
         with pytest.raises(ValueError, match="was trained for another setup: tiles"):
             resume_learner(plain, out)
+    # a checkpoint from before the tiles were recorded learned the parameters' tiles (an old
+    # one of the ±π URDF): its description is not taken for them
+    del state["trained_for"]["tiles"]
+    assert not deployment_parameters(state, out)[0].get("arm_description")
 
 
 def test_train_cli_on_the_vertical_arm_reports_the_plant(tmp_path, capsys):

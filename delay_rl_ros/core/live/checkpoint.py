@@ -258,17 +258,27 @@ def describe_arm(meta: dict[str, Any] | None) -> str:
 
 def checkpoint_arm(state: dict):
     """The ``ArmDescription`` a checkpoint records (``trained_for``'s ``arm_description``, or
-    ``trained_offline``'s); None when it records none. A malformed record is a ValueError."""
+    ``trained_offline``'s) whose tiles are the ones its weights were learned on; None when it
+    records none, or not the tiles (a checkpoint from before they were recorded learned the
+    parameters' tiles, whatever its description says). A malformed record is a ValueError."""
     from delay_rl_ros.core.arm.arm_description import ArmDescription
 
     meta = _trained_for(state)
-    desc = meta.get("arm_description") if isinstance(meta, dict) else None
+    if not isinstance(meta, dict) or not isinstance(meta.get("tiles"), dict) \
+            or "trained_for" not in state:
+        return None
+    desc = meta.get("arm_description")
     offline = state.get("trained_offline")
     if not isinstance(desc, dict) and isinstance(offline, dict):
         desc = offline.get("arm_description")
     if not isinstance(desc, dict):
         return None
-    return ArmDescription.from_dict(desc)
+    arm = ArmDescription.from_dict(desc)
+    tiles = {"widths": list(arm.state_widths()), "wrapped": list(arm.continuous)}
+    if not _same(tiles, meta["tiles"]):
+        raise ValueError(f"its arm description's tiles {_short(tiles)} are not those it "
+                         f"records {_short(meta['tiles'])}")
+    return arm
 
 
 def deployment_parameters(state: dict, path: str | Path | None = None
