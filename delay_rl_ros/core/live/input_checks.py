@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from operator import itemgetter
 
 #: |angle| (rad) or |velocity| (rad/s) beyond this is not a measurement of the arm.
 MAX_ABS_STATE = 1e6
@@ -36,6 +37,14 @@ class InputError(ValueError):
     """A message that fails a check; ``str()`` is the one-line reason. Reasons name what is
     wrong but hold no values, so a node counting drops per reason keeps a handful of keys
     whatever a fuzzer sends."""
+
+
+def _taker(order: tuple[int, ...]):
+    """``values`` → the tuple of ``values[k]`` for k in ``order`` (one C call per array)."""
+    if len(order) == 1:
+        k = order[0]
+        return lambda values: (values[k],)
+    return itemgetter(*order)
 
 
 class JointStateReader:
@@ -55,7 +64,8 @@ class JointStateReader:
         self.joint_names = list(joint_names)
         self.estimate_velocity = estimate_velocity
         self._seen: list[str] = []
-        self._order = self._identity = tuple(range(len(self.joint_names)))
+        self._order = tuple(range(len(self.joint_names)))
+        self._identity = self._take = _taker(self._order)  # no names: joint_names order
 
     def read(self, names: Sequence[str], position: Sequence[float],
              velocity: Sequence[float]) -> tuple[float, ...]:
@@ -67,7 +77,7 @@ class JointStateReader:
                 raise InputError(f"joint_states needs one position and one velocity (or no "
                                  f"velocities) {what}")
             raise InputError(f"joint_states needs one position and one velocity {what}")
-        order = self._identity  # no names: the arrays are in joint_names order
+        take = self._identity
         if names:
             if names != self._seen:
                 listed = list(names)
@@ -76,12 +86,13 @@ class JointStateReader:
                                      f"{self.joint_names} once")
                 self._seen, self._order = listed, tuple(listed.index(n) for n in
                                                         self.joint_names)
-            order = self._order
-        q = tuple(position[k] for k in order)
+                self._take = _taker(self._order)
+            take = self._take
+        q = take(position)
         if self.estimate_velocity:
-            v = (math.nan,) * len(order) if no_velocity else tuple(velocity[k] for k in order)
+            v = (math.nan,) * len(q) if no_velocity else take(velocity)
             return self._positions_checked(q, v)
-        x = q + tuple(velocity[k] for k in order)
+        x = q + take(velocity)
         for v in x:
             if not math.isfinite(v):
                 raise InputError("joint_states contains NaN or inf")
