@@ -23,17 +23,19 @@ from delay_rl_ros.core.learning.agents import Method, check_rate, make_agent
 from delay_rl_ros.core.learning.q_functions import HybridTileQ
 from delay_rl_ros.core.live.learner_loop import LearnerLoop, LoopConfig
 from delay_rl_ros.core.live.live_learner import LearnerConfig, LiveLearner
-from delay_rl_ros.core.live.parameters import (  # noqa: F401 - the table's readers, re-exported
+from delay_rl_ros.core.live.parameter_files import (  # noqa: F401 - re-exported
+    coerce_parameter,
+    command_line_overrides,
+    load_learner_parameters,
+    parse_override,
+)
+from delay_rl_ros.core.live.parameters import (  # noqa: F401 - the table, re-exported
     ARM_FIELDS,
     ARM_FIELDS_DEFAULT,
     LEARNER_DEFAULTS,
     LEARNER_PARAMETERS,
     LEARNER_RANGES,
     LearnerParameters,
-    coerce_parameter,
-    command_line_overrides,
-    load_learner_parameters,
-    parse_override,
 )
 
 #: The learner parameters that may change while the node runs → the check start-up applies too

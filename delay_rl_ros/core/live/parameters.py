@@ -2,7 +2,7 @@
 
 ``learner_node`` declares them (``LEARNER_PARAMETERS``, derived from the fields below: name →
 (default, description[, (low, high)])), the command lines and ``--params-file`` YAML files set
-them (``load_learner_parameters``, ``parse_override``), ``build_learner`` builds from them and
+them (``core.live.parameter_files``), ``build_learner`` builds from them and
 checkpoints record them (``as_dict``). Every check is here, in ``LearnerParameters``: a bad
 value is one ``ValueError`` line naming the parameter, whoever gave it.
 
@@ -12,6 +12,10 @@ parameters defer to one ``ArmDescription`` (``arm()``): the paper's arm shape ma
 ``arm_description`` set, the one that file gives (a YAML ``arm_description:`` section, a MuJoCo
 model, or a checkpoint's record of the arm it was trained on). The learner's tiles, grid and
 goal test are that description's, whatever the number of joints.
+
+About 420 lines, most of them the field table: one field per parameter with its description,
+which the node shows (``ros2 param describe``); reading files and command lines is
+``core.live.parameter_files``.
 """
 
 from __future__ import annotations
@@ -20,8 +24,6 @@ import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
@@ -32,13 +34,13 @@ from delay_rl_ros.core.envs.two_link_arm import (
     ArmParameters,
 )
 from delay_rl_ros.core.identification.delay_identification import IdentifierConfig
+from delay_rl_ros.core.live.learner_loop import LoopConfig
 from delay_rl_ros.core.live.live_learner import DELAY_SOURCES, LearnerConfig
-from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST, read_yaml
+from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST
 
-_CONFIG, _IDENT = LearnerConfig, IdentifierConfig
-_LOOP_DEFAULTS = {"stamp_tolerance": 2.0, "state_timeout": 1.0, "reset_timeout": 2.0,
-                  "estimate_velocity": False, "rearm_after_silence": False,
-                  "max_torque_step": 0.0, "max_speed": 0.0}  # LoopConfig's (test-checked)
+# The numbers are defined once: the arm's in core/envs/two_link_arm.py, the learner's timing in
+# LearnerConfig, the loop's in LoopConfig; the fields below only name them as parameters.
+_CONFIG, _IDENT, _LOOP = LearnerConfig, IdentifierConfig, LoopConfig
 ARM_FIELDS = ("l1", "m1", "m2", "I1", "I2", "c1", "c2", "b1", "b2")
 ARM_FIELDS_DEFAULT = tuple(float(getattr(ArmParameters(), f)) for f in ARM_FIELDS)
 #: the parameters an ``arm_description`` supplies (a set value must agree with it)
@@ -162,17 +164,17 @@ class LearnerParameters:
     gap_tolerance: float = _p(5.0, "a gap of more than this many periods between joint_states "
                                    "ends the episode as interrupted (no update spans it)",
                               (1.0, 1000.0))
-    stamp_tolerance: float = _p(_LOOP_DEFAULTS["stamp_tolerance"],
+    stamp_tolerance: float = _p(_LOOP.stamp_tolerance,
                                 "a joint_states/echo stamp more than this ahead of the node "
                                 "clock is dropped (s)", (1e-6, 1e6))
-    state_timeout: float = _p(_LOOP_DEFAULTS["state_timeout"],
+    state_timeout: float = _p(_LOOP.state_timeout,
                               "wall seconds without joint_states before the watchdog ends the "
                               "episode, commands zero torque and puts /diagnostics to ERROR",
                               (1e-3, 3600.0))
-    reset_timeout: float = _p(_LOOP_DEFAULTS["reset_timeout"],
+    reset_timeout: float = _p(_LOOP.reset_timeout,
                               "wall seconds a reset call may take; then a new episode begins "
                               "without reset (counted)", (1e-3, 3600.0))
-    estimate_velocity: bool = _p(_LOOP_DEFAULTS["estimate_velocity"],
+    estimate_velocity: bool = _p(_LOOP.estimate_velocity,
                                  "velocities missing (an empty array) or NaN in joint_states — "
                                  "hardware without a velocity interface — are estimated from "
                                  "the stamped positions (live/joint_state_filter.py); false: "
@@ -181,11 +183,11 @@ class LearnerParameters:
                                             "joints whose positions come unwrapped "
                                             "(ros2_control's continuous joints): wrapped to "
                                             "(-π, π] before tile coding and the goal test")
-    rearm_after_silence: bool = _p(_LOOP_DEFAULTS["rearm_after_silence"],
+    rearm_after_silence: bool = _p(_LOOP.rearm_after_silence,
                                    "safety: false (a real arm): a silence of state_timeout "
                                    "disarms until ~/arm; true (a simulator that restarts): "
                                    "learning resumes when states come back")
-    max_torque_step: float = _p(_LOOP_DEFAULTS["max_torque_step"],
+    max_torque_step: float = _p(_LOOP.max_torque_step,
                                 "safety: Nm a joint's command may change from one control step "
                                 "to the next (a slew limit; the torque sent is what is "
                                 "learned); 0: none", (0.0, 1e3))
@@ -193,7 +195,7 @@ class LearnerParameters:
                                             "safety: [low, high] per joint (rad, joint_names "
                                             "order); a state outside commands zero torque and "
                                             "disarms until ~/arm; empty: no limit")
-    max_speed: float = _p(_LOOP_DEFAULTS["max_speed"],
+    max_speed: float = _p(_LOOP.max_speed,
                           "safety: |joint velocity| (rad/s) beyond which the learner commands "
                           "zero torque and disarms; 0: no limit", (0.0, 1e6))
     diagnostics_period: float = _p(1.0, "wall seconds between /diagnostics messages (0: only "
@@ -202,7 +204,7 @@ class LearnerParameters:
     # ------------------------------------------------------------------ construction
     def __post_init__(self) -> None:
         for f in fields(self):
-            object.__setattr__(self, f.name, _coerce(f.name, getattr(self, f.name)))
+            object.__setattr__(self, f.name, coerce(f.name, getattr(self, f.name)))
             bounds = f.metadata["bounds"]
             value = getattr(self, f.name)
             if bounds is not None and not bounds[0] <= value <= bounds[1]:
@@ -284,8 +286,6 @@ class LearnerParameters:
                              f"got {self.effective_action!r}")
         if self.state_widths not in STATE_WIDTH_NAMES:
             raise ValueError(f"state_widths must be 'pi' or 'paper', got {self.state_widths!r}")
-        if not math.isfinite(self.control_period):  # NaN passes no bound, but say it plainly
-            raise ValueError(f"control_period must be > 0, got {self.control_period}")
         n = self.n_joints
         if n < 1 or len(set(self.joint_names)) != n or not all(self.joint_names):
             raise ValueError(f"joint_names must be 1 or more distinct names, "
@@ -397,7 +397,7 @@ LEARNER_RANGES: dict[str, tuple] = {name: f.metadata["bounds"] for name, f in _F
 assert all(f.default is not MISSING for f in _FIELDS.values())
 
 
-def _coerce(name: str, value: Any) -> Any:
+def coerce(name: str, value: Any) -> Any:
     """``value`` as the parameter's type (an int for a float is that float, a list a tuple of
     its element type); anything else is a one-line ValueError naming the parameter."""
     default = _FIELDS[name].metadata["declared"]
@@ -423,82 +423,3 @@ def _coerce(name: str, value: Any) -> Any:
             return tuple(value)
     raise ValueError(f"learner parameter '{name}' must be like {_declared(_FIELDS[name])!r}, "
                      f"got {value!r}")
-
-
-def coerce_parameter(name: str, value: Any) -> Any:
-    """``value`` as the type of the parameter's default, in plain data (lists as lists)."""
-    v = _coerce(name, value)
-    return list(v) if isinstance(v, tuple) else v
-
-
-def command_line_overrides(algorithm: str | None, params: list[str]) -> dict[str, Any]:
-    """The learner parameters a command line sets: ``--algorithm``/``--method`` and every
-    ``--param NAME=VALUE`` (later ones win), checked as ``parse_override`` checks them."""
-    overrides: dict[str, Any] = {"algorithm": algorithm} if algorithm else {}
-    overrides.update(parse_override(item) for item in params)
-    return overrides
-
-
-def parse_override(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE`` (or ``NAME:=VALUE``; VALUE in YAML) → (name, value)."""
-    sep = ":=" if ":=" in text else "="
-    name, eq, value = text.partition(sep)
-    name = name.strip()
-    if not eq or not name:
-        raise ValueError(f"--param {text!r}: expected NAME=VALUE")
-    if name not in LEARNER_DEFAULTS:
-        raise ValueError(f"--param {name}: not a learner_node parameter "
-                         f"(known: {', '.join(LEARNER_DEFAULTS)})")
-    try:
-        parsed = yaml.safe_load(value)
-    except yaml.YAMLError:
-        parsed = value
-    return name, coerce_parameter(name, parsed)
-
-
-def _file_values(path: Path, node_name: str, warnings: list[str]) -> dict[str, Any]:
-    """The learner parameters of a ROS parameters YAML (``/**`` then ``node_name``)."""
-    data = read_yaml(path, f"--params-file {path}")
-    if not isinstance(data, dict):
-        raise ValueError(f"--params-file {path}: expected '<node name>: ros__parameters: {{...}}'")
-    values: dict[str, Any] = {}
-    found, foreign = False, []
-    for sec in (data.get("/**"), data.get(node_name), data.get(f"/{node_name}")):
-        section = sec.get("ros__parameters") if isinstance(sec, dict) else None
-        if not isinstance(section, dict):
-            continue
-        found = True
-        for name, value in section.items():
-            if name == "use_sim_time":
-                continue
-            if name not in LEARNER_DEFAULTS:
-                warnings.append(f"{path}: ignored '{name}' (not a learner_node parameter)")
-                foreign.append(name)
-                continue
-            values[name] = coerce_parameter(name, value)
-    if len(foreign) > len(values):  # a `/**` file of another node (sim_node's shares a few)
-        listed = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-        raise ValueError(f"--params-file {path}: {len(foreign)} of its parameters ({listed}) "
-                         f"are not learner_node parameters, {len(values)} are: another "
-                         "node's file?")
-    if not found:
-        raise ValueError(f"--params-file {path}: no '{node_name}:' or '/**:' section with "
-                         "ros__parameters")
-    return values
-
-
-def load_learner_parameters(params_file: str | Path | None = None,
-                            overrides: dict[str, Any] | None = None,
-                            node_name: str = "learner_node") -> tuple[dict[str, Any], list[str]]:
-    """The learner's parameters: defaults < params file (``/**`` then ``node_name``) < overrides,
-    validated (``LearnerParameters``) and returned as plain data, with the warnings (keys the
-    node does not declare are ignored, as the node ignores them)."""
-    warnings: list[str] = []
-    values: dict[str, Any] = {}
-    if params_file is not None:
-        values |= _file_values(Path(params_file), node_name, warnings)
-    for name, value in (overrides or {}).items():
-        if name not in LEARNER_DEFAULTS:
-            raise ValueError(f"learner parameter '{name}' does not exist")
-        values[name] = coerce_parameter(name, value)
-    return LearnerParameters.from_dict(values).as_dict(), warnings
