@@ -211,3 +211,26 @@ def test_learner_node_commands_a_three_joint_arm_its_description_names(ros, tmp_
     assert all(abs(c.effort[0]) in (0.0, 3.0) and abs(c.effort[2]) in (0.0, 1.0)
                for c in answers)  # on the 3 × 3 × 3 grid over ±3, ±2, ±1 N·m
     assert learner.stop() == 0
+
+
+@pytest.mark.dds
+@pytest.mark.parametrize("bad, named", [
+    (["-p", "arm_description:={reacher}", "-p", "joint_names:=[joint0, elbow]"], "elbow"),
+    (["-p", "joint_names:=[a, b, c]"], "torque_limits must be 3 positive numbers"),
+    (["-p", "arm_description:={ckpt}"], "does not record the arm"),
+])
+def test_learner_node_refuses_a_bad_arm_in_one_line(ros, tmp_path, bad, named):
+    """A learned joint not in the model, limits for other joints, a checkpoint that does not
+    record its arm: the node ends with one line naming it, exit 2."""
+    gymnasium = pytest.importorskip("gymnasium")
+    from pathlib import Path
+
+    reacher = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets" / "reacher.xml"
+    ckpt = tmp_path / "old.ckpt"
+    save_checkpoint(ckpt, {k: v for k, v in checkpoint_state(build_learner(
+        _params(2, joint_names=["joint1", "joint2"], torque_limits=[1.5, 1.0]))).items()
+        if k != "trained_for"})
+    args = [a.format(reacher=reacher, ckpt=ckpt) for a in bad]
+    proc = ros.start("delay_rl_ros.nodes.learner_node", ros_args=args)
+    lines = proc.error_lines(30)
+    assert len(lines) == 1 and named in lines[0], lines
