@@ -164,6 +164,8 @@ def test_train_arm_on_the_mujoco_plant_writes_the_arm_into_the_checkpoint():
 @pytest.mark.parametrize("args, match", [
     (["--model", VERTICAL_ARM_MODEL], "for --plant mujoco"),
     (["--plant", "mujoco", "--model", "urdf_nowhere.xml"], "no file"),
+    (["--param", "joint_names=[a, b, c]", "--param", "torque_limits=[1, 1, 1]"],
+     "the analytic plant is the paper's two-joint arm"),
 ])
 def test_train_cli_refuses_an_arm_the_learner_cannot_deploy(tmp_path, capsys, args, match):
     from delay_rl_ros.cli.main import main

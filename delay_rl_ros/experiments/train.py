@@ -94,6 +94,12 @@ class TrainSpec:
             raise ValueError(f"--eval-episodes must be >= 1, got {self.eval_episodes}")
         if self.plant not in ("analytic", "mujoco"):
             raise ValueError(f"--plant must be analytic or mujoco, got {self.plant!r}")
+        joints = len((self.description.joints if self.description is not None
+                      else self.params.get("joint_names")) or ())
+        if self.plant == "analytic" and joints != 2:
+            raise ValueError(f"the analytic plant is the paper's two-joint arm, the learner has "
+                             f"{joints} joints: train on a model of them (--plant mujoco "
+                             "--model FILE)")
 
     def learner_params(self) -> dict[str, Any]:
         """The learner parameters with the description's joints, grid and goal region."""
