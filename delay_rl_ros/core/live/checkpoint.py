@@ -30,9 +30,12 @@ import os
 import pickle
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from delay_rl_ros.core.arm.arm_description import ArmDescription
 
 #: What every checkpoint holds (``TDAgent.state_dict``).
 CHECKPOINT_KEYS = ("method", "weights", "updates", "rng")
@@ -256,7 +259,7 @@ def describe_arm(meta: dict[str, Any] | None) -> str:
             f"randomize {'on' if on else 'off'}")
 
 
-def checkpoint_arm(state: dict):
+def checkpoint_arm(state: dict) -> ArmDescription | None:
     """The ``ArmDescription`` a checkpoint records (``trained_for``'s ``arm_description``, or
     ``trained_offline``'s) whose tiles are the ones its weights were learned on; None when it
     records none, or not the tiles (a checkpoint from before they were recorded learned the
@@ -313,7 +316,7 @@ def deployment_parameters(state: dict, path: str | Path | None = None
     return learner, sim
 
 
-def same_layout(a, b) -> bool:
+def same_layout(a: ArmDescription, b: ArmDescription) -> bool:
     """Whether two arm descriptions give the same Q layout (tiles, wraps, grid)."""
     return (a.joints == b.joints and _same(a.state_widths(), b.state_widths())
             and a.continuous == b.continuous

@@ -21,9 +21,10 @@ which the node shows (``ros2 param describe``); reading files and command lines 
 from __future__ import annotations
 
 import math
-from dataclasses import MISSING, dataclass, field, fields, replace
+from collections.abc import KeysView
+from dataclasses import MISSING, Field, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
@@ -37,6 +38,9 @@ from delay_rl_ros.core.identification.delay_identification import IdentifierConf
 from delay_rl_ros.core.live.learner_loop import LoopConfig
 from delay_rl_ros.core.live.live_learner import DELAY_SOURCES, LearnerConfig
 from delay_rl_ros.core.validation import FLOAT_LIST, STRING_LIST
+
+if TYPE_CHECKING:
+    from delay_rl_ros.core.arm.arm_description import ArmDescription
 
 # The numbers are defined once: the arm's in core/envs/two_link_arm.py, the learner's timing in
 # LearnerConfig, the loop's in LoopConfig; the fields below only name them as parameters.
@@ -225,7 +229,7 @@ class LearnerParameters:
         return cls(**dict(values))
 
     @classmethod
-    def for_arm(cls, values: Any, arm) -> LearnerParameters:
+    def for_arm(cls, values: Any, arm: ArmDescription) -> LearnerParameters:
         """The parameters for an ``ArmDescription`` given in code (``train arm``'s: a model's,
         a YAML over it): its joints, grid and goal region replace the parameters', and its
         tiles are the learner's. Not a parameter itself: a checkpoint records the arm, and
@@ -257,7 +261,7 @@ class LearnerParameters:
     def get(self, name: str, default: Any = None) -> Any:
         return self[name] if name in LEARNER_DEFAULTS else default
 
-    def keys(self):
+    def keys(self) -> KeysView[str]:
         """The parameter names (so ``dict(params)`` is ``as_dict()``)."""
         return LEARNER_DEFAULTS.keys()
 
@@ -268,7 +272,7 @@ class LearnerParameters:
     def n_joints(self) -> int:
         return len(self.joint_names)
 
-    def arm(self):
+    def arm(self) -> ArmDescription:
         """The arm the learner controls (``ArmDescription``): tiles, grid, goal."""
         return self._arm
 
@@ -307,7 +311,7 @@ class LearnerParameters:
             raise ValueError(f"goal_pose must be empty (the pose 0) or {n} angles, one per "
                              f"joint of joint_names, got {list(self.goal_pose)}")
 
-    def _resolve_arm(self):
+    def _resolve_arm(self) -> ArmDescription:
         """The ``ArmDescription``; with ``arm_description`` set, the parameters it supplies
         (``ARM_PARAMETERS``) take its values where left at their defaults, and one set to
         another value than the description's is an error."""
@@ -333,7 +337,8 @@ class LearnerParameters:
         return desc
 
 
-def read_arm_description(source: str, params: LearnerParameters | None = None):
+def read_arm_description(source: str, params: LearnerParameters | None = None
+                         ) -> ArmDescription:
     """The ``ArmDescription`` named by an ``arm_description`` parameter: a YAML file with an
     ``arm_description:`` section, a checkpoint that records its arm, or a MuJoCo model (a file
     or a shipped name; its actuated joints, or ``joint_names`` where they were set). One-line
@@ -376,7 +381,7 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
-def _declared(f) -> Any:
+def _declared(f: Field) -> Any:
     default = f.metadata["declared"]
     return list(default) if isinstance(default, list) else default
 
