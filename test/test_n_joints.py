@@ -234,3 +234,31 @@ def test_learner_node_refuses_a_bad_arm_in_one_line(ros, tmp_path, bad, named):
     proc = ros.start("delay_rl_ros.nodes.learner_node", ros_args=args)
     lines = proc.error_lines(30)
     assert len(lines) == 1 and named in lines[0], lines
+
+
+def test_train_arm_with_an_arm_description_parameter_trains_that_arm(tmp_path):
+    """``--param arm_description=arm.yaml`` on the analytic plant: the runs train the
+    description's tiles (limited joints, 0.25 rad), and the checkpoint deploys with it."""
+    from delay_rl_ros.experiments.delays import constant_delay
+    from delay_rl_ros.experiments.train import TrainSpec, checkpoint_of, train_run
+
+    arm = tmp_path / "arm.yaml"
+    arm.write_text("arm_description:\n  joints: [joint1, joint2]\n"
+                   "  continuous: [false, false]\n"
+                   "  position_ranges: [[-2.5, 2.5], [-2.5, 2.5]]\n")
+    params = load_learner_parameters(overrides={"arm_description": str(arm),
+                                                "table_size": 2**12})[0]
+    spec = TrainSpec(params, constant_delay(0.037), episodes=3, eval_episodes=1)
+    assert spec.arm(params).position_ranges == ((-2.5, 2.5), (-2.5, 2.5)) and not spec.jitted
+    result, learner = train_run(spec)
+    np.testing.assert_allclose(1 / learner.agent.q.coder.inv_widths[:2], [0.25, 0.25])
+    path = tmp_path / "a.ckpt"
+    save_checkpoint(path, checkpoint_of(learner, spec, result))
+    resume_learner(build_learner(params), path)  # the same parameters deploy it
+    with pytest.raises(ValueError, match="tiles"):
+        resume_learner(build_learner(dict(LEARNER_DEFAULTS) | {"table_size": 2**12}), path)
+    three = tmp_path / "arm3.yaml"
+    three.write_text("arm_description:\n  joints: [a, b, c]\n  torque_limits: [1, 1, 1]\n")
+    with pytest.raises(ValueError, match="the analytic plant is the paper's two-joint arm"):
+        TrainSpec(dict(LEARNER_DEFAULTS) | {"arm_description": str(three)},
+                  constant_delay(0.037), episodes=1)

@@ -82,8 +82,9 @@ class TrainSpec:
     model: str = ""
     joints: tuple[str, ...] = ()
     description: ArmDescription | None = None
-    """The arm (None: the paper's arm as the learner parameters set it up); its joint names,
-    torque grid and goal region override the learner parameters."""
+    """The arm (None: the learner parameters' own, ``LearnerParameters.arm``: the paper's arm
+    shape, or their ``arm_description``'s); its joint names, torque grid and goal region
+    override the learner parameters."""
     randomize: bool = False
     """Domain randomization: every episode draws the knobs from the description's ranges."""
 
@@ -94,8 +95,7 @@ class TrainSpec:
             raise ValueError(f"--eval-episodes must be >= 1, got {self.eval_episodes}")
         if self.plant not in ("analytic", "mujoco"):
             raise ValueError(f"--plant must be analytic or mujoco, got {self.plant!r}")
-        joints = len((self.description.joints if self.description is not None
-                      else self.params.get("joint_names")) or ())
+        joints = self.arm(self.learner_params()).n_joints
         if self.plant == "analytic" and joints != 2:
             raise ValueError(f"the analytic plant is the paper's two-joint arm, the learner has "
                              f"{joints} joints: train on a model of them (--plant mujoco "
@@ -119,7 +119,7 @@ class TrainSpec:
         """The arm trained on (``params``: the learner parameters used)."""
         if self.description is not None:
             return self.description
-        return ArmDescription.from_learner_parameters(params or self.params)
+        return LearnerParameters.from_dict(params or self.params).arm()  # its arm_description
 
     @property
     def jitted(self) -> bool:
