@@ -129,6 +129,12 @@ def test_the_typed_set_round_trips_and_is_typed():
         LearnerParameters.from_dict({"alhpa": 0.3})
     arm = p.arm()
     assert arm.joints == ("a", "b") and arm.torque_limits == (2.0, 1.0)
+    import array  # rclpy hands double arrays over as array.array
+
+    assert LearnerParameters(torque_limits=array.array("d", [2.0, 1.0])).torque_limits == (2.0,
+                                                                                          1.0)
+    with pytest.raises(ValueError, match="'torque_limits' must be like"):
+        LearnerParameters(torque_limits="2, 1")
 
 
 def test_an_arm_description_yaml_supplies_the_arm(tmp_path):

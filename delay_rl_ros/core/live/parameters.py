@@ -21,10 +21,12 @@ which the node shows (``ros2 param describe``); reading files and command lines 
 from __future__ import annotations
 
 import math
-from collections.abc import KeysView
+from collections.abc import KeysView, Sequence
 from dataclasses import MISSING, Field, dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from delay_rl_ros.core.envs.two_link_arm import (
     DEFAULT_EPISODE_SECONDS,
@@ -402,6 +404,13 @@ LEARNER_RANGES: dict[str, tuple] = {name: f.metadata["bounds"] for name, f in _F
 assert all(f.default is not MISSING for f in _FIELDS.values())
 
 
+def _is_list(value: Any) -> bool:
+    """A list, tuple, ``array.array`` (rclpy's double arrays) or 1-d ndarray; not a string."""
+    if isinstance(value, np.ndarray):
+        return value.ndim == 1
+    return isinstance(value, Sequence) and not isinstance(value, (str, bytes))
+
+
 def coerce(name: str, value: Any) -> Any:
     """``value`` as the parameter's type (an int for a float is that float, a list a tuple of
     its element type); anything else is a one-line ValueError naming the parameter."""
@@ -419,10 +428,10 @@ def coerce(name: str, value: Any) -> Any:
     elif isinstance(default, str):
         if isinstance(value, str):
             return value
-    elif isinstance(default, list) and isinstance(value, (list, tuple)):
+    elif isinstance(default, list) and _is_list(value):
         element = element or (type(default[0]) if default else None)
-        if element is float and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                    for v in value):
+        if element is float and all(isinstance(v, (int, float, np.floating, np.integer))
+                                    and not isinstance(v, bool) for v in value):
             return tuple(float(v) for v in value)
         if element is str and all(isinstance(v, str) for v in value):
             return tuple(value)
