@@ -177,7 +177,11 @@ class LiveLearner:
         # training runs' test; limited joints unwrapped)
         cfg = self.config
         n = self.grid.shape[1]
-        arm = arm or ArmDescription()
+        if arm is None:  # n wrapped joints (the goal test reads only wraps, pose and region)
+            arm = ArmDescription() if n == 2 else ArmDescription.from_learner_parameters({
+                "joint_names": [f"joint{i + 1}" for i in range(n)],
+                "torque_limits": [1.0] * n, "torque_steps": 2,
+                "goal_angle": cfg.goal_angle, "goal_velocity": cfg.goal_velocity})
         if arm.n_joints != n:
             raise ValueError(f"the arm description has {arm.n_joints} joints, the torque grid "
                              f"{n}")
