@@ -3,6 +3,7 @@ old pickles only on explicit trust, and a refusal naming what a policy was not t
 
 from __future__ import annotations
 
+import math
 import os
 import pickle
 
@@ -151,6 +152,46 @@ def test_rates_and_timeouts_may_differ():
 def test_several_differences_are_named_on_one_line():
     with pytest.raises(ValueError) as err:
         check_compatible(policy_metadata(SMALL), SMALL | {"control_period": 0.1,
-                                                          "joint_names": ["a", "b"]})
-    assert "control_period" in str(err.value) and "joint_names" in str(err.value)
+                                                          "table_size": 2048})
+    assert "control_period" in str(err.value) and "table_size" in str(err.value)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("joints, limits", [(["a", "b"], [1.5, 1.0]), (["j"], [1.0]),
+                                            (["a", "b", "c"], [1.0, 1.0, 1.0])])
+def test_a_checkpoint_for_other_joints_is_refused_in_one_line_naming_them(joints, limits):
+    """Whatever else differs with them (the grid, the tiles), the joints are the one reason."""
+    with pytest.raises(ValueError) as err:
+        check_compatible(policy_metadata(SMALL), SMALL | {"joint_names": joints,
+                                                          "torque_limits": limits})
+    message = str(err.value)
+    assert f"joint_names [joint1, joint2] (this learner: [{', '.join(joints)}]" in message
+    assert "deploys only on the joints it was trained for" in message
+    assert "\n" not in message
+    if len(joints) != 2:  # the grid, the pose and the tiles differ with the joint count
+        assert "torque_grid" not in message and "tiles" not in message
+
+
+def test_the_checkpoint_records_its_joints_and_tiles():
+    meta = policy_metadata(SMALL)
+    assert meta["joint_names"] == ["joint1", "joint2"]
+    assert meta["tiles"] == {"widths": [math.pi / 10, math.pi / 10, math.pi, math.pi],
+                             "wrapped": [True, True]}
+
+
+def test_a_checkpoint_from_before_joints_and_tiles_were_checked_still_loads(tmp_path):
+    """An .npz written before ``trained_for`` recorded the tiles loads as before (what it does
+    not say is not compared); one before it recorded anything too."""
+    _, trained = _saved(tmp_path)
+    state = checkpoint_state(trained)
+    for drop in (("tiles",), ("tiles", "joint_names")):
+        old = dict(state) | {"trained_for": {k: v for k, v in state["trained_for"].items()
+                                             if k not in drop}}
+        path = tmp_path / f"old{len(drop)}.ckpt"
+        save_checkpoint(path, old)
+        live = _learner()
+        resume_learner(live, path)
+        np.testing.assert_array_equal(live.agent.q.weights, trained.agent.q.weights)
+    path = tmp_path / "older.ckpt"
+    save_checkpoint(path, {k: v for k, v in state.items() if k != "trained_for"})
+    resume_learner(_learner(), path)

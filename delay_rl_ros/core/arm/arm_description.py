@@ -7,8 +7,9 @@ two continuous joints, the 5×5 grid over ±1.5 × ±1 N·m, tiles of π/10 rad 
 |φ̇| < 0.2 rad/s around the pose 0, starts at rest with angles uniform in [−π, π).
 ``from_yaml`` reads a small YAML file (``arm_description:`` section, ``EXAMPLE_YAML``),
 ``from_engine`` a MuJoCo model's limits and keyframes (``goal``: the goal pose; ``home``:
-the start pose). Any number of joints; what still needs exactly two is said where it is
-(``core/runs/plant_arm.py``, ``experiments/train.py``).
+the start pose). Any number of joints (the live learner's too: ``LearnerParameters.arm``);
+what still needs exactly two says so where it is (the paper's figures, the delay
+identification).
 
 The goal test is around the goal pose: ``|wrap(q − goal)| < goal_angle`` on continuous
 joints (``|q − goal|`` on limited ones), ``|q̇| < goal_velocity``; with the pose 0 it is eq. (14)
@@ -385,21 +386,25 @@ class ArmDescription:
                    model=str(engine.model_path))
 
     @classmethod
-    def from_learner_parameters(cls, params: dict[str, Any]) -> ArmDescription:
-        """The paper's arm as the learner parameters set it up (joint names, torque grid,
-        goal pose and region, ``state_widths``): what ``train arm`` on the analytic plant uses."""
-        from delay_rl_ros.core.runs.arm import STATE_WIDTHS
-
+    def from_learner_parameters(cls, params) -> ArmDescription:
+        """The paper's arm shape as the learner parameters set it up, for their number of
+        joints: ``joint_names``, the torque grid, goal pose and region, ``state_widths``
+        (pi: from the ranges; paper: 1/12 rad and 1/6 rad/s), every joint wrapped at 2π with
+        ±2π rad/s; with two joints what ``train arm`` on the analytic plant uses."""
         widths = params.get("state_widths", "pi")
-        if widths not in STATE_WIDTHS:
+        if widths not in ("pi", "paper"):
             raise ValueError(f"state_widths must be 'pi' or 'paper', got {widths!r}")
+        n = len(params["joint_names"])
+        paper = (1 / 12,) * n + (1 / 6,) * n  # core.runs.arm.STATE_WIDTHS["paper"] for n = 2
         return cls(joints=tuple(params["joint_names"]),
                    torque_limits=tuple(float(v) for v in params["torque_limits"]),
-                   torque_steps=params["torque_steps"], goal_angle=float(params["goal_angle"]),
+                   torque_steps=params["torque_steps"], continuous=(True,) * n,
+                   position_ranges=_pi_pair(n), velocity_limits=(VELOCITY_LIMIT,) * n,
+                   goal_angle=float(params["goal_angle"]),
                    goal_velocity=float(params["goal_velocity"]),
                    goal_pose=tuple(float(v) for v in params.get("goal_pose") or ())
-                   or (0.0,) * len(params["joint_names"]),
-                   tile_widths=() if widths == "pi" else STATE_WIDTHS[widths])
+                   or (0.0,) * n, start_low=(-math.pi,) * n, start_high=(math.pi,) * n,
+                   tile_widths=() if widths == "pi" else paper)
 
     def with_changes(self, **changes: Any) -> ArmDescription:
         """A copy with some fields changed (validated)."""
