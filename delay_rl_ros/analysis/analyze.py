@@ -1,8 +1,9 @@
 """``analyze``: what happened in a recorded run — counts, rates, gaps, losses, delays, learning.
 
-Near 480 lines: one report read top to bottom. The definitions below, the numbers (``summarize``),
-the figures and the printed table all render the same summary dict and are checked together by
-``test/test_analyze.py``; reading the bag is ``analysis.run``'s.
+Long because it is one report read top to bottom: the definitions below, the numbers
+(``summarize``) and the printed table render the same summary dict and are checked together by
+``test/test_analyze.py``. Reading the bag is ``analysis.run``'s, the figures
+``analysis.figures``'.
 
 ROS-free. One pass over the bag (:func:`delay_rl_ros.analysis.read_run` with every topic), then
 numpy. Writes ``DIR/summary.json`` and four figures, and returns the summary (the CLI prints it
@@ -53,9 +54,13 @@ from delay_rl_ros.analysis import (
     read_run,
     running_median,
 )
+from delay_rl_ros.analysis.figures import FIGURES, draw_figures, write_figures
 from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.core.timing.delay_estimation import DEFAULT_DELAY_WINDOW, DEFAULT_ECHO_TIMEOUT
+
+__all__ = ["DEFINITIONS", "FIGURES", "analyze_bag", "draw_figures", "format_summary", "summarize",
+           "write_figures"]
 
 #: the learner's steps in the goal region per episode (std_msgs/Float64)
 GOAL_STEPS_TOPIC = "/learner/episode_goal_steps"
@@ -77,8 +82,6 @@ def _goal_steps(episodes: dict, msgs: list) -> None:
                                   "mean": float(g.mean())}
 
 
-FIGURES = ("control_delay.png", "tau_estimate.png", "episode_returns.png",
-           "joint_trajectories.png")
 DEFINITIONS = {
     "gap": "interval between consecutive receive times > 1.5 x the topic's median interval "
            "(joint_states: stamp interval > 1.5 h; missing = round(gap/h) - 1)",
@@ -156,10 +159,8 @@ def _topic_rows(reader, run: RunStreams) -> list[dict]:
     return rows
 
 
-def summarize(reader, run: RunStreams, *, control_period: float | None = None,
-              echo_timeout: float = DEFAULT_ECHO_TIMEOUT, late_after: float | None = None,
-              delay_window: int = DEFAULT_DELAY_WINDOW) -> dict:
-    """The summary dict (see the module docstring for the definitions)."""
+def _bag_section(reader, run: RunStreams) -> dict[str, Any]:
+    """The bag's own facts: file, size, span, warnings and the per-topic rows."""
     start, unclocked = _first_clocked_message(reader, run)
     end = reader.end_time_ns
     summary: dict[str, Any] = {
@@ -175,22 +176,20 @@ def summarize(reader, run: RunStreams, *, control_period: float | None = None,
         summary["warnings"].append(
             f"{unclocked} messages have log time 0 (recorded with use_sim_time before the "
             "first /clock): times are counted from the first message with a clock")
-    t = run.topics
-    # ---------------------------------------------------------------- joint states
+    return summary
+
+
+def _control_period(js_stamp: np.ndarray) -> float:
+    """h as the median interval between distinct state stamps (0.05 s without two)."""
+    d = np.diff(np.sort(js_stamp)) / NS
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else 0.05
+
+
+def _joint_states(run: RunStreams, h: float, late_after: float) -> dict[str, Any]:
+    """Gaps, missing, duplicate, out-of-order, late and invalid states; their latency."""
     js_stamp = run.js_stamp
-    h = control_period
-    if h is None:
-        d = np.diff(np.sort(js_stamp)) / NS
-        d = d[d > 0]
-        h = float(np.median(d)) if d.size else 0.05
-    late_after = h / 2 if late_after is None else late_after
-    summary["settings"] = {"control_period": h, "echo_timeout": echo_timeout,
-                           "late_after": late_after, "delay_window": delay_window,
-                           "topics": {k: getattr(t, k) for k in ("joint_states", "command",
-                                                                 "echo", "control_delay",
-                                                                 "episode_return",
-                                                                 "effective_action")}}
-    js: dict[str, Any] = {"topic": t.joint_states, "count": int(js_stamp.size)}
+    js: dict[str, Any] = {"topic": run.topics.joint_states, "count": int(js_stamp.size)}
     if js_stamp.size:
         unique = np.unique(js_stamp)
         ds = np.diff(unique) / NS
@@ -204,9 +203,13 @@ def summarize(reader, run: RunStreams, *, control_period: float | None = None,
         js["latency_ms"] = _stats(latency, 1e3)
         js["late"] = int((latency > late_after).sum())
         js["invalid"] = int((~run.js_valid).sum())
-    summary["joint_states"] = js
-    # ---------------------------------------------------------------- commands
-    cmd: dict[str, Any] = {"topic": t.command, "count": int(run.cmd_stamp.size)}
+    return js
+
+
+def _commands(run: RunStreams, h: float) -> dict[str, Any]:
+    """Commands matched to their states, the response time and the late ones."""
+    js_stamp = run.js_stamp
+    cmd: dict[str, Any] = {"topic": run.topics.command, "count": int(run.cmd_stamp.size)}
     if run.cmd_stamp.size or js_stamp.size:
         common, js_i, cmd_i = np.intersect1d(js_stamp, run.cmd_stamp, return_indices=True)
         cmd["matched"] = int(common.size)
@@ -218,10 +221,14 @@ def summarize(reader, run: RunStreams, *, control_period: float | None = None,
         if run.cmd_stamp.size:
             since_stamp = (run.cmd_log - run.cmd_stamp) / NS
             cmd["late"] = int((since_stamp > h).sum())
-    summary["commands"] = cmd
-    # ---------------------------------------------------------------- echoes
+    return cmd
+
+
+def _echoes(run: RunStreams, delays: np.ndarray, h: float,
+            echo_timeout: float) -> dict[str, Any]:
+    """The echoed control delays (also as τ), late and missing echoes."""
+    t = run.topics
     echo: dict[str, Any] = {"topic": t.echo, "count": int(run.echo_ref.size)}
-    delays = (run.echo_effect - run.echo_ref) / NS
     if run.echo_ref.size:
         known = np.isin(run.echo_ref, run.cmd_stamp) if run.cmd_stamp.size else \
             np.zeros(run.echo_ref.size, bool)
@@ -231,9 +238,13 @@ def summarize(reader, run: RunStreams, *, control_period: float | None = None,
         echo["late"] = int((delays > echo_timeout).sum())
     if run.cmd_stamp.size and t.echo in run.present:
         echo["missing"] = int((~np.isin(np.unique(run.cmd_stamp), run.echo_ref)).sum())
-    summary["echoes"] = echo
-    # ---------------------------------------------------------------- learner's estimate
-    est: dict[str, Any] = {"topic": t.control_delay, "count": int(run.delay_value.size)}
+    return echo
+
+
+def _learner_estimate(run: RunStreams, delays: np.ndarray,
+                      delay_window: int) -> tuple[dict[str, Any], np.ndarray]:
+    """The learner's delay estimate against the echoed truth; and that truth per estimate."""
+    est: dict[str, Any] = {"topic": run.topics.control_delay, "count": int(run.delay_value.size)}
     truth = np.zeros(0)
     if run.delay_value.size:
         est["last_ms"] = float(run.delay_value[-1] * 1e3)
@@ -245,16 +256,41 @@ def summarize(reader, run: RunStreams, *, control_period: float | None = None,
             err = run.delay_value - truth
             est["truth_last_ms"] = float(truth[-1] * 1e3) if np.isfinite(truth[-1]) else None
             est["abs_error_ms"] = _stats(np.abs(err), 1e3)
-    summary["learner_estimate"] = est
-    # ---------------------------------------------------------------- episodes
-    ep: dict[str, Any] = {"topic": t.episode_return, "count": int(run.return_value.size)}
+    return est, truth
+
+
+def _episodes(run: RunStreams) -> dict[str, Any]:
+    """Episode returns: their statistics and the first and last fifth's means."""
+    ep: dict[str, Any] = {"topic": run.topics.episode_return, "count": int(run.return_value.size)}
     r = run.return_value
     if r.size:
         ep["return"] = _stats(r)
         n = max(1, r.size // 5)
         ep["first_20pct_mean"] = float(r[:n].mean())
         ep["last_20pct_mean"] = float(r[-n:].mean())
-    summary["episodes"] = ep
+    return ep
+
+
+def summarize(reader, run: RunStreams, *, control_period: float | None = None,
+              echo_timeout: float = DEFAULT_ECHO_TIMEOUT, late_after: float | None = None,
+              delay_window: int = DEFAULT_DELAY_WINDOW) -> dict:
+    """The summary dict (see the module docstring for the definitions)."""
+    summary = _bag_section(reader, run)
+    t = run.topics
+    h = _control_period(run.js_stamp) if control_period is None else control_period
+    late_after = h / 2 if late_after is None else late_after
+    summary["settings"] = {"control_period": h, "echo_timeout": echo_timeout,
+                           "late_after": late_after, "delay_window": delay_window,
+                           "topics": {k: getattr(t, k) for k in ("joint_states", "command",
+                                                                 "echo", "control_delay",
+                                                                 "episode_return",
+                                                                 "effective_action")}}
+    summary["joint_states"] = _joint_states(run, h, late_after)
+    summary["commands"] = _commands(run, h)
+    delays = (run.echo_effect - run.echo_ref) / NS
+    summary["echoes"] = _echoes(run, delays, h, echo_timeout)
+    summary["learner_estimate"], truth = _learner_estimate(run, delays, delay_window)
+    summary["episodes"] = _episodes(run)
     summary["_truth"] = truth  # for the figures; removed before writing
     return summary
 
@@ -271,128 +307,6 @@ def _diagnostics(reader, msgs: list) -> dict[str, dict[str, str]]:
             if st.name not in last:
                 last[st.name] = {kv.key: kv.value for kv in st.values}
     return dict(sorted(last.items()))
-
-
-# ------------------------------------------------------------------------------------------------
-# figures
-# ------------------------------------------------------------------------------------------------
-def _save(fig, path: Path, dpi: int) -> Path:
-    """Lay out, write and close one figure; its path."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
-
-
-def _no_data(ax, text: str) -> None:
-    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes)
-
-
-def write_figures(run: RunStreams, summary: dict, out: Path) -> list[Path]:
-    """The four PNGs of the module docstring (each written also when its data is missing)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    return [_save(fig, out / name, dpi) for name, fig, dpi in draw_figures(run, summary)]
-
-
-def draw_figures(run: RunStreams, summary: dict):
-    """Each of the four figures as (file name, figure, dpi), drawn but not saved (tests read
-    their axes back); time axes in seconds since ``summary["start_ns"]``."""
-    import matplotlib.pyplot as plt
-
-    t0 = summary["start_ns"] or 0
-    h = summary["settings"]["control_period"]
-
-    def secs(ns: np.ndarray) -> np.ndarray:
-        return (ns - t0) / NS
-
-    delays_ms = (run.echo_effect - run.echo_ref) / 1e6
-    # control delay over time + histogram
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4), gridspec_kw={"width_ratios": [2, 1]})
-    if run.echo_ref.size:
-        a1.plot(secs(run.echo_log), delays_ms, ".", ms=2, alpha=0.4, rasterized=True,
-                label="per command (echo)")
-        if run.delay_value.size:
-            a1.plot(secs(run.delay_log), run.delay_value * 1e3, lw=1, label="learner estimate")
-        a1.legend(loc="upper right")
-        a2.hist(delays_ms, bins=min(100, max(10, run.echo_ref.size // 20)))
-        med = float(np.median(delays_ms))
-        a2.axvline(med, color="k", lw=1, ls="--", label=f"median {med:.2f} ms")
-        a2.legend()
-    else:
-        _no_data(a1, f"no {run.topics.echo} in this bag")
-        _no_data(a2, "no echoes")
-    a1.set_xlabel("time since bag start (s)")
-    a1.set_ylabel("control delay (ms)")
-    a1.set_title("Control delay from the actuation echoes")
-    a2.set_xlabel("control delay (ms)")
-    a2.set_ylabel("commands")
-    a2.set_title("Histogram")
-    yield FIGURES[0], fig, 90
-    # tau estimate vs truth
-    fig, ax = plt.subplots(figsize=(10, 4))
-    truth = summary.get("_truth", np.zeros(0))
-    if run.echo_ref.size:
-        ax.plot(secs(run.echo_log), delays_ms / 1e3 / h, ".", ms=2, alpha=0.3, color="0.5",
-                rasterized=True, label="echoed τ per command")
-    if run.delay_value.size:
-        if truth.size:
-            ax.plot(secs(run.delay_log), truth / h, lw=2, color="C2",
-                    label=f"echoed τ, median of the last {summary['settings']['delay_window']}")
-        ax.plot(secs(run.delay_log), run.delay_value / h, lw=1, color="C1",
-                label="learner's τ estimate")
-    if run.echo_ref.size or run.delay_value.size:
-        ax.legend(loc="upper right")
-    else:
-        _no_data(ax, "no echoes and no learner/control_delay in this bag")
-    ax.set_xlabel("time since bag start (s)")
-    ax.set_ylabel(f"τ = T_d / h  (h = {h * 1e3:.1f} ms)")
-    ax.set_title("The learner's delay estimate against the sim's echoed truth")
-    yield FIGURES[1], fig, 90
-    # episode returns
-    fig, ax = plt.subplots(figsize=(8, 4))
-    r = run.return_value
-    if r.size:
-        ax.plot(np.arange(1, r.size + 1), r, ".", alpha=0.5, label="episode")
-        win = max(1, r.size // 10)
-        if r.size >= 2 * win > 0 and win > 1:
-            ax.plot(np.arange(win, r.size + 1), np.convolve(r, np.ones(win) / win, "valid"),
-                    label=f"mean of {win}")
-        ax.legend()
-    else:
-        _no_data(ax, f"no {run.topics.episode_return} in this bag")
-    ax.set_xlabel("episode")
-    ax.set_ylabel("return")
-    ax.set_title("Per-episode return")
-    yield FIGURES[2], fig, 90
-    # joint trajectories
-    fig, axes = plt.subplots(5, 1, figsize=(12, 9), sharex=True)
-    if run.js_stamp.size:
-        ts = secs(run.js_stamp)
-        labels = ["φ1 (rad)", "φ2 (rad)", "dφ1/dt (rad/s)", "dφ2/dt (rad/s)"]
-        for i, ax in enumerate(axes[:4]):
-            y = run.js_x[:, i].copy()
-            if i < 2 and y.size > 1:  # no vertical lines where the angle wraps at ±π
-                y = y.astype(np.float64)
-                cut = np.flatnonzero(np.abs(np.diff(y)) > np.pi) + 1
-                y = np.insert(y, cut, np.nan)
-                tt = np.insert(ts, cut, np.nan)
-            else:
-                tt = ts
-            ax.plot(tt, y, lw=0.6, rasterized=True)
-            ax.set_ylabel(labels[i])
-        axes[4].plot(ts, run.js_effort[:, 0], lw=0.6, label="τ1", rasterized=True)
-        axes[4].plot(ts, run.js_effort[:, 1], lw=0.6, label="τ2", rasterized=True)
-        axes[4].legend(loc="upper right")
-    else:
-        _no_data(axes[0], f"no {run.topics.joint_states} in this bag")
-    axes[4].set_ylabel("torque (Nm)")
-    axes[4].set_xlabel("stamp − bag start (s)")
-    axes[0].set_title("Joint trajectories (joint_states)")
-    yield FIGURES[3], fig, 80
 
 
 # ------------------------------------------------------------------------------------------------
@@ -443,8 +357,8 @@ def _fmt(v, unit: str = "", digits: int = 2) -> str:
     return f"{v}{unit}"
 
 
-def format_summary(s: dict) -> str:
-    """The summary as the table ``delay-rl analyze`` prints."""
+def _topic_table(s: dict) -> list[str]:
+    """The bag's headline and one row per topic: count, rate, largest gap, gaps, lost."""
     lines = [f"bag {s['bag']}: {s['messages']} messages, {s['duration_s']:.1f} s, "
              f"{s['size_bytes'] / 1024:.0f} KiB, {s['storage']}"
              + ("" if s["indexed"] else " (no index)")
@@ -456,16 +370,23 @@ def format_summary(s: dict) -> str:
         lines.append(f"{r['name']:<30} {r['type']:<38} {r['count']:>7} "
                      f"{_fmt(r['rate_hz'], '', 2):>8} {_fmt(r['max_gap_ms'], '', 1):>10} "
                      f"{_fmt(r['gaps']):>5} {_fmt(r['sequence_gaps']):>5}")
+    return lines
+
+
+def _stat(d: dict, key: str, unit: str = "ms", digits: int = 2) -> str:
+    """p50 / p99 / max of one ``_stats`` entry, or "-"."""
+    v = d.get(key)
+    if not v:
+        return "-"
+    return (f"p50 {v['p50']:.{digits}f} / p99 {v['p99']:.{digits}f} / max "
+            f"{v['max']:.{digits}f} {unit}")
+
+
+def _stream_rows(s: dict) -> list[tuple[str, str]]:
+    """(label, value) rows on the states, commands, echoes, estimate and episodes."""
     st = s["settings"]
     js, cmd, echo, est, ep = (s["joint_states"], s["commands"], s["echoes"],
                               s["learner_estimate"], s["episodes"])
-
-    def stat(d, key, unit="ms", digits=2):
-        v = d.get(key)
-        if not v:
-            return "-"
-        return (f"p50 {v['p50']:.{digits}f} / p99 {v['p99']:.{digits}f} / max "
-                f"{v['max']:.{digits}f} {unit}")
 
     rows = [
         ("control period h", f"{st['control_period'] * 1e3:.2f} ms"),
@@ -473,20 +394,20 @@ def format_summary(s: dict) -> str:
                          f"missing, {js.get('late', 0)} late > {st['late_after'] * 1e3:.1f} ms,"
                          f" {js.get('out_of_order', 0)} out of order, "
                          f"{js.get('duplicate_stamps', 0)} duplicate stamps)"),
-        ("  latency stamp→recorder", stat(js, "latency_ms")),
+        ("  latency stamp→recorder", _stat(js, "latency_ms")),
         ("commands", f"{cmd['count']} on {cmd['topic']} ({cmd.get('matched', 0)} matched, "
                      f"{cmd.get('states_without_command', 0)} states without command, "
                      f"{cmd.get('commands_without_state', 0)} commands without state, "
                      f"{cmd.get('late', 0)} late > h)"),
-        ("  response state→command", stat(cmd, "response_ms")),
+        ("  response state→command", _stat(cmd, "response_ms")),
         ("echoes", f"{echo['count']} ({echo.get('missing', '-')} commands not echoed, "
                    f"{echo.get('late', 0)} late > echo_timeout {st['echo_timeout']} s)"),
-        ("  control delay", stat(echo, "delay_ms")),
-        ("  τ = T_d / h", stat(echo, "tau", "", 3)),
+        ("  control delay", _stat(echo, "delay_ms")),
+        ("  τ = T_d / h", _stat(echo, "tau", "", 3)),
         ("learner estimate", f"{est['count']} messages, last "
                              f"{_fmt(est.get('last_ms'), ' ms')} (echoed truth "
                              f"{_fmt(est.get('truth_last_ms'), ' ms')})"),
-        ("  |estimate − truth|", stat(est, "abs_error_ms", "ms", 3)),
+        ("  |estimate − truth|", _stat(est, "abs_error_ms", "ms", 3)),
         ("episodes", f"{ep['count']}" + (
             f" (return mean {ep['return']['mean']:.1f}, first 20 % "
             f"{ep['first_20pct_mean']:.1f}, last 20 % {ep['last_20pct_mean']:.1f})"
@@ -496,8 +417,14 @@ def format_summary(s: dict) -> str:
         g = ep["goal_steps"]
         rows.append(("  reaching the goal", f"{g['reached']}/{g['count']} episodes "
                       f"({g['reached_pct']:.0f} %), mean steps in it {g['mean']:.1f}"))
+    return rows
+
+
+def format_summary(s: dict) -> str:
+    """The summary as the table ``delay-rl analyze`` prints."""
+    lines = _topic_table(s)
     lines.append("")
-    lines += [f"{k:<26} {v}" for k, v in rows]
+    lines += [f"{k:<26} {v}" for k, v in _stream_rows(s)]
     for name, values in s.get("diagnostics", {}).items():
         if "learner" in name:
             keys = ("received", "dropped_inputs", "lost_commands", "updates", "episodes")

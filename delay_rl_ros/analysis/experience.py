@@ -101,11 +101,22 @@ def final_states(log_ns: np.ndarray, has_command: np.ndarray,
     return final
 
 
-def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
-                     align_episodes: bool = True) -> Experience:
-    """Match states with commands by stamp and merge them with the echoes (module docstring)."""
-    if order not in EVENT_ORDERS:
-        raise ValueError(f"event order must be one of {', '.join(EVENT_ORDERS)}, got {order!r}")
+@dataclass
+class _Matched:
+    """The observations (valid states, one per stamp, in stamp order) and their commands."""
+
+    stamps: np.ndarray        # the observations' stamps
+    rows: np.ndarray          # their rows in the run's joint states
+    has_cmd: np.ndarray       # answered by a command with a torque
+    cmd_rows: np.ndarray      # the command's row (-1: none)
+    actions: np.ndarray       # the command's action index (-1: none)
+    distinct_commands: int    # command stamps (first per stamp)
+    duplicates: int           # repeated stamps, states and commands
+    invalid: int              # states without a complete, finite state
+
+
+def _match_commands(run: RunStreams, grid: np.ndarray) -> _Matched:
+    """Pair each valid state with the first command of its stamp (torque → action index)."""
     cmd_stamps, cmd_first = np.unique(run.cmd_stamp, return_index=True)  # first per stamp
     js_stamps, js_first = np.unique(run.js_stamp, return_index=True)
     duplicates = len(run.cmd_stamp) - len(cmd_stamps) + len(run.js_stamp) - len(js_stamps)
@@ -126,16 +137,16 @@ def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
         effort = effort[ok]
     actions = np.full(len(stamps), -1, np.int64)
     actions[has_cmd] = _action_indices(grid, effort, stamps[has_cmd])
-    n = len(stamps)
-    log = run.js_log[rows]
-    receipt = stamp_seconds(log) if n else np.zeros(0)
-    sent = receipt.copy()
-    if has_cmd.any():
-        sent[has_cmd] = stamp_seconds(run.cmd_log[cmd_rows[has_cmd]])
-    recorded = align_episodes and run.topics.episode_return in run.present
-    final = (final_states(log, has_cmd, run.return_log) if recorded and n
-             else np.zeros(n, bool))
-    ne = len(run.echo_ref)
+    return _Matched(stamps, rows, has_cmd, cmd_rows, actions, len(cmd_stamps), duplicates,
+                    invalid)
+
+
+def _event_order(run: RunStreams, stamps: np.ndarray, log: np.ndarray, order: str):
+    """Observations and echoes merged on one key: (keys, kinds, index, permutation).
+
+    ``kinds`` is 0 for an observation, 1 for an echo; ``index`` the row within its kind.
+    """
+    n, ne = len(stamps), len(run.echo_ref)
     if order == "stamp":
         step_key = stamps
         # an echo never before its command's observation (plant clocks: e >= t anyway)
@@ -152,27 +163,57 @@ def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
     kinds = np.concatenate([np.zeros(n, np.int8), np.ones(ne, np.int8)])
     index = np.concatenate([np.arange(n), np.arange(ne)])
     perm = np.lexsort((index, kinds, keys))  # time, then observation before echo, then order
-    matched = int(has_cmd.sum())
-    # The decisive observations (episode ends, the last one) and what the live learner had
-    # published (effective actions) by the time the next state arrived.
+    return keys, kinds, index, perm
+
+
+def _decisive(run: RunStreams, log: np.ndarray, fed: np.ndarray,
+              final: np.ndarray) -> dict[int, int]:
+    """The decisive observations (episode ends, the last one fed) → the next state's log time.
+
+    What the live learner had published (effective actions) by then is what it decided.
+    """
     decisive: dict[int, int] = {}
-    rec_us = np.round(run.eff_stamp / 1000.0).astype(np.int64)
-    if len(run.eff_stamp) and n:
-        fed = np.flatnonzero(has_cmd | final)
-        chosen = set(np.flatnonzero(final).tolist()) | ({int(fed[-1])} if fed.size else set())
+    if len(run.eff_stamp) and len(log):
+        fed_rows = np.flatnonzero(fed)
+        chosen = set(np.flatnonzero(final).tolist()) | (
+            {int(fed_rows[-1])} if fed_rows.size else set())
         all_js_log = np.sort(run.js_log)
         for i in chosen:
             j = np.searchsorted(all_js_log, log[i], side="right")
             decisive[i] = int(all_js_log[j]) if j < all_js_log.size else np.iinfo(np.int64).max
+    return decisive
+
+
+def build_experience(run: RunStreams, grid: np.ndarray, order: str = "stamp",
+                     align_episodes: bool = True) -> Experience:
+    """Match states with commands by stamp and merge them with the echoes (module docstring)."""
+    if order not in EVENT_ORDERS:
+        raise ValueError(f"event order must be one of {', '.join(EVENT_ORDERS)}, got {order!r}")
+    m = _match_commands(run, grid)
+    stamps, rows, has_cmd = m.stamps, m.rows, m.has_cmd
+    n = len(stamps)
+    log = run.js_log[rows]
+    receipt = stamp_seconds(log) if n else np.zeros(0)
+    sent = receipt.copy()
+    if has_cmd.any():
+        sent[has_cmd] = stamp_seconds(run.cmd_log[m.cmd_rows[has_cmd]])
+    recorded = align_episodes and run.topics.episode_return in run.present
+    final = (final_states(log, has_cmd, run.return_log) if recorded and n
+             else np.zeros(n, bool))
+    ne = len(run.echo_ref)
+    keys, kinds, index, perm = _event_order(run, stamps, log, order)
+    matched = int(has_cmd.sum())
+    decisive = _decisive(run, log, has_cmd | final, final)
+    rec_us = np.round(run.eff_stamp / 1000.0).astype(np.int64)
     return Experience(
         event_key=keys[perm], decisive=decisive, recorded_us=rec_us, recorded_log=run.eff_log,
         recorded_value=run.eff_value,
         kinds=kinds[perm], index=index[perm], step_stamp_ns=stamps, step_x=run.js_x[rows],
-        step_action=actions, step_has_command=has_cmd, step_receipt=receipt, step_sent=sent,
+        step_action=m.actions, step_has_command=has_cmd, step_receipt=receipt, step_sent=sent,
         step_log_ns=log, step_final=final,
         echo_ref=stamp_seconds(run.echo_ref) if ne else np.zeros(0),
         echo_effect=stamp_seconds(run.echo_effect) if ne else np.zeros(0),
         episodes_recorded=bool(recorded), joint_states=len(run.js_stamp),
         commands=len(run.cmd_stamp),
-        commands_without_state=int(len(cmd_stamps) - matched),
-        duplicate_stamps=int(duplicates), invalid_states=invalid)
+        commands_without_state=int(m.distinct_commands - matched),
+        duplicate_stamps=int(m.duplicates), invalid_states=m.invalid)

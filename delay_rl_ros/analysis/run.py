@@ -180,19 +180,9 @@ def require_messages(reader: BagReader) -> None:
                          + (" (it is cut off before the first one)" if reader.truncated else ""))
 
 
-def read_run(reader: BagReader, topics: RunTopics | None = None,
-             joint_names: Sequence[str] = ("joint1", "joint2"), *, every_topic: bool = False,
-             keep: Iterable[str] = ()) -> RunStreams:
-    """One pass over ``reader``: the run's streams as arrays (see :class:`RunStreams`).
-
-    A topic with a type other than the stack's (e.g. ``/command`` as Float64MultiArray) is a
-    one-line :class:`BagError`; a missing topic gives empty arrays (``present`` tells).
-    ``every_topic`` also gathers log times and sequence numbers of all topics (same pass);
-    messages of the ``keep`` topics are returned raw in ``extra``.
-    """
+def _roles_by_topic(reader: BagReader, topics: RunTopics) -> dict[str, list[str]]:
+    """Which roles (``EXPECTED_TYPES``) each recorded topic plays; a wrong type is a BagError."""
     available = reader.topics
-    topics = (topics or RunTopics()).resolved(available)
-    joint_names = tuple(joint_names)
     role_of: dict[str, list[str]] = {}
     for role, expected in EXPECTED_TYPES.items():
         name = getattr(topics, role)
@@ -203,87 +193,130 @@ def read_run(reader: BagReader, topics: RunTopics | None = None,
             raise BagError(f"{reader.path}: topic {name} is {info.type}, expected {expected} "
                            f"(choose another topic)")
         role_of.setdefault(name, []).append(role)
+    return role_of
+
+
+@dataclass
+class _Gathered:
+    """The raw messages of one pass: per role, per kept topic, and every topic's log/sequence."""
+
+    raw: dict[str, list]
+    extra: dict[str, list]
+    topic_log: dict[str, np.ndarray]
+    topic_seq: dict[str, np.ndarray]
+
+
+def _gather(reader: BagReader, role_of: dict[str, list[str]], keep: set[str],
+            every_topic: bool) -> _Gathered:
+    """One pass over the bag (only the needed topics unless ``every_topic``)."""
     raw: dict[str, list] = {role: [] for role in EXPECTED_TYPES}
-    keep = set(keep)
     extra: dict[str, list] = {t: [] for t in keep}
-    if every_topic:
-        logs: dict[str, list[int]] = {t: [] for t in available}
-        seqs: dict[str, list[int]] = {t: [] for t in available}
-        for msg in reader.messages():
-            t = msg.topic
-            if t not in logs:
-                logs[t], seqs[t] = [], []
-            logs[t].append(msg.log_time_ns)
-            seqs[t].append(msg.sequence)
-            roles = role_of.get(t)
-            if roles:
-                for role in roles:
-                    raw[role].append(msg)
-            if t in keep:
-                extra[t].append(msg)
-        topic_log = {t: np.array(v, np.int64) for t, v in logs.items()}
-        topic_seq = {t: np.array(v, np.int64) for t, v in seqs.items()}
-    else:
-        topic_log, topic_seq = {}, {}
+    if not every_topic:
         for msg in reader.messages(list(set(role_of) | keep)):
             for role in role_of.get(msg.topic, ()):
                 raw[role].append(msg)
             if msg.topic in keep:
                 extra[msg.topic].append(msg)
-    dec = _Decoder(reader)
-    run = RunStreams(topics, joint_names, present=frozenset(role_of), topic_log=topic_log,
-                     topic_seq=topic_seq, extra=extra)
+        return _Gathered(raw, extra, {}, {})
+    logs: dict[str, list[int]] = {t: [] for t in reader.topics}
+    seqs: dict[str, list[int]] = {t: [] for t in reader.topics}
+    for msg in reader.messages():
+        t = msg.topic
+        if t not in logs:
+            logs[t], seqs[t] = [], []
+        logs[t].append(msg.log_time_ns)
+        seqs[t].append(msg.sequence)
+        roles = role_of.get(t)
+        if roles:
+            for role in roles:
+                raw[role].append(msg)
+        if t in keep:
+            extra[t].append(msg)
+    return _Gathered(raw, extra, {t: np.array(v, np.int64) for t, v in logs.items()},
+                     {t: np.array(v, np.int64) for t, v in seqs.items()})
 
-    stops: list[bool] = []
 
-    def joint_rows(msgs, want_state: bool):
-        n = len(msgs)
-        stops.clear()
-        log = np.empty(n, np.int64)
-        stamp = np.empty(n, np.int64)
-        x = np.full((n, 4), np.nan)
-        eff = np.full((n, 2), np.nan)
-        valid = np.zeros(n, bool)
-        cache: dict[tuple, list[int] | None] = {}
-        for i, m in enumerate(msgs):
-            d = dec.joint_state(m)
-            stops.append(d.frame_id == ZERO_TORQUE_FRAME)
-            log[i] = m.log_time_ns
-            stamp[i] = d.stamp_ns
-            order = cache.get(d.name)
-            if order is None and d.name not in cache:
-                order = cache[d.name] = _order_of(d.name, joint_names)
-            if order is None:
-                continue
-            if want_state and len(d.position) == 2 and len(d.velocity) == 2:
-                x[i] = (d.position[order[0]], d.position[order[1]], d.velocity[order[0]],
-                        d.velocity[order[1]])
+def _joint_rows(dec: _Decoder, msgs: list, joint_names: tuple[str, ...], want_state: bool):
+    """JointState messages as arrays: log, stamp, x (4), effort (2), valid, zero-torque stop.
+
+    ``valid``: the state (``want_state``) or the effort was complete and named as
+    ``joint_names``; ``stop``: the message was one of the learner's zero-torque stops.
+    """
+    n = len(msgs)
+    stops = np.zeros(n, bool)
+    log = np.empty(n, np.int64)
+    stamp = np.empty(n, np.int64)
+    x = np.full((n, 4), np.nan)
+    eff = np.full((n, 2), np.nan)
+    valid = np.zeros(n, bool)
+    cache: dict[tuple, list[int] | None] = {}
+    for i, m in enumerate(msgs):
+        d = dec.joint_state(m)
+        stops[i] = d.frame_id == ZERO_TORQUE_FRAME
+        log[i] = m.log_time_ns
+        stamp[i] = d.stamp_ns
+        order = cache.get(d.name)
+        if order is None and d.name not in cache:
+            order = cache[d.name] = _order_of(d.name, joint_names)
+        if order is None:
+            continue
+        if want_state and len(d.position) == 2 and len(d.velocity) == 2:
+            x[i] = (d.position[order[0]], d.position[order[1]], d.velocity[order[0]],
+                    d.velocity[order[1]])
+            valid[i] = True
+        if len(d.effort) == 2:
+            eff[i] = (d.effort[order[0]], d.effort[order[1]])
+            if not want_state:
                 valid[i] = True
-            if len(d.effort) == 2:
-                eff[i] = (d.effort[order[0]], d.effort[order[1]])
-                if not want_state:
-                    valid[i] = True
-        return log, stamp, x, eff, valid
+    return log, stamp, x, eff, valid, stops
 
-    run.js_log, run.js_stamp, run.js_x, run.js_effort, js_valid = joint_rows(
-        raw["joint_states"], True)
-    run.js_valid = js_valid & np.all(np.isfinite(run.js_x), axis=1)
-    run.cmd_log, run.cmd_stamp, _x, run.cmd_effort, _v = joint_rows(raw["command"], False)
-    # the learner's zero-torque safety stops (episode ends, watchdog, disarm, shutdown) answer
-    # no observation: kept apart from its answers
-    stop = np.array(stops, bool)
-    run.stop_log, run.stop_stamp = run.cmd_log[stop], run.cmd_stamp[stop]
-    run.cmd_log, run.cmd_stamp, run.cmd_effort = (run.cmd_log[~stop], run.cmd_stamp[~stop],
-                                                  run.cmd_effort[~stop])
-    run.eff_log, run.eff_stamp, _x, run.eff_value, _v = joint_rows(raw["effective_action"],
-                                                                   False)
-    n = len(raw["echo"])
+
+def _fill_commands(run: RunStreams, dec: _Decoder, msgs: list) -> None:
+    """The learner's commands, its zero-torque safety stops kept apart.
+
+    The stops (episode ends, watchdog, disarm, shutdown) answer no observation.
+    """
+    log, stamp, _x, effort, _v, stop = _joint_rows(dec, msgs, run.joint_names, False)
+    run.stop_log, run.stop_stamp = log[stop], stamp[stop]
+    run.cmd_log, run.cmd_stamp, run.cmd_effort = log[~stop], stamp[~stop], effort[~stop]
+
+
+def _fill_echoes(run: RunStreams, dec: _Decoder, msgs: list) -> None:
+    """The actuation echoes: log time, the command stamp they refer to, the effect instant."""
+    n = len(msgs)
     run.echo_log = np.empty(n, np.int64)
     run.echo_ref = np.empty(n, np.int64)
     run.echo_effect = np.empty(n, np.int64)
-    for i, m in enumerate(raw["echo"]):
+    for i, m in enumerate(msgs):
         run.echo_effect[i], run.echo_ref[i], _src = dec.time_reference(m)
         run.echo_log[i] = m.log_time_ns
+
+
+def read_run(reader: BagReader, topics: RunTopics | None = None,
+             joint_names: Sequence[str] = ("joint1", "joint2"), *, every_topic: bool = False,
+             keep: Iterable[str] = ()) -> RunStreams:
+    """One pass over ``reader``: the run's streams as arrays (see :class:`RunStreams`).
+
+    A topic with a type other than the stack's (e.g. ``/command`` as Float64MultiArray) is a
+    one-line :class:`BagError`; a missing topic gives empty arrays (``present`` tells).
+    ``every_topic`` also gathers log times and sequence numbers of all topics (same pass);
+    messages of the ``keep`` topics are returned raw in ``extra``.
+    """
+    topics = (topics or RunTopics()).resolved(reader.topics)
+    joint_names = tuple(joint_names)
+    role_of = _roles_by_topic(reader, topics)
+    got = _gather(reader, role_of, set(keep), every_topic)
+    raw = got.raw
+    dec = _Decoder(reader)
+    run = RunStreams(topics, joint_names, present=frozenset(role_of), topic_log=got.topic_log,
+                     topic_seq=got.topic_seq, extra=got.extra)
+    run.js_log, run.js_stamp, run.js_x, run.js_effort, js_valid, _stop = _joint_rows(
+        dec, raw["joint_states"], joint_names, True)
+    run.js_valid = js_valid & np.all(np.isfinite(run.js_x), axis=1)
+    _fill_commands(run, dec, raw["command"])
+    run.eff_log, run.eff_stamp, _x, run.eff_value, _v, _stop = _joint_rows(
+        dec, raw["effective_action"], joint_names, False)
+    _fill_echoes(run, dec, raw["echo"])
     for role, log_attr, val_attr in (("control_delay", "delay_log", "delay_value"),
                                      ("episode_return", "return_log", "return_value")):
         msgs = raw[role]
