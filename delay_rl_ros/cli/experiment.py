@@ -13,6 +13,9 @@ experiment also writes OUT/figN.png and OUT/figN.json and prints a summary and a
 every one (also an interrupted one) writes OUT/figN_runs.npz, each run's curve per 100 episodes,
 its final and census (docs/EXPERIMENTS.md, "Per-run data").
 --backend ray [--address HOST:PORT] runs every run as a Ray task (docs/CLUSTER.md).
+
+Long because the parsers of seven experiment kinds sit here with their handlers, one
+``_add_<kind>`` each; their help texts are most of the lines.
 """
 
 from __future__ import annotations
@@ -115,11 +118,8 @@ def backend_spec(args, workers: int):
     return BackendSpec(args.backend, workers, address)
 
 
-def register(subparsers) -> None:
-    p = add_command(subparsers, "experiment", "the paper's offline experiments (CSV + plot)",
-                    __doc__)
-    p.error = types.MethodType(_one_line_error, p)
-    sub = p.add_subparsers(dest="experiment", metavar="KIND", parser_class=OneLineParser)
+def _add_wmaze(sub) -> None:
+    """``experiment wmaze``: the large W-maze (Fig. 3 and 4)."""
     w = sub.add_parser("wmaze", help="large W-maze: Fig. 3 (α sweep) and Fig. 4 (curves)",
                        description="Large W-maze, integer delay (Sec. IV-A, Fig. 3 and 4).")
     _common(w, WMAZE_FIGURES)
@@ -127,6 +127,10 @@ def register(subparsers) -> None:
                    help=f"learning steps per run (default {_preset_help('3', 'steps')})")
     w.add_argument("--eval-every", type=int, default=10_000, metavar="N",
                    help="learning steps between greedy evaluations (default 10000)")
+
+
+def _add_arm(sub) -> None:
+    """``experiment arm``: the two-link arm (Fig. 6, 7, jitter, delay1.5)."""
     a = sub.add_parser("arm", help="two-link arm: Fig. 6, 7, jitter, delay1.5",
                        description="Two-link manipulator, fractional delay (Sec. IV-B). "
                                    "Figures: 6 (SARSA(λ) at τ_d = 0 … 1), 7 (dSARSA(λ) vs "
@@ -165,6 +169,10 @@ def register(subparsers) -> None:
     a.add_argument("--randomize", action="store_true",
                    help="domain randomization: every episode draws the plant's knobs from the "
                         "arm description's ranges")
+
+
+def _add_plot(sub) -> None:
+    """``experiment plot``: re-plotting a figure CSV."""
     pl = sub.add_parser("plot", help="re-plot and summarize a figN.csv (also a partial one)",
                         description="Re-plot and summarize a figure CSV written by "
                                     "'delay-rl experiment' (complete or interrupted).")
@@ -173,6 +181,10 @@ def register(subparsers) -> None:
     pl.add_argument("--smooth", type=int, default=0, metavar="N",
                     help="moving-average window for arm curves (default: episodes/20, ≤ 100)")
     pl.set_defaults(func=run_plot)
+
+
+def _add_compare(sub) -> None:
+    """``experiment compare``: comparing arm curves block by block."""
     c = sub.add_parser("compare", help="arm curves over time: Welch tests per block of "
                                        "episodes, where one method overtakes another, panels",
                        description="Compare the curves of arm figure CSVs block by block "
@@ -188,6 +200,10 @@ def register(subparsers) -> None:
     c.add_argument("--png", type=Path, help="write the panels side by side to this image")
     c.add_argument("--json", type=Path, help="write the tests to this JSON file")
     c.set_defaults(func=run_compare)
+
+
+def _add_runs(sub) -> None:
+    """``experiment runs``: a figure CSV's per-run file."""
     r = sub.add_parser("runs", help="write a figure CSV's compact per-run file (.npz)",
                        description="Convert a figure CSV (and the figN.json beside it: seeds, "
                                    "goal, census) into its per-run file: each run's curve per "
@@ -201,6 +217,10 @@ def register(subparsers) -> None:
                         "beside the CSV); several are merged, e.g. a run's first JSON and its "
                         "--resume's, which lacks the census of the runs it kept")
     r.set_defaults(func=run_runs)
+
+
+def _add_recompute(sub) -> None:
+    """``experiment recompute``: recomputing RESULTS.md from per-run data."""
     rc = sub.add_parser("recompute", help="recompute RESULTS.md's tables and figures from "
                                           "committed per-run data",
                         description="Recompute the tables and figures of docs/RESULTS.md from "
@@ -213,6 +233,10 @@ def register(subparsers) -> None:
                          "out/recompute)")
     rc.add_argument("--only", nargs="+", metavar="ID", help="only these manifest entries")
     rc.set_defaults(func=run_recompute)
+
+
+def _add_projection(sub) -> None:
+    """``experiment projection``: the hybrid's projection experiment."""
     pj = sub.add_parser("projection", help="the hybrid's control: a trained augmented policy "
                                            "acting without the previous action",
                         description="Train SARSA(0.92)+aug and dSARSA(0.92) per seed, judge the "
@@ -231,6 +255,21 @@ def register(subparsers) -> None:
     pj.add_argument("--out", type=Path, default=Path("out/projection"), metavar="DIR",
                     help="folder for projection.json (default out/projection)")
     pj.set_defaults(func=run_projection)
+
+
+def register(subparsers) -> None:
+    """``delay-rl experiment`` and its kinds, one ``_add_<kind>`` each."""
+    p = add_command(subparsers, "experiment", "the paper's offline experiments (CSV + plot)",
+                    __doc__)
+    p.error = types.MethodType(_one_line_error, p)
+    sub = p.add_subparsers(dest="experiment", metavar="KIND", parser_class=OneLineParser)
+    _add_wmaze(sub)
+    _add_arm(sub)
+    _add_plot(sub)
+    _add_compare(sub)
+    _add_runs(sub)
+    _add_recompute(sub)
+    _add_projection(sub)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 

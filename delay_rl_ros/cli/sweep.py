@@ -28,6 +28,7 @@ from delay_rl_ros.cli.main import add_command
 
 
 def register(subparsers) -> None:
+    """``delay-rl sweep arm|wmaze`` and their options."""
     p = add_command(subparsers, "sweep", "grid of α × λ × delay: CSV + summary plot", __doc__)
     p.error = types.MethodType(_one_line_error, p)
     sub = p.add_subparsers(dest="sweep", metavar="KIND", parser_class=OneLineParser)
@@ -66,10 +67,50 @@ def register(subparsers) -> None:
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 
+def _sweep_record(kind: str, jobs: list, done, config: dict, spec,
+                  csv_path: Path) -> tuple[dict, str]:
+    """sweep.json's record of a finished or interrupted sweep, and its timing line."""
+    from delay_rl_ros.experiments.runner import NOT_RESULT_OPTIONS
+    from delay_rl_ros.experiments.sweep import SWEEP_FORMAT
+
+    computed = [jobs[i] for i in done.results if i not in done.resumed]
+    steps = sum(j.agent_steps for j in computed)
+    timing = {"wall_seconds": done.wall_seconds, "workers": done.workers,
+              "runs_computed": len(computed), "runs_resumed": len(done.resumed),
+              "agent_steps": steps, "steps_per_second": steps / max(done.wall_seconds, 1e-9),
+              "tasks_per_node": done.tasks_per_node}
+    meta = {"kind": kind, "complete": done.complete, "config": config,
+            "not_result_options": list(NOT_RESULT_OPTIONS),
+            "interrupted_by": None if done.signum is None else int(done.signum),
+            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "csv": csv_path.name,
+            "csv_columns": list(SWEEP_FORMAT.columns), "runs_total": len(jobs),
+            "runs_done": len(done.results), "backend": spec.describe(), "timing": timing}
+    timing_line = (f"{len(computed)} runs (+{len(done.resumed)} resumed) in "
+                   f"{done.wall_seconds:.1f} s wall on {spec.describe()}: {steps:,} agent-steps")
+    return meta, timing_line
+
+
+def _write_summary(kind: str, grid: dict, pairs: list, meta: dict, csv_path: Path,
+                   title: str) -> None:
+    """A complete sweep's plot against each swept parameter, its summary and sweep.json."""
+    from delay_rl_ros.experiments.streaming import write_json
+    from delay_rl_ros.experiments.sweep import GRID_KEYS, plot_sweep, summarize_sweep
+
+    swept = [k for k in GRID_KEYS if k in grid and len(grid[k]) > 1] or \
+        [k for k in GRID_KEYS if k in grid]
+    text, meta["summary"] = summarize_sweep(kind, pairs)
+    png = plot_sweep(kind, pairs, swept, csv_path.with_suffix(".png"), title)
+    meta["png"] = png.name
+    json_path = csv_path.with_suffix(".json")
+    write_json(json_path, meta)
+    print(text)
+    print(f"wrote {csv_path}, {png}, {json_path}")
+
+
 def run(args) -> int:
+    """Run the sweep ``args`` describe (module docstring); the exit status."""
     from delay_rl_ros.experiments.backends import BackendError
     from delay_rl_ros.experiments.runner import (
-        NOT_RESULT_OPTIONS,
         _worker_init,
         check_resumable,
         default_workers,
@@ -78,14 +119,7 @@ def run(args) -> int:
     )
     from delay_rl_ros.experiments.specs import build_jobs
     from delay_rl_ros.experiments.streaming import run_jobs, write_json
-    from delay_rl_ros.experiments.sweep import (
-        GRID_KEYS,
-        SWEEP_FORMAT,
-        build_sweep,
-        parse_grid,
-        plot_sweep,
-        summarize_sweep,
-    )
+    from delay_rl_ros.experiments.sweep import SWEEP_FORMAT, build_sweep, parse_grid
 
     kind = args.sweep
     grid = parse_grid(args.grid)
@@ -116,20 +150,7 @@ def run(args) -> int:
               "with --resume", file=sys.stderr)
         return 1
     pairs = [(jobs[i], done.results[i]) for i in sorted(done.results)]
-    computed = [jobs[i] for i in done.results if i not in done.resumed]
-    steps = sum(j.agent_steps for j in computed)
-    timing = {"wall_seconds": done.wall_seconds, "workers": done.workers,
-              "runs_computed": len(computed), "runs_resumed": len(done.resumed),
-              "agent_steps": steps, "steps_per_second": steps / max(done.wall_seconds, 1e-9),
-              "tasks_per_node": done.tasks_per_node}
-    meta = {"kind": kind, "complete": done.complete, "config": config,
-            "not_result_options": list(NOT_RESULT_OPTIONS),
-            "interrupted_by": None if done.signum is None else int(done.signum),
-            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "csv": csv_path.name,
-            "csv_columns": list(SWEEP_FORMAT.columns), "runs_total": len(jobs),
-            "runs_done": len(done.results), "backend": spec.describe(), "timing": timing}
-    timing_line = (f"{len(computed)} runs (+{len(done.resumed)} resumed) in "
-                   f"{done.wall_seconds:.1f} s wall on {spec.describe()}: {steps:,} agent-steps")
+    meta, timing_line = _sweep_record(kind, jobs, done, config, spec, csv_path)
     if not done.complete:
         write_json(json_path, meta)
         name = signal.Signals(done.signum).name
@@ -137,14 +158,7 @@ def run(args) -> int:
               f"runs in {csv_path}; --resume continues", file=sys.stderr)
         print(timing_line, file=sys.stderr)
         return 128 + int(done.signum)
-    swept = [k for k in GRID_KEYS if k in grid and len(grid[k]) > 1] or \
-        [k for k in GRID_KEYS if k in grid]
-    text, meta["summary"] = summarize_sweep(kind, pairs)
-    png = plot_sweep(kind, pairs, swept, csv_path.with_suffix(".png"),
-                     f"{kind} sweep: {', '.join(args.grid)} ({cfg.runs} runs)")
-    meta["png"] = png.name
-    write_json(json_path, meta)
-    print(text)
-    print(f"wrote {csv_path}, {png}, {json_path}")
+    _write_summary(kind, grid, pairs, meta, csv_path,
+                   f"{kind} sweep: {', '.join(args.grid)} ({cfg.runs} runs)")
     print(timing_line)
     return 0
