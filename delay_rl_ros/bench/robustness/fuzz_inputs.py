@@ -178,41 +178,13 @@ def _bag_commands(bag: Path, scratch: Path) -> list[tuple[str, list[str], bool]]
     ]
 
 
-def fuzz(cases_per_kind: int, seed: int = 0, work: Path | None = None,
-         progress: Callable[[Case], None] | None = None,
-         adversarial: int | None = None) -> list[Case]:
-    """Run ``cases_per_kind`` randomly damaged inputs of each kind, plus the first
-    ``adversarial`` (default: all) of each fixed adversarial list, through every command that
-    takes that kind of file."""
-    import numpy as np
-
-    from delay_rl_ros.core.live.checkpoint import save_checkpoint
-    from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, build_learner
-
-    rng = random.Random(seed)
-    work = Path(tempfile.mkdtemp(prefix="fuzz_")) if work is None else work
-    results: list[Case] = []
-
-    def record(case: Case) -> None:
-        results.append(case)
-        if progress is not None:
-            progress(case)
-
-    mcap = SAMPLE_BAG / "run_0.mcap"
-    seed_mcap, seed_meta = mcap.read_bytes(), (SAMPLE_BAG / "metadata.yaml").read_bytes()
-    # the params file and a checkpoint of the learner they describe (small table: fast)
-    yaml_text = LEARNER_YAML.read_text()
-    learner = build_learner(dict(LEARNER_DEFAULTS) | {"table_size": 4096, "seed": 1})
-    good_ckpt = learner.agent.state_dict() | {"episode": 3}
-    save_checkpoint(work / "good.pkl", good_ckpt)
-    ckpt_bytes = (work / "good.pkl").read_bytes()
-    csv_rows = ["method,lambda,alpha,delay_steps,jitter,effective,run,episode,return"]
-    csv_rows += [f"dSARSA(0.92),0.92,0.4,0.74,0.0,none,{r},{e},{-100 + e + r}"
-                 for r in range(2) for e in range(40)]
-    csv_text = "\n".join(csv_rows) + "\n"
-    np.random.seed(seed)
-
-    for i in range(cases_per_kind):
+def _fuzz_bags(n: int, rng: random.Random, work: Path,
+               record: Callable[[Case], None]) -> None:
+    """``n`` damaged copies of the sample bag (its MCAP or its metadata) through every bag
+    command, ``bag repair`` last as it may rewrite the bag the others read."""
+    seed_mcap = (SAMPLE_BAG / "run_0.mcap").read_bytes()
+    seed_meta = (SAMPLE_BAG / "metadata.yaml").read_bytes()
+    for i in range(n):
         case_dir = work / f"bag{i}"
         bag = case_dir / "run"
         bag.mkdir(parents=True)
@@ -227,15 +199,19 @@ def fuzz(cases_per_kind: int, seed: int = 0, work: Path | None = None,
             (bag / "metadata.yaml").write_bytes(data)
         for name, argv, _repairs in _bag_commands(bag, case_dir / "out"):
             if name == "bag repair":
-                continue  # last: it may rewrite the bag the others read
+                continue
             record(_judge(name, f"{target}:{what}", argv, [bag]))
         name, argv, _repairs = _bag_commands(bag, case_dir / "out")[2]
         record(_judge(name, f"{target}:{what}", argv, [bag], repairs=True))
 
-    pick = slice(None) if adversarial is None else slice(adversarial)
+
+def _fuzz_params(n: int, rng: random.Random, work: Path, pick: slice,
+                 record: Callable[[Case], None]) -> None:
+    """The adversarial YAML files and ``n`` damaged learner params files through learn-from-bag."""
+    yaml_text = LEARNER_YAML.read_text()
     yaml_cases = _YAML_NONSENSE[pick] + [
         _mutate_bytes(yaml_text.encode(), rng)[1].decode("utf-8", "replace")
-        for _ in range(cases_per_kind)]
+        for _ in range(n)]
     for i, text in enumerate(yaml_cases):
         path = work / f"params{i}.yaml"
         path.write_text(text)
@@ -243,8 +219,22 @@ def fuzz(cases_per_kind: int, seed: int = 0, work: Path | None = None,
                       ["learn-from-bag", str(SAMPLE_BAG), "--out", str(work / f"p{i}.pkl"),
                        "--params-file", str(path)], [path, SAMPLE_BAG]))
 
+
+def _fuzz_checkpoints(n: int, rng: random.Random, work: Path, pick: slice,
+                      record: Callable[[Case], None]) -> None:
+    """The adversarial checkpoints and ``n`` damaged good ones through learn-from-bag --resume.
+
+    The good checkpoint is of a small-table learner (4096 weights), so each case is fast.
+    """
+    from delay_rl_ros.core.live.checkpoint import save_checkpoint
+    from delay_rl_ros.core.live.learner_parameters import LEARNER_DEFAULTS, build_learner
+
+    learner = build_learner(dict(LEARNER_DEFAULTS) | {"table_size": 4096, "seed": 1})
+    good_ckpt = learner.agent.state_dict() | {"episode": 3}
+    save_checkpoint(work / "good.pkl", good_ckpt)
+    ckpt_bytes = (work / "good.pkl").read_bytes()
     ckpts = _checkpoint_nonsense(good_ckpt)[pick] + [
-        _mutate_bytes(ckpt_bytes, rng)[1] for _ in range(cases_per_kind)]
+        _mutate_bytes(ckpt_bytes, rng)[1] for _ in range(n)]
     for i, data in enumerate(ckpts):
         path = work / f"resume{i}.pkl"
         path.write_bytes(data)
@@ -253,8 +243,16 @@ def fuzz(cases_per_kind: int, seed: int = 0, work: Path | None = None,
                        "--param", "table_size=4096", "--resume", str(path)],
                       [path, SAMPLE_BAG]))
 
+
+def _fuzz_csvs(n: int, rng: random.Random, work: Path, pick: slice,
+               record: Callable[[Case], None]) -> None:
+    """The adversarial figure CSVs and ``n`` damaged good ones through ``experiment plot``."""
+    csv_rows = ["method,lambda,alpha,delay_steps,jitter,effective,run,episode,return"]
+    csv_rows += [f"dSARSA(0.92),0.92,0.4,0.74,0.0,none,{r},{e},{-100 + e + r}"
+                 for r in range(2) for e in range(40)]
+    csv_text = "\n".join(csv_rows) + "\n"
     csvs = _CSV_NONSENSE[pick] + [_mutate_bytes(csv_text.encode(), rng)[1].decode(
-        "utf-8", "replace") for _ in range(cases_per_kind)]
+        "utf-8", "replace") for _ in range(n)]
     for i, text in enumerate(csvs):
         folder = work / f"csv{i}"
         folder.mkdir()
@@ -263,6 +261,31 @@ def fuzz(cases_per_kind: int, seed: int = 0, work: Path | None = None,
         record(_judge("experiment plot", f"csv:{i}",
                       ["experiment", "plot", str(path), "--png", str(work / f"csv{i}.png")],
                       [path]))
+
+
+def fuzz(cases_per_kind: int, seed: int = 0, work: Path | None = None,
+         progress: Callable[[Case], None] | None = None,
+         adversarial: int | None = None) -> list[Case]:
+    """Run ``cases_per_kind`` randomly damaged inputs of each kind, plus the first
+    ``adversarial`` (default: all) of each fixed adversarial list, through every command that
+    takes that kind of file."""
+    import numpy as np
+
+    rng = random.Random(seed)
+    work = Path(tempfile.mkdtemp(prefix="fuzz_")) if work is None else work
+    results: list[Case] = []
+
+    def record(case: Case) -> None:
+        results.append(case)
+        if progress is not None:
+            progress(case)
+
+    np.random.seed(seed)
+    pick = slice(None) if adversarial is None else slice(adversarial)
+    _fuzz_bags(cases_per_kind, rng, work, record)
+    _fuzz_params(cases_per_kind, rng, work, pick, record)
+    _fuzz_checkpoints(cases_per_kind, rng, work, pick, record)
+    _fuzz_csvs(cases_per_kind, rng, work, pick, record)
     return results
 
 

@@ -256,11 +256,55 @@ class _Watch:
 DIAGNOSED = ("learner_node", "sim_node", "cmd_delay")
 
 
+def _wait_for_loop(probe: Probe, fuzzer: Fuzzer, out: Path) -> None:
+    """Wait (up to 60 s) for a closed loop, every node's first diagnostics and subscribers.
+
+    The start counts need every node's diagnostics (the sim's come once per
+    diagnostics_period: on a fast machine the loop closes before them).
+    """
+    if not probe.spin_until(lambda: len(probe.echoes) > 5
+                            and all(n in probe.diag for n in DIAGNOSED)
+                            and all(p.get_subscription_count() > 0
+                                    for p in fuzzer.pubs.values()), 60.0):
+        raise RuntimeError("the loop did not close; logs in " + str(out / "logs"))
+
+
+def _send_for(probe: Probe, fuzzer: Fuzzer, seconds: float, rate: float) -> None:
+    """Send one fuzzed message every 1/``rate`` s for ``seconds``, spinning the probe between."""
+    t0, period = time.monotonic(), 1.0 / rate
+    sent = 0
+    while time.monotonic() - t0 < seconds:
+        due = t0 + sent * period
+        if time.monotonic() >= due:
+            fuzzer.send_one()
+            sent += 1
+        else:
+            probe.spin(min(0.005, due - time.monotonic()))
+
+
+def _weights_check(checkpoint: Path) -> dict:
+    """Whether the learner's saved weights are finite, and their largest magnitude."""
+    if not checkpoint.exists():
+        return {"finite": False, "max_abs": math.nan}
+    w = load_checkpoint(checkpoint)["weights"]
+    return {"finite": bool(np.all(np.isfinite(w))), "max_abs": float(np.max(np.abs(w)))}
+
+
+def _bag_check(bags: list[Path]) -> dict:
+    """Whether the recorder's (first) bag reads, and how many messages it holds."""
+    from delay_rl_ros.bag import open_bag
+
+    try:
+        with open_bag(bags[0]) as reader:
+            return {"readable": True,
+                    "messages": sum(t.message_count for t in reader.topics.values())}
+    except Exception as exc:  # noqa: BLE001 - reported, the check fails
+        return {"readable": False, "error": str(exc)}
+
+
 def fuzz(seconds: float = 20.0, rate: float = 200.0, seed: int = 1,
          out: Path | None = None) -> dict:
     """Fuzz the running stack for ``seconds``; the checks of the module docstring (dict)."""
-    from delay_rl_ros.bag import open_bag
-
     out = Path(out or tempfile.mkdtemp(prefix="fuzz_"))
     stack = Stack(out, real_time_factor=5.0, checkpoint_period=5.0)
     probe = Probe(stack.domain_id)
@@ -269,23 +313,9 @@ def fuzz(seconds: float = 20.0, rate: float = 200.0, seed: int = 1,
     error = None
     try:
         stack.start_all()
-        # every node's first diagnostics before the start counts are taken (the sim's come
-        # once per diagnostics_period: on a fast machine the loop closes before them)
-        if not probe.spin_until(lambda: len(probe.echoes) > 5
-                                and all(n in probe.diag for n in DIAGNOSED)
-                                and all(p.get_subscription_count() > 0
-                                        for p in fuzzer.pubs.values()), 60.0):
-            raise RuntimeError("the loop did not close; logs in " + str(out / "logs"))
+        _wait_for_loop(probe, fuzzer, out)
         start = {n: dict(d) for n, d in probe.diag.items()}
-        t0, period = time.monotonic(), 1.0 / rate
-        sent = 0
-        while time.monotonic() - t0 < seconds:
-            due = t0 + sent * period
-            if time.monotonic() >= due:
-                fuzzer.send_one()
-                sent += 1
-            else:
-                probe.spin(min(0.005, due - time.monotonic()))
+        _send_for(probe, fuzzer, seconds, rate)
         probe.spin(2.5)  # every node's diagnostics after the last message
         alive = [n for n in stack.names if n not in stack.dead()]
         end = {n: dict(d) for n, d in probe.diag.items()}
@@ -305,16 +335,8 @@ def fuzz(seconds: float = 20.0, rate: float = 200.0, seed: int = 1,
                    + fuzzer.bad_sent("actuation_echo", BAD_ECHOES))
     bad_sim = (fuzzer.bad_sent("command", BAD_COMMANDS)
                + fuzzer.bad_sent("effort_controller/commands", BAD_COMMANDS))
-    weights = {"finite": False, "max_abs": math.nan}
-    if stack.checkpoint.exists():
-        w = load_checkpoint(stack.checkpoint)["weights"]
-        weights = {"finite": bool(np.all(np.isfinite(w))), "max_abs": float(np.max(np.abs(w)))}
-    try:
-        with open_bag(stack.bags[0]) as reader:
-            bag = {"readable": True,
-                   "messages": sum(t.message_count for t in reader.topics.values())}
-    except Exception as exc:  # noqa: BLE001 - reported, the check fails
-        bag = {"readable": False, "error": str(exc)}
+    weights = _weights_check(stack.checkpoint)
+    bag = _bag_check(stack.bags)
     logs = {p.name: p.read_text(errors="replace") for p in (out / "logs").glob("*.log")}
     return {
         "seconds": seconds, "rate_per_s": rate, "seed": seed, "error": error,

@@ -44,8 +44,38 @@ def _stamps_ns(reader, topic: str) -> np.ndarray:
                     dtype=np.int64)
 
 
+def _sample_memory(procs: Processes, probe, rss: dict[str, list[int]], seconds: float,
+                   sample_period: float) -> None:
+    """Every node's resident memory every ``sample_period`` for ``seconds``, and at the end."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        for spec, proc, _ in procs.procs:
+            rss[spec.name].append(psutil.Process(proc.pid).memory_info().rss)
+        probe.spin(min(sample_period, max(0.0, end - time.monotonic())))
+    for spec, proc, _ in procs.procs:
+        rss[spec.name].append(psutil.Process(proc.pid).memory_info().rss)
+
+
+def _bag_check(bag: Path, recorder_log: Path, period: float) -> dict:
+    """The recorded bag against what the recorder says it wrote; gaps in the joint states."""
+    closed = re.search(r"bag closed: (\d+) messages", recorder_log.read_text(errors="replace"))
+    with open_bag(bag) as reader:
+        counts = {t: info.message_count for t, info in reader.topics.items()}
+        stamps = _stamps_ns(reader, "/joint_states")
+        indexed = reader.indexed
+    steps = np.round(np.diff(stamps) / (period * 1e9)).astype(np.int64) if stamps.size > 1 \
+        else np.zeros(0, np.int64)
+    return {"path": str(bag), "indexed": indexed, "counts": counts,
+            "recorder_says_written": int(closed.group(1)) if closed else None,
+            "bag_total": sum(counts.values()),
+            "joint_states_gaps": int((steps > 1).sum()),
+            "joint_states_missing_in_gaps": int(np.maximum(steps - 1, 0).sum()),
+            "joint_states_duplicates": int((steps == 0).sum())}
+
+
 def soak_run(seconds: float, period: float = PERIOD, warmup: float = 10.0,
              sample_period: float = 10.0) -> dict:
+    """Run recorder, learner and sim for ``seconds``; their memory, counters and bag."""
     env = isolated_ros_env()
     cfg = config_dir()
     work = Path(tempfile.mkdtemp(prefix="bench_soak_"))
@@ -71,13 +101,7 @@ def soak_run(seconds: float, period: float = PERIOD, warmup: float = 10.0,
                 and time.monotonic() < deadline:
             probe.spin(0.2)
         probe.spin(warmup)
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            for spec, proc, _ in procs.procs:
-                rss[spec.name].append(psutil.Process(proc.pid).memory_info().rss)
-            probe.spin(min(sample_period, max(0.0, end - time.monotonic())))
-        for spec, proc, _ in procs.procs:
-            rss[spec.name].append(psutil.Process(proc.pid).memory_info().rss)
+        _sample_memory(procs, probe, rss, seconds, sample_period)
         probe.spin(1.5)
         learner, sim = _diag_of(probe, "learner_node"), _diag_of(probe, "sim_node")
         dead = procs.dead()
@@ -85,14 +109,6 @@ def soak_run(seconds: float, period: float = PERIOD, warmup: float = 10.0,
         procs.stop(timeout=20.0)
         probe.close()
     wall = time.monotonic() - t_start
-    log = (work / "recorder_node.log").read_text(errors="replace")
-    closed = re.search(r"bag closed: (\d+) messages", log)
-    with open_bag(bag) as reader:
-        counts = {t: info.message_count for t, info in reader.topics.items()}
-        stamps = _stamps_ns(reader, "/joint_states")
-        indexed = reader.indexed
-    steps = np.round(np.diff(stamps) / (period * 1e9)).astype(np.int64) if stamps.size > 1 \
-        else np.zeros(0, np.int64)
     memory = {name: {"first_mb": v[0] / 2**20, "last_mb": v[-1] / 2**20,
                      "max_mb": max(v) / 2**20, "change_pct": 100 * (v[-1] - v[0]) / v[0],
                      "samples": len(v)}
@@ -106,12 +122,7 @@ def soak_run(seconds: float, period: float = PERIOD, warmup: float = 10.0,
                 ("states_published", "ticks_skipped", "watchdog_trips", "dropped_total")},
         "memory": memory,
         "memory_flat_5pct": all(abs(m["change_pct"]) <= 5.0 for m in memory.values()),
-        "bag": {"path": str(bag), "indexed": indexed, "counts": counts,
-                "recorder_says_written": int(closed.group(1)) if closed else None,
-                "bag_total": sum(counts.values()),
-                "joint_states_gaps": int((steps > 1).sum()),
-                "joint_states_missing_in_gaps": int(np.maximum(steps - 1, 0).sum()),
-                "joint_states_duplicates": int((steps == 0).sum())},
+        "bag": _bag_check(bag, work / "recorder_node.log", period),
     }
 
 

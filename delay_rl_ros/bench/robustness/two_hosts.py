@@ -22,6 +22,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -65,19 +66,10 @@ def _echo_stamps(data: bytes) -> tuple[int, int]:
     return _stamp(data), _stamp(data, 4 + off)
 
 
-def stack_run(hosts: TwoHosts | None, seconds: float, cut_at: float | None = None,
-              cut_s: float = 2.0, h: float = 0.05, command_timeout: float = 0.25,
-              delay: float = 0.0) -> dict:
-    """The closed loop with a recorder; across ``hosts`` (None: one host); optional cut."""
-    from delay_rl_ros.bag import open_bag
-
+def _stack_specs(work: Path, h: float, command_timeout: float, delay: float) -> list[NodeSpec]:
+    """The closed loop's four nodes: recorder, command delay, learner and sim."""
     cfg = config_dir()
-    work = Path(tempfile.mkdtemp(prefix="bench_two_hosts_"))
-    env = isolated_ros_env()
-    if hosts is not None:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
-        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
-    specs = [
+    return [
         NodeSpec("recorder_node", "recorder_node", cfg / "recorder_node.yaml",
                  {"output": str(work / "bag"), "topics": RECORDED}),
         NodeSpec("delay_node", "cmd_delay", cfg / "delay_node.yaml",
@@ -91,6 +83,100 @@ def stack_run(hosts: TwoHosts | None, seconds: float, cut_at: float | None = Non
                  {"publish_period": h, "command_timeout": command_timeout, "seed": 1,
                   "wait_for_subscribers": 2}),
     ]
+
+
+def _wait_until_closed(procs: _NsProcesses, specs: list[NodeSpec], work: Path) -> None:
+    """Wait (up to 120 s) until the sim logs the learner's first command: the loop is closed."""
+    deadline = time.monotonic() + 120
+    sim_log = work / "sim_node.log"
+    while time.monotonic() < deadline and "first valid command" not in sim_log.read_text(
+            errors="replace"):
+        time.sleep(0.2)
+    if "first valid command" not in sim_log.read_text(errors="replace"):
+        raise RuntimeError("the loop did not close within 120 s:\n" + "\n".join(
+            f"--- {s.name}\n{procs.tail(s.name)}" for s in specs))
+
+
+def _run_for(hosts: TwoHosts | None, seconds: float, cut_at: float | None,
+             cut_s: float) -> tuple[int, int] | None:
+    """Let the loop run ``seconds``, cutting the link at ``cut_at`` for ``cut_s``.
+
+    The cut's (down, up) wall times in ns, or None without a cut.
+    """
+    if cut_at is None or hosts is None:
+        time.sleep(seconds)
+        return None
+    time.sleep(cut_at)
+    down = time.time_ns()
+    hosts.link(False)
+    time.sleep(cut_s)
+    hosts.link(True)
+    cut = (down, time.time_ns())
+    time.sleep(max(0.0, seconds - cut_at - cut_s))
+    return cut
+
+
+@dataclass
+class _Recorded:
+    """What the recorder's bag holds of the loop (stamps and times in ns)."""
+
+    states: list[tuple[int, list[float]]]   # (stamp, effort) of each joint state
+    echoes: list[tuple[int, int]]           # (effect instant, command stamp)
+    commands: list[int]                     # log time of each delayed command
+    effective: list[tuple[int, int]]        # (stamp, publish time) of each effective action
+
+
+def _read_recording(bag: Path) -> _Recorded:
+    from delay_rl_ros.bag import open_bag
+
+    with open_bag(bag) as r:
+        return _Recorded(
+            states=[(_stamp(m.data), list(r.decode(m).effort))
+                    for m in r.messages(["/joint_states"])],
+            echoes=[_echo_stamps(m.data) for m in r.messages(["/actuation_echo"])],
+            commands=[m.log_time_ns for m in r.messages(["/command"])],
+            effective=[(_stamp(m.data), m.publish_time_ns) for m in
+                       r.messages(["/learner/effective_action"])])
+
+
+def _cut_result(rec: _Recorded, cut: tuple[int, int], command_timeout: float,
+                h: float) -> dict:
+    """How the loop went through the cut: the watchdog's stop, the resume, the gaps."""
+    down, up = cut
+    zero_torque = {t for t, effort in rec.states if effort == [0.0, 0.0]}
+    # commands that took effect while the link was going down count as the last ones
+    before = [e for e, _ in rec.echoes if e < up]
+    after = [e for e, _ in rec.echoes if e > up]
+    last_effect = max(before) if before else None
+    zero = min((t for t in zero_torque if last_effect is not None and t > last_effect),
+               default=None)
+    commands = rec.commands
+    gaps = np.diff(np.array(commands, dtype=np.int64)) / 1e9 if len(commands) > 1 else []
+    stamps = np.array([t for t, _ in rec.states], dtype=np.int64)
+    state_gap = float(np.max(np.diff(stamps)) / 1e9) if stamps.size > 1 else None
+    return {
+        "cut_s": (up - down) / 1e9,
+        "watchdog_zero_after_last_command_s": (zero - last_effect) / 1e9
+        if zero is not None else None,
+        "watchdog_bound_s": command_timeout + h,
+        "control_resumed_after_link_up_s": (min(after) - up) / 1e9 if after else None,
+        "largest_command_gap_in_bag_s": float(np.max(gaps)) if len(gaps) else None,
+        "largest_state_gap_in_bag_s": state_gap,
+        "updates_across_the_cut": sum(1 for stamp, pub in rec.effective
+                                      if stamp < down and pub > up),
+    }
+
+
+def stack_run(hosts: TwoHosts | None, seconds: float, cut_at: float | None = None,
+              cut_s: float = 2.0, h: float = 0.05, command_timeout: float = 0.25,
+              delay: float = 0.0) -> dict:
+    """The closed loop with a recorder; across ``hosts`` (None: one host); optional cut."""
+    work = Path(tempfile.mkdtemp(prefix="bench_two_hosts_"))
+    env = isolated_ros_env()
+    if hosts is not None:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+        env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    specs = _stack_specs(work, h, command_timeout, delay)
     ns_of = ({"recorder_node": hosts.ns["a"], "sim_node": hosts.ns["a"],
               "cmd_delay": hosts.ns["b"], "learner_node": hosts.ns["b"]} if hosts else {})
     procs = _NsProcesses(env, work, ns_of)
@@ -98,25 +184,8 @@ def stack_run(hosts: TwoHosts | None, seconds: float, cut_at: float | None = Non
     try:
         for spec in specs:
             procs.start(spec)
-        # the loop is closed once the sim logs the learner's first command
-        deadline = time.monotonic() + 120
-        sim_log = work / "sim_node.log"
-        while time.monotonic() < deadline and "first valid command" not in sim_log.read_text(
-                errors="replace"):
-            time.sleep(0.2)
-        if "first valid command" not in sim_log.read_text(errors="replace"):
-            raise RuntimeError("the loop did not close within 120 s:\n" + "\n".join(
-                f"--- {s.name}\n{procs.tail(s.name)}" for s in specs))
-        if cut_at is not None and hosts is not None:
-            time.sleep(cut_at)
-            down = time.time_ns()
-            hosts.link(False)
-            time.sleep(cut_s)
-            hosts.link(True)
-            cut = (down, time.time_ns())
-            time.sleep(max(0.0, seconds - cut_at - cut_s))
-        else:
-            time.sleep(seconds)
+        _wait_until_closed(procs, specs, work)
+        cut = _run_for(hosts, seconds, cut_at, cut_s)
         dead = procs.dead()
     finally:
         if hosts is not None:
@@ -126,44 +195,18 @@ def stack_run(hosts: TwoHosts | None, seconds: float, cut_at: float | None = Non
                 pass
         procs.stop(timeout=10.0)
     logs = {s.name: (work / f"{s.name}.log").read_text(errors="replace") for s in specs}
-    with open_bag(work / "bag") as r:
-        states = [(_stamp(m.data), list(r.decode(m).effort))
-                  for m in r.messages(["/joint_states"])]
-        echoes = [_echo_stamps(m.data) for m in r.messages(["/actuation_echo"])]
-        commands = [m.log_time_ns for m in r.messages(["/command"])]
-        effective = [(_stamp(m.data), m.publish_time_ns) for m in
-                     r.messages(["/learner/effective_action"])]
-    zero_torque = {t for t, effort in states if effort == [0.0, 0.0]}
-    loop = [(effect - obs) / 1e9 for effect, obs in echoes
+    rec = _read_recording(work / "bag")
+    loop = [(effect - obs) / 1e9 for effect, obs in rec.echoes
             if obs > 0 and (cut is None or not cut[0] - 10**9 < effect < cut[1] + 2 * 10**9)]
     result = {"across_link": hosts is not None, "h_s": h, "injected_delay_s": delay,
               "seconds": seconds, "dead_before_stop": dead,
               "loop_latency": summarize(loop, "ms") if loop else None,
-              "bag_counts": {"joint_states": len(states), "actuation_echo": len(echoes),
-                             "command": len(commands), "effective_action": len(effective)},
+              "bag_counts": {"joint_states": len(rec.states), "actuation_echo": len(rec.echoes),
+                             "command": len(rec.commands),
+                             "effective_action": len(rec.effective)},
               "crashed": [n for n, text in logs.items() if "Traceback" in text]}
     if cut is not None:
-        down, up = cut
-        # commands that took effect while the link was going down count as the last ones
-        before = [e for e, _ in echoes if e < up]
-        after = [e for e, _ in echoes if e > up]
-        last_effect = max(before) if before else None
-        zero = min((t for t in zero_torque if last_effect is not None and t > last_effect),
-                   default=None)
-        gaps = np.diff(np.array(commands, dtype=np.int64)) / 1e9 if len(commands) > 1 else []
-        stamps = np.array([t for t, _ in states], dtype=np.int64)
-        state_gap = float(np.max(np.diff(stamps)) / 1e9) if stamps.size > 1 else None
-        result["cut"] = {
-            "cut_s": (up - down) / 1e9,
-            "watchdog_zero_after_last_command_s": (zero - last_effect) / 1e9
-            if zero is not None else None,
-            "watchdog_bound_s": command_timeout + h,
-            "control_resumed_after_link_up_s": (min(after) - up) / 1e9 if after else None,
-            "largest_command_gap_in_bag_s": float(np.max(gaps)) if len(gaps) else None,
-            "largest_state_gap_in_bag_s": state_gap,
-            "updates_across_the_cut": sum(1 for stamp, pub in effective
-                                          if stamp < down and pub > up),
-        }
+        result["cut"] = _cut_result(rec, cut, command_timeout, h)
     shutil.rmtree(work, ignore_errors=True)
     return result
 

@@ -20,10 +20,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import psutil
 from sensor_msgs.msg import TimeReference
 
-from delay_rl_ros.bench.speed.live import _diag_of, _Probe, echo_stamps
+from delay_rl_ros.bench.speed.live import _diag_of, _Probe, echo_stamps, sample_nodes
 from delay_rl_ros.bench.stats import summarize
 from delay_rl_ros.bringup.node_processes import Processes
 from delay_rl_ros.graph import NodeSpec, config_dir
@@ -52,14 +51,45 @@ class _HardwareProbe(_Probe):
         self.identified[round(stamp, 6)] = effect
 
 
-def hardware_run(seconds: float, warmup: float = 5.0, state_period: float = 0.002,
-                 late_tick_window: float = 0.5) -> dict:
-    """One run. ``late_tick_window`` 0.5 s (the sim's default is 0.1): on a loaded VM the sim's
-    tick thread can lose the CPU for > 0.1 s and would then skip reads — a hole in the states
-    that real hardware (which samples on time; only the transport is late) would not have."""
-    env = isolated_ros_env()
+def _match_identified(identified: dict[float, float], truth: list[tuple[float, float]]):
+    """Each applied command ↔ its identified effect: (lag, error, true delay, identified delay).
+
+    The command stamp is the latest identified stamp before the arrival (h ≫ transport); the
+    lag = arrival − that stamp. Commands without one within h/2 are skipped.
+    """
+    stamps = np.array(sorted(identified))
+    lag, errors, true_delays, ident_delays = [], [], [], []
+    for arrival, effect in truth:
+        i = int(np.searchsorted(stamps, arrival, side="right")) - 1
+        if i < 0 or arrival - stamps[i] >= H / 2:
+            continue
+        s = float(stamps[i])
+        lag.append(arrival - s)
+        errors.append(identified[s] - effect)
+        true_delays.append(effect - s)
+        ident_delays.append(identified[s] - s)
+    return lag, errors, true_delays, ident_delays
+
+
+def _identification(errors: list, true_delays: list, ident_delays: list,
+                    applied: int) -> dict:
+    """How many applied commands were identified, how well, and the delays' medians."""
+    errors_ms = np.abs(np.array(errors)) * 1e3
+    return {
+        "identified_commands": len(errors),
+        "identified_share_of_applied": len(errors) / max(1, applied),
+        "identified_error_ms": ({"median": float(np.median(errors_ms)),
+                                 "p95": float(np.percentile(errors_ms, 95)),
+                                 "max": float(errors_ms.max())} if errors else None),
+        "true_delay_ms_median": float(np.median(true_delays) * 1e3) if errors else None,
+        "identified_delay_ms_median": float(np.median(ident_delays) * 1e3) if errors else None,
+    }
+
+
+def _hardware_specs(state_period: float, late_tick_window: float) -> list[NodeSpec]:
+    """sim_node in its ros2_control profile (a hidden drive latency) and an identifying learner."""
     cfg = config_dir()
-    specs = [
+    return [
         NodeSpec("sim_node", "sim_node", cfg / "sim_node.yaml",
                  {"hardware_profile": "ros2_control", "publish_period": state_period,
                   "actuation_latency": DRIVE_LATENCY, "seed": 1,
@@ -68,6 +98,15 @@ def hardware_run(seconds: float, warmup: float = 5.0, state_period: float = 0.00
                  {"control_period": H, "delay_source": "identify", "publish_ros2_control": True,
                   "epsilon": 0.2, "seed": 1}),
     ]
+
+
+def hardware_run(seconds: float, warmup: float = 5.0, state_period: float = 0.002,
+                 late_tick_window: float = 0.5) -> dict:
+    """One run. ``late_tick_window`` 0.5 s (the sim's default is 0.1): on a loaded VM the sim's
+    tick thread can lose the CPU for > 0.1 s and would then skip reads — a hole in the states
+    that real hardware (which samples on time; only the transport is late) would not have."""
+    env = isolated_ros_env()
+    specs = _hardware_specs(state_period, late_tick_window)
     procs = Processes(env, Path(tempfile.mkdtemp(prefix="bench_hardware_")))
     probe = _HardwareProbe(int(env["ROS_DOMAIN_ID"]))
     rss: dict[str, list[int]] = {s.name: [] for s in specs}
@@ -83,13 +122,7 @@ def hardware_run(seconds: float, warmup: float = 5.0, state_period: float = 0.00
         d0, s0 = dict(_diag_of(probe, "learner_node")), dict(_diag_of(probe, "sim_node"))
         n_truth0 = len(probe.truth)
         wall0 = time.monotonic()
-        end = wall0 + seconds
-        while time.monotonic() < end:
-            probe.spin(min(5.0, max(0.0, end - time.monotonic())))
-            for spec, proc, _ in procs.procs:
-                p = psutil.Process(proc.pid)
-                rss[spec.name].append(p.memory_info().rss)
-                cpu[spec.name].append((time.monotonic(), sum(p.cpu_times()[:2])))
+        sample_nodes(procs, probe, rss, cpu, seconds)
         wall = time.monotonic() - wall0
         probe.spin(1.5)
         d1, s1 = _diag_of(probe, "learner_node"), _diag_of(probe, "sim_node")
@@ -100,21 +133,8 @@ def hardware_run(seconds: float, warmup: float = 5.0, state_period: float = 0.00
     def delta(a: dict, b: dict, key: str) -> float:
         return float(b.get(key, "nan")) - float(a.get(key, "nan"))
 
-    stamps = np.array(sorted(probe.identified))
     truth = probe.truth[n_truth0:]
-    lag, errors, true_delays, ident_delays = [], [], [], []
-    # each applied command ↔ its identified effect: the command stamp is the latest identified
-    # stamp before the arrival (h ≫ transport); the lag = arrival − that stamp
-    for arrival, effect in truth:
-        i = int(np.searchsorted(stamps, arrival, side="right")) - 1
-        if i < 0 or arrival - stamps[i] >= H / 2:
-            continue
-        s = float(stamps[i])
-        lag.append(arrival - s)
-        errors.append(probe.identified[s] - effect)
-        true_delays.append(effect - s)
-        ident_delays.append(probe.identified[s] - s)
-    errors_ms = np.abs(np.array(errors)) * 1e3
+    lag, errors, true_delays, ident_delays = _match_identified(probe.identified, truth)
     memory = {name: {"start_mb": v[0] / 2**20, "end_mb": v[-1] / 2**20,
                      "change_pct": 100 * (v[-1] - v[0]) / v[0]} for name, v in rss.items() if v}
     return {
@@ -131,13 +151,7 @@ def hardware_run(seconds: float, warmup: float = 5.0, state_period: float = 0.00
         "dropped_inputs": float(d1.get("dropped_inputs", "nan")),
         "commands_applied": len(truth),
         "lag_observation_to_arrival": summarize(lag, "ms") if lag else None,
-        "identified_commands": len(errors),
-        "identified_share_of_applied": len(errors) / max(1, len(truth)),
-        "identified_error_ms": ({"median": float(np.median(errors_ms)),
-                                 "p95": float(np.percentile(errors_ms, 95)),
-                                 "max": float(errors_ms.max())} if errors else None),
-        "true_delay_ms_median": float(np.median(true_delays) * 1e3) if errors else None,
-        "identified_delay_ms_median": float(np.median(ident_delays) * 1e3) if errors else None,
+        **_identification(errors, true_delays, ident_delays, len(truth)),
         "learner_estimate_ms_end": float(d1.get("control_delay_s", "nan")) * 1e3,
         "learner_compute_us": {"p50": float(d1.get("compute_time_us_p50", "nan")),
                                "p99": float(d1.get("compute_time_us_p99", "nan"))},

@@ -74,6 +74,50 @@ def _diag_of(probe: _Probe, node_name: str) -> dict[str, str]:
     return next((v for k, v in probe.diag.items() if k.endswith(node_name)), {})
 
 
+def sample_nodes(procs: Processes, probe: _Probe, rss: dict[str, list[int]],
+                 cpu: dict[str, list[tuple[float, float]]], seconds: float) -> None:
+    """Spin ``seconds``, sampling each node's memory and (time, user+sys CPU) every 5 s."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        probe.spin(min(5.0, max(0.0, end - time.monotonic())))
+        for spec, proc, _ in procs.procs:
+            p = psutil.Process(proc.pid)
+            rss[spec.name].append(p.memory_info().rss)
+            cpu[spec.name].append((time.monotonic(), sum(p.cpu_times()[:2])))
+
+
+def _closed_loop_report(period: float, seconds: float, probe: _Probe, diag: dict,
+                        start_diag: dict, sim: dict, start_sim: dict, states: int,
+                        rss: dict, cpu: dict, probe_cpu: float, probe_wall: float) -> dict:
+    """The closed loop's record: latency, the learner's compute and misses, memory, CPU."""
+    def num(d: dict, key: str) -> float:
+        return float(d.get(key, "nan"))
+
+    memory = {name: {"start_mb": v[0] / 2**20, "end_mb": v[-1] / 2**20,
+                     "max_mb": max(v) / 2**20, "change_pct": 100 * (v[-1] - v[0]) / v[0]}
+              for name, v in rss.items() if v}
+    return {
+        "period_s": period, "seconds": seconds,
+        "loop_latency_sim_measurement_to_effect": summarize(probe.loop, "ms"),
+        "learner_compute_us": {"p50": num(diag, "compute_time_us_p50"),
+                               "p99": num(diag, "compute_time_us_p99"),
+                               "window": "last 500-1000 observations"},
+        "learner_received": num(diag, "received") - num(start_diag, "received"),
+        "probe_received_joint_states": states,
+        "learner_missed_observations": num(diag, "missed_observations")
+        - num(start_diag, "missed_observations"),
+        "dropped_inputs": num(diag, "dropped_inputs"),
+        # Ticks the sim could not publish even late (beyond late_tick_window): not the
+        # learner's misses, but they would show up as gaps in its stamps.
+        "sim_ticks_skipped": num(sim, "ticks_skipped") - num(start_sim, "ticks_skipped"),
+        "memory": memory,
+        # Share of one core each node used between the first and the last sample.
+        "cpu_percent_of_one_core": {name: 100 * (v[-1][1] - v[0][1]) / (v[-1][0] - v[0][0])
+                                    for name, v in cpu.items() if len(v) > 1},
+        "probe_cpu_percent_of_one_core": 100 * probe_cpu / probe_wall,
+    }
+
+
 def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,
                     sim_parameters: dict | None = None,
                     extra_nodes: tuple[NodeSpec, ...] = ()) -> dict:
@@ -109,13 +153,7 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,
         states0 = probe.states
         me = psutil.Process()
         cpu0, wall0 = sum(me.cpu_times()[:2]), time.monotonic()
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            probe.spin(min(5.0, max(0.0, end - time.monotonic())))
-            for spec, proc, _ in procs.procs:
-                rss[spec.name].append(psutil.Process(proc.pid).memory_info().rss)
-                cpu[spec.name].append((time.monotonic(),
-                                       sum(psutil.Process(proc.pid).cpu_times()[:2])))
+        sample_nodes(procs, probe, rss, cpu, seconds)
         probe_cpu, probe_wall = sum(me.cpu_times()[:2]) - cpu0, time.monotonic() - wall0
         probe.spin(1.5)  # one more diagnostics period
         diag, sim = _diag_of(probe, "learner_node"), _diag_of(probe, "sim_node")
@@ -124,32 +162,8 @@ def closed_loop_run(period: float, seconds: float, warmup: float = 5.0,
         procs.stop()
         probe.close()
 
-    def num(d: dict, key: str) -> float:
-        return float(d.get(key, "nan"))
-
-    memory = {name: {"start_mb": v[0] / 2**20, "end_mb": v[-1] / 2**20,
-                     "max_mb": max(v) / 2**20, "change_pct": 100 * (v[-1] - v[0]) / v[0]}
-              for name, v in rss.items() if v}
-    return {
-        "period_s": period, "seconds": seconds,
-        "loop_latency_sim_measurement_to_effect": summarize(probe.loop, "ms"),
-        "learner_compute_us": {"p50": num(diag, "compute_time_us_p50"),
-                               "p99": num(diag, "compute_time_us_p99"),
-                               "window": "last 500-1000 observations"},
-        "learner_received": num(diag, "received") - num(start_diag, "received"),
-        "probe_received_joint_states": states,
-        "learner_missed_observations": num(diag, "missed_observations")
-        - num(start_diag, "missed_observations"),
-        "dropped_inputs": num(diag, "dropped_inputs"),
-        # Ticks the sim could not publish even late (beyond late_tick_window): not the
-        # learner's misses, but they would show up as gaps in its stamps.
-        "sim_ticks_skipped": num(sim, "ticks_skipped") - num(start_sim, "ticks_skipped"),
-        "memory": memory,
-        # Share of one core each node used between the first and the last sample.
-        "cpu_percent_of_one_core": {name: 100 * (v[-1][1] - v[0][1]) / (v[-1][0] - v[0][0])
-                                    for name, v in cpu.items() if len(v) > 1},
-        "probe_cpu_percent_of_one_core": 100 * probe_cpu / probe_wall,
-    }
+    return _closed_loop_report(period, seconds, probe, diag, start_diag, sim, start_sim, states,
+                               rss, cpu, probe_cpu, probe_wall)
 
 
 def relay_baseline(seconds: float, rate_hz: float = 50.0) -> dict:

@@ -95,7 +95,40 @@ def writer_throughput(n: int) -> dict:
 # ------------------------------------------------------------------------------------------------
 # publisher process
 # ------------------------------------------------------------------------------------------------
+def _publish_at_rate(js_pub, cmd_pub, rate: float, total: int) -> tuple[int, float, float]:
+    """Publish ``total`` stamped states (and commands) at ``rate``: (sent, seconds, max lag).
+
+    Publishes what is due, then sleeps ~1 ms: the rate is kept without a busy-wait that would
+    take a whole core from the recorder on a 2-core machine.
+    """
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    js = JointState(name=["shoulder", "elbow"], position=[0.0, 0.0], velocity=[0.0, 0.0],
+                    effort=[0.0, 0.0])
+    cmd = Float64MultiArray(data=[0.0, 0.0])
+    n = 0
+    lag_max = 0.0
+    t0 = time.perf_counter()
+    while n < total:
+        due = min(total, int((time.perf_counter() - t0) * rate) + 1)
+        if due - n > rate * 0.005:
+            lag_max = max(lag_max, (due - n) / rate)
+        while n < due:
+            ns = time.time_ns()
+            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            js.position[0] = float(n)
+            js_pub.publish(js)
+            if cmd_pub is not None:
+                cmd.data[0] = float(n)
+                cmd_pub.publish(cmd)
+            n += 1
+        time.sleep(0.001)
+    return n, time.perf_counter() - t0, lag_max
+
+
 def _publish_main(argv: list[str]) -> int:
+    """The publisher process of :func:`live_run`: prints its report as one JSON line."""
     p = argparse.ArgumentParser(prog="recorder-bench-publisher")
     p.add_argument("--rate", type=float, required=True, help="Hz per topic")
     p.add_argument("--duration", type=float, required=True,
@@ -126,30 +159,8 @@ def _publish_main(argv: list[str]) -> int:
             print(json.dumps({"error": "no subscriber matched within 30 s"}), flush=True)
             return 1
         probe.spin(0.02)
-    js = JointState(name=["shoulder", "elbow"], position=[0.0, 0.0], velocity=[0.0, 0.0],
-                    effort=[0.0, 0.0])
-    cmd = Float64MultiArray(data=[0.0, 0.0])
-    n = 0
-    lag_max = 0.0
-    t0 = time.perf_counter()
-    total = int(round(a.rate * a.duration))
-    while n < total:
-        # Publish what is due, then sleep ~1 ms: the rate is kept without a busy-wait that would
-        # take a whole core from the recorder on a 2-core machine.
-        due = min(total, int((time.perf_counter() - t0) * a.rate) + 1)
-        if due - n > a.rate * 0.005:
-            lag_max = max(lag_max, (due - n) / a.rate)
-        while n < due:
-            ns = time.time_ns()
-            js.header.stamp.sec, js.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-            js.position[0] = float(n)
-            js_pub.publish(js)
-            if cmd_pub is not None:
-                cmd.data[0] = float(n)
-                cmd_pub.publish(cmd)
-            n += 1
-        time.sleep(0.001)
-    elapsed = time.perf_counter() - t0
+    n, elapsed, lag_max = _publish_at_rate(js_pub, cmd_pub, a.rate,
+                                           int(round(a.rate * a.duration)))
     print(json.dumps({"published_per_topic": n, "topics": len(pubs), "elapsed_s": elapsed,
                       "achieved_rate_hz": n / elapsed, "max_lag_s": lag_max}), flush=True)
     # Keep the writers alive until the recorder confirms receipt (reliable resends need them).
@@ -171,11 +182,68 @@ def _bag_total(folder: Path, topics: tuple[str, ...]) -> int:
         return 0
 
 
+def _watch(rec, pub, topics: tuple[str, ...]):
+    """Threads reading the two processes' output: (subscribed, done, report line).
+
+    ``subscribed`` is set once the recorder logs every topic, ``done`` once the publisher has
+    printed its report (then in ``report_line[0]``).
+    """
+    import threading
+
+    subscribed, done = threading.Event(), threading.Event()
+    report_line: list[str] = []
+
+    def watch_recorder() -> None:
+        seen = set()
+        for line in rec.stderr:
+            for t in topics:
+                if f"recording {t} " in line:
+                    seen.add(t)
+            if len(seen) == len(topics):
+                subscribed.set()
+
+    def watch_publisher() -> None:
+        report_line.append(pub.stdout.readline())
+        done.set()
+
+    threading.Thread(target=watch_recorder, daemon=True).start()
+    threading.Thread(target=watch_publisher, daemon=True).start()
+    return subscribed, done, report_line
+
+
+def _kill_left(*procs) -> None:
+    """SIGKILL the process group of each of ``procs`` still running."""
+    for p in procs:
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            p.wait(5)
+
+
+def _stop_recorder(rec, out: Path) -> float:
+    """SIGINT the recorder; seconds until its bag is finished (metadata.yaml written)."""
+    t_sig = time.monotonic()
+    os.killpg(rec.pid, signal.SIGINT)
+    while not (out / "metadata.yaml").exists() and time.monotonic() - t_sig < 10:
+        time.sleep(0.01)
+    finish_s = time.monotonic() - t_sig
+    rec.wait(timeout=20)
+    return finish_s
+
+
+def _rss_report(rss: list[tuple[float, float]]) -> dict:
+    """The recorder's resident memory (MB): start, end, max, growth over the second half."""
+    values = [v for _t, v in rss]
+    half = [v for t, v in rss if t >= rss[-1][0] / 2]
+    return {"start": values[0], "end": values[-1], "max": max(values), "samples": len(values),
+            "growth_second_half": (half[-1] - half[0]) if half else 0.0}
+
+
 def live_run(rate: float, duration: float, commands: bool, rss_every: float | None = None,
              recorder_parameters: dict | None = None) -> dict:
     """Publisher process → recorder_node process; counts, rates, RSS samples, CPU."""
-    import threading
-
     import psutil
 
     from delay_rl_ros.bringup.node_processes import node_command
@@ -195,24 +263,7 @@ def live_run(rate: float, duration: float, commands: bool, rss_every: float | No
             [sys.executable, "-m", "delay_rl_ros.bench.speed.recorder", "publish", "--rate",
              str(rate), "--duration", str(duration)] + (["--commands"] if commands else []),
             env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        subscribed, done = threading.Event(), threading.Event()
-        report_line: list[str] = []
-
-        def watch_recorder() -> None:
-            seen = set()
-            for line in rec.stderr:
-                for t in topics:
-                    if f"recording {t} " in line:
-                        seen.add(t)
-                if len(seen) == len(topics):
-                    subscribed.set()
-
-        def watch_publisher() -> None:
-            report_line.append(pub.stdout.readline())
-            done.set()
-
-        threading.Thread(target=watch_recorder, daemon=True).start()
-        threading.Thread(target=watch_publisher, daemon=True).start()
+        subscribed, done, report_line = _watch(rec, pub, topics)
         rss: list[tuple[float, float]] = []
         try:
             proc = psutil.Process(rec.pid)
@@ -231,21 +282,10 @@ def live_run(rate: float, duration: float, commands: bool, rss_every: float | No
             cpu1 = proc.cpu_times()
             if rss_every:
                 rss.append((time.monotonic() - t_start, proc.memory_info().rss / 2**20))
-            t_sig = time.monotonic()
-            os.killpg(rec.pid, signal.SIGINT)
-            while not (out / "metadata.yaml").exists() and time.monotonic() - t_sig < 10:
-                time.sleep(0.01)
-            finish_s = time.monotonic() - t_sig
-            rec.wait(timeout=20)
+            finish_s = _stop_recorder(rec, out)
             recorded = _bag_total(out, topics)
         finally:
-            for p in (pub, rec):
-                if p.poll() is None:
-                    try:
-                        os.killpg(p.pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
-                    p.wait(5)
+            _kill_left(pub, rec)
         size = sum(f.stat().st_size for f in out.glob("*.mcap")) if out.exists() else 0
     busy = (cpu1.user + cpu1.system) - (cpu0.user + cpu0.system)
     result = {
@@ -258,11 +298,7 @@ def live_run(rate: float, duration: float, commands: bool, rss_every: float | No
         "sigint_to_finished_bag_s": finish_s,
     }
     if rss:
-        values = [v for _t, v in rss]
-        half = [v for t, v in rss if t >= rss[-1][0] / 2]
-        result["rss_mb"] = {"start": values[0], "end": values[-1], "max": max(values),
-                            "samples": len(values),
-                            "growth_second_half": (half[-1] - half[0]) if half else 0.0}
+        result["rss_mb"] = _rss_report(rss)
     return result
 
 

@@ -44,6 +44,23 @@ def _stats_us(dev_ns: np.ndarray) -> dict[str, float]:
             "p99_us": round(float(np.percentile(d, 99)), 1), "max_us": round(float(d.max()), 1)}
 
 
+def _send_from_diagnostics(d: dict, stamps: np.ndarray, h_ns: int) -> dict[str, Any]:
+    """The sim's own send jitter (its /diagnostics) and whether its stamps sit on the grid."""
+    steps = np.diff(stamps)
+    return {
+        "send": {
+            "count": int(d.get("period_samples", 0)),
+            "p50_us": float(d.get("period_jitter_p50_us", "nan")),
+            "p99_us": float(d.get("period_jitter_p99_us", "nan")),
+            "max_us": float(d.get("period_jitter_max_us", "nan")),
+            "source": "sim_node /diagnostics (whole run, 1 µs bins)",
+        },
+        "stamps_exact_grid": bool(steps.size and np.all(steps % h_ns == 0)),
+        "missing_in_window": int(np.sum(steps // h_ns - 1)) if steps.size else 0,
+        "ticks_skipped": int(d.get("ticks_skipped", -1)),
+    }
+
+
 def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> dict[str, Any]:
     """Run one publisher process, collect ``periods`` joint states, return the jitter stats."""
     import psutil
@@ -89,18 +106,7 @@ def _measure(cmd: list[str], h: float, periods: int, from_diagnostics: bool) -> 
         "publisher_cpu_fraction": round(cpu, 3),
     }
     if from_diagnostics:
-        d = probe.diag.get("sim_node", {})
-        result["send"] = {
-            "count": int(d.get("period_samples", 0)),
-            "p50_us": float(d.get("period_jitter_p50_us", "nan")),
-            "p99_us": float(d.get("period_jitter_p99_us", "nan")),
-            "max_us": float(d.get("period_jitter_max_us", "nan")),
-            "source": "sim_node /diagnostics (whole run, 1 µs bins)",
-        }
-        steps = np.diff(stamps)
-        result["stamps_exact_grid"] = bool(steps.size and np.all(steps % h_ns == 0))
-        result["missing_in_window"] = int(np.sum(steps // h_ns - 1)) if steps.size else 0
-        result["ticks_skipped"] = int(d.get("ticks_skipped", -1))
+        result |= _send_from_diagnostics(probe.diag.get("sim_node", {}), stamps, h_ns)
     else:
         result["send"] = {**_stats_us(np.abs(np.diff(stamps) - h_ns)),
                           "source": "publish instants stamped by the baseline node"}
