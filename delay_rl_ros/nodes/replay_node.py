@@ -136,6 +136,25 @@ def _time(ns: int) -> Time:
     return Time(sec=sec, nanosec=nsec)
 
 
+def _check_parameters(p: dict[str, Any]) -> None:
+    """A one-line ``ValueError`` for the first out-of-range replay parameter."""
+    if p["qos_depth"] < 1:
+        raise ValueError(f"parameter 'qos_depth' must be >= 1, got {p['qos_depth']}")
+    if p["wait_for_subscribers"] < 0:
+        raise ValueError(f"parameter 'wait_for_subscribers' must be >= 0, got "
+                         f"{p['wait_for_subscribers']}")
+    for name in ("wait_timeout", "start_delay", "spin_margin", "diagnostics_period"):
+        if not p[name] >= 0:
+            raise ValueError(f"parameter '{name}' must be >= 0, got {p[name]}")
+    if p["wait_for_acked"] not in ACK_MODES:
+        raise ValueError(f"parameter 'wait_for_acked' must be one of {', '.join(ACK_MODES)}"
+                         f", got {p['wait_for_acked']!r}")
+    if not p["ack_timeout"] > 0:
+        raise ValueError(f"parameter 'ack_timeout' must be > 0, got {p['ack_timeout']}")
+    if p["publish_clock"] and not p["clock_period"] > 0:
+        raise ValueError(f"parameter 'clock_period' must be > 0, got {p['clock_period']}")
+
+
 class ReplayNode(DelayRlNode):
     """Publish a bag's messages with their recorded timing; see the module docstring."""
 
@@ -149,21 +168,7 @@ class ReplayNode(DelayRlNode):
             loop=p["loop"], topics=tuple(p["topics"] or ()), topic_regex=p["topic_regex"],
             exclude_regex=p["exclude_regex"], remap=parse_remaps(r for r in p["remap"] or () if r),
             include_commands=p["include_commands"])
-        if p["qos_depth"] < 1:
-            raise ValueError(f"parameter 'qos_depth' must be >= 1, got {p['qos_depth']}")
-        if p["wait_for_subscribers"] < 0:
-            raise ValueError(f"parameter 'wait_for_subscribers' must be >= 0, got "
-                             f"{p['wait_for_subscribers']}")
-        for name in ("wait_timeout", "start_delay", "spin_margin", "diagnostics_period"):
-            if not p[name] >= 0:
-                raise ValueError(f"parameter '{name}' must be >= 0, got {p[name]}")
-        if p["wait_for_acked"] not in ACK_MODES:
-            raise ValueError(f"parameter 'wait_for_acked' must be one of {', '.join(ACK_MODES)}"
-                             f", got {p['wait_for_acked']!r}")
-        if not p["ack_timeout"] > 0:
-            raise ValueError(f"parameter 'ack_timeout' must be > 0, got {p['ack_timeout']}")
-        if p["publish_clock"] and not p["clock_period"] > 0:
-            raise ValueError(f"parameter 'clock_period' must be > 0, got {p['clock_period']}")
+        _check_parameters(p)
         self.p = p
         try:
             self.reader = open_bag(p["bag"])
@@ -172,37 +177,8 @@ class ReplayNode(DelayRlNode):
         for w in self.reader.warnings:
             self.get_logger().warning(f"{w} (replaying what is valid)")
         try:
-            if self.reader.message_count == 0:
-                raise ValueError(f"{self.reader.path}: the bag holds no messages")
-            plan = plan_topics(self.reader.topics, self.options)
-            commands = left_out_commands(self.reader.topics, self.options)
-            if commands:
-                self.get_logger().warning(f"not replaying {', '.join(commands)}: command "
-                                          "topics drive a live controller (include_commands "
-                                          "to replay them)")
-            if p["publish_clock"] and any(t.out == "/clock" for t in plan):
-                self.get_logger().info("not replaying the recorded /clock: publish_clock "
-                                       "publishes the bag time there")
-                plan = [t for t in plan if t.out != "/clock"]
-            if not plan:
-                hint = (f"; {', '.join(commands)} left out as commands: include_commands"
-                        if commands else "")
-                raise ValueError(f"{self.reader.path}: no recorded topic is selected (recorded: "
-                                 f"{', '.join(self.reader.topics) or 'none'}{hint})")
-            self._replay_pubs: dict[str, Any] = {}
-            self._replay_counts: dict[str, int] = {}
-            for t in plan:
-                try:
-                    cls = import_message_type(t.type)
-                except ValueError as exc:
-                    self.get_logger().warning(f"not replaying {t.name}: {exc}")
-                    continue
-                self._replay_pubs[t.name] = self.create_publisher(
-                    cls, t.out, publisher_qos(t.qos_profiles, int(p["qos_depth"])))
-                self._replay_counts[t.name] = 0
-            if not self._replay_pubs:
-                raise ValueError(f"{self.reader.path}: none of the selected topics has an "
-                                 "installed message type")
+            plan = self._plan()
+            self._create_replay_publishers(plan)
             self.schedule = ReplaySchedule(self.reader, self.options, self._replay_pubs)
         except BaseException:
             self.reader.close()
@@ -233,7 +209,45 @@ class ReplayNode(DelayRlNode):
         self._thread = threading.Thread(target=self._run, name="replay", daemon=True)
         self._thread.start()
 
-    # -- parameters ------------------------------------------------------------------------------
+    # -- what to replay --------------------------------------------------------------------------
+    def _plan(self) -> list:
+        """The recorded topics to replay; why the others are left out goes to the log."""
+        if self.reader.message_count == 0:
+            raise ValueError(f"{self.reader.path}: the bag holds no messages")
+        plan = plan_topics(self.reader.topics, self.options)
+        commands = left_out_commands(self.reader.topics, self.options)
+        if commands:
+            self.get_logger().warning(f"not replaying {', '.join(commands)}: command "
+                                      "topics drive a live controller (include_commands "
+                                      "to replay them)")
+        if self.p["publish_clock"] and any(t.out == "/clock" for t in plan):
+            self.get_logger().info("not replaying the recorded /clock: publish_clock "
+                                   "publishes the bag time there")
+            plan = [t for t in plan if t.out != "/clock"]
+        if not plan:
+            hint = (f"; {', '.join(commands)} left out as commands: include_commands"
+                    if commands else "")
+            raise ValueError(f"{self.reader.path}: no recorded topic is selected (recorded: "
+                             f"{', '.join(self.reader.topics) or 'none'}{hint})")
+        return plan
+
+    def _create_replay_publishers(self, plan: list) -> None:
+        """One publisher per planned topic whose message type is installed (QoS as recorded)."""
+        self._replay_pubs: dict[str, Any] = {}
+        self._replay_counts: dict[str, int] = {}
+        for t in plan:
+            try:
+                cls = import_message_type(t.type)
+            except ValueError as exc:
+                self.get_logger().warning(f"not replaying {t.name}: {exc}")
+                continue
+            self._replay_pubs[t.name] = self.create_publisher(
+                cls, t.out, publisher_qos(t.qos_profiles, int(self.p["qos_depth"])))
+            self._replay_counts[t.name] = 0
+        if not self._replay_pubs:
+            raise ValueError(f"{self.reader.path}: none of the selected topics has an "
+                             "installed message type")
+
     # -- replay thread ---------------------------------------------------------------------------
     def _wait_for_subscribers(self) -> None:
         need = int(self.p["wait_for_subscribers"])

@@ -53,57 +53,37 @@ def coerce_float(default: Any, value: Any) -> Any:
     return value
 
 
-def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | None = None,
-                       on_change: Callable[[dict[str, Any]], None] | None = None
-                       ) -> dict[str, Any]:
-    """Declare every parameter of ``table`` on ``node``; their start-up values by name.
+def _descriptor(description: str, default: Any, bounds: list, read_only: bool
+                ) -> ParameterDescriptor:
+    """The parameter's descriptor; its range, if any, is shown by ``ros2 param describe`` and
+    enforced by rclpy at start and at run time."""
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    if bounds:
+        low, high = bounds[0]
+        if isinstance(default, int) and not isinstance(default, bool):
+            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                     step=1)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(low), to_value=float(high), step=0.0)]
+    return descriptor
 
-    * Types are static (inferred from the defaults); an integer given for a float parameter is
-      taken as that float (``coerce_float``), at start-up and at run time.
-    * Parameters named in ``live`` may be set at run time: every new value goes through the
-      same check as at start-up (a failure refuses the whole set with the check's reason) and
-      the accepted values are handed to ``on_change`` after rclpy stored them. All other
-      parameters are declared ``read_only``: rclpy refuses to set them at run time, with a
-      reason naming the parameter.
-    * A declaration rclpy refuses (wrong type) raises ``ValueError`` naming the parameter, so
-      ``run_node`` prints one line and exits 2.
-    """
-    live = dict(live or {})
-    unknown = set(live) - set(table)
-    if unknown:
-        raise KeyError(f"live parameters not in the table: {sorted(unknown)}")
-    overrides = getattr(node, "_parameter_overrides", {})  # -p / --params-file values
-    values: dict[str, Any] = {}
-    for name, (default, description, *bounds) in table.items():
-        descriptor = ParameterDescriptor(description=description, read_only=name not in live)
-        if bounds:  # shown by `ros2 param describe`, enforced by rclpy at start and at run time
-            low, high = bounds[0]
-            if isinstance(default, int) and not isinstance(default, bool):
-                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
-                                                         step=1)]
-            else:
-                descriptor.floating_point_range = [FloatingPointRange(
-                    from_value=float(low), to_value=float(high), step=0.0)]
-        unset_list = getattr(default, "ros_type", None)  # core.validation.EmptyList
-        if unset_list is not None:
-            default = Parameter.Type[unset_list]
-        try:
-            override = overrides.get(name)
-            coerced = (coerce_float(default, override.value) if override is not None
-                       else None)
-            if override is not None and coerced is not override.value:
-                value = node.declare_parameter(name, coerced, descriptor,
-                                               ignore_override=True).value
-            else:
-                value = node.declare_parameter(name, default, descriptor).value
-        except ParameterException as exc:
-            raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
-        if name in live:
-            value = live[name](value)
-        values[name] = [] if value is None and unset_list is not None else value
-    if not live:
-        return values
 
+def _declare(node: Node, name: str, default: Any, descriptor: ParameterDescriptor,
+             override: Parameter | None) -> Any:
+    """Declare one parameter; an integer override of a float one is declared as that float."""
+    try:
+        coerced = coerce_float(default, override.value) if override is not None else None
+        if override is not None and coerced is not override.value:
+            return node.declare_parameter(name, coerced, descriptor, ignore_override=True).value
+        return node.declare_parameter(name, default, descriptor).value
+    except ParameterException as exc:
+        raise ValueError(f"parameter '{name}': {str(exc).splitlines()[0]}") from None
+
+
+def _accept_live_sets(node: Node, table: ParameterTable, live: LiveChecks,
+                      on_change: Callable[[dict[str, Any]], None] | None) -> None:
+    """rclpy's three set-parameter callbacks: coerce ints, check the live ones, apply them."""
     def coerce_before_set(params: list[Parameter]) -> list[Parameter]:
         out = []
         for param in params:
@@ -136,6 +116,40 @@ def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | Non
     node.add_pre_set_parameters_callback(coerce_before_set)
     node.add_on_set_parameters_callback(check)
     node.add_post_set_parameters_callback(apply)
+
+
+def declare_parameters(node: Node, table: ParameterTable, live: LiveChecks | None = None,
+                       on_change: Callable[[dict[str, Any]], None] | None = None
+                       ) -> dict[str, Any]:
+    """Declare every parameter of ``table`` on ``node``; their start-up values by name.
+
+    * Types are static (inferred from the defaults); an integer given for a float parameter is
+      taken as that float (``coerce_float``), at start-up and at run time.
+    * Parameters named in ``live`` may be set at run time: every new value goes through the
+      same check as at start-up (a failure refuses the whole set with the check's reason) and
+      the accepted values are handed to ``on_change`` after rclpy stored them. All other
+      parameters are declared ``read_only``: rclpy refuses to set them at run time, with a
+      reason naming the parameter.
+    * A declaration rclpy refuses (wrong type) raises ``ValueError`` naming the parameter, so
+      ``run_node`` prints one line and exits 2.
+    """
+    live = dict(live or {})
+    unknown = set(live) - set(table)
+    if unknown:
+        raise KeyError(f"live parameters not in the table: {sorted(unknown)}")
+    overrides = getattr(node, "_parameter_overrides", {})  # -p / --params-file values
+    values: dict[str, Any] = {}
+    for name, (default, description, *bounds) in table.items():
+        descriptor = _descriptor(description, default, bounds, read_only=name not in live)
+        unset_list = getattr(default, "ros_type", None)  # core.validation.EmptyList
+        if unset_list is not None:
+            default = Parameter.Type[unset_list]
+        value = _declare(node, name, default, descriptor, overrides.get(name))
+        if name in live:
+            value = live[name](value)
+        values[name] = [] if value is None and unset_list is not None else value
+    if live:
+        _accept_live_sets(node, table, live, on_change)
     return values
 
 

@@ -51,6 +51,27 @@ def check_params_files(argv: list[str]) -> None:
                              "'<node name>: ros__parameters: {...}'")
 
 
+def _before_dds(argv: list[str], make_node: Callable[[], DelayRlNode],
+                description: str | None) -> int | None:
+    """The exit code of a run that ends before rclpy starts (bad arguments, --help), else None."""
+    try:
+        check_params_files(argv)
+        user_args = remove_ros_args(argv)[1:]
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except RCLError as exc:  # rcl rejected the --ros-args (e.g. a malformed -p value)
+        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
+        return 2
+    if "-h" in user_args or "--help" in user_args:
+        text = description or getattr(make_node, "__doc__", None) or "ROS 2 node of delay_rl_ros"
+        prog = Path(argv[0]).name if argv else "node"
+        print(f"usage: ros2 run delay_rl_ros {prog} [--ros-args -p NAME:=VALUE "
+              f"--params-file FILE -r FROM:=TO ...]\n\n{inspect.cleandoc(text)}")
+        return 0
+    return None
+
+
 def run_node(make_node: Callable[[], DelayRlNode], args: list[str] | None = None,
              description: str | None = None) -> int:
     """Init rclpy, spin the node until SIGINT/SIGTERM or shutdown, close it; the exit code.
@@ -69,21 +90,9 @@ def run_node(make_node: Callable[[], DelayRlNode], args: list[str] | None = None
     callback finishes, ``close`` runs with the context still valid, then rclpy shuts down.
     """
     argv = sys.argv if args is None else args
-    try:
-        check_params_files(argv)
-        user_args = remove_ros_args(argv)[1:]
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except RCLError as exc:  # rcl rejected the --ros-args (e.g. a malformed -p value)
-        print("error: " + " ".join(str(exc).split()), file=sys.stderr)
-        return 2
-    if "-h" in user_args or "--help" in user_args:
-        text = description or getattr(make_node, "__doc__", None) or "ROS 2 node of delay_rl_ros"
-        prog = Path(argv[0]).name if argv else "node"
-        print(f"usage: ros2 run delay_rl_ros {prog} [--ros-args -p NAME:=VALUE "
-              f"--params-file FILE -r FROM:=TO ...]\n\n{inspect.cleandoc(text)}")
-        return 0
+    code = _before_dds(argv, make_node, description)
+    if code is not None:
+        return code
     signals = _StopSignals()
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
