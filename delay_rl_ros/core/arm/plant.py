@@ -1,7 +1,7 @@
 """The simulator's plant: the two-link arm driven by commands at their arrival instants.
 
-Close to 600 lines: everything the simulator decides, ROS-free, in the one module a reader of
-sim_node opens next. Over a third is ``SimConfig``, one check per node parameter, kept beside the
+Long because it holds everything the simulator decides, ROS-free, in the one module a reader
+of sim_node opens next. Over a third is ``SimConfig``, one check per node parameter, kept beside the
 plant and the watchdog whose numbers it checks (the engines and knobs are in ``core.plants``).
 
 ROS-free (no rclpy): the simulator node only reads clocks and converts messages; everything it
@@ -370,6 +370,25 @@ def _in_ns(name: str) -> property:
                     doc=f"``{name}`` in integer nanoseconds.")
 
 
+def _checked_start_state(value) -> tuple[float, ...]:
+    """``start_state`` as () (random) or (φ1, φ2 wrapped to ±π, φ̇1, φ̇2 within ±2π rad/s)."""
+    start = value if value is not None else ()
+    try:
+        start = tuple(finite_number("start_state", v) for v in start)
+    except TypeError as exc:
+        raise ValueError(f"parameter 'start_state' must be empty or 4 numbers, "
+                         f"got {value!r}") from exc
+    if not start:
+        return start
+    if len(start) != 4:
+        raise ValueError(f"parameter 'start_state' must be empty (random) or 4 numbers "
+                         f"[phi1, phi2, dphi1, dphi2], got {list(start)!r}")
+    if max(abs(start[2]), abs(start[3])) > VELOCITY_LIMIT:
+        raise ValueError(f"parameter 'start_state' velocities must be within ±2π rad/s, "
+                         f"got {list(start[2:])!r}")
+    return (wrap_angle(start[0]), wrap_angle(start[1]), start[2], start[3])
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """The simulator node's parameters, validated on construction (ValueError names the one)."""
@@ -410,6 +429,7 @@ class SimConfig:
     arm: ArmParameters = field(default_factory=ArmParameters)
 
     def __post_init__(self) -> None:
+        """Check every parameter (a one-line ValueError naming it); normalise names and start."""
         names = tuple(self.joint_names)
         if (len(names) != N_JOINTS or not all(isinstance(n, str) and n for n in names)
                 or len(set(names)) != N_JOINTS):
@@ -426,21 +446,7 @@ class SimConfig:
         if c / rtf < MIN_WALL_PERIOD:
             raise ValueError(f"parameter 'clock_period' / real_time_factor must be >= "
                              f"{MIN_WALL_PERIOD} s of wall time, got {c} / {rtf}")
-        start = self.start_state if self.start_state is not None else ()
-        try:
-            start = tuple(finite_number("start_state", v) for v in start)
-        except TypeError as exc:
-            raise ValueError(f"parameter 'start_state' must be empty or 4 numbers, "
-                             f"got {self.start_state!r}") from exc
-        if start:
-            if len(start) != 4:
-                raise ValueError(f"parameter 'start_state' must be empty (random) or 4 numbers "
-                                 f"[phi1, phi2, dphi1, dphi2], got {list(start)!r}")
-            if max(abs(start[2]), abs(start[3])) > VELOCITY_LIMIT:
-                raise ValueError(f"parameter 'start_state' velocities must be within ±2π rad/s, "
-                                 f"got {list(start[2:])!r}")
-            start = (wrap_angle(start[0]), wrap_angle(start[1]), start[2], start[3])
-        object.__setattr__(self, "start_state", start)
+        object.__setattr__(self, "start_state", _checked_start_state(self.start_state))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < -1:
             raise ValueError(f"parameter 'seed' must be -1 (random) or an integer >= 0, "
                              f"got {self.seed!r}")
@@ -469,6 +475,10 @@ class SimConfig:
         for name in ("actuation_latency", "actuation_jitter", "position_noise"):
             if finite_number(name, getattr(self, name)) < 0:
                 raise ValueError(f"parameter '{name}' must be >= 0, got {getattr(self, name)!r}")
+        self._check_plant()
+
+    def _check_plant(self) -> None:
+        """The plant engine and what goes with it: model, joints, arm numbers, knobs, start."""
         if not isinstance(self.arm, ArmParameters):
             raise ValueError("parameter 'arm' must be an ArmParameters")
         if self.plant not in PLANTS:

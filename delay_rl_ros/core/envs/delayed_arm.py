@@ -146,6 +146,46 @@ class DelayedTwoLinkArmEnv(EnvBase):
             return self.delay_seconds
         return max(0.0, self.delay_seconds + self.np_random.uniform(-self.jitter, self.jitter))
 
+    def _segments(self, k: int) -> list[tuple[float, float, np.ndarray]]:
+        """Step k's (start, duration, torque) pieces, split at every effect instant inside it.
+
+        The torque at t_k is the one with the latest effect time <= t_k (ties: issued later);
+        zero before any.
+        """
+        h = self.h
+        active = np.zeros(2)
+        active_key = (-math.inf, -1)
+        events = []
+        for j, d, a in self._commands:
+            offset = (j - k) * h + d  # effect time relative to t_k, exact for j == k
+            if offset <= 0.0:
+                if (offset, j) > active_key:
+                    active_key, active = (offset, j), a
+            elif offset < h:
+                events.append((offset, j, a))
+        events.sort(key=lambda e: (e[0], e[1]))
+        segments: list[tuple[float, float, np.ndarray]] = []
+        start = 0.0
+        for offset, _, a in events:
+            if offset > start:
+                segments.append((start, offset - start, active))
+            active, start = a, offset
+        segments.append((start, h - start, active))
+        return segments
+
+    def _forget_applied(self, k: int) -> None:
+        """After step k keep what can still matter: the command active at t_{k+1} and those
+        not yet effective."""
+        h = self.h
+        keep, last_key, last = [], (-math.inf, -1), None
+        for j, d, a in self._commands:
+            offset = (j - k - 1) * h + d
+            if offset > 0.0:
+                keep.append((j, d, a))
+            elif (offset, j) > last_key:
+                last_key, last = (offset, j), (j, d, a)
+        self._commands = keep if last is None else [last, *keep]
+
     def step(self, torque: Sequence[float] | np.ndarray
              ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Issue ``torque`` at t_k and integrate [t_k, t_k + h), split at every effect instant."""
@@ -158,27 +198,7 @@ class DelayedTwoLinkArmEnv(EnvBase):
         delay = self._sample_delay()
         self._commands.append((k, delay, clamp_torque(command)))
 
-        # Active torque at t_k: latest effect time <= t_k (ties: issued later); zero before any.
-        active = np.zeros(2)
-        active_key = (-math.inf, -1)
-        events = []
-        for j, d, a in self._commands:
-            offset = (j - k) * h + d  # effect time relative to t_k, exact for j == k
-            if offset <= 0.0:
-                if (offset, j) > active_key:
-                    active_key, active = (offset, j), a
-            elif offset < h:
-                events.append((offset, j, a))
-        events.sort(key=lambda e: (e[0], e[1]))
-
-        segments: list[tuple[float, float, np.ndarray]] = []
-        start = 0.0
-        for offset, _, a in events:
-            if offset > start:
-                segments.append((start, offset - start, active))
-            active, start = a, offset
-        segments.append((start, h - start, active))
-
+        segments = self._segments(k)
         seg_torques = np.array([s[2] for s in segments], dtype=np.float64)
         seg_durations = np.array([s[1] for s in segments], dtype=np.float64)
         if self.engine is None:
@@ -189,15 +209,7 @@ class DelayedTwoLinkArmEnv(EnvBase):
                                                     seg_torques, seg_durations)
         effective = (seg_durations @ seg_torques) / h
 
-        # Keep what can still matter: the command active at t_{k+1} and those not yet effective.
-        keep, last_key, last = [], (-math.inf, -1), None
-        for j, d, a in self._commands:
-            offset = (j - k - 1) * h + d
-            if offset > 0.0:
-                keep.append((j, d, a))
-            elif (offset, j) > last_key:
-                last_key, last = (offset, j), (j, d, a)
-        self._commands = keep if last is None else [last, *keep]
+        self._forget_applied(k)
         self._k = k + 1
 
         info = {

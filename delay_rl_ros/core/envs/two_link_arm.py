@@ -2,8 +2,8 @@
 
 This is the single implementation of the arm's dynamics in the product: the jitted experiment loop,
 the Gymnasium-style ``delayed_arm.DelayedTwoLinkArmEnv`` and the ROS simulator node all call the
-kernels below. Dynamics, reward and delayed step are one model, read and checked together against
-the paper's equations.
+kernels below. Long because dynamics, reward and delayed step are one model, read and checked
+together against the paper's equations.
 
 ## Dynamics (eq. 13)
 

@@ -1,6 +1,6 @@
 """The control delay identified from the joint states alone (``delay_source: identify``).
 
-About 580 lines: one method. The derivation and assumptions below, the numba cost kernel (eq. I3),
+Long because it is one method: the derivation and assumptions below, the numba cost kernel (eq. I3),
 the rule that picks the minimum and the online ``DelayIdentifier`` (which also feeds the joint
 estimate of joint_delay.py and decides, per command, between its own kink and the joint
 delay) are read and tested together; separating the cost from the rule that reads it would split

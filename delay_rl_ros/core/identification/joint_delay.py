@@ -1,6 +1,6 @@
 """One control delay estimated jointly from many torque steps, with its uncertainty.
 
-About 500 lines: the model of the responses (the numba kernel), their scaling to χ² units and
+Long because the model of the responses (the numba kernel), their scaling to χ² units and
 the estimator that sums, fits, rejects and bootstraps them are one estimate, read together.
 
 One torque step's kink in the joint positions is below the noise of a real encoder (a 0.3 Nm
@@ -194,7 +194,11 @@ def step_costs(t: np.ndarray, q: np.ndarray, v: np.ndarray, u: np.ndarray, use_v
     ``friction`` (n, 2, 2, 2): the position and velocity responses of joint j to a unit Coulomb
     friction of joint l (``friction_regressors``), fitted (least squares) as nuisances;
     ``spacing``: the sample period Δt (the effort sample at T is the mean torque over
-    [T − Δt, T])."""
+    [T − Δt, T]).
+
+    Long because it is one jitted loop over candidates × channels × samples, kept whole so the
+    window's work arrays stay local to one compiled function and the summation order (which
+    the identification tests pin) does not move."""
     abc = np.full((m, 3, 3), np.nan)
     count = np.zeros(m)
     n_all = t.shape[0]

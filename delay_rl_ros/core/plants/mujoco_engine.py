@@ -77,6 +77,49 @@ def _actuator_torque_limits(mj, spec, model_name: str, joints: Sequence[str]) ->
     return limits
 
 
+def _load_spec(mj, path: Path):
+    """The model file's MjSpec; a one-line ValueError if it is missing or does not parse."""
+    if not path.is_file():
+        raise ValueError(f"model file {str(path)!r} does not exist")
+    try:
+        return mj.MjSpec.from_file(str(path))
+    except Exception as exc:  # noqa: BLE001 - MuJoCo's parser errors are many types
+        raise ValueError(f"model {path.name}: MuJoCo cannot load it: "
+                         f"{str(exc).splitlines()[0]}") from exc
+
+
+def _actuated_joints(mj, spec, model_name: str,
+                     joints: Sequence[str]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(the actuated joints: ``joints`` or all, every joint); hinge and slide joints only."""
+    all_joints = [j.name for j in spec.joints]
+    bad = [j.name or "<unnamed>" for j in spec.joints
+           if j.type not in (mj.mjtJoint.mjJNT_HINGE, mj.mjtJoint.mjJNT_SLIDE)]
+    if bad or not all_joints:
+        raise ValueError(f"model {model_name}: the mujoco plant needs hinge or slide joints "
+                         f"only, got {'none' if not all_joints else ', '.join(bad)}")
+    joints = tuple(joints) or tuple(all_joints)
+    unknown = [j for j in joints if j not in all_joints]
+    if unknown or len(set(joints)) != len(joints):
+        raise ValueError(f"parameter 'joints' must name distinct joints of {model_name} "
+                         f"({', '.join(all_joints)}), got {list(joints)!r}")
+    return joints, tuple(all_joints)
+
+
+def _motors_on(mj, spec, joints: tuple[str, ...], motor_lag: float) -> None:
+    """Replace the model's actuators by one unit-gain torque motor per actuated joint (a
+    first-order filter of time constant ``motor_lag`` if > 0); integrate with RK4."""
+    for act in list(spec.actuators):
+        spec.delete(act)
+    for name in joints:
+        act = spec.add_actuator(name=MOTOR_PREFIX + name, target=name,
+                                trntype=mj.mjtTrn.mjTRN_JOINT)
+        act.gainprm[0] = 1.0
+        if motor_lag > 0:
+            act.dyntype = mj.mjtDyn.mjDYN_FILTER
+            act.dynprm[0] = motor_lag
+    spec.option.integrator = mj.mjtIntegrator.mjINT_RK4
+
+
 class MujocoEngine(EngineBase):
     """A MuJoCo model as a plant engine (see ``plants.PlantEngine`` for the contract)."""
 
@@ -92,39 +135,14 @@ class MujocoEngine(EngineBase):
         self.max_substep = float(max_substep)
         self.knobs = PlantKnobs() if knobs is None else knobs
         path = Path(model)
-        if not path.is_file():
-            raise ValueError(f"model file {str(path)!r} does not exist")
-        try:
-            spec = mj.MjSpec.from_file(str(path))
-        except Exception as exc:  # noqa: BLE001 - MuJoCo's parser errors are many types
-            raise ValueError(f"model {path.name}: MuJoCo cannot load it: "
-                             f"{str(exc).splitlines()[0]}") from exc
+        spec = _load_spec(mj, path)
         self.model_path = path
-        all_joints = [j.name for j in spec.joints]
-        bad = [j.name or "<unnamed>" for j in spec.joints
-               if j.type not in (mj.mjtJoint.mjJNT_HINGE, mj.mjtJoint.mjJNT_SLIDE)]
-        if bad or not all_joints:
-            raise ValueError(f"model {path.name}: the mujoco plant needs hinge or slide joints "
-                             f"only, got {'none' if not all_joints else ', '.join(bad)}")
-        joints = tuple(joints) or tuple(all_joints)
-        unknown = [j for j in joints if j not in all_joints]
-        if unknown or len(set(joints)) != len(joints):
-            raise ValueError(f"parameter 'joints' must name distinct joints of {path.name} "
-                             f"({', '.join(all_joints)}), got {list(joints)!r}")
+        joints, all_joints = _actuated_joints(mj, spec, path.name, joints)
         self.joint_names = joints
-        self.state_joints = tuple(all_joints)
+        self.state_joints = all_joints
         authored = _actuator_torque_limits(mj, spec, path.name, joints)
-        for act in list(spec.actuators):
-            spec.delete(act)
+        _motors_on(mj, spec, joints, self.knobs.motor_lag)
         k = self.knobs
-        for name in joints:
-            act = spec.add_actuator(name=MOTOR_PREFIX + name, target=name,
-                                    trntype=mj.mjtTrn.mjTRN_JOINT)
-            act.gainprm[0] = 1.0
-            if k.motor_lag > 0:
-                act.dyntype = mj.mjtDyn.mjDYN_FILTER
-                act.dynprm[0] = k.motor_lag
-        spec.option.integrator = mj.mjtIntegrator.mjINT_RK4
         try:
             m = spec.compile()
         except Exception as exc:  # noqa: BLE001
