@@ -17,7 +17,7 @@ the goal region returns −T): ``(R_live + T) / (R_offline + T)`` = live goal st
 goal steps, per pair of (policy, start states); its confidence interval is a bootstrap over
 the policies (or, with one policy, over the episodes).
 
-Longer than a few hundred lines (~640): the phases (and the real-arm deployment), their report
+Long because the phases (and the real-arm deployment), their report
 and the figure are read together top to bottom, as CleanRL's scripts are; the phases
 themselves call ``train``, ``delays`` and ``bringup``.
 """
@@ -328,27 +328,23 @@ class Plan:
     """Methods whose policies are deployed a second time on the real arm (the gap)."""
 
 
-def run_session(plan: Plan) -> dict:
-    """All three phases; writes ``summary.json``, ``deployments.csv`` and ``sim_to_live.png``
-    to ``plan.out`` and returns the summary."""
-    from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
+def _measure_phase(plan: Plan) -> DelayDistribution:
+    """The control delays to train at: from ``plan.delay_from``, or measured live."""
     from delay_rl_ros.experiments.delays import delays_from
 
-    out = plan.out
-    out.mkdir(parents=True, exist_ok=True)
-    phases: dict[str, float] = {}
-    t0 = time.monotonic()
     if plan.delay_from is not None:
-        measured = delays_from(plan.delay_from)
-    else:
-        print(f"== measure: {plan.measure_seconds:.0f} s live at {plan.delay * 1e3:.0f} ms "
-              f"injected, real-time factor {plan.rtf:g}")
-        measured = measure(out / "measure", plan.delay, plan.jitter, plan.rtf,
-                           plan.measure_seconds, plan.eval_seed + 1000)
-    phases["measure"] = time.monotonic() - t0
-    print(measured.describe())
+        return delays_from(plan.delay_from)
+    print(f"== measure: {plan.measure_seconds:.0f} s live at {plan.delay * 1e3:.0f} ms "
+          f"injected, real-time factor {plan.rtf:g}")
+    return measure(plan.out / "measure", plan.delay, plan.jitter, plan.rtf,
+                   plan.measure_seconds, plan.eval_seed + 1000)
 
-    t1 = time.monotonic()
+
+def _train_phase(plan: Plan, measured: DelayDistribution) -> list[Deployment]:
+    """Train every (training delay, method, seed) policy in parallel; its offline evaluation."""
+    from delay_rl_ros.core.live.learner_parameters import load_learner_parameters
+
+    out = plan.out
     overrides = dict(plan.params)
     if plan.effective_action:
         overrides["effective_action"] = plan.effective_action
@@ -379,18 +375,20 @@ def run_session(plan: Plan) -> dict:
         d.offline_resampled = offline_resampled(Path(d.checkpoint), d.method, measured,
                                                 plan.eval_seed, plan.live_episodes,
                                                 params=overrides)
-    phases["train"] = time.monotonic() - t1
+    return deployments
 
-    t2 = time.monotonic()
+
+def _deploy_phase(plan: Plan, deployments: list[Deployment]) -> list[Deployment]:
+    """Every policy greedy on the live loop (and the real arm's, again there), same starts."""
     print(f"== deploy: {len(deployments)} x {plan.live_episodes} live greedy episodes "
           f"(sim seed {plan.eval_seed}: the same start states)")
-    deployments += [replace(d, plant="real arm") for d in deployments
-                    if d.method in plan.real_arm]
+    deployments = deployments + [replace(d, plant="real arm") for d in deployments
+                                 if d.method in plan.real_arm]
     for i, d in enumerate(deployments):
         real = d.plant != "model"
         try:
             loop = deploy(Path(d.checkpoint), d.method, plan.delay, plan.jitter, plan.rtf,
-                          plan.live_episodes, plan.eval_seed, live_folder(out, d),
+                          plan.live_episodes, plan.eval_seed, live_folder(plan.out, d),
                           plan.effective_action,
                           real_arm_sim_parameters() if real else None, plan.params)
         except ValueError as exc:  # the loop did not come up: recorded, the others go on
@@ -402,10 +400,26 @@ def run_session(plan: Plan) -> dict:
         d.live_goal_steps = [g for _, g in m.goal_steps][:plan.live_episodes]
         d.live_delays, d.live_error = checked_delays([v for _, v in m.truth])
         d.live_wall_seconds = loop.wall_seconds
+    return deployments
+
+
+def run_session(plan: Plan) -> dict:
+    """All three phases; writes ``summary.json``, ``deployments.csv`` and ``sim_to_live.png``
+    to ``plan.out`` and returns the summary."""
+    plan.out.mkdir(parents=True, exist_ok=True)
+    phases: dict[str, float] = {}
+    t0 = time.monotonic()
+    measured = _measure_phase(plan)
+    phases["measure"] = time.monotonic() - t0
+    print(measured.describe())
+    t1 = time.monotonic()
+    deployments = _train_phase(plan, measured)
+    phases["train"] = time.monotonic() - t1
+    t2 = time.monotonic()
+    deployments = _deploy_phase(plan, deployments)
     phases["deploy"] = time.monotonic() - t2
     phases["total"] = time.monotonic() - t0
-    summary = write_session(out, plan, measured, deployments, phases)
-    return summary
+    return write_session(plan.out, plan, measured, deployments, phases)
 
 
 def _slug(method: str) -> str:
@@ -426,56 +440,46 @@ def episode_steps_of(params: dict | None = None) -> int:
     return max(1, round(p["episode_duration"] / control_period_of(params)))
 
 
-def write_session(out: Path, plan: Plan, measured: DelayDistribution,
-                  deployments: list[Deployment], phases: dict[str, float]) -> dict:
-    T, h = episode_steps_of(plan.params), control_period_of(plan.params)
-    rows = [d.summary(T, h) for d in deployments]
-    groups: dict[tuple[str, str], list[Deployment]] = {}
-    for d in deployments:
-        if not d.live_error:
-            groups.setdefault((d.label, d.train_at), []).append(d)
-    ratios = {}
-    for (method, train_at), ds in groups.items():
-        pairs = [(np.array(d.live_returns), np.array(d.offline_returns)) for d in ds
-                 if d.live_returns]
-        point, lo, hi = ratio_ci(pairs, T)
-        # the offline reference: per start state, the mean over every delay draw at the
-        # measured distribution (one draw is dominated by the rare long goal stays)
-        refs = {id(d): offline_reference(d) for d in ds}
-        pairs_m = [(np.array(d.live_returns), refs[id(d)]) for d in ds
-                   if d.live_returns and refs[id(d)].size]
-        point_m, lo_m, hi_m = ratio_ci(pairs_m, T)
-        # sim-to-sim: each single offline draw against that reference, same starts
-        # (none defined when the reference never reached the goal: no goal time to keep)
-        draws = [x for d in ds for r in [d.offline_measured_returns, *d.offline_resampled]
-                 if r and np.isfinite(x := floor_ratio(np.array(r), refs[id(d)][:len(r)], T))]
-        point_s = float(np.median(draws)) if draws else float("nan")
-        lo_s, hi_s = (float(np.min(draws)), float(np.max(draws))) if draws else \
-            (float("nan"), float("nan"))
-        ref_goal = [int(np.sum(refs[id(d)][:len(d.live_returns)] > -T)) for d in ds
-                    if d.live_returns and refs[id(d)].size]
-        live = np.concatenate([p[0] for p in pairs]) if pairs else np.zeros(0)
-        off = np.concatenate([p[1][:len(p[0])] for p in pairs]) if pairs else np.zeros(0)
-        ratios[f"{method} @ {train_at}"] = {
-            "policies": len(pairs), "live_episodes": int(live.size),
-            "live_mean_return": float(live.mean()) if live.size else float("nan"),
-            "offline_mean_return": float(off.mean()) if off.size else float("nan"),
-            "live_goal_pct": 100 * float(np.mean(live > -T)) if live.size else float("nan"),
-            "live_goal_episodes": int(np.sum(live > -T)),
-            "offline_at_measured_goal_episodes": sum(ref_goal),
-            "offline_goal_pct": 100 * float(np.mean(off > -T)) if off.size else float("nan"),
-            "offline_at_measured_mean_return": float(np.mean(np.concatenate(
-                [p[1][:len(p[0])] for p in pairs_m]))) if pairs_m else float("nan"),
-            "ratio": point, "ratio_ci95": [lo, hi],
-            "ratio_vs_offline_at_measured": point_m, "ratio_vs_offline_at_measured_ci95":
-            [lo_m, hi_m], "sim_to_sim_ratio": point_s, "sim_to_sim_ratio_range": [lo_s, hi_s]}
-    warnings = delay_mismatch_warnings(out, deployments, h)
-    summary = {"plan": {k: (str(v) if isinstance(v, Path) else v)
-                        for k, v in asdict(plan).items()},
-               "measured": measured.as_dict(), "phases_s": phases, "deployments": rows,
-               "groups": ratios, "warnings": warnings}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    with open(out / "deployments.csv", "w", newline="") as f:
+def _group_ratios(ds: list[Deployment], T: int) -> dict:
+    """One (method, training delay) group's live and offline returns and sim-to-live ratios."""
+    pairs = [(np.array(d.live_returns), np.array(d.offline_returns)) for d in ds
+             if d.live_returns]
+    point, lo, hi = ratio_ci(pairs, T)
+    # the offline reference: per start state, the mean over every delay draw at the
+    # measured distribution (one draw is dominated by the rare long goal stays)
+    refs = {id(d): offline_reference(d) for d in ds}
+    pairs_m = [(np.array(d.live_returns), refs[id(d)]) for d in ds
+               if d.live_returns and refs[id(d)].size]
+    point_m, lo_m, hi_m = ratio_ci(pairs_m, T)
+    # sim-to-sim: each single offline draw against that reference, same starts
+    # (none defined when the reference never reached the goal: no goal time to keep)
+    draws = [x for d in ds for r in [d.offline_measured_returns, *d.offline_resampled]
+             if r and np.isfinite(x := floor_ratio(np.array(r), refs[id(d)][:len(r)], T))]
+    point_s = float(np.median(draws)) if draws else float("nan")
+    lo_s, hi_s = (float(np.min(draws)), float(np.max(draws))) if draws else \
+        (float("nan"), float("nan"))
+    ref_goal = [int(np.sum(refs[id(d)][:len(d.live_returns)] > -T)) for d in ds
+                if d.live_returns and refs[id(d)].size]
+    live = np.concatenate([p[0] for p in pairs]) if pairs else np.zeros(0)
+    off = np.concatenate([p[1][:len(p[0])] for p in pairs]) if pairs else np.zeros(0)
+    return {
+        "policies": len(pairs), "live_episodes": int(live.size),
+        "live_mean_return": float(live.mean()) if live.size else float("nan"),
+        "offline_mean_return": float(off.mean()) if off.size else float("nan"),
+        "live_goal_pct": 100 * float(np.mean(live > -T)) if live.size else float("nan"),
+        "live_goal_episodes": int(np.sum(live > -T)),
+        "offline_at_measured_goal_episodes": sum(ref_goal),
+        "offline_goal_pct": 100 * float(np.mean(off > -T)) if off.size else float("nan"),
+        "offline_at_measured_mean_return": float(np.mean(np.concatenate(
+            [p[1][:len(p[0])] for p in pairs_m]))) if pairs_m else float("nan"),
+        "ratio": point, "ratio_ci95": [lo, hi],
+        "ratio_vs_offline_at_measured": point_m, "ratio_vs_offline_at_measured_ci95":
+        [lo_m, hi_m], "sim_to_sim_ratio": point_s, "sim_to_sim_ratio_range": [lo_s, hi_s]}
+
+
+def _write_deployments_csv(path: Path, deployments: list[Deployment]) -> None:
+    """One row per live episode: its return and goal steps beside the offline returns."""
+    with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", "seed", "train_at", "rtf", "episode", "live_return",
                     "live_goal_steps", "offline_return", "offline_return_at_measured", "plant"])
@@ -485,6 +489,26 @@ def write_session(out: Path, plan: Plan, measured: DelayDistribution,
                 m = d.offline_measured_returns[i] if i < len(d.offline_measured_returns) else ""
                 w.writerow([d.method, d.seed, d.train_at, d.rtf, i, r, g, d.offline_returns[i],
                             m, d.plant])
+
+
+def write_session(out: Path, plan: Plan, measured: DelayDistribution,
+                  deployments: list[Deployment], phases: dict[str, float]) -> dict:
+    """summary.json, deployments.csv and the figure of a session; prints its table."""
+    T, h = episode_steps_of(plan.params), control_period_of(plan.params)
+    rows = [d.summary(T, h) for d in deployments]
+    groups: dict[tuple[str, str], list[Deployment]] = {}
+    for d in deployments:
+        if not d.live_error:
+            groups.setdefault((d.label, d.train_at), []).append(d)
+    ratios = {f"{method} @ {train_at}": _group_ratios(ds, T)
+              for (method, train_at), ds in groups.items()}
+    warnings = delay_mismatch_warnings(out, deployments, h)
+    summary = {"plan": {k: (str(v) if isinstance(v, Path) else v)
+                        for k, v in asdict(plan).items()},
+               "measured": measured.as_dict(), "phases_s": phases, "deployments": rows,
+               "groups": ratios, "warnings": warnings}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    _write_deployments_csv(out / "deployments.csv", deployments)
     plot_session(out / "sim_to_live.png", measured, deployments)
     print_table(rows, ratios, phases, warnings)
     return summary

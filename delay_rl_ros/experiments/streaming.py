@@ -140,6 +140,16 @@ class Streamed:
     tasks_per_node: dict[str, int] = field(default_factory=dict)  # Backend.tasks_per_node
 
 
+def _continue_csv(f, fmt: CsvFormat, done: Finished) -> None:
+    """Cut the CSV after its last complete run (``done.end``), or start it with its header."""
+    if done.end:
+        f.truncate(done.end)
+        f.seek(done.end)
+    else:
+        f.write(fmt.header)
+    f.flush()
+
+
 def run_jobs(jobs: list[Job], execute: Callable, csv_path: Path, fmt: CsvFormat,
              backend: BackendSpec, *, initializer: Callable | None = None,
              initargs: tuple = (), resume: bool = False, progress: bool | None = None,
@@ -165,12 +175,7 @@ def run_jobs(jobs: list[Job], execute: Callable, csv_path: Path, fmt: CsvFormat,
     workers = backend.workers
     tasks_per_node: dict[str, int] = {}
     with open(csv_path, "r+b" if done.end else "wb") as f:
-        if done.end:
-            f.truncate(done.end)
-            f.seek(done.end)
-        else:
-            f.write(fmt.header)
-        f.flush()
+        _continue_csv(f, fmt, done)
         try:
             if not todo:
                 complete = True
