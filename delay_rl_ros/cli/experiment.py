@@ -13,9 +13,6 @@ experiment also writes OUT/figN.png and OUT/figN.json and prints a summary and a
 every one (also an interrupted one) writes OUT/figN_runs.npz, each run's curve per 100 episodes,
 its final and census (docs/EXPERIMENTS.md, "Per-run data").
 --backend ray [--address HOST:PORT] runs every run as a Ray task (docs/CLUSTER.md).
-
-Long because the parsers of seven experiment kinds sit here with their handlers, one
-``_add_<kind>`` each; their help texts are most of the lines.
 """
 
 from __future__ import annotations
@@ -346,10 +343,8 @@ def run_plot(args) -> int:
     groups = group_results(pairs)
     text, _ = summarize(figure, groups)
     png = args.png or args.csv.with_suffix(".png")
-    if args.smooth > 0:
-        smooth = args.smooth
-    else:
-        smooth = max(1, min(100, groups[0].curves.shape[1] // 20))
+    smooth = (args.smooth if args.smooth > 0
+              else max(1, min(100, groups[0].curves.shape[1] // 20)))
     runs = max(len(g.runs) for g in groups)
     plot_figure(figure, groups, png, f"fig{figure} from {args.csv.name} ({runs} runs)", smooth)
     print(text)
@@ -393,8 +388,7 @@ def run_runs(args) -> int:
     from delay_rl_ros.experiments.run_data import convert
 
     path, data = convert(args.csv, args.out, args.json)
-    print(f"wrote {path}: {len(data)} runs of fig{data.figure}, "
-          f"{path.stat().st_size:,} bytes")
+    print(f"wrote {path}: {len(data)} runs of fig{data.figure}, {path.stat().st_size:,} bytes")
     return 0
 
 
