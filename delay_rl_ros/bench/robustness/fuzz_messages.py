@@ -359,3 +359,11 @@ def fuzz(seconds: float = 20.0, rate: float = 200.0, seed: int = 1,
         "learner_commands": watch.commands, "learner_commands_out_of_limits": watch.bad_commands,
         "bag": bag, "out": str(out),
     }
+
+
+def run(quick: bool = False) -> dict:
+    """Entry point of ``delay-rl bench fuzz_messages`` (``quick``: 9 s, as its test runs).
+
+    The stack's folder (logs, bag, checkpoint) is kept: the result's ``out`` names it.
+    """
+    return fuzz(seconds=9.0 if quick else 20.0)
