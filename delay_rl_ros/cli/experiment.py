@@ -116,11 +116,8 @@ def backend_spec(args, workers: int):
     return BackendSpec(args.backend, workers, address)
 
 
-def register(subparsers) -> None:
-    p = add_command(subparsers, "experiment", "the paper's offline experiments (CSV + plot)",
-                    __doc__)
-    p.error = types.MethodType(_one_line_error, p)
-    sub = p.add_subparsers(dest="experiment", metavar="KIND", parser_class=OneLineParser)
+def _add_wmaze(sub) -> None:
+    """``experiment wmaze``: the large W-maze (Fig. 3 and 4)."""
     w = sub.add_parser("wmaze", help="large W-maze: Fig. 3 (α sweep) and Fig. 4 (curves)",
                        description="Large W-maze, integer delay (Sec. IV-A, Fig. 3 and 4).")
     _common(w, WMAZE_FIGURES)
@@ -128,6 +125,10 @@ def register(subparsers) -> None:
                    help=f"learning steps per run (default {_preset_help('3', 'steps')})")
     w.add_argument("--eval-every", type=int, default=10_000, metavar="N",
                    help="learning steps between greedy evaluations (default 10000)")
+
+
+def _add_arm(sub) -> None:
+    """``experiment arm``: the two-link arm (Fig. 6, 7, jitter, delay1.5)."""
     a = sub.add_parser("arm", help="two-link arm: Fig. 6, 7, jitter, delay1.5",
                        description="Two-link manipulator, fractional delay (Sec. IV-B). "
                                    "Figures: 6 (SARSA(λ) at τ_d = 0 … 1), 7 (dSARSA(λ) vs "
@@ -166,6 +167,10 @@ def register(subparsers) -> None:
     a.add_argument("--randomize", action="store_true",
                    help="domain randomization: every episode draws the plant's knobs from the "
                         "arm description's ranges")
+
+
+def _add_plot(sub) -> None:
+    """``experiment plot``: re-plotting a figure CSV."""
     pl = sub.add_parser("plot", help="re-plot and summarize a figN.csv (also a partial one)",
                         description="Re-plot and summarize a figure CSV written by "
                                     "'delay-rl experiment' (complete or interrupted).")
@@ -174,6 +179,10 @@ def register(subparsers) -> None:
     pl.add_argument("--smooth", type=int, default=0, metavar="N",
                     help="moving-average window for arm curves (default: episodes/20, ≤ 100)")
     pl.set_defaults(func=run_plot)
+
+
+def _add_compare(sub) -> None:
+    """``experiment compare``: comparing arm curves block by block."""
     c = sub.add_parser("compare", help="arm curves over time: Welch tests per block of "
                                        "episodes, where one method overtakes another, panels",
                        description="Compare the curves of arm figure CSVs block by block "
@@ -189,6 +198,10 @@ def register(subparsers) -> None:
     c.add_argument("--png", type=Path, help="write the panels side by side to this image")
     c.add_argument("--json", type=Path, help="write the tests to this JSON file")
     c.set_defaults(func=run_compare)
+
+
+def _add_runs(sub) -> None:
+    """``experiment runs``: a figure CSV's per-run file."""
     r = sub.add_parser("runs", help="write a figure CSV's compact per-run file (.npz)",
                        description="Convert a figure CSV (and the figN.json beside it: seeds, "
                                    "goal, census) into its per-run file: each run's curve per "
@@ -202,6 +215,10 @@ def register(subparsers) -> None:
                         "beside the CSV); several are merged, e.g. a run's first JSON and its "
                         "--resume's, which lacks the census of the runs it kept")
     r.set_defaults(func=run_runs)
+
+
+def _add_recompute(sub) -> None:
+    """``experiment recompute``: recomputing RESULTS.md from per-run data."""
     rc = sub.add_parser("recompute", help="recompute RESULTS.md's tables and figures from "
                                           "committed per-run data",
                         description="Recompute the tables and figures of docs/RESULTS.md from "
@@ -214,6 +231,10 @@ def register(subparsers) -> None:
                          "out/recompute)")
     rc.add_argument("--only", nargs="+", metavar="ID", help="only these manifest entries")
     rc.set_defaults(func=run_recompute)
+
+
+def _add_projection(sub) -> None:
+    """``experiment projection``: the hybrid's projection experiment."""
     pj = sub.add_parser("projection", help="the hybrid's control: a trained augmented policy "
                                            "acting without the previous action",
                         description="Train SARSA(0.92)+aug and dSARSA(0.92) per seed, judge the "
@@ -232,6 +253,9 @@ def register(subparsers) -> None:
     pj.add_argument("--out", type=Path, default=Path("out/projection"), metavar="DIR",
                     help="folder for projection.json (default out/projection)")
     pj.set_defaults(func=run_projection)
+
+
+def _add_equalize(sub) -> None:
     eq = sub.add_parser("equalize", help="the equalizer study: nominal τ, measured â and "
                                          "equalized at p90/p99 under three jitter models",
                         description="Per jitter model (uniform ±10 ms, log-normal, the loop "
@@ -250,6 +274,22 @@ def register(subparsers) -> None:
     eq.add_argument("--report-again", action="store_true",
                     help="only re-derive DIR/equalize.json's summary from the per-run files")
     eq.set_defaults(func=run_equalize)
+
+
+def register(subparsers) -> None:
+    """``delay-rl experiment`` and its kinds, one ``_add_<kind>`` each."""
+    p = add_command(subparsers, "experiment", "the paper's offline experiments (CSV + plot)",
+                    __doc__)
+    p.error = types.MethodType(_one_line_error, p)
+    sub = p.add_subparsers(dest="experiment", metavar="KIND", parser_class=OneLineParser)
+    _add_wmaze(sub)
+    _add_arm(sub)
+    _add_plot(sub)
+    _add_compare(sub)
+    _add_runs(sub)
+    _add_recompute(sub)
+    _add_projection(sub)
+    _add_equalize(sub)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 
@@ -326,10 +366,8 @@ def run_plot(args) -> int:
     groups = group_results(pairs)
     text, _ = summarize(figure, groups)
     png = args.png or args.csv.with_suffix(".png")
-    if args.smooth > 0:
-        smooth = args.smooth
-    else:
-        smooth = max(1, min(100, groups[0].curves.shape[1] // 20))
+    smooth = (args.smooth if args.smooth > 0
+              else max(1, min(100, groups[0].curves.shape[1] // 20)))
     runs = max(len(g.runs) for g in groups)
     plot_figure(figure, groups, png, f"fig{figure} from {args.csv.name} ({runs} runs)", smooth)
     print(text)
@@ -373,8 +411,7 @@ def run_runs(args) -> int:
     from delay_rl_ros.experiments.run_data import convert
 
     path, data = convert(args.csv, args.out, args.json)
-    print(f"wrote {path}: {len(data)} runs of fig{data.figure}, "
-          f"{path.stat().st_size:,} bytes")
+    print(f"wrote {path}: {len(data)} runs of fig{data.figure}, {path.stat().st_size:,} bytes")
     return 0
 
 
