@@ -50,3 +50,20 @@ def test_the_plant_stepping_run_learns_on_three_joints():
     assert info["steps"] == 3 * 60 and np.all(np.isfinite(returns))
     assert np.count_nonzero(q.weights) > 0
     assert not np.allclose(engine.data.qpos, engine.model.key("home").qpos)  # it moved
+
+
+def test_the_sim_takes_the_models_joints_and_says_what_else_it_needs():
+    from delay_rl_ros.core.arm.plant import SimConfig
+
+    cfg = SimConfig(plant="mujoco", model=MODEL)
+    engine = cfg.engine()
+    named = cfg.with_model_joints(engine)  # left at the default: the model's own names
+    assert named.joint_names == ("joint1", "joint2", "joint3")
+    assert named.start(np.random.default_rng(0), engine).shape == (6,)
+    with pytest.raises(ValueError, match="must name 2 joints for plant 'analytic'"):
+        SimConfig(joint_names=("a", "b", "c"))
+    with pytest.raises(ValueError, match="start_state' must be empty .* or 6 numbers"):
+        SimConfig(plant="mujoco", model=MODEL, joint_names=("joint1", "joint2", "joint3"),
+                  start_state=(0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="the sim needs 2 joints"):  # named, but not the model's
+        SimConfig(plant="mujoco", model=MODEL, joint_names=("a", "b")).engine()

@@ -105,9 +105,11 @@ class SimNode(DelayRlNode):
         parse_cpu_list(cfg.cpu_affinity)  # a bad list is a start-up error, not a warning
 
         self._engine = cfg.engine()
+        self.config = cfg = cfg.with_model_joints(self._engine)  # a model's own joint names
+        n = self._engine.n_joints
         # Load the jitted kernels now, not at the first tick or command (that takes ~0.1 s).
-        self._engine.advance(np.zeros(4), np.zeros(2), np.zeros(2), cfg.publish_period)
-        clamp(np.zeros(2))
+        self._engine.advance(np.zeros(2 * n), np.zeros(n), np.zeros(n), cfg.publish_period)
+        clamp(np.zeros(n), self._engine.torque_limits)
         self._rng = np.random.default_rng(None if cfg.seed < 0 else cfg.seed)
         # drive latency and measurement noise: their own streams (the start states stay as
         # they were for a given seed)
@@ -271,7 +273,7 @@ class SimNode(DelayRlNode):
             return
         margin_ns = self.config.spin_margin_ns
         clock, schedule = self._clock, self._schedule
-        msg = self._msg
+        msg, n = self._msg, self._engine.n_joints
         try:
             while not self._stop.is_set():
                 due = schedule.next_tick()
@@ -301,8 +303,8 @@ class SimNode(DelayRlNode):
                         sample = self._plant.advance_to(tick.t_ns)
                 msg.header.stamp = _ns_to_time(sample.t_ns)
                 msg.position, msg.velocity = self._sensor.measure(
-                    sample.x[:2], sample.positions, sample.x[2:])
-                msg.effort = [float(sample.motor[0]), float(sample.motor[1])]
+                    sample.x[:n], sample.positions, sample.x[n:])
+                msg.effort = sample.motor.tolist()
                 self._jitter.add(time.monotonic_ns())
                 self._state_pub.publish(msg)
                 self._states_published += 1

@@ -39,7 +39,7 @@ import copy
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -336,10 +336,10 @@ class EventDrivenPlant:
 # ---------------------------------------------------------------------------------------------
 
 
-def random_start_state(rng: np.random.Generator) -> np.ndarray:
-    """The env's convention: both angles uniform in [−π, π), both velocities zero."""
-    angles = rng.uniform(-math.pi, math.pi, size=2)
-    return np.array([wrap_angle(angles[0]), wrap_angle(angles[1]), 0.0, 0.0])
+def random_start_state(rng: np.random.Generator, n_joints: int = N_JOINTS) -> np.ndarray:
+    """The env's convention: every angle uniform in [−π, π), every velocity zero."""
+    angles = rng.uniform(-math.pi, math.pi, size=n_joints)
+    return np.array([wrap_angle(a) for a in angles] + [0.0] * n_joints)
 
 
 def _positive(name: str, value: Any, unit: str = " s") -> float:
@@ -370,23 +370,25 @@ def _in_ns(name: str) -> property:
                     doc=f"``{name}`` in integer nanoseconds.")
 
 
-def _checked_start_state(value) -> tuple[float, ...]:
-    """``start_state`` as () (random) or (φ1, φ2 wrapped to ±π, φ̇1, φ̇2 within ±2π rad/s)."""
+def _checked_start_state(value, n_joints: int = N_JOINTS) -> tuple[float, ...]:
+    """``start_state`` as () (random) or (φ1..φn wrapped to ±π, φ̇1..φ̇n within ±2π rad/s)."""
     start = value if value is not None else ()
+    n = 2 * n_joints
     try:
         start = tuple(finite_number("start_state", v) for v in start)
     except TypeError as exc:
-        raise ValueError(f"parameter 'start_state' must be empty or 4 numbers, "
+        raise ValueError(f"parameter 'start_state' must be empty or {n} numbers, "
                          f"got {value!r}") from exc
     if not start:
         return start
-    if len(start) != 4:
-        raise ValueError(f"parameter 'start_state' must be empty (random) or 4 numbers "
-                         f"[phi1, phi2, dphi1, dphi2], got {list(start)!r}")
-    if max(abs(start[2]), abs(start[3])) > VELOCITY_LIMIT:
+    if len(start) != n:
+        example = "[phi1, phi2, dphi1, dphi2]" if n_joints == 2 else "positions, velocities"
+        raise ValueError(f"parameter 'start_state' must be empty (random) or {n} numbers "
+                         f"{example}, got {list(start)!r}")
+    if max(abs(v) for v in start[n_joints:]) > VELOCITY_LIMIT:
         raise ValueError(f"parameter 'start_state' velocities must be within ±2π rad/s, "
-                         f"got {list(start[2:])!r}")
-    return (wrap_angle(start[0]), wrap_angle(start[1]), start[2], start[3])
+                         f"got {list(start[n_joints:])!r}")
+    return tuple(wrap_angle(v) for v in start[:n_joints]) + start[n_joints:]
 
 
 @dataclass(frozen=True)
@@ -431,10 +433,14 @@ class SimConfig:
     def __post_init__(self) -> None:
         """Check every parameter (a one-line ValueError naming it); normalise names and start."""
         names = tuple(self.joint_names)
-        if (len(names) != N_JOINTS or not all(isinstance(n, str) and n for n in names)
-                or len(set(names)) != N_JOINTS):
-            raise ValueError(f"parameter 'joint_names' must be {N_JOINTS} distinct non-empty "
-                             f"names, got {list(names)!r}")
+        if (not names or not all(isinstance(n, str) and n for n in names)
+                or len(set(names)) != len(names)):
+            raise ValueError(f"parameter 'joint_names' must be distinct non-empty names, one "
+                             f"per joint, got {list(names)!r}")
+        if self.plant != "mujoco" and len(names) != N_JOINTS:
+            raise ValueError(f"parameter 'joint_names' must name {N_JOINTS} joints for plant "
+                             f"{self.plant!r} (the paper's arm), got {list(names)!r}; plant "
+                             f"mujoco takes a model of any number")
         object.__setattr__(self, "joint_names", names)
         h = _positive("publish_period", self.publish_period)
         _positive("command_timeout", self.command_timeout)
@@ -446,7 +452,8 @@ class SimConfig:
         if c / rtf < MIN_WALL_PERIOD:
             raise ValueError(f"parameter 'clock_period' / real_time_factor must be >= "
                              f"{MIN_WALL_PERIOD} s of wall time, got {c} / {rtf}")
-        object.__setattr__(self, "start_state", _checked_start_state(self.start_state))
+        object.__setattr__(self, "start_state",
+                           _checked_start_state(self.start_state, len(names)))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < -1:
             raise ValueError(f"parameter 'seed' must be -1 (random) or an integer >= 0, "
                              f"got {self.seed!r}")
@@ -525,11 +532,25 @@ class SimConfig:
         engine = make_engine(self.plant, self.model, self.joints, self.plant_knobs, self.arm,
                              self.max_substep)
         n = len(self.joint_names)
+        if self._model_names(engine):
+            n = engine.n_joints
         if engine.n_joints != n or len(engine.continuous) != n:
             raise ValueError(f"parameter 'model': the sim needs {n} joints, all actuated; "
                              f"{self.model or 'the model'} has {len(engine.continuous)} with "
                              f"{engine.n_joints} actuated")
         return engine
+
+    def _model_names(self, engine: PlantEngine) -> bool:
+        """Whether ``joint_names`` were left at the paper arm's default for a model with
+        another number of joints: the sim then names them as the model does."""
+        return (self.plant == "mujoco" and self.joint_names == SimConfig.joint_names
+                and engine.n_joints != len(self.joint_names))
+
+    def with_model_joints(self, engine: PlantEngine) -> SimConfig:
+        """These parameters, with ``joint_names`` the model's own where ``_model_names``."""
+        if not self._model_names(engine):
+            return self
+        return replace(self, joint_names=tuple(engine.joint_names))
 
     @staticmethod
     def arm_from(values: dict[str, Any]) -> ArmParameters:
@@ -583,7 +604,7 @@ class SimConfig:
             if engine is None:
                 raise ValueError("start_distribution model: the start needs the plant engine")
             return ArmDescription.from_engine(engine).start_states(1, rng)[0]
-        return random_start_state(rng)
+        return random_start_state(rng, len(self.joint_names))
 
 
 __all__ = [

@@ -24,8 +24,9 @@ _DESCRIPTIONS: dict[str, str] = {
                         "default 2 ms; commands only as Float64MultiArray on "
                         "effort_controller/commands; no echo: the true effect instants go to "
                         "sim/actuation_truth, for tests and benchmarks only).",
-    "joint_names": "Names of the two joints in joint_states and accepted in command (order: "
-                   "shoulder, elbow).",
+    "joint_names": "Names of the joints in joint_states and accepted in command (the "
+                   "paper's arm: shoulder, elbow); left at this default with plant mujoco, a "
+                   "model of another number of joints gives its own names.",
     "publish_period": "Sim seconds between joint_states (the control step h); >= 1 ms works.",
     "command_timeout": "Sim seconds without a valid command after which the torque is zeroed "
                        "(watchdog).",
