@@ -186,6 +186,29 @@ def test_the_learners_goal_steps_per_episode_are_summarised(tmp_path):
     assert "2/4 episodes (50 %)" in format_summary(s)
 
 
+def test_a_three_joint_run_is_read_and_drawn_with_its_own_joints(tmp_path):
+    """Issue 28, item 1: the joints are the recorded ones (here three, named as a MuJoCo model
+    names them, among them none of the paper arm's), each drawn in the trajectory figure."""
+    from delay_rl_ros.analysis.analyze import recorded_joint_names
+    from delay_rl_ros.bag import BagWriter, open_bag
+
+    names = ("shoulder", "elbow", "wrist")
+    with BagWriter(tmp_path / "three") as w:
+        js = w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        for i in range(50):
+            t = 10**9 + i * 50_000_000
+            w.write(js, cdr.encode_joint_state(t, names, (0.1 * i, 0.2, -0.3), (1.0, 0.0, 2.0),
+                                               (4.0, -3.0, 1.5)), t)
+    with open_bag(tmp_path / "three") as reader:
+        assert recorded_joint_names(reader) == names
+    s = analyze_bag(tmp_path / "three", tmp_path / "out")
+    with open_bag(tmp_path / "three") as reader:
+        run = read_run(reader, None, names)
+    assert run.js_x.shape == (50, 6) and run.js_effort.shape == (50, 3)
+    assert not np.isnan(run.js_x).any()
+    assert any(p.endswith(".png") and "joint" in p for p in s["figures"])
+
+
 def _sim_time_bag(folder: Path) -> Path:
     """A run recorded with ``use_sim_time``: a node's messages before the first /clock carry
     log time 0 (ROS time is 0 until the clock runs), the run's own from 1.798e18 ns on."""

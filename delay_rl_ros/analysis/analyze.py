@@ -312,11 +312,26 @@ def _diagnostics(reader, msgs: list) -> dict[str, dict[str, str]]:
 # ------------------------------------------------------------------------------------------------
 # entry
 # ------------------------------------------------------------------------------------------------
+def recorded_joint_names(reader, topics: RunTopics | None = None) -> tuple[str, ...]:
+    """The joints of the run: the names of its first named ``joint_states`` message (any
+    number of joints), else the paper arm's ``joint1, joint2``."""
+    topic = (topics or RunTopics()).resolved(reader.topics).joint_states
+    for msg in reader.messages([topic]):
+        try:
+            names = tuple(reader.decode(msg).name)
+        except Exception:  # noqa: BLE001 - a malformed state names nothing; read_run counts it
+            continue
+        if names:
+            return names
+    return ("joint1", "joint2")
+
+
 def analyze_bag(bag: str | Path, out: str | Path, *, topics: RunTopics | None = None,
-                joint_names=("joint1", "joint2"), control_period: float | None = None,
+                joint_names=None, control_period: float | None = None,
                 echo_timeout: float = DEFAULT_ECHO_TIMEOUT, late_after: float | None = None,
                 delay_window: int = DEFAULT_DELAY_WINDOW, figures: bool = True) -> dict:
-    """Analyse ``bag``; write ``out/summary.json`` (+ figures); return the summary."""
+    """Analyse ``bag``; write ``out/summary.json`` (+ figures); return the summary.
+    ``joint_names`` None: the recorded ones (``recorded_joint_names``)."""
     for name, v in (("echo_timeout", echo_timeout), ("control_period", control_period),
                     ("late_after", late_after)):
         if v is not None and not (math.isfinite(v) and v > 0):
@@ -327,6 +342,8 @@ def analyze_bag(bag: str | Path, out: str | Path, *, topics: RunTopics | None = 
     t0 = time.perf_counter()
     with open_bag(bag) as reader:
         require_messages(reader)
+        if joint_names is None:
+            joint_names = recorded_joint_names(reader, topics)
         run = read_run(reader, topics, joint_names, every_topic=True,
                        keep=("/diagnostics", GOAL_STEPS_TOPIC))
         t1 = time.perf_counter()

@@ -130,30 +130,29 @@ def _draw_episode_returns(run: RunStreams):
 
 
 def _draw_joint_trajectories(run: RunStreams, summary: dict):
-    """φ1, φ2, their rates and the applied torques over the states' stamps."""
+    """Each joint's angle, its rate and the applied torques over the states' stamps (three
+    panels, one line per joint)."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(5, 1, figsize=(12, 9), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(12, 8), sharex=True)
+    n = len(run.joint_names)
     if run.js_stamp.size:
         ts = _seconds(run.js_stamp, summary)
-        labels = ["φ1 (rad)", "φ2 (rad)", "dφ1/dt (rad/s)", "dφ2/dt (rad/s)"]
-        for i, ax in enumerate(axes[:4]):
-            y = run.js_x[:, i].copy()
-            if i < 2 and y.size > 1:  # no vertical lines where the angle wraps at ±π
-                y = y.astype(np.float64)
-                cut = np.flatnonzero(np.abs(np.diff(y)) > np.pi) + 1
-                y = np.insert(y, cut, np.nan)
-                tt = np.insert(ts, cut, np.nan)
-            else:
-                tt = ts
-            ax.plot(tt, y, lw=0.6, rasterized=True)
-            ax.set_ylabel(labels[i])
-        axes[4].plot(ts, run.js_effort[:, 0], lw=0.6, label="τ1", rasterized=True)
-        axes[4].plot(ts, run.js_effort[:, 1], lw=0.6, label="τ2", rasterized=True)
-        axes[4].legend(loc="upper right")
+        for j in range(n):
+            y = run.js_x[:, j].astype(np.float64)
+            cut = np.flatnonzero(np.abs(np.diff(y)) > np.pi) + 1  # no lines where it wraps
+            axes[0].plot(np.insert(ts, cut, np.nan), np.insert(y, cut, np.nan), lw=0.6,
+                         label=f"φ{j + 1}", rasterized=True)
+            axes[1].plot(ts, run.js_x[:, n + j], lw=0.6, label=f"dφ{j + 1}/dt",
+                         rasterized=True)
+            axes[2].plot(ts, run.js_effort[:, j], lw=0.6, label=f"τ{j + 1}", rasterized=True)
+        for ax in axes:
+            ax.legend(loc="upper right")
     else:
         _no_data(axes[0], f"no {run.topics.joint_states} in this bag")
-    axes[4].set_ylabel("torque (Nm)")
-    axes[4].set_xlabel("stamp − bag start (s)")
+    axes[0].set_ylabel("angle (rad)")
+    axes[1].set_ylabel("rate (rad/s)")
+    axes[2].set_ylabel("torque (Nm)")
+    axes[2].set_xlabel("stamp − bag start (s)")
     axes[0].set_title("Joint trajectories (joint_states)")
     return fig
