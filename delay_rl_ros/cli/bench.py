@@ -15,7 +15,7 @@ from delay_rl_ros.cli.main import UsageError
 SUITES = {name: f"delay_rl_ros.bench.speed.{name}" for name in (
     "core", "experiments", "backends", "train", "delay_node", "sim_node", "live", "recorder",
     "bags", "identify", "hardware", "plants", "foxglove", "foxglove_front", "replay",
-    "learning")} | {
+    "learning", "arms")} | {
     name: f"delay_rl_ros.bench.robustness.{module}" for name, module in (
         ("soak", "soak"), ("reliability", "reliability"), ("two_hosts", "two_hosts"),
         ("ray_cluster", "ray_cluster"),
