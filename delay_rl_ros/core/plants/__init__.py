@@ -84,11 +84,15 @@ def resolve_model(model: str | Path) -> Path:
 
 def make_engine(plant: str = "analytic", model: str = "", joints: tuple[str, ...] = (),
                 knobs: PlantKnobs | None = None, params: ArmParameters | None = None,
-                max_substep: float = DEFAULT_MAX_SUBSTEP) -> PlantEngine:
+                max_substep: float = DEFAULT_MAX_SUBSTEP, hold=None) -> PlantEngine:
     """The engine ``plant`` with the reality ``knobs``: ``analytic`` takes ``params`` (the
     paper's arm by default) and no model; ``mujoco`` takes ``model`` (default: the paper's
-    arm's MJCF) and ``joints`` (default: all of the model's)."""
+    arm's MJCF), ``joints`` (default: all of the model's but the held ones) and ``hold``
+    (``plants.hold.HoldSpec``: joints held at a pose by the plant's PD servos)."""
     if plant == "analytic":
+        if hold is not None:
+            raise ValueError("hold is for plant 'mujoco'; the analytic plant is the paper's "
+                             "two-joint arm, both learned")
         if model or joints:
             raise ValueError("parameters 'model' and 'joints' are for plant 'mujoco'; plant "
                              "'analytic' is the paper's arm (set its numbers with arm.*)")
@@ -96,7 +100,8 @@ def make_engine(plant: str = "analytic", model: str = "", joints: tuple[str, ...
     if plant == "mujoco":
         from delay_rl_ros.core.plants.mujoco_engine import MujocoEngine
 
-        return MujocoEngine(resolve_model(model or PAPER_ARM_MODEL), joints, knobs, max_substep)
+        return MujocoEngine(resolve_model(model or PAPER_ARM_MODEL), joints, knobs, max_substep,
+                            hold)
     raise ValueError(f"parameter 'plant' must be one of {', '.join(PLANTS)}, got {plant!r}")
 
 

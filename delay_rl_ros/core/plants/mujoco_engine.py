@@ -27,9 +27,11 @@ import numpy as np
 
 from delay_rl_ros.core.envs.two_link_arm import DEFAULT_MAX_SUBSTEP
 from delay_rl_ros.core.plants.engine_base import EngineBase
+from delay_rl_ros.core.plants.hold import HoldSpec
 from delay_rl_ros.core.plants.knobs import PlantKnobs
 
 MOTOR_PREFIX = "delay_rl_motor_"
+HOLD_PREFIX = "delay_rl_hold_"
 
 
 def _import_mujoco():
@@ -105,9 +107,12 @@ def _actuated_joints(mj, spec, model_name: str,
     return joints, tuple(all_joints)
 
 
-def _motors_on(mj, spec, joints: tuple[str, ...], motor_lag: float) -> None:
+def _motors_on(mj, spec, joints: tuple[str, ...], motor_lag: float,
+               hold: HoldSpec | None = None, hold_limits: np.ndarray | None = None) -> None:
     """Replace the model's actuators by one unit-gain torque motor per actuated joint (a
-    first-order filter of time constant ``motor_lag`` if > 0); integrate with RK4."""
+    first-order filter of time constant ``motor_lag`` if > 0), then one PD servo per held
+    joint (``plants.hold``: MuJoCo's position actuator, force-limited to ``hold_limits``);
+    integrate with RK4."""
     for act in list(spec.actuators):
         spec.delete(act)
     for name in joints:
@@ -117,7 +122,35 @@ def _motors_on(mj, spec, joints: tuple[str, ...], motor_lag: float) -> None:
         if motor_lag > 0:
             act.dyntype = mj.mjtDyn.mjDYN_FILTER
             act.dynprm[0] = motor_lag
+    for i, name in enumerate(hold.joints if hold else ()):
+        act = spec.add_actuator(name=HOLD_PREFIX + name, target=name,
+                                trntype=mj.mjtTrn.mjTRN_JOINT)
+        act.gainprm[0] = hold.kp[i]
+        act.biastype = mj.mjtBias.mjBIAS_AFFINE
+        act.biasprm[0:3] = [0.0, -hold.kp[i], -hold.kd[i]]
+        if hold_limits is not None and math.isfinite(hold_limits[i]):
+            act.forcelimited = True
+            act.forcerange = [-hold_limits[i], hold_limits[i]]
     spec.option.integrator = mj.mjtIntegrator.mjINT_RK4
+
+
+def _checked_hold(spec, model_name: str, joints: tuple[str, ...], all_joints: tuple[str, ...],
+                  hold: HoldSpec) -> None:
+    """One line for a held joint that is not in the model, is learned too, or is held outside
+    its range."""
+    for name in hold.joints:
+        if name not in all_joints:
+            raise ValueError(f"hold.joints: {name!r} is not a joint of {model_name} "
+                             f"({', '.join(all_joints)})")
+        if name in joints:
+            raise ValueError(f"hold.joints: {name!r} is learned (in joints): a joint is "
+                             f"either learned or held")
+    ranges = {}
+    for j in spec.joints:
+        if j.name in hold.joints:
+            limited = j.limited == 1 or (j.limited == 2 and j.range[0] < j.range[1])
+            ranges[j.name] = (float(j.range[0]), float(j.range[1])) if limited else None
+    hold.check_pose(ranges)
 
 
 class MujocoEngine(EngineBase):
@@ -127,7 +160,8 @@ class MujocoEngine(EngineBase):
 
     def __init__(self, model: str | Path, joints: Sequence[str] = (),
                  knobs: PlantKnobs | None = None,
-                 max_substep: float = DEFAULT_MAX_SUBSTEP) -> None:
+                 max_substep: float = DEFAULT_MAX_SUBSTEP, hold: HoldSpec | None = None
+                 ) -> None:
         mj = _import_mujoco()
         self._mj = mj
         if not (math.isfinite(max_substep) and max_substep > 0):
@@ -137,11 +171,19 @@ class MujocoEngine(EngineBase):
         path = Path(model)
         spec = _load_spec(mj, path)
         self.model_path = path
+        if hold is not None and not joints:
+            all_names = [j.name for j in spec.joints]
+            joints = tuple(j for j in all_names if j not in hold.joints)
         joints, all_joints = _actuated_joints(mj, spec, path.name, joints)
         self.joint_names = joints
         self.state_joints = all_joints
+        self.hold = hold
         authored = _actuator_torque_limits(mj, spec, path.name, joints)
-        _motors_on(mj, spec, joints, self.knobs.motor_lag)
+        hold_limits = None
+        if hold is not None:
+            _checked_hold(spec, path.name, joints, all_joints, hold)
+            hold_limits = _actuator_torque_limits(mj, spec, path.name, hold.joints)
+        _motors_on(mj, spec, joints, self.knobs.motor_lag, hold, hold_limits)
         k = self.knobs
         try:
             m = spec.compile()
@@ -178,6 +220,38 @@ class MujocoEngine(EngineBase):
         self.goal = self.keyframe("goal")
         """The model's ``goal`` keyframe positions (None: it has none)."""
         self.home = self.keyframe("home")
+        self._hold_dofs = (m.jnt_dofadr[[m.joint(j).id for j in hold.joints]].copy()
+                           if hold is not None else np.zeros(0, dtype=np.int64))
+        """Per held joint: its index in ``qvel`` (``qpos`` of a hinge: ``hold_index``)."""
+        self.hold_index = (m.jnt_qposadr[[m.joint(j).id for j in hold.joints]].copy()
+                           if hold is not None else np.zeros(0, dtype=np.int64))
+        if hold is not None:
+            self.data.ctrl[self.n_joints:] = hold.pose
+        self._gravity = mj.MjData(m) if hold is not None and hold.gravity_compensation else None
+
+    def hold_reset(self) -> None:
+        """The held joints at their pose, at rest, their servos' setpoints on it (the start
+        of an episode); nothing without a hold."""
+        if self.hold is None:
+            return
+        self.data.qpos[self.hold_index] = self.hold.pose
+        self.data.qvel[self._hold_dofs] = 0.0
+        self.data.ctrl[self.n_joints:] = self.hold.pose
+
+    def hold_step(self) -> None:
+        """Before a step from ``data``'s state: the hold's gravity compensation there."""
+        if self._gravity is not None:
+            self._hold_gravity(self.data.qpos)
+
+    def _hold_gravity(self, qpos: np.ndarray) -> None:
+        """The model's gravity torque at the held joints at ``qpos`` (at rest), applied over
+        the next call (``qfrc_applied``): the hold's gravity compensation."""
+        g = self._gravity
+        g.qpos[:] = qpos
+        g.qvel[:] = 0.0
+        self._mj.mj_forward(self.model, g)
+        self.data.qfrc_applied[:] = 0.0
+        self.data.qfrc_applied[self._hold_dofs] = g.qfrc_bias[self._hold_dofs]
 
     def identification_parameters(self) -> np.ndarray:
         """``[P1, P2, P3, b1, b2]`` of eq. (13)'s form (``ArmParameters.as_array``), read off the
@@ -227,7 +301,9 @@ class MujocoEngine(EngineBase):
         m.opt.timestep = duration / n
         d.qpos[:] = x[:nq]
         d.qvel[:] = x[nq:]
-        d.ctrl[:] = cmd
+        d.ctrl[:self.n_joints] = cmd
+        if self._gravity is not None:
+            self._hold_gravity(d.qpos)
         if m.na:
             d.act[:] = motor
         self._mj.mj_step(m, d, nstep=n)

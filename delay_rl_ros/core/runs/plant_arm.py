@@ -216,6 +216,8 @@ class _MujocoStepper:
         # the learner's joints are the actuated ones; the model's others (a target, passive
         # joints) start each episode where the model puts them (qpos0, at rest)
         self.qi, self.vi = engine.qpos_index, engine.qvel_index
+        self.ctrl = self.data.ctrl[:engine.n_joints]  # the learner's motors (then held ones)
+        self.hold = getattr(engine, "hold", None) is not None
         self.all_actuated = (engine.n_joints == engine.nq  # in the model's order: no copies
                              and np.array_equal(self.qi, np.arange(engine.nq))
                              and np.array_equal(self.vi, np.arange(engine.nq)))
@@ -237,6 +239,8 @@ class _MujocoStepper:
             d.qpos[self.qi] = x[:nj]
             d.qvel[self.vi] = x[nj:]
         d.ctrl[:] = 0.0
+        if self.hold:
+            self.engine.hold_reset()
         if self.model.na:
             d.act[:] = 0.0
         return self._state()
@@ -249,7 +253,9 @@ class _MujocoStepper:
             dur = seg_d[i]
             n = max(1, math.ceil(dur / sub - 1e-9))
             model.opt.timestep = dur / n
-            np.clip(seg_t[i], -lim, lim, out=d.ctrl)
+            np.clip(seg_t[i], -lim, lim, out=self.ctrl)
+            if self.hold:
+                self.engine.hold_step()
             step(model, d, nstep=n)
         return self._state()
 
