@@ -62,7 +62,8 @@ def test_package_is_in_the_ament_index_with_its_share_files(workspace):
         assert (share / "launch" / name).is_file(), name
     assert (share / "urdf" / "two_link_arm.urdf").is_file()
     # the mujoco plant's models
-    for name in ["two_link_arm.xml", "vertical_two_link_arm.xml", "three_link_vertical_arm.xml"]:
+    for name in ["two_link_arm.xml", "vertical_two_link_arm.xml", "three_link_vertical_arm.xml",
+                 "seven_joint_arm.xml"]:
         assert (share / "models" / name).is_file(), name
     found = _sourced(workspace, "python -c \"from delay_rl_ros.core.plants import models_dir; "
                                 "print(models_dir())\"")

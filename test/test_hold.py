@@ -104,3 +104,24 @@ def test_a_hold_section_reads_and_says_what_is_wrong():
         HoldSpec(("a", "b"), (0.0,), (1.0, 1.0), (0.0, 0.0))
     with pytest.raises(ValueError, match="kp must be > 0"):
         HoldSpec(("a",), (0.0,), (0.0,), (0.0,))
+
+
+SEVEN_HELD = HoldSpec(("base_yaw", "upper_arm_roll", "forearm_roll", "wrist_roll"),
+                      (0.0, 0.0, 0.0, 0.0), (10.0, 10.0, 5.0, 2.0), (1.0, 1.0, 0.5, 0.1))
+
+
+def test_the_seven_joint_arm_learns_three_joints_while_four_are_held():
+    """Issue 28, item 5: the shipped seven-joint arm, its three pitch joints learned (125
+    actions), its yaw and three rolls held at 0 by the plant."""
+    engine = make_engine("mujoco", "seven_joint_arm.xml", hold=SEVEN_HELD)
+    desc = ArmDescription.from_engine(engine)
+    assert desc.joints == ("shoulder_pitch", "elbow_pitch", "wrist_pitch")
+    assert desc.torque_limits == (6.0, 4.0, 1.5) and desc.torque_grid().shape == (125, 3)
+    info: dict = {}
+    returns, _, q = run_plant_arm("dSARSA(0.92)", engine, description=desc, n_episodes=3,
+                                  delay_steps=0.8, seed=2, info=info)
+    assert info["steps"] == 3 * 60 and np.all(np.isfinite(returns))
+    assert np.count_nonzero(q.weights) > 0
+    held = engine.data.qpos[engine.hold_index]
+    assert np.max(np.abs(held)) < 0.2, held  # the rolls and the yaw stay put
+    assert not np.allclose(engine.data.qpos[engine.qpos_index], engine.home[engine.qpos_index])
