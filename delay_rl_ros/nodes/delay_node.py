@@ -40,14 +40,14 @@ equalizer also its mode, D, the measured minimum and quantile delay, on_time, la
 late_fraction, late_mean/p99/max [s], warmup, future_stamps, unstamped and zero_torque_flushes.
 """
 
-# A little under 400 lines: one node whose receive callback, release thread (or re-armed timer) and
-# clock-jump handling share one queue under one condition variable, so they stay in one class; the
-# schedule itself (delay, jitter, order, drops) is ROS-free in ``core.timing.delay_queue``.
+# One node whose receive callback, release thread (or re-armed timer) and clock-jump handling
+# share one queue under one condition variable, so they stay in one class; the schedule itself
+# (delay, jitter, order, drops) is ROS-free in ``core.timing.delay_queue``, the equalizer mode is
+# the mixin ``nodes.delay_equalize.EqualizerMode``.
 # (A comment, not the docstring: the docstring is the node's --help.)
 
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
@@ -57,7 +57,6 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.clock import Clock, ClockType, JumpThreshold, TimeJump
 from rclpy.duration import Duration
 
-from delay_rl_ros.analysis.cdr import CdrError, decode_joint_state, header_stamp_ns
 from delay_rl_ros.core.timing.delay_queue import (
     PARAMETERS,
     RUNTIME_VALIDATORS,
@@ -70,43 +69,29 @@ from delay_rl_ros.core.timing.delay_queue import (
     validate_max_queue,
     validate_seed,
 )
-from delay_rl_ros.core.timing.equalizer import Equalizer, EqualizerConfig
 from delay_rl_ros.nodes.common import (
     DropCounter,
     RelayNode,
     apply_realtime,
     declare_parameters,
-    import_message_type,
-    qos_for_publishers,
     run_node,
 )
+from delay_rl_ros.nodes.delay_connection import RawRelayConnection
+from delay_rl_ros.nodes.delay_equalize import EqualizerMode
 
 #: Shortest CDR payload: the 4-byte encapsulation header. Anything shorter is not a message.
 CDR_HEADER_BYTES = 4
-#: the learner's zero-torque commands (``frame_id``): never held by the equalizer
-ZERO_TORQUE_FRAME = "zero_torque"
-OUTPUT_FORMATS = ("same", "float64_multi_array")
 #: A DDS reception stamp older than this (system clock stepped?) is ignored for the receipt time.
 MAX_RECEIPT_AGE_NS = 1_000_000_000
 
-class DelayNode(RelayNode):
+
+class DelayNode(RawRelayConnection, EqualizerMode, RelayNode):
     """Raw relay ``input_topic`` → ``output_topic`` through a DelayQueue."""
 
     def __init__(self, node_name: str = "delay_node", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         p = declare_parameters(self, PARAMETERS, RUNTIME_VALIDATORS, self._on_parameters_changed)
-        self._input = self._resolve("input_topic", p["input_topic"])
-        self._output = self._resolve("output_topic", p["output_topic"])
-        if self._input == self._output:
-            raise ValueError(f"parameters 'input_topic' and 'output_topic' both resolve to "
-                             f"'{self._input}'")
-        self._explicit_type = None
-        if p["type"]:
-            try:
-                self._explicit_type = (p["type"], import_message_type(p["type"]))
-            except ValueError as exc:
-                raise ValueError(f"parameter 'type': {exc}") from None
-        self._depth = validate_max_queue(p["qos_depth"], "qos_depth")
+        self._init_topics(p)
         discovery_period = positive_seconds("discovery_period", p["discovery_period"])
         diag_period = positive_seconds("diagnostics_period", p["diagnostics_period"],
                                        allow_zero=True)
@@ -114,31 +99,14 @@ class DelayNode(RelayNode):
             delay=p["delay"], jitter=p["jitter"], drop_probability=p["drop_probability"],
             max_queue=validate_max_queue(p["max_queue"]), keep_order=p["keep_order"],
             seed=validate_seed(p["seed"]))
+        self._init_equalizer(p)
+        self._init_release_state(p)
+        self._start_release(p["use_wall_clock"])
+        self.start_diagnostics(f"delay {self._input} -> {self._output}", diag_period)
+        self.start_discovery(discovery_period)
 
-        self._equalizer = Equalizer(EqualizerConfig(
-            mode=p["equalize"], target=p["equalize_target"], quantile=p["equalize_quantile"],
-            window=p["equalize_window"], rate=p["equalize_rate"],
-            min_target=p["equalize_min_target"], max_target=p["equalize_max_target"],
-            warmup=p["equalize_warmup"]))
-        if p["output_format"] not in OUTPUT_FORMATS:
-            raise ValueError(f"parameter 'output_format' must be one of "
-                             f"{', '.join(OUTPUT_FORMATS)}, got {p['output_format']!r}")
-        self._to_float64_array = p["output_format"] == "float64_multi_array"
-        if self._to_float64_array and not self._equalizer.enabled:
-            raise ValueError("parameter 'output_format': float64_multi_array converts the "
-                             "equalizer's JointState commands; set equalize too")
-        if self._equalizer.enabled and p["use_wall_clock"]:
-            raise ValueError("parameter 'equalize' needs the clock the stamps are on (the node "
-                             "clock): set use_wall_clock false")
-        if self._equalizer.enabled and self._equalizer.config.mode == "fixed":
-            low = max(0.0, p["delay"] - p["jitter"])
-            if p["equalize_target"] < low:
-                raise ValueError(f"parameter 'equalize_target' ({p['equalize_target']:g} s) is "
-                                 f"below the injected minimum delay {low:g} s (delay − jitter): "
-                                 "every command would come late")
-        self._unstamped = 0
-        self._flushes = 0
-        self._below_logged = False
+    def _init_release_state(self, p: dict[str, Any]) -> None:
+        """Clocks, counters, the condition variable and the release thread's settings."""
         self._steady = self.steady_clock
         self._system = Clock(clock_type=ClockType.SYSTEM_TIME)
         self._sched_clock = self._steady if p["use_wall_clock"] else self.get_clock()
@@ -162,6 +130,8 @@ class DelayNode(RelayNode):
         self._pub = None
         self._waiting_logged = False
 
+    def _start_release(self, use_wall_clock: bool) -> None:
+        """The release timer (idle), the release thread, on the node clock the jump callback."""
         # One timer on the scheduling clock, re-armed for the next due message.
         self._release_timer = self.create_timer(
             1.0, self._on_release_timer, clock=self._sched_clock, autostart=False)
@@ -170,81 +140,18 @@ class DelayNode(RelayNode):
                                         daemon=True)
         self._thread.start()
         self._jump_handle = None
-        if not p["use_wall_clock"]:
+        if not use_wall_clock:
             self._jump_handle = self._sched_clock.create_jump_callback(
                 JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                               on_clock_change=True),
                 pre_callback=self._before_clock_jump, post_callback=self._on_clock_jump)
-        self.start_diagnostics(f"delay {self._input} -> {self._output}", diag_period)
-        self.start_discovery(discovery_period)
 
     # -- parameters ------------------------------------------------------------------------------
-    def _resolve(self, param: str, topic: str) -> str:
-        try:
-            return self.resolve_topic_name(topic)
-        except Exception as exc:  # noqa: BLE001 - rclpy raises several name-validation types
-            raise ValueError(f"parameter '{param}': invalid topic name '{topic}' "
-                             f"({str(exc).splitlines()[0]})") from None
-
     def _on_parameters_changed(self, changes: dict[str, Any]) -> None:
         """delay/jitter/drop_probability set at run time (checked): for messages from now on."""
         with self._cv:
             for name, value in changes.items():
                 setattr(self._queue, name, value)
-
-    # -- connection ------------------------------------------------------------------------------
-    def discover(self) -> None:
-        """Find the input type and QoS from the graph; create the relay once it is known."""
-        if self._sub is not None:
-            return
-        infos = self.publishers(self._input)
-        types = sorted({i.topic_type for i in infos})
-        if self._explicit_type is not None:
-            type_name, msg_type = self._explicit_type
-            infos = [i for i in infos if i.topic_type == type_name]
-            if types and not infos:
-                self.get_logger().warning(
-                    f"publishers on {self._input} have type(s) {types}, not '{type_name}': "
-                    "they will not match", throttle_duration_sec=10.0)
-        elif not types:
-            if not self._waiting_logged:
-                self.get_logger().info(f"waiting for a publisher on {self._input} "
-                                       "(or set the 'type' parameter)")
-                self._waiting_logged = True
-            return
-        else:
-            if len(types) > 1:
-                self.get_logger().warning(f"{self._input} has publishers of several types "
-                                          f"{types}; relaying '{types[0]}'")
-                infos = [i for i in infos if i.topic_type == types[0]]
-            try:
-                type_name, msg_type = self.message_type(self._input, types[:1])
-            except ValueError as exc:
-                self.get_logger().error(f"cannot relay {exc}", throttle_duration_sec=10.0)
-                return
-        offered = [i.qos_profile for i in infos]
-        sub_qos = qos_for_publishers(offered, self._depth)
-        pub_qos = qos_for_publishers(offered, self._depth, publisher=True)
-        if infos:
-            self.get_logger().info(
-                f"relaying {self._input} -> {self._output} as {type_name} "
-                f"(QoS from {len(infos)} publisher(s): {sub_qos.reliability.name}, "
-                f"{sub_qos.durability.name})")
-        else:
-            self.get_logger().info(
-                f"relaying {self._input} -> {self._output} as {type_name}: no publisher yet, "
-                "QoS falls back to defaults (subscription BEST_EFFORT, publisher RELIABLE, "
-                "both VOLATILE)")
-        self._type_name = type_name
-        out_type = msg_type
-        if self._to_float64_array:
-            from std_msgs.msg import Float64MultiArray
-
-            out_type = self._float64_array = Float64MultiArray
-        self._pub = self.create_publisher(out_type, self._output, pub_qos)
-        self._sub = self.create_subscription(msg_type, self._input, self._on_message, sub_qos,
-                                             raw=True)
-        self.stop_discovery()
 
     # -- relay -----------------------------------------------------------------------------------
     # Two ways to release, chosen per clock: with the steady clock or ROS time that follows the
@@ -298,60 +205,6 @@ class DelayNode(RelayNode):
             self.get_logger().warning(
                 f"queue full (max_queue={self._queue.max_queue}): dropped the oldest held "
                 f"message ({self._overflow_seen} so far)", throttle_duration_sec=2.0)
-
-    def _on_equalized(self, data: bytes, info: dict) -> None:
-        """Equalizer: hold the message until its stamp + D (after the injected delay)."""
-        try:
-            if self._to_float64_array or self._type_name == "sensor_msgs/msg/JointState":
-                js = decode_joint_state(data)
-                stamp, frame = js.stamp_ns, js.frame_id
-            else:
-                js, stamp, frame = None, header_stamp_ns(data), ""
-        except CdrError as exc:
-            with self._cv:
-                self._queue.counters.received += 1
-            self._unstamped += 1
-            self._malformed.drop(f"the equalizer needs a stamped message: {exc}")
-            return
-        out = data
-        if self._to_float64_array:
-            from rclpy.serialization import serialize_message
-
-            out = serialize_message(self._float64_array(data=list(js.effort)))
-        with self._cv:
-            now = self._sched_clock.now().nanoseconds
-            receipt = self._receipt_ns(now, info)
-            if frame == ZERO_TORQUE_FRAME:  # never held: what is held goes out with it
-                release = self._queue.push(out, receipt, adjust=self._flush_until)
-            else:
-                release = self._queue.push(
-                    out, receipt, adjust=lambda ready: self._equalizer.schedule(stamp, ready))
-            below = self._equalizer.below_minimum()
-            if not self._timer_mode:
-                self._cv.notify()
-        self._warn_overflow()
-        if below and not self._below_logged:
-            self._below_logged = True
-            low = self._equalizer.measured_minimum_ns() * 1e-9
-            self.get_logger().error(
-                f"equalize target {self._equalizer.target * 1e3:.3f} ms is below the measured "
-                f"minimum delay {low * 1e3:.3f} ms: every command comes late (raise "
-                "equalize_target or use equalize: quantile)")
-        if self._timer_mode and release is not None:
-            now = self._sched_clock.now().nanoseconds
-            with self._cv:
-                nxt = self._queue.next_release_ns()
-            if nxt is not None and nxt <= now:
-                self._release_due()
-            else:
-                self._arm(now)
-
-    def _flush_until(self, ready_ns: int) -> int:
-        """A zero-torque command: everything held leaves no later than it (in order)."""
-        self._flushes += 1
-        self._queue.cap_pending(ready_ns)
-        self._equalizer.forget_order()
-        return ready_ns
 
     def _publish(self, due: list[tuple[int, bytes]]) -> bool:
         """Send released messages; False once the context is shut down (stop releasing)."""
@@ -487,21 +340,6 @@ class DelayNode(RelayNode):
         return values, {"dropped (queue overflow)": counts["dropped_overflow"],
                         "dropped (malformed)": counts["dropped_malformed"],
                         "failed sends": counts["publish_errors"]}, level, message
-
-    def _equalizer_values(self) -> dict:
-        eq = self._equalizer
-        c = eq.counters
-        low, q = eq.measured_minimum_ns(), eq.measured_quantile_ns()
-        late = eq.lateness_summary()
-        return {"equalize": eq.config.mode, "equalize_target": eq.target,
-                "equalize_quantile": eq.config.quantile,
-                "measured_min_delay": math.nan if low is None else low * 1e-9,
-                "measured_quantile_delay": math.nan if q is None else q * 1e-9,
-                "on_time": c.on_time, "late": c.late, "late_fraction": late["late_fraction"],
-                "late_mean": late["late_mean"], "late_p99": late["late_p99"],
-                "late_max": late["late_max"], "warmup": c.warmup,
-                "future_stamps": c.future_stamps, "unstamped": self._unstamped,
-                "zero_torque_flushes": self._flushes}
 
     def close(self) -> None:
         """Stop the release thread and drop the jump callback before the node is destroyed."""
