@@ -81,6 +81,23 @@ class LearnerNode(DelayRlNode):
         # one typed, validated set (a bad one: one line, exit 2); an arm_description supplies
         # the joints, grid and goal, so everything below reads them from here
         p = LearnerParameters.from_dict(self.declare(LEARNER_PARAMETERS, LIVE_LEARNER_PARAMETERS))
+        self._init_learner(p)
+        self._make_publishers(p)
+        self.start_diagnostics("learner", p["diagnostics_period"])
+        self._make_subscriptions(p)
+        self._make_timers(p)
+        # the executor's thread, which serves every observation (run_node spins in this one)
+        self.realtime = apply_realtime(self, "observation", p["thread_priority"],
+                                       p["cpu_affinity"], p["lock_memory"])
+        agent, config = self.learner.agent, self.learner.config
+        self.get_logger().info(
+            f"{agent.method.name} alpha={agent.alpha} gamma={agent.gamma} epsilon={agent.epsilon} "
+            f"h={config.h}s delay_source={config.delay_source} "
+            f"episode={config.episode_steps} steps train={config.train}")
+
+    def _init_learner(self, p: LearnerParameters) -> None:
+        """The loop and its learner (as learn-from-bag builds them), checked settings, the
+        checkpoint loaded, the reusable command messages."""
         self._clock = self.get_clock()
         # the same construction as learn-from-bag: build_loop
         self.loop = build_loop(p, LoopIO(node_clock_ns=lambda: self._clock.now().nanoseconds,
@@ -105,6 +122,9 @@ class LearnerNode(DelayRlNode):
         self._ros2_control_msg = Float64MultiArray()
         self._reported = (0, 0, 0, 0)  # drops, interrupts, reset timeouts, clock resets
 
+    def _make_publishers(self, p: LearnerParameters) -> None:
+        """Commands (and their ros2_control copy), the learner/* reports."""
+        learner = self.learner
         # a deep history: a starved reliable reader (the delay node) loses no command
         self.command_pub = self.create_publisher(JointState, "command", COMMAND_HISTORY)
         self.ros2_control_pub = (self.create_publisher(Float64MultiArray,
@@ -119,7 +139,9 @@ class LearnerNode(DelayRlNode):
         self.identified_pub = (self.create_publisher(TimeReference, "learner/identified_effect",
                                                      50)
                                if learner.identifier is not None else None)
-        self.start_diagnostics("learner", p["diagnostics_period"])
+
+    def _make_subscriptions(self, p: LearnerParameters) -> None:
+        """Joint states, actuation echoes, the e-stop, the ~/arm service and the reset client."""
         self._state_sub = self.create_subscription(JointState, "joint_states",
                                                    self._on_joint_states,
                                                    sensor_qos(p["qos_depth"]))
@@ -130,6 +152,10 @@ class LearnerNode(DelayRlNode):
         self.reset_client = (self.create_client(Trigger, p["reset_service"])
                              if p["reset_service"] else None)
         self._reset_future = None
+
+    def _make_timers(self, p: LearnerParameters) -> None:
+        """The steady tick, the clock-jump callback and the periodic checkpoint save."""
+        learner = self.learner
         self.create_timer(min(0.05, self.loop.config.state_timeout / 4), self._tick,
                           clock=self.steady_clock)
         # a /clock that jumps back (a restarted sim): the stamps begin a new time line
@@ -144,14 +170,6 @@ class LearnerNode(DelayRlNode):
             self._snapshot_weights = learner.agent.q.weights.copy()
             self.create_timer(p["checkpoint_period"], self._save_checkpoint_in_background,
                               clock=self.steady_clock)
-        # the executor's thread, which serves every observation (run_node spins in this one)
-        self.realtime = apply_realtime(self, "observation", p["thread_priority"],
-                                       p["cpu_affinity"], p["lock_memory"])
-        agent, config = learner.agent, learner.config
-        self.get_logger().info(
-            f"{agent.method.name} alpha={agent.alpha} gamma={agent.gamma} epsilon={agent.epsilon} "
-            f"h={config.h}s delay_source={config.delay_source} "
-            f"episode={config.episode_steps} steps train={config.train}")
 
     # ------------------------------------------------------------------ inputs
     def on_parameters_changed(self, changes: dict) -> None:
