@@ -42,6 +42,20 @@ def register(subparsers) -> None:
     sub = p.add_subparsers(dest="task", metavar="TASK", required=True)
     a = add_command(sub, "arm", "the two-link arm of Sec. IV-B with the learner's Q layout",
                     __doc__)
+    _add_learner_options(a)
+    _add_training_options(a)
+    _add_plant_options(a)
+    a.add_argument("--out", type=Path, required=True, metavar="CKPT",
+                   help="checkpoint file to write (the best run)")
+    a.add_argument("--json", action="store_true", help="print the report as JSON")
+    a.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (on --backend ray it moves per finished run)")
+    add_backend_options(a, resume=False)
+    a.set_defaults(func=run)
+
+
+def _add_learner_options(a) -> None:
+    """``train arm``: the learner trained and the delay it trains under."""
     a.add_argument("--method", help="learner algorithm, e.g. 'dSARSA(0.92)', 'SARSA(0.92)+aug'"
                                     " (default: the params file's or the node's)")
     a.add_argument("--params-file", type=Path, metavar="YAML",
@@ -60,6 +74,10 @@ def register(subparsers) -> None:
                         "control_delay.csv, or a 'delay-rl identify --json' report (.json)")
     a.add_argument("--effective-action", choices=("measured", "median"),
                    help="the learner's effective_action for training (default: the params')")
+
+
+def _add_training_options(a) -> None:
+    """``train arm``: how long, how many seeds, how evaluated, the goal protocol."""
     a.add_argument("--episodes", type=int, default=20000,
                    help="training episodes per run (default 20000 = 1.2M steps)")
     a.add_argument("--runs", type=int, default=1,
@@ -80,6 +98,10 @@ def register(subparsers) -> None:
                         "with the same end_on_goal")
     a.add_argument("--table-size", type=int,
                    help="tile-coding hash table size (the learner's table_size parameter)")
+
+
+def _add_plant_options(a) -> None:
+    """``train arm``: the plant trained on and the arm it describes."""
     a.add_argument("--plant", choices=("analytic", "mujoco"), default="analytic",
                    help="the plant trained on: analytic (the paper's arm, jitted; default) or "
                         "mujoco (--model)")
@@ -95,13 +117,6 @@ def register(subparsers) -> None:
     a.add_argument("--randomize", action="store_true",
                    help="domain randomization: each episode draws the reality knobs from the "
                         "description's randomize ranges (seeded)")
-    a.add_argument("--out", type=Path, required=True, metavar="CKPT",
-                   help="checkpoint file to write (the best run)")
-    a.add_argument("--json", action="store_true", help="print the report as JSON")
-    a.add_argument("--no-progress", action="store_true",
-                   help="no progress bar (on --backend ray it moves per finished run)")
-    add_backend_options(a, resume=False)
-    a.set_defaults(func=run)
 
 
 def resolve_delays(args):
@@ -184,12 +199,34 @@ def learner_params(args) -> dict:
 def run(args) -> int:
     """Train, print the report; 0, 1 (a run or the backend failed), 128 + signal (stopped).
     With --json the report is all of stdout; the words go to stderr."""
-    import signal
     import sys
     import time
 
     from delay_rl_ros.experiments.backends import BackendError
-    from delay_rl_ros.experiments.train import TrainRunError, TrainSpec, train
+    from delay_rl_ros.experiments.train import TrainRunError, train
+
+    params, delays, description, spec, workers, backend = _checked_spec(args)
+    deploy_with = _announce(args, params, delays, description, spec, backend)
+    try:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: {exc.strerror}") from None
+    started = time.time()
+    try:
+        outcome = train(spec, args.runs, workers, args.out, progress_bar=not args.no_progress,
+                        backend=backend)
+    except (TrainRunError, BackendError) as exc:
+        written = args.out.exists() and args.out.stat().st_mtime >= started - 1
+        kept = f"; the best finished run so far is in {args.out}" if written else ""
+        print(f"delay-rl train: error: {exc}{kept}", file=sys.stderr)
+        return 1
+    return _report(args, params, delays, spec, backend, outcome, deploy_with)
+
+
+def _checked_spec(args):
+    """The training spec from the arguments, every usage error raised before anything runs;
+    with the worker count and the backend."""
+    from delay_rl_ros.experiments.train import TrainSpec
 
     if args.out.is_dir():
         raise UsageError(f"--out {args.out}: is a folder, give a checkpoint file name")
@@ -218,6 +255,12 @@ def run(args) -> int:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
     workers = args.workers or min(args.runs, os.cpu_count() or 1)
     backend = backend_spec(args, workers)
+    return params, delays, description, spec, workers, backend
+
+
+def _announce(args, params, delays, description, spec, backend) -> dict | None:
+    """Say what is trained (to the words stream); the learner parameters to deploy with, or
+    None for the plain analytic arm."""
     where = f" on {backend.describe()}" if backend.name == "ray" else ""
     words = words_stream(args.json)
     print(f"{params['algorithm']}: {delays.describe()}; effective_action "
@@ -232,19 +275,14 @@ def run(args) -> int:
         print(f"plant {args.plant} {args.model}{' randomized' if args.randomize else ''}; "
               f"goal pose {[round(g, 4) for g in arm.goal_pose]}; deploy with the learner "
               f"parameters {json.dumps(deploy_with)}", file=words)
-    try:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {args.out}: {exc.strerror}") from None
-    started = time.time()
-    try:
-        outcome = train(spec, args.runs, workers, args.out, progress_bar=not args.no_progress,
-                        backend=backend)
-    except (TrainRunError, BackendError) as exc:
-        written = args.out.exists() and args.out.stat().st_mtime >= started - 1
-        kept = f"; the best finished run so far is in {args.out}" if written else ""
-        print(f"delay-rl train: error: {exc}{kept}", file=sys.stderr)
-        return 1
+    return deploy_with
+
+
+def _report(args, params, delays, spec, backend, outcome, deploy_with) -> int:
+    """The report (JSON or a table), what was kept; the exit code."""
+    import signal
+
+    words = words_stream(args.json)
     report = {"method": params["algorithm"], "delay": delays.as_dict(),
               "plant": args.plant, "model": args.model, "randomize": args.randomize,
               "effective_action": params["effective_action"],
