@@ -19,13 +19,13 @@ bit for bit (``two_link_arm.arm_in_region``).
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from delay_rl_ros.core.arm.values import parse_number, pi_ranges, value_tuple
 from delay_rl_ros.core.envs.two_link_arm import (
     GOAL_ANGLE,
     GOAL_REWARD,
@@ -72,23 +72,6 @@ arm_description:
   randomize: {mass_scale: [0.8, 1.25], motor_lag: [0.005, 0.02]}
 """
 
-_PI_TERM = re.compile(r"^\s*(-)?\s*(\d+(?:\.\d*)?)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
-
-
-def parse_number(name: str, value: Any) -> float:
-    """A finite number, or a string ``pi``, ``-pi``, ``2*pi``, ``pi/2``, ``-3pi/4`` (YAML
-    cannot spell π); anything else is a one-line error naming ``name``."""
-    if isinstance(value, str):
-        match = _PI_TERM.match(value)
-        if not match:
-            raise ValueError(f"arm description '{name}': {value!r} is not a number "
-                             "(or k*pi/n)")
-        sign, factor, divisor = match.groups()
-        v = (float(factor) if factor else 1.0) * math.pi / (float(divisor) if divisor else 1.0)
-        return -v if sign else v
-    return finite_number(name, value)
-
-
 def torque_grid_n(limits: tuple[float, ...], steps: int) -> np.ndarray:
     """(steps^n, n) torques, ``steps`` equidistant per joint over ±limits, first joint major
     (for two joints exactly ``two_link_arm.torque_grid``)."""
@@ -98,19 +81,24 @@ def torque_grid_n(limits: tuple[float, ...], steps: int) -> np.ndarray:
     return grid
 
 
-def _tuple(name: str, values: Any, n: int | None, cast=float) -> tuple:
-    if not isinstance(values, (list, tuple)):
-        raise ValueError(f"arm description '{name}' must be a list, got {values!r}")
-    if n is not None and len(values) != n:
-        raise ValueError(f"arm description '{name}' must have {n} values (one per joint), "
-                         f"got {len(values)}")
-    if cast is float:
-        return tuple(parse_number(name, v) for v in values)
-    return tuple(cast(v) for v in values)
+def _position_ranges(data: dict[str, Any], n: int, default) -> tuple:
+    """``position_ranges`` of an arm description section: ``n`` pairs, or ``default``."""
+    if "position_ranges" not in data:
+        return default
+    raw = data["position_ranges"]
+    if not isinstance(raw, (list, tuple)) or len(raw) != n:
+        raise ValueError(f"arm description 'position_ranges' must be {n} pairs")
+    return tuple(value_tuple("position_ranges", r, 2) for r in raw)
 
 
-def _pi_pair(n: int) -> tuple[tuple[float, float], ...]:
-    return tuple((-math.pi, math.pi) for _ in range(n))
+def _randomize(data: dict[str, Any], default: dict) -> dict:
+    """``randomize`` of an arm description section (knob: [low, high]), or ``default``'s."""
+    if "randomize" not in data:
+        return dict(default)
+    rnd = data["randomize"] or {}
+    if not isinstance(rnd, dict):
+        raise ValueError("arm description 'randomize' must map knob: [low, high]")
+    return {k: value_tuple(f"randomize.{k}", v, 2) for k, v in rnd.items()}
 
 
 @dataclass(frozen=True)
@@ -122,7 +110,7 @@ class ArmDescription:
     torque_limits: tuple[float, ...] = TORQUE_LIMITS
     torque_steps: int = TORQUE_STEPS
     continuous: tuple[bool, ...] = (True, True)
-    position_ranges: tuple[tuple[float, float], ...] = _pi_pair(2)
+    position_ranges: tuple[tuple[float, float], ...] = pi_ranges(2)
     velocity_limits: tuple[float, ...] = (VELOCITY_LIMIT, VELOCITY_LIMIT)
     goal_pose: tuple[float, ...] = (0.0, 0.0)
     goal_angle: float = GOAL_ANGLE
@@ -284,25 +272,19 @@ class ArmDescription:
             raise ValueError(f"arm description: unknown key(s) {', '.join(unknown)} "
                              f"(known: {', '.join(sorted(allowed))})")
         base = base or cls()
-        joints = tuple(_tuple("joints", data["joints"], None, str)) if "joints" in data \
+        joints = tuple(value_tuple("joints", data["joints"], None, str)) if "joints" in data \
             else base.joints
         n = len(joints)
         same = n == base.n_joints
 
         def per_joint(key: str, attr: str, default):
             if key in data:
-                return _tuple(key, data[key], n)
+                return value_tuple(key, data[key], n)
             return getattr(base, attr) if same else tuple(default for _ in range(n))
 
-        cont = tuple(_tuple("continuous", data["continuous"], n, bool)) \
+        cont = tuple(value_tuple("continuous", data["continuous"], n, bool)) \
             if "continuous" in data else (base.continuous if same else (True,) * n)
-        if "position_ranges" in data:
-            raw = data["position_ranges"]
-            if not isinstance(raw, (list, tuple)) or len(raw) != n:
-                raise ValueError(f"arm description 'position_ranges' must be {n} pairs")
-            ranges = tuple(_tuple("position_ranges", r, 2) for r in raw)
-        else:
-            ranges = base.position_ranges if same else _pi_pair(n)
+        ranges = _position_ranges(data, n, base.position_ranges if same else pi_ranges(n))
         goal = data.get("goal", {}) or {}
         start = data.get("start", {}) or {}
         if not isinstance(goal, dict) or not isinstance(start, dict):
@@ -312,26 +294,20 @@ class ArmDescription:
             "torque_limits": per_joint("torque_limits", "torque_limits", 1.0),
             "torque_steps": data.get("torque_steps", base.torque_steps),
             "velocity_limits": per_joint("velocity_limits", "velocity_limits", VELOCITY_LIMIT),
-            "goal_pose": _tuple("goal.pose", goal["pose"], n) if "pose" in goal
+            "goal_pose": value_tuple("goal.pose", goal["pose"], n) if "pose" in goal
             else (base.goal_pose if same else (0.0,) * n),
             "goal_angle": parse_number("goal.angle", goal.get("angle", base.goal_angle)),
             "goal_velocity": parse_number("goal.velocity",
                                           goal.get("velocity", base.goal_velocity)),
-            "start_low": _tuple("start.low", start["low"], n) if "low" in start
+            "start_low": value_tuple("start.low", start["low"], n) if "low" in start
             else tuple(r[0] for r in ranges),
-            "start_high": _tuple("start.high", start["high"], n) if "high" in start
+            "start_high": value_tuple("start.high", start["high"], n) if "high" in start
             else tuple(r[1] for r in ranges),
             "model": str(data.get("model", base.model)),
-            "tile_widths": _tuple("tile_widths", data["tile_widths"], 2 * n)
+            "tile_widths": value_tuple("tile_widths", data["tile_widths"], 2 * n)
             if data.get("tile_widths") else (base.tile_widths if same else ()),
         }
-        if "randomize" in data:
-            rnd = data["randomize"] or {}
-            if not isinstance(rnd, dict):
-                raise ValueError("arm description 'randomize' must map knob: [low, high]")
-            kwargs["randomize"] = {k: _tuple(f"randomize.{k}", v, 2) for k, v in rnd.items()}
-        else:
-            kwargs["randomize"] = dict(base.randomize)
+        kwargs["randomize"] = _randomize(data, base.randomize)
         return cls(**kwargs)
 
     @classmethod
@@ -399,7 +375,7 @@ class ArmDescription:
         return cls(joints=tuple(params["joint_names"]),
                    torque_limits=tuple(float(v) for v in params["torque_limits"]),
                    torque_steps=params["torque_steps"], continuous=(True,) * n,
-                   position_ranges=_pi_pair(n), velocity_limits=(VELOCITY_LIMIT,) * n,
+                   position_ranges=pi_ranges(n), velocity_limits=(VELOCITY_LIMIT,) * n,
                    goal_angle=float(params["goal_angle"]),
                    goal_velocity=float(params["goal_velocity"]),
                    goal_pose=tuple(float(v) for v in params.get("goal_pose") or ())
