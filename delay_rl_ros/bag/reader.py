@@ -1,8 +1,8 @@
 """The one place that opens bags: rosbag2 folders (MCAP or sqlite3), bare ``.mcap``/``.db3``.
 
-About 400 lines, after the format and recovery code moved out (``bag.mcap_records``,
-``bag.mcap_file``, ``bag.recovery``): what is left is the one façade every caller uses — the three
-kinds of input, merging their files in log-time order, the sqlite3 path and decoding.
+Long because it is the one façade every caller uses — the three kinds of input, merging their
+files in log-time order, the sqlite3 path and decoding — after the format and recovery code moved
+out (``bag.mcap_records``, ``bag.mcap_file``, ``bag.recovery``).
 
 :func:`open_bag` (or :class:`BagReader`) accepts
 

@@ -1,7 +1,7 @@
 """Crash-safe writer of ROS 2 bags: an MCAP file in rosbag2's layout, ROS-free.
 
-About 450 lines: one writer class whose crash safety is a single invariant (the file on disk is a
-valid MCAP after every commit) that ``write``, ``_commit``, the failure path and ``close`` all
+Long because it is one writer class whose crash safety is a single invariant (the file on disk
+is a valid MCAP after every commit) that ``write``, ``_commit``, the failure path and ``close`` all
 keep; they are read together. Metadata and schema text are already ``bag.metadata`` and
 ``bag.schema``; the record format is the ``mcap`` package's.
 
