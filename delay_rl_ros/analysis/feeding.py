@@ -160,6 +160,27 @@ class _Feeder:
         return plain
 
 
+def _ambiguous_groups(kinds: list, index: list, keys: list,
+                      decisive) -> dict[int, tuple[int, int, int]]:
+    """The decisive observations and the echoes within ``AMBIGUITY_S`` around them: first
+    position → (observation position, end, the observation's place in the recorded order)."""
+    n = len(kinds)
+    margin = round(AMBIGUITY_S * NS)
+    plans: dict[int, tuple[int, int, int]] = {}
+    for pos in range(n):
+        if kinds[pos] or index[pos] not in decisive:
+            continue
+        a = pos
+        while a > 0 and kinds[a - 1] and keys[pos] - keys[a - 1] < margin:
+            a -= 1
+        b = pos + 1
+        while b < n and kinds[b] and keys[b] - keys[pos] < margin:
+            b += 1
+        if b - a > 1:
+            plans[a] = (pos, b, pos - a)
+    return plans
+
+
 def feed(learner: LiveLearner, exp: Experience) -> tuple[dict, dict]:
     """Feed ``exp`` to ``learner`` call for call as learner_node does.
 
@@ -187,21 +208,7 @@ def feed(learner: LiveLearner, exp: Experience) -> tuple[dict, dict]:
     index = exp.index.tolist()
     keys = exp.event_key.tolist()
     n = len(kinds)
-    margin = round(AMBIGUITY_S * NS)
-    decisive = exp.decisive if f.delay_aware else {}
-    # positions of decisive observations and the ambiguous echoes around them
-    plans: dict[int, tuple[int, int, int]] = {}  # first position → (obs position, end, default)
-    for pos in range(n):
-        if kinds[pos] or index[pos] not in decisive:
-            continue
-        a = pos
-        while a > 0 and kinds[a - 1] and keys[pos] - keys[a - 1] < margin:
-            a -= 1
-        b = pos + 1
-        while b < n and kinds[b] and keys[b] - keys[pos] < margin:
-            b += 1
-        if b - a > 1:
-            plans[a] = (pos, b, pos - a)
+    plans = _ambiguous_groups(kinds, index, keys, exp.decisive if f.delay_aware else {})
     echo, observation = f.echo, f.observation
     pos = 0
     while pos < n:

@@ -189,23 +189,10 @@ def _compare_outputs(run: RunStreams, outputs: dict, report: LearnReport) -> Non
             report.delay_max_abs_diff = float(max(diffs))
 
 
-def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Path | None = None,
-                   order: str = "stamp", align_episodes: bool = True,
-                   trust_pickle: bool | None = None) -> tuple[LiveLearner, LearnReport]:
-    """Learn from the streams of a run; returns the learner and a report."""
-    params = dict(params)
-    report = LearnReport(event_order=order)
-    if not params["train"]:
-        raise ValueError("learner parameter 'train' is false: there is nothing to learn")
-    journal_msgs = run.extra.get(run.topics.journal) or []
-    if journal_msgs:  # the live learner's own record of its calls: replayed as it is
-        loop = build_loop(params, None)  # the node's construction
-        if resume is not None:
-            resume_learner(loop.learner, resume)
-        return _learn_from_journal(run, loop, journal_msgs, report)
-    report.warnings.append(f"no {run.topics.journal} in the bag (an older or foreign bag): "
-                           "the live learner's timing decisions are re-derived from the "
-                           "recorder's receive times, so the result may differ from it")
+def _fixed_delay_without_echoes(run: RunStreams, params: dict[str, Any],
+                                report: LearnReport) -> None:
+    """delay_source echo on a bag without echoes: a fixed τ from the recorded delay estimates
+    (``params`` changed, a warning in ``report``), or a ValueError if there are none."""
     if params["delay_source"] == "echo" and not run.has_echoes:
         if not len(run.delay_value):
             raise ValueError(f"the bag has no echoes on {run.topics.echo} and no "
@@ -216,15 +203,12 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
         params["fixed_delay_steps"] = tau
         report.warnings.append(f"no echoes on {run.topics.echo}: fixed delay τ = {tau:.4f} "
                                f"steps (median of {run.topics.control_delay})")
-    learner = build_learner(params)
-    if resume is not None:
-        resume_learner(learner, resume, trust_pickle)
-    updates0 = learner.agent.updates
-    episodes0 = learner.episode
-    exp = build_experience(run, learner.grid, order, align_episodes)
-    t0 = time.perf_counter()
-    counters, outputs = feed(learner, exp)
-    dt = time.perf_counter() - t0
+
+
+def _fill_report(report: LearnReport, run: RunStreams, learner: LiveLearner, exp,
+                 counters: dict, updates0: int, episodes0: int, dt: float) -> None:
+    """What the feed did, in ``report``: steps, updates, episodes, echoes, orders, timing and
+    the warnings about data the bag lacks."""
     report.algorithm = learner.agent.method.name
     report.delay_source = learner.config.delay_source
     if learner.config.delay_source == "fixed":
@@ -257,6 +241,36 @@ def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Pat
         report.warnings.append(f"{counters['episode_end_mismatches']} episode ends differ "
                                "from the learner's own count (data missing at the start?); "
                                "followed the recorded ends")
+
+
+def learn_from_run(run: RunStreams, params: dict[str, Any], *, resume: str | Path | None = None,
+                   order: str = "stamp", align_episodes: bool = True,
+                   trust_pickle: bool | None = None) -> tuple[LiveLearner, LearnReport]:
+    """Learn from the streams of a run; returns the learner and a report."""
+    params = dict(params)
+    report = LearnReport(event_order=order)
+    if not params["train"]:
+        raise ValueError("learner parameter 'train' is false: there is nothing to learn")
+    journal_msgs = run.extra.get(run.topics.journal) or []
+    if journal_msgs:  # the live learner's own record of its calls: replayed as it is
+        loop = build_loop(params, None)  # the node's construction
+        if resume is not None:
+            resume_learner(loop.learner, resume)
+        return _learn_from_journal(run, loop, journal_msgs, report)
+    report.warnings.append(f"no {run.topics.journal} in the bag (an older or foreign bag): "
+                           "the live learner's timing decisions are re-derived from the "
+                           "recorder's receive times, so the result may differ from it")
+    _fixed_delay_without_echoes(run, params, report)
+    learner = build_learner(params)
+    if resume is not None:
+        resume_learner(learner, resume, trust_pickle)
+    updates0 = learner.agent.updates
+    episodes0 = learner.episode
+    exp = build_experience(run, learner.grid, order, align_episodes)
+    t0 = time.perf_counter()
+    counters, outputs = feed(learner, exp)
+    dt = time.perf_counter() - t0
+    _fill_report(report, run, learner, exp, counters, updates0, episodes0, dt)
     _compare_outputs(run, outputs, report)
     return learner, report
 
