@@ -69,39 +69,9 @@ def run_loop(graph: list[NodeSpec], out: Path, *, duration: float | None = None,
         raise_interrupted_on(*STOP_SIGNALS)  # after rclpy.init, which installs its own
         write_learner_parameters(out / "learner_parameters.yaml",
                                  next(s for s in graph if s.name == "learner_node"))
-        deadline = time.monotonic() + discovery_timeout
-        start_order = sorted(graph, key=lambda s: START_ORDER.index(s.name))
-        for spec in start_order:
-            if spec.name == "sim_node" and record:
-                # the recorder must read the learner's and the delay's outputs before the
-                # first command: DDS gives a late reader none of what was sent before
-                monitor.wait_for(lambda: monitor.recorder_reads(RECORDED_FROM_THE_START),
-                                 deadline, "the recorder did not subscribe to the learner's "
-                                 "topics", procs)
-            procs.start(spec)
-        print(f"started {', '.join(s.name for s in start_order)} on ROS_DOMAIN_ID="
-              f"{env['ROS_DOMAIN_ID']} (logs: {out / 'logs'})")
-        monitor.wait_for(lambda: monitor.joint_states and monitor.estimates, deadline,
-                         "the loop did not close", procs)
-        closed_after = monitor._t()
-        print(f"loop closed after {closed_after:.1f} s")
-        end = time.monotonic() + (duration if duration is not None else float("inf"))
-        next_print = 0.0
-        while time.monotonic() < end and (episodes is None or len(monitor.returns) < episodes):
-            monitor.spin(0.1)
-            if procs.dead():  # a node died: say which and how, stop the others, keep results
-                died = procs.dead()
-                for name in died:
-                    print(f"\n{name} stopped unexpectedly (exit {procs.exit_code(name)}); "
-                          f"stopping the other nodes:\n{procs.tail(name)}", flush=True)
-                break
-            if tty:
-                print("\r" + monitor.status(), end="", flush=True)
-            elif time.monotonic() >= next_print:
-                print(monitor.status(), flush=True)
-                next_print = time.monotonic() + status_period
-        if tty:
-            print()
+        closed_after = _close_loop(graph, out, env, procs, monitor, record,
+                                   time.monotonic() + discovery_timeout)
+        died = _watch(procs, monitor, duration, episodes, status_period, tty)
     except (Interrupted, KeyboardInterrupt, RuntimeError) as stop:
         if isinstance(stop, RuntimeError) and interrupted_by() is None:
             raise  # a real error, not a stop signal that rclpy's C++ call wrapped
@@ -112,3 +82,50 @@ def run_loop(graph: list[NodeSpec], out: Path, *, duration: float | None = None,
         procs.stop()
         monitor.close()
     return LoopRun(monitor, stopped_by, time.monotonic() - t_start, closed_after, died)
+
+
+def _close_loop(graph: list[NodeSpec], out: Path, env: dict, procs: Processes,
+                monitor: Monitor, record: bool, deadline: float) -> float:
+    """Start the nodes in order (the recorder reading before the sim starts), wait for the
+    loop to close by ``deadline``; seconds until it closed."""
+    start_order = sorted(graph, key=lambda s: START_ORDER.index(s.name))
+    for spec in start_order:
+        if spec.name == "sim_node" and record:
+            # the recorder must read the learner's and the delay's outputs before the
+            # first command: DDS gives a late reader none of what was sent before
+            monitor.wait_for(lambda: monitor.recorder_reads(RECORDED_FROM_THE_START),
+                             deadline, "the recorder did not subscribe to the learner's "
+                             "topics", procs)
+        procs.start(spec)
+    print(f"started {', '.join(s.name for s in start_order)} on ROS_DOMAIN_ID="
+          f"{env['ROS_DOMAIN_ID']} (logs: {out / 'logs'})")
+    monitor.wait_for(lambda: monitor.joint_states and monitor.estimates, deadline,
+                     "the loop did not close", procs)
+    closed_after = monitor._t()
+    print(f"loop closed after {closed_after:.1f} s")
+    return closed_after
+
+
+def _watch(procs: Processes, monitor: Monitor, duration: float | None, episodes: int | None,
+           status_period: float, tty: bool) -> list[str]:
+    """Spin until ``duration`` or ``episodes`` with a status line; the nodes that died (the
+    run then ends early)."""
+    died: list[str] = []
+    end = time.monotonic() + (duration if duration is not None else float("inf"))
+    next_print = 0.0
+    while time.monotonic() < end and (episodes is None or len(monitor.returns) < episodes):
+        monitor.spin(0.1)
+        if procs.dead():  # a node died: say which and how, stop the others, keep results
+            died = procs.dead()
+            for name in died:
+                print(f"\n{name} stopped unexpectedly (exit {procs.exit_code(name)}); "
+                      f"stopping the other nodes:\n{procs.tail(name)}", flush=True)
+            break
+        if tty:
+            print("\r" + monitor.status(), end="", flush=True)
+        elif time.monotonic() >= next_print:
+            print(monitor.status(), flush=True)
+            next_print = time.monotonic() + status_period
+    if tty:
+        print()
+    return died
