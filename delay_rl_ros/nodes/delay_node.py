@@ -42,8 +42,9 @@ late_fraction, late_mean/p99/max [s], warmup, future_stamps, unstamped and zero_
 
 # One node whose receive callback, release thread (or re-armed timer) and clock-jump handling
 # share one queue under one condition variable, so they stay in one class; the schedule itself
-# (delay, jitter, order, drops) is ROS-free in ``core.timing.delay_queue``, the equalizer mode is
-# the mixin ``nodes.delay_equalize.EqualizerMode``.
+# (delay, jitter, order, drops) is ROS-free in ``core.timing.delay_queue``; the topics, type and
+# QoS discovery are the mixin ``nodes.delay_connection.RawRelayConnection``, the equalizer mode
+# ``nodes.delay_equalize.EqualizerMode``.
 # (A comment, not the docstring: the docstring is the node's --help.)
 
 from __future__ import annotations
