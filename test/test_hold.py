@@ -125,3 +125,13 @@ def test_the_seven_joint_arm_learns_three_joints_while_four_are_held():
     held = engine.data.qpos[engine.hold_index]
     assert np.max(np.abs(held)) < 0.2, held  # the rolls and the yaw stay put
     assert not np.allclose(engine.data.qpos[engine.qpos_index], engine.home[engine.qpos_index])
+
+
+def test_the_description_carries_the_hold_and_refuses_a_joint_both_learned_and_held():
+    engine = make_engine("mujoco", "seven_joint_arm.xml", hold=SEVEN_HELD)
+    desc = ArmDescription.from_engine(engine)
+    assert desc.hold == SEVEN_HELD
+    assert ArmDescription.from_dict(desc.as_dict()) == desc  # plain data and back
+    assert ArmDescription.from_dict({"hold": None}, base=desc).hold is None
+    with pytest.raises(ValueError, match="elbow_pitch both learned .* and held"):
+        ArmDescription.from_dict({"hold": {"joints": ["elbow_pitch"], "kp": 5}}, base=desc)

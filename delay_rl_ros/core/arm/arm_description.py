@@ -36,6 +36,7 @@ from delay_rl_ros.core.envs.two_link_arm import (
     VELOCITY_LIMIT,
     in_goal_region,
 )
+from delay_rl_ros.core.plants.hold import HoldSpec
 from delay_rl_ros.core.plants.knobs import PlantKnobs
 from delay_rl_ros.core.validation import finite_number, read_yaml
 
@@ -124,6 +125,8 @@ class ArmDescription:
     learner's ``state_widths: paper``); empty: from the ranges (``state_widths``)."""
     model: str = ""
     """The MuJoCo model it was read from (empty: the paper's analytic arm)."""
+    hold: HoldSpec | None = None
+    """The model's joints the plant holds at a pose (``plants.hold``), not learned."""
 
     def __post_init__(self) -> None:
         n = len(self.joints)
@@ -131,6 +134,9 @@ class ArmDescription:
                                                           for j in self.joints):
             raise ValueError(f"arm description 'joints' must be distinct names, "
                              f"got {list(self.joints)!r}")
+        if both := [j for j in (self.hold.joints if self.hold else ()) if j in self.joints]:
+            raise ValueError(f"arm description: {', '.join(both)} both learned (joints) and "
+                             f"held (hold.joints): a joint is one or the other")
         for name in ("torque_limits", "continuous", "position_ranges", "velocity_limits",
                      "goal_pose", "start_low", "start_high"):
             if len(getattr(self, name)) != n:
@@ -255,7 +261,8 @@ class ArmDescription:
                          "velocity": self.goal_velocity},
                 "start": {"low": list(self.start_low), "high": list(self.start_high)},
                 "randomize": {k: list(v) for k, v in self.randomize.items()},
-                "tile_widths": list(self.tile_widths), "model": self.model}
+                "tile_widths": list(self.tile_widths), "model": self.model,
+                "hold": self.hold.as_dict() if self.hold else None}
 
     # ------------------------------------------------------------------ readers
     @classmethod
@@ -266,7 +273,8 @@ class ArmDescription:
         if not isinstance(data, dict):
             raise ValueError(f"arm description must be a mapping, got {type(data).__name__}")
         allowed = {"joints", "torque_limits", "torque_steps", "continuous", "position_ranges",
-                   "velocity_limits", "goal", "start", "randomize", "tile_widths", "model"}
+                   "velocity_limits", "goal", "start", "randomize", "tile_widths", "model",
+                   "hold"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"arm description: unknown key(s) {', '.join(unknown)} "
@@ -307,8 +315,9 @@ class ArmDescription:
             "tile_widths": value_tuple("tile_widths", data["tile_widths"], 2 * n)
             if data.get("tile_widths") else (base.tile_widths if same else ()),
         }
-        kwargs["randomize"] = _randomize(data, base.randomize)
-        return cls(**kwargs)
+        hold = data.get("hold", base.hold)  # None in the YAML: nothing held
+        return cls(**kwargs, randomize=_randomize(data, base.randomize),
+                   hold=HoldSpec.from_dict(hold) if isinstance(hold, dict) else hold)
 
     @classmethod
     def from_yaml(cls, path: str | Path, base: ArmDescription | None = None
@@ -359,7 +368,7 @@ class ArmDescription:
                    torque_steps=torque_steps, continuous=tuple(continuous),
                    position_ranges=tuple(ranges), velocity_limits=(velocity_limit,) * n,
                    goal_pose=tuple(float(g) for g in goal), start_low=low, start_high=high,
-                   model=str(engine.model_path))
+                   model=str(engine.model_path), hold=getattr(engine, "hold", None))
 
     @classmethod
     def from_learner_parameters(cls, params) -> ArmDescription:
