@@ -142,7 +142,8 @@ def arm_description(args, params: dict):
         if args.plant == "mujoco":
             from delay_rl_ros.core.plants import make_engine
 
-            engine = make_engine("mujoco", args.model, tuple(args.joints))
+            engine = make_engine("mujoco", args.model, tuple(args.joints),
+                                 hold=_held_joints(args.description))
             base = ArmDescription.from_engine(engine, torque_steps=params["torque_steps"])
         elif args.description is not None:
             base = ArmDescription.from_learner_parameters(params)
@@ -151,6 +152,20 @@ def arm_description(args, params: dict):
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     return base
+
+
+def _held_joints(description):
+    """The ``hold`` section of a --description YAML (None: none): the model's engine needs it
+    before the description is read over it, to know which of its joints are learned."""
+    from delay_rl_ros.core.plants.hold import HoldSpec
+    from delay_rl_ros.core.validation import read_yaml
+
+    if description is None:
+        return None
+    data = read_yaml(Path(description), f"arm description {description}")
+    section = data.get("arm_description") if isinstance(data, dict) else None
+    hold = section.get("hold") if isinstance(section, dict) else None
+    return HoldSpec.from_dict(hold) if hold else None
 
 
 def _plain_arm(spec) -> bool:
