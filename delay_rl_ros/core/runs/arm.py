@@ -1,6 +1,6 @@
 """Whole two-link-arm learning runs (paper Sec. IV-B), jitted: environment + tile-coded agent.
 
-About 530 lines: ``arm_run`` is the whole learning run as one jitted loop (so a run never leaves
+Long because ``arm_run`` is the whole learning run as one jitted loop (so a run never leaves
 machine code), and the small ``@njit`` helpers above it and ``run_arm``'s Python set-up and result
 packing are only its parts; the dynamics, TD update and tile coding it calls are their own modules.
 
@@ -217,6 +217,10 @@ def arm_run(p, h, max_substep, episode_steps, n_episodes, start_states, delay, j
     also hold the memoryless coding ``m_coding`` = (inv_widths, periods, wrap tiles) of
     ``(s, â)``, and the other coding arguments are the augmented one's (module docstring);
     ``previous``: the memoryless coding is of ``(s, a_{k−1})``.
+
+    Long because it is one compiled loop on purpose: a run never leaves machine code, and
+    its order of random draws and of summation is what makes the results bit for bit those
+    of ``plant_arm`` and the fingerprint tests; splitting it would cost calls per step.
     """
     np.random.seed(seed)
     code = (inv_widths, periods, wrap_tiles)
@@ -487,30 +491,17 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
     if not 0 < alpha:
         raise ValueError(f"alpha must be > 0, got {alpha}")
     absorbing = is_absorbing(goal_protocol)
-    if aug_m is None or not m.augmented:
-        aug_m = int(math.ceil(delay_steps - 1e-12)) if m.augmented else 0
-        if m.hybrid:
-            aug_m = max(1, aug_m)  # the hybrid's residual always sees a_{k−1}
+    aug_m = _augment_length(m, aug_m, delay_steps)
     samples = delay_sample_array(delay_samples)
-    if q is None:
-        q = paper_arm_q(aug_m, state_widths, table_size=table_size, hybrid=m.hybrid,
-                        delay_steps=n + f, previous=m.previous)
-    if m.hybrid != isinstance(q, HybridTileQ):
-        raise ValueError(f"{m.name} needs {'a HybridTileQ' if m.hybrid else 'a TileCodedQ'}")
-    if m.hybrid and q.previous != m.previous:
-        raise ValueError(f"{m.name} needs a HybridTileQ with previous={m.previous}")
-    if m.hybrid:
-        q.delay_steps = n + f  # the scores the run learns with are the ones q gives after it
+    q = _run_q(m, q, aug_m, state_widths, table_size, n + f)
     q_main = q.augmented if m.hybrid else q  # the coding of the loop's main arguments
     q_mem = q.memoryless if m.hybrid else q
     c, cm = q_main.coder, q_mem.coder
     steps = int(round(episode_seconds / h))
     rng = np.random.default_rng(seed)
-    starts = random_start_states(n_episodes, rng)
+    starts = random_start_states(n_episodes, rng)  # drawn even when replaced: same seeds
     if start_states is not None:
-        # a writable copy: a read-only array (e.g. cached start states) would be another
-        # signature of the jitted loop, compiled again
-        starts = np.array(np.broadcast_to(start_states, (n_episodes, 4)), dtype=np.float64)
+        starts = _writable_starts(start_states, n_episodes)
     cap = trace_capacity(q.n_active, gamma * m.lam, 0.01)
     mode = EFFECTIVE_MEASURED if effective == "measured" else EFFECTIVE_CONSTANT
     trace = np.zeros((max(0, int(trace_steps)), 9))
@@ -524,14 +515,55 @@ def run_arm(method: Method | str, *, delay_steps: float = 0.0, jitter: float = 0
         np.zeros(0) if delay_trace is None else delay_trace, absorbing, bool(count_tiles),
         trace, m.hybrid, (cm.inv_widths, cm.periods, cm.wrap_tiles), m.previous)
     if info is not None:
-        info["steps"] = int(lengths.sum())
-        info["episode_steps"] = lengths
-        info["start_states"] = starts
-        if count_tiles:
-            ids = census[census >= 0]
-            assert ids.size == n_tiles
-            info["tiles"] = census_stats(ids, q.weights.shape[0])
-            info["tile_ids"] = ids
-        if trace_steps > 0:
-            info["trace"] = trace[:min(int(lengths.sum()), trace.shape[0])]
+        _fill_info(info, lengths, starts, census if count_tiles else None, n_tiles,
+                   q.weights.shape[0], trace if trace_steps > 0 else None)
     return returns, mean_delay, q
+
+
+def _augment_length(m: Method, aug_m: int | None, delay_steps: float) -> int:
+    """The augmented state's length: ``aug_m`` if given (augmented methods only), else
+    ⌈delay_steps⌉; at least 1 for the hybrid (its residual always sees a_{k−1})."""
+    if aug_m is None or not m.augmented:
+        aug_m = int(math.ceil(delay_steps - 1e-12)) if m.augmented else 0
+        if m.hybrid:
+            aug_m = max(1, aug_m)
+    return aug_m
+
+
+def _writable_starts(start_states, n_episodes: int) -> np.ndarray:
+    """``start_states`` broadcast to (n_episodes, 4) as a writable copy: a read-only array
+    (e.g. cached start states) would be another signature of the jitted loop, compiled
+    again."""
+    return np.array(np.broadcast_to(start_states, (n_episodes, 4)), dtype=np.float64)
+
+
+def _run_q(m: Method, q, aug_m: int, state_widths, table_size: int, tau: float):
+    """The Q function a run of ``m`` learns: ``q``, or the paper's coding for it when None;
+    ValueError if ``q`` is the wrong kind for the method. A hybrid's ``delay_steps`` is set to
+    the run's nominal τ (the scores the run learns with are the ones q gives after it)."""
+    if q is None:
+        q = paper_arm_q(aug_m, state_widths, table_size=table_size, hybrid=m.hybrid,
+                        delay_steps=tau, previous=m.previous)
+    if m.hybrid != isinstance(q, HybridTileQ):
+        raise ValueError(f"{m.name} needs {'a HybridTileQ' if m.hybrid else 'a TileCodedQ'}")
+    if m.hybrid and q.previous != m.previous:
+        raise ValueError(f"{m.name} needs a HybridTileQ with previous={m.previous}")
+    if m.hybrid:
+        q.delay_steps = tau
+    return q
+
+
+def _fill_info(info: dict, lengths: np.ndarray, starts: np.ndarray, census, n_tiles: int,
+               table_size: int, trace) -> None:
+    """``run_arm``'s ``info``: steps, per-episode steps, start states; with ``census`` (not
+    None) the tile census, with ``trace`` (not None) the steps it recorded."""
+    info["steps"] = int(lengths.sum())
+    info["episode_steps"] = lengths
+    info["start_states"] = starts
+    if census is not None:
+        ids = census[census >= 0]
+        assert ids.size == n_tiles
+        info["tiles"] = census_stats(ids, table_size)
+        info["tile_ids"] = ids
+    if trace is not None:
+        info["trace"] = trace[:min(int(lengths.sum()), trace.shape[0])]

@@ -51,7 +51,12 @@ def _greedy_trials(weights, next_cell, goal_mask, start_cells, delay, max_steps)
 @numba.njit(cache=True)
 def wmaze_run(next_cell, goal_mask, start_cells, off_policy, delay_aware, lam, alpha, gamma,
               epsilon, delay, n_steps, eval_every, eval_max_steps, trace_cap, seed):
-    """Learn for ``n_steps`` steps; returns (eval_steps, eval_performance, weights, diverged)."""
+    """Learn for ``n_steps`` steps; returns (eval_steps, eval_performance, weights, diverged).
+
+    Long because it is one compiled loop on purpose (learning, the periodic greedy evaluation
+    and the divergence check in one jitted function): a run never leaves machine code and its
+    order of random draws stays the one the fingerprint tests pin.
+    """
     np.random.seed(seed)
     n_cells = next_cell.shape[0]
     weights = np.zeros(n_cells * N_ACTIONS)
