@@ -1,6 +1,6 @@
 """The learner of the live stack, ROS-free: observations and echoes in, commands and updates out.
 
-About 440 lines: one class on purpose. The pending-update queue, the action timeline, the delay
+Long because it is one class on purpose. The pending-update queue, the action timeline, the delay
 sources and the gap/interrupt handling all read and change the same step state; the pieces that
 stand alone are modules of their own (effective_action, delay_estimation, delay_identification,
 agents, td).

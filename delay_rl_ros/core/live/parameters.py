@@ -13,7 +13,7 @@ parameters defer to one ``ArmDescription`` (``arm()``): the paper's arm shape ma
 model, or a checkpoint's record of the arm it was trained on). The learner's tiles, grid and
 goal test are that description's, whatever the number of joints.
 
-About 420 lines, most of them the field table: one field per parameter with its description,
+Long because most of it is the field table: one field per parameter with its description,
 which the node shows (``ros2 param describe``); reading files and command lines is
 ``core.live.parameter_files``.
 """
