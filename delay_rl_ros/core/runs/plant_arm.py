@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -43,12 +44,19 @@ from delay_rl_ros.core.plants.knobs import PlantKnobs
 from delay_rl_ros.core.runs.arm import (
     EFFECTIVE_CONSTANT,
     EFFECTIVE_MEASURED,
+    _augment_length,
     _draw_delay,
     _effective,
     _step_segments,
     checked_run_arguments,
     delay_sample_array,
     grid_row,
+)
+from delay_rl_ros.core.runs.plant_steppers import (  # noqa: F401 (their import path here)
+    nominal_arrays,
+    plant_engine,
+    retune,
+    stepper_for,
 )
 
 # ints[] slots of the loop state kept between the jitted calls
@@ -170,131 +178,6 @@ def _after_step(qpos, qvel, continuous, goal_pose, goal_angle, goal_velocity, ab
     return r, False, m
 
 
-# ------------------------------------------------------------------------------- the physics
-
-
-def retune(engine, nominal: dict[str, np.ndarray], knobs: PlantKnobs) -> None:
-    """Set a compiled MuJoCo engine's model to ``knobs`` in place, from its ``nominal``
-    arrays (``nominal_arrays``): what ``MujocoEngine(knobs=...)`` compiles, without the
-    ~6 ms compile per episode. Motor lag needs the engine compiled with a lag (filter
-    actuators); its time constant is set here."""
-    m = engine.model
-    m.body_mass[1:] = nominal["body_mass"][1:] * knobs.mass_scale
-    m.body_inertia[1:] = nominal["body_inertia"][1:] * knobs.mass_scale
-    m.dof_damping[:] = nominal["dof_damping"] * knobs.damping_scale
-    dofs = m.jnt_dofadr[engine._jnt]
-    m.dof_frictionloss[:] = nominal["dof_frictionloss"]
-    m.dof_frictionloss[dofs] += knobs.coulomb_friction
-    m.dof_armature[:] = nominal["dof_armature"]
-    m.dof_armature[dofs] += knobs.armature
-    if m.na:
-        if not knobs.motor_lag > 0:
-            raise ValueError("a MuJoCo engine compiled with motor lag needs a lag > 0 "
-                             "(randomize.motor_lag must have low > 0)")
-        m.actuator_dynprm[:, 0] = knobs.motor_lag
-    elif knobs.motor_lag > 0:
-        raise ValueError("motor_lag on a MuJoCo engine compiled without lag")
-    engine.knobs = knobs
-
-
-def nominal_arrays(engine) -> dict[str, np.ndarray]:
-    """Copies of the model arrays ``retune`` scales (of an engine with neutral knobs)."""
-    m = engine.model
-    return {name: getattr(m, name).copy() for name in
-            ("body_mass", "body_inertia", "dof_damping", "dof_frictionloss", "dof_armature")}
-
-
-class _MujocoStepper:
-    """Segments on a MuJoCo engine, the state kept in its ``MjData`` (no copies)."""
-
-    def __init__(self, engine) -> None:
-        import mujoco
-
-        self.mj_step = mujoco.mj_step
-        self.engine, self.model, self.data = engine, engine.model, engine.data
-        self.max_substep = engine.max_substep
-        # the learner's joints are the actuated ones; the model's others (a target, passive
-        # joints) start each episode where the model puts them (qpos0, at rest)
-        self.qi, self.vi = engine.qpos_index, engine.qvel_index
-        self.all_actuated = (engine.n_joints == engine.nq  # in the model's order: no copies
-                             and np.array_equal(self.qi, np.arange(engine.nq))
-                             and np.array_equal(self.vi, np.arange(engine.nq)))
-
-    def _state(self) -> tuple[np.ndarray, np.ndarray]:
-        d = self.data
-        if self.all_actuated:
-            return d.qpos, d.qvel
-        return d.qpos[self.qi], d.qvel[self.vi]
-
-    def reset(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d, nj = self.data, self.engine.n_joints
-        if self.all_actuated:
-            d.qpos[:] = x[:nj]
-            d.qvel[:] = x[nj:]
-        else:
-            d.qpos[:] = self.model.qpos0
-            d.qvel[:] = 0.0
-            d.qpos[self.qi] = x[:nj]
-            d.qvel[self.vi] = x[nj:]
-        d.ctrl[:] = 0.0
-        if self.model.na:
-            d.act[:] = 0.0
-        return self._state()
-
-    def run(self, seg_t: np.ndarray, seg_d: np.ndarray, m: int) -> tuple[np.ndarray,
-                                                                        np.ndarray]:
-        model, d, step, sub = self.model, self.data, self.mj_step, self.max_substep
-        lim = self.engine.torque_limits
-        for i in range(m):
-            dur = seg_d[i]
-            n = max(1, math.ceil(dur / sub - 1e-9))
-            model.opt.timestep = dur / n
-            np.clip(seg_t[i], -lim, lim, out=d.ctrl)
-            step(model, d, nstep=n)
-        return self._state()
-
-
-class _EngineStepper:
-    """Segments on any ``PlantEngine`` through ``advance`` (the analytic arm with knobs)."""
-
-    def __init__(self, engine) -> None:
-        self.engine = engine
-        self.nq = engine.n_joints
-        self.x = np.zeros(2 * self.nq)
-        self.motor = np.zeros(self.nq)
-
-    def reset(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        self.x = np.array(x, dtype=np.float64)
-        self.motor = np.zeros(self.nq)
-        return self.x[:self.nq], self.x[self.nq:]
-
-    def run(self, seg_t: np.ndarray, seg_d: np.ndarray, m: int) -> tuple[np.ndarray,
-                                                                        np.ndarray]:
-        x, motor = self.x, self.motor
-        for i in range(m):
-            x, motor, _ = self.engine.advance(x, motor, seg_t[i], float(seg_d[i]))
-        self.x, self.motor = x, motor
-        return x[:self.nq], x[self.nq:]
-
-
-def plant_engine(plant: str, model: str, description: ArmDescription,
-                 randomize: bool = False, joints: tuple[str, ...] = (), params=None):
-    """The engine a run on ``plant`` steps: with ``randomize`` on MuJoCo and a motor-lag range
-    in the description, compiled with the lag filter (``retune`` sets its time constant per
-    episode). ``params``: the analytic arm's numbers."""
-    from delay_rl_ros.core.plants import make_engine
-
-    lag = randomize and plant == "mujoco" and description.randomize.get(
-        "motor_lag", (0.0, 0.0))[1] > 0
-    knobs = PlantKnobs(motor_lag=description.randomize["motor_lag"][0]) if lag else None
-    return make_engine(plant, model, tuple(joints), knobs, params)
-
-
-def stepper_for(engine):
-    """The fastest way to step ``engine``'s segments."""
-    return _MujocoStepper(engine) if engine.name == "mujoco" else _EngineStepper(engine)
-
-
 # ------------------------------------------------------------------------------- the run
 
 
@@ -322,117 +205,182 @@ def run_plant_arm(method: Method | str, engine, *, description: ArmDescription =
     """
     meth = Method.parse(method) if isinstance(method, str) else method
     desc = description
+    n_fr, f_fr = checked_run_arguments(effective, delay_steps, jitter, n_episodes)
+    absorbing = is_absorbing(goal_protocol)
+    aug_m = _augment_length(meth, aug_m, delay_steps)  # (no hybrid here)
+    samples = delay_sample_array(delay_samples)
+    q, grid = _checked_q(desc, engine, q, aug_m)
+    steps = int(round(episode_seconds / h))
+    rng = np.random.default_rng(seed)
+    starts = desc.start_states(n_episodes, rng)  # drawn even when replaced: same seeds
+    if start_states is not None:
+        starts = np.ascontiguousarray(np.broadcast_to(start_states, starts.shape),
+                                      dtype=np.float64)
+    _seed(int(rng.integers(2**31)))
+    knob_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+    b, begin_args, step_args = _step_arguments(
+        meth, desc, q, grid, aug_m, steps, absorbing, effective, (n_fr + f_fr) * h, float(jitter),
+        samples, delay_trace, h, float(gamma), float(alpha) if learn else 0.0,
+        float(epsilon) if learn else 0.0)
+    returns, lengths = np.zeros(n_episodes), np.zeros(n_episodes, dtype=np.int64)
+    drawn: list[PlantKnobs] = []
+    nominal = nominal_arrays(engine) if randomize and engine.name == "mujoco" else None
+    original = engine.knobs
+    stepper = stepper_for(engine)
+    for ep in range(n_episodes):
+        if randomize:
+            knobs = desc.draw_knobs(knob_rng, engine.knobs if nominal is None else None)
+            drawn.append(knobs)
+            stepper = _randomized_stepper(engine, nominal, knobs, make_engine, stepper)
+        returns[ep], lengths[ep] = _run_episode(stepper, starts[ep], steps, b, begin_args,
+                                                step_args)
+    if nominal is not None:
+        retune(engine, nominal, original)
+    if info is not None:
+        info.update(steps=int(lengths.sum()), episode_steps=lengths, start_states=starts)
+        if randomize:
+            info["knobs"] = drawn
+    return returns, b.flts[_DELAY_SUM] / max(b.flts[_DELAY_COUNT], 1), q
+
+
+def _step_arguments(meth: Method, desc: ArmDescription, q, grid: np.ndarray, aug_m: int,
+                    steps: int, absorbing: bool, effective: str, delay: float, jitter: float,
+                    samples: np.ndarray, delay_trace, h: float, gamma: float, alpha: float,
+                    eps: float) -> tuple[_StepBuffers, tuple, tuple]:
+    """The buffers a run's jitted steps share and the arguments of ``_begin_episode`` and
+    ``_after_step`` after the joint state (the same objects every episode)."""
+    c = q.coder
+    step_size = alpha / c.n_tilings
+    decay = gamma * meth.lam
+    longest = max(delay + jitter, float(samples.max()) if samples.size else 0.0)
+    b = _StepBuffers.allocate(q, grid, trace_capacity(q.n_active, decay, 0.01),
+                              int(math.ceil(longest / h)) + 3)
+    trace = np.zeros(0) if delay_trace is None else delay_trace
+    mode = EFFECTIVE_MEASURED if effective == "measured" else EFFECTIVE_CONSTANT
+    n_frac, f_frac = _constant_fraction(mode, delay, h)
+    continuous = np.array(desc.continuous, dtype=np.bool_)
+    goal_pose = np.array(desc.goal_pose, dtype=np.float64)
+    weights = q.weights
+    tail = (c.inv_widths, c.periods, c.wrap_tiles, grid, q.grid_coords, c.n_tilings, c.mask)
+    begin_args = (continuous, b.ints, b.flts, b.hist, b.pend_time, b.pend_torque, b.current,
+                  b.seg_t, b.seg_d, b.obs, b.point_buf, b.state_buf, b.grid_feat, b.values,
+                  b.feat, b.a_eff, b.index, b.count, b.slot_of, weights, *tail, eps, h, delay,
+                  jitter, samples, trace, mode, n_frac, f_frac, meth.delay_aware, aug_m,
+                  b.act)
+    step_args = (continuous, goal_pose, desc.goal_angle, desc.goal_velocity, absorbing, steps,
+                 b.ints, b.flts, b.hist, b.pend_time, b.pend_torque, b.current, b.seg_t,
+                 b.seg_d, b.obs_next, b.point_buf, b.state_buf, b.grid_feat, b.values, b.feat,
+                 b.feat_next, b.a_eff_next, b.index, b.value, b.count, b.slot_of, weights,
+                 *tail, eps, gamma, step_size, decay, h, delay, jitter, samples,
+                 trace, mode, n_frac, f_frac, meth.off_policy, meth.delay_aware, aug_m, b.act)
+    return b, begin_args, step_args
+
+
+def _run_episode(stepper, start: np.ndarray, steps: int, b: _StepBuffers, begin_args: tuple,
+                 step_args: tuple) -> tuple[float, int]:
+    """One episode from ``start``: the physics on ``stepper``, the learning in the jitted
+    ``_begin_episode`` / ``_after_step`` (their arguments after the joint state); returns the
+    return and the number of steps."""
+    qpos, qvel = stepper.reset(start)
+    m = _begin_episode(qpos, qvel, *begin_args)
+    total = 0.0
+    done = 0
+    while done < steps:
+        done += 1
+        qpos, qvel = stepper.run(b.seg_t, b.seg_d, m)
+        r, terminal, m = _after_step(qpos, qvel, *step_args)
+        total += r
+        if terminal:
+            break
+    return total, done
+
+
+def _checked_q(desc: ArmDescription, engine, q, aug_m: int):
+    """``q`` (None: the description's coding for ``aug_m``) and its torque grid as a
+    contiguous array; ValueError if its dimensions or the engine's joints are not the
+    description's."""
     nj = desc.n_joints
     if engine.n_joints != nj or tuple(engine.joint_names) != tuple(desc.joints):
         raise ValueError(f"the engine's joints {list(engine.joint_names)} are not the "
                          f"description's {list(desc.joints)}")
-    n_fr, f_fr = checked_run_arguments(effective, delay_steps, jitter, n_episodes)
-    absorbing = is_absorbing(goal_protocol)
-    if aug_m is None or not meth.augmented:
-        aug_m = int(math.ceil(delay_steps - 1e-12)) if meth.augmented else 0
-    samples = delay_sample_array(delay_samples)
     if q is None:
         q = desc.q_function(aug_m)
-    c = q.coder
     grid = np.ascontiguousarray(q.action_grid)
     if grid.shape[1] != nj or q.state_dims != 2 * nj + nj * aug_m:
         raise ValueError(f"q has {q.state_dims} state and {grid.shape[1]} action dimensions; "
                          f"the description needs {2 * nj + nj * aug_m} and {nj}")
-    steps = int(round(episode_seconds / h))
-    rng = np.random.default_rng(seed)
-    starts = desc.start_states(n_episodes, rng)
-    if start_states is not None:
-        starts = np.ascontiguousarray(np.broadcast_to(start_states, (n_episodes, 2 * nj)),
-                                      dtype=np.float64)
-    _seed(int(rng.integers(2**31)))
-    knob_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+    return q, grid
 
-    alpha_run = float(alpha) if learn else 0.0
-    eps = float(epsilon) if learn else 0.0
-    step_size = alpha_run / c.n_tilings
-    decay = float(gamma) * meth.lam
-    cap = trace_capacity(q.n_active, decay, 0.01)
-    index = np.full(cap, -1, dtype=np.int64)
-    value = np.zeros(cap)
-    count = np.zeros(2, dtype=np.int64)
-    slot_of = np.full(q.weights.shape[0], -1, dtype=np.int32)
-    delay = (n_fr + f_fr) * h
-    longest = max(delay + jitter, float(samples.max()) if samples.size else 0.0)
-    n_hold = int(math.ceil(longest / h)) + 3
-    hist = np.zeros((n_hold + 2, nj))
-    pend_time = np.zeros(n_hold + 2)
-    pend_torque = np.zeros((n_hold + 2, nj))
-    seg_t = np.zeros((n_hold + 4, nj))
-    seg_d = np.zeros(n_hold + 4)
-    current = np.zeros(nj)
-    dims = q.state_dims
-    obs, obs_next = np.zeros(dims), np.zeros(dims)
-    point_buf, state_buf = np.zeros(dims + nj), np.zeros(dims)
-    grid_feat = np.zeros((grid.shape[0], c.n_tilings), dtype=np.int64)
-    values = np.zeros(grid.shape[0])
-    feat = np.zeros(c.n_tilings, dtype=np.int64)
-    feat_next = np.zeros(c.n_tilings, dtype=np.int64)
-    a_eff, a_eff_next = np.zeros(nj), np.zeros(nj)
-    act = np.zeros(nj)  # a grid row, writable
-    ints = np.zeros(4, dtype=np.int64)
-    flts = np.zeros(2)
-    trace = np.zeros(0) if delay_trace is None else delay_trace
-    mode = EFFECTIVE_MEASURED if effective == "measured" else EFFECTIVE_CONSTANT
+
+def _constant_fraction(mode: int, delay: float, h: float) -> tuple[int, float]:
+    """τ = n + f of ``delay`` in steps for the ``constant`` effective action (else 0, 0.0)."""
     n_frac, f_frac = 0, 0.0
     if mode == EFFECTIVE_CONSTANT:
         n_frac = int(math.floor(delay / h + 1e-9))
         f_frac = delay / h - n_frac
         f_frac = 0.0 if f_frac < 1e-9 else f_frac
-    continuous = np.array(desc.continuous, dtype=np.bool_)
-    goal_pose = np.array(desc.goal_pose, dtype=np.float64)
-    weights = q.weights
-    returns = np.zeros(n_episodes)
-    lengths = np.zeros(n_episodes, dtype=np.int64)
-    drawn: list[PlantKnobs] = []
-    nominal = nominal_arrays(engine) if randomize and engine.name == "mujoco" else None
-    original = engine.knobs
-    stepper = stepper_for(engine)
-    tail = (c.inv_widths, c.periods, c.wrap_tiles, grid, q.grid_coords, c.n_tilings, c.mask)
+    return n_frac, f_frac
 
-    for ep in range(n_episodes):
-        if randomize:
-            knobs = desc.draw_knobs(knob_rng, engine.knobs if nominal is None else None)
-            drawn.append(knobs)
-            if nominal is not None:
-                retune(engine, nominal, knobs)
-            else:
-                if make_engine is None:
-                    raise ValueError("randomize on a non-MuJoCo engine needs make_engine")
-                stepper = stepper_for(make_engine(knobs))
-        qpos, qvel = stepper.reset(starts[ep])
-        m = _begin_episode(qpos, qvel, continuous, ints, flts, hist, pend_time, pend_torque,
-                           current, seg_t, seg_d, obs, point_buf, state_buf, grid_feat, values,
-                           feat, a_eff, index, count, slot_of, weights, *tail, eps, h, delay,
-                           float(jitter), samples, trace, mode, n_frac, f_frac,
-                           meth.delay_aware, aug_m, act)
-        total = 0.0
-        done = 0
-        while done < steps:
-            done += 1
-            qpos, qvel = stepper.run(seg_t, seg_d, m)
-            r, terminal, m = _after_step(
-                qpos, qvel, continuous, goal_pose, desc.goal_angle, desc.goal_velocity,
-                absorbing, steps, ints, flts, hist, pend_time, pend_torque, current, seg_t,
-                seg_d, obs_next, point_buf, state_buf, grid_feat, values, feat, feat_next,
-                a_eff_next, index, value, count, slot_of, weights, *tail, eps, float(gamma),
-                step_size, decay, h, delay, float(jitter), samples, trace, mode, n_frac,
-                f_frac, meth.off_policy, meth.delay_aware, aug_m, act)
-            total += r
-            if terminal:
-                break
-        lengths[ep] = done
-        returns[ep] = total
+
+def _randomized_stepper(engine, nominal, knobs: PlantKnobs, make_engine, stepper):
+    """The stepper of an episode with ``knobs``: the MuJoCo engine re-tuned in place
+    (``nominal`` its arrays: the same ``stepper``), else one of ``make_engine(knobs)``."""
     if nominal is not None:
-        retune(engine, nominal, original)
-    if info is not None:
-        info["steps"] = int(lengths.sum())
-        info["episode_steps"] = lengths
-        info["start_states"] = starts
-        if randomize:
-            info["knobs"] = drawn
-    return returns, flts[_DELAY_SUM] / max(flts[_DELAY_COUNT], 1), q
+        retune(engine, nominal, knobs)
+        return stepper
+    if make_engine is None:
+        raise ValueError("randomize on a non-MuJoCo engine needs make_engine")
+    return stepper_for(make_engine(knobs))
+
+
+@dataclass
+class _StepBuffers:
+    """The arrays the jitted ``_begin_episode`` / ``_after_step`` share from step to step:
+    the trace ring, the command history and pending queue, the step's segments, the codings'
+    scratch and the loop's integer / float state (``ints``, ``flts`` slots)."""
+
+    index: np.ndarray
+    value: np.ndarray
+    count: np.ndarray
+    slot_of: np.ndarray
+    hist: np.ndarray
+    pend_time: np.ndarray
+    pend_torque: np.ndarray
+    seg_t: np.ndarray
+    seg_d: np.ndarray
+    current: np.ndarray
+    obs: np.ndarray
+    obs_next: np.ndarray
+    point_buf: np.ndarray
+    state_buf: np.ndarray
+    grid_feat: np.ndarray
+    values: np.ndarray
+    feat: np.ndarray
+    feat_next: np.ndarray
+    a_eff: np.ndarray
+    a_eff_next: np.ndarray
+    act: np.ndarray
+    ints: np.ndarray
+    flts: np.ndarray
+
+    @classmethod
+    def allocate(cls, q, grid: np.ndarray, cap: int, n_hold: int) -> _StepBuffers:
+        """For ``q`` with ``grid``, a trace ring of ``cap`` and ``n_hold`` commands in
+        flight."""
+        nj, dims, n_tilings = grid.shape[1], q.state_dims, q.coder.n_tilings
+        return cls(
+            index=np.full(cap, -1, dtype=np.int64), value=np.zeros(cap),
+            count=np.zeros(2, dtype=np.int64),
+            slot_of=np.full(q.weights.shape[0], -1, dtype=np.int32),
+            hist=np.zeros((n_hold + 2, nj)), pend_time=np.zeros(n_hold + 2),
+            pend_torque=np.zeros((n_hold + 2, nj)), seg_t=np.zeros((n_hold + 4, nj)),
+            seg_d=np.zeros(n_hold + 4), current=np.zeros(nj),
+            obs=np.zeros(dims), obs_next=np.zeros(dims),
+            point_buf=np.zeros(dims + nj), state_buf=np.zeros(dims),
+            grid_feat=np.zeros((grid.shape[0], n_tilings), dtype=np.int64),
+            values=np.zeros(grid.shape[0]),
+            feat=np.zeros(n_tilings, dtype=np.int64),
+            feat_next=np.zeros(n_tilings, dtype=np.int64),
+            a_eff=np.zeros(nj), a_eff_next=np.zeros(nj),
+            act=np.zeros(nj),  # a grid row, writable
+            ints=np.zeros(4, dtype=np.int64), flts=np.zeros(2))
