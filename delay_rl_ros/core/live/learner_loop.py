@@ -25,15 +25,18 @@ is also commanded at each episode's end, when the watchdog finds no state for
 ``state_timeout``, and on disarm or e-stop; the node adds shutdown and errors.
 
 A few calls take a clock reading (``LoopIO``); the journal records each reading, and a replay
-hands the recorded ones back (``recorded=``) instead of reading clocks.
+hands the recorded ones back (``recorded=``) instead of reading clocks (``core.live.replay``;
+the loop's settings, outbox and clocks are ``core.live.loop_io``).
+
+Long because it is one class on purpose: the sequence above, the safety checks, the watchdog,
+the resets and the arming all read and change the same loop state (sampler, filter, journal,
+outbox), and each step is a short method of it.
 """
 
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -46,88 +49,17 @@ from delay_rl_ros.core.live.input_checks import (
     StampGate,
     check_echo,
 )
-from delay_rl_ros.core.live.joint_state_filter import JointStateFilter, continuous_flags
+from delay_rl_ros.core.live.joint_state_filter import JointStateFilter
 from delay_rl_ros.core.live.live_learner import LiveLearner, Step
-
-NS = 1_000_000_000
-#: ``header.frame_id`` of the learner's zero-torque safety commands (they answer no state).
-ZERO_TORQUE_FRAME = "zero_torque"
-
-
-def ns_to_seconds(ns: int) -> float:
-    """Integer ns → float seconds exactly as ROS stamps convert (``sec + nanosec * 1e-9``)."""
-    sec, nsec = divmod(int(ns), NS)
-    return sec + nsec * 1e-9
-
-
-@dataclass
-class LoopConfig:
-    """The loop's own settings (the learner's are ``LearnerConfig``)."""
-
-    joint_names: Sequence[str] = ("joint1", "joint2")
-    stamp_tolerance: float = 2.0   # s a stamp may be ahead of the node clock
-    state_timeout: float = 1.0     # wall s without a state: interrupt, zero torque
-    reset_timeout: float = 2.0     # wall s a reset may take
-    reset: bool = True             # a reset service is called between episodes
-    position_limits: Sequence[float] = ()  # [low1, high1, low2, high2] rad; empty: none
-    max_speed: float = 0.0         # rad/s on any joint; 0: none
-    estimate_velocity: bool = False  # missing/NaN velocities estimated from the positions
-    continuous_joints: Sequence[str] = ()  # wrapped to (-π, π]
-    rearm_after_silence: bool = False  # False: a silence disarms until ``arm`` (a real arm)
-    max_torque_step: float = 0.0   # Nm a joint's command may change per control step; 0: any
-
-    def __post_init__(self) -> None:
-        for name in ("state_timeout", "reset_timeout"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"parameter '{name}' must be > 0, got {v!r}")
-        limits = [float(v) for v in self.position_limits]
-        n = len(self.joint_names)
-        if limits and (len(limits) != 2 * n or any(
-                not lo < hi for lo, hi in zip(limits[::2], limits[1::2], strict=True))):
-            raise ValueError(f"position_limits must be [low, high] per joint ({2 * n} numbers, "
-                             f"low < high), got {limits}")
-        self.position_limits = tuple(limits)
-        if not (math.isfinite(self.max_speed) and self.max_speed >= 0):
-            raise ValueError(f"max_speed must be >= 0 (0: no limit), got {self.max_speed}")
-        self.continuous = continuous_flags(self.joint_names, self.continuous_joints)
-        if not (math.isfinite(self.max_torque_step) and self.max_torque_step >= 0):
-            raise ValueError(f"max_torque_step must be >= 0 (0: no limit), got "
-                             f"{self.max_torque_step}")
-
-
-@dataclass
-class Outbox:
-    """What the adapter publishes after a call (then ``clear``)."""
-
-    effective: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (stamp ns, â_k)
-    delay: float | None = None          # the delay estimate after this call's updates
-    episodes: list[tuple[int, float, int]] = field(default_factory=list)  # (episode, R, goal)
-    identified: list[tuple[int, int]] = field(default_factory=list)  # (stamp ns, effect ns)
-    zero_torque: bool = False
-    reset: bool = False                 # call the reset service now
-    drops: list[str] = field(default_factory=list)
-    warnings: list[str] = field(default_factory=list)
-    infos: list[str] = field(default_factory=list)
-    errors: list[str] = field(default_factory=list)  # ERROR-level news (a limit, silence)
-
-    def clear(self) -> None:
-        """Empty it in place (cheap when nothing was put in: this runs after every call)."""
-        for box in (self.effective, self.episodes, self.identified, self.drops, self.warnings,
-                    self.infos, self.errors):
-            if box:
-                box.clear()
-        self.delay, self.zero_torque, self.reset = None, False, False
-
-
-@dataclass
-class LoopIO:
-    """The loop's outside world: clocks (ns) and the command output."""
-
-    node_clock_ns: Callable[[], int]
-    send: Callable[..., None]  # (stamp ns, action index[, the torque sent, when limited])
-    wall: Callable[[], float] = time.monotonic
-    perf: Callable[[], float] = time.perf_counter
+from delay_rl_ros.core.live.loop_io import (  # noqa: F401 (their import path here too)
+    NS,
+    ZERO_TORQUE_FRAME,
+    LoopConfig,
+    LoopIO,
+    Outbox,
+    ns_to_seconds,
+)
+from delay_rl_ros.core.live.replay import ReplayResult, replay  # noqa: F401 (as above)
 
 
 class LearnerLoop:
@@ -218,34 +150,17 @@ class LearnerLoop:
 
     def _state(self, stamp_ns, names, position, velocity, effort, now_ns, at, recorded,
                t0) -> None:
-        learner, out = self.learner, self.out
+        """The steps 1-6 of the module docstring for one journaled state."""
+        learner = self.learner
         stamp = ns_to_seconds(stamp_ns)
-        try:
-            x = self.reader.read(names, position, velocity)
-            verdict = self.stamps.check(stamp, ns_to_seconds(now_ns) if now_ns else None)
-        except InputError as exc:
-            out.drops.append(str(exc))
+        accepted = self._accepted(stamp_ns, stamp, names, position, velocity, now_ns, recorded)
+        if accepted is None:
             return
-        if verdict == RESTART:
-            self._restart_timing(f"joint_states stamps went back to {stamp:.3f}")
-        sample = self.sampler.offer(stamp_ns)
-        if sample.stale:
-            out.drops.append("observation stamp not after the previous one")
-            return
-        if recorded is None:
-            self.last_state_wall = self.io.wall()
-        raw = x  # the identifier fits the positions as the hardware reports them
-        if self.filter is not None:
-            missing = not all(math.isfinite(v) for v in x[len(x) // 2:])
-            x = self.filter.state(stamp, x)
-            if missing and not self.filter.ready:
-                out.drops.append("joint_states velocity not yet estimable (a first position)")
-                self.sampler.unserved()  # the next state serves this control instant
-                return
+        x, raw, sample = accepted
         self._check_limits(x)
         if sample.missed_steps:
-            out.warnings.append(f"no joint state for {sample.missed_steps} control step(s) "
-                                f"before t={stamp:.6f}: no update across the gap")
+            self.out.warnings.append(f"no joint state for {sample.missed_steps} control "
+                                     f"step(s) before t={stamp:.6f}: no update across the gap")
             if learner.steps:
                 self._updated(learner.interrupt())
         if self.waiting_reset or not self.armed:
@@ -257,6 +172,40 @@ class LearnerLoop:
             if measured is not None:
                 self._identify(stamp, *measured)
             return
+        self._control_instant(stamp_ns, stamp, x, measured, at, recorded, t0)
+
+    def _accepted(self, stamp_ns, stamp, names, position, velocity, now_ns, recorded):
+        """The state read, its stamp checked and sampled, filtered: ``(x, raw, sample)``
+        (``raw``: the positions as the hardware reports them, for the identifier), or None
+        when it is dropped (the reason in ``out.drops``)."""
+        out = self.out
+        try:
+            x = self.reader.read(names, position, velocity)
+            verdict = self.stamps.check(stamp, ns_to_seconds(now_ns) if now_ns else None)
+        except InputError as exc:
+            out.drops.append(str(exc))
+            return None
+        if verdict == RESTART:
+            self._restart_timing(f"joint_states stamps went back to {stamp:.3f}")
+        sample = self.sampler.offer(stamp_ns)
+        if sample.stale:
+            out.drops.append("observation stamp not after the previous one")
+            return None
+        if recorded is None:
+            self.last_state_wall = self.io.wall()
+        raw = x
+        if self.filter is not None:
+            missing = not all(math.isfinite(v) for v in x[len(x) // 2:])
+            x = self.filter.state(stamp, x)
+            if missing and not self.filter.ready:
+                out.drops.append("joint_states velocity not yet estimable (a first position)")
+                self.sampler.unserved()  # the next state serves this control instant
+                return None
+        return x, raw, sample
+
+    def _control_instant(self, stamp_ns, stamp, x, measured, at, recorded, t0) -> None:
+        """Steps 5-6: select, send (or end the episode), then identify and update."""
+        learner, out = self.learner, self.out
         override = int(recorded[2]) if recorded is not None and recorded[2] >= 0 else None
         try:
             decision = learner.observe(stamp, x, action_index=override, stamp_ns=stamp_ns)
@@ -277,19 +226,7 @@ class LearnerLoop:
             self.journal.fill(at, journal.EPISODE_END, end_ns)
             self._end_episode(ns_to_seconds(end_ns))
             return
-        limited = self._slew_limited(decision.torque)
-        if recorded is None:
-            if limited is None:
-                self.io.send(stamp_ns, decision.action_index)
-            else:
-                self.io.send(stamp_ns, decision.action_index, limited)
-            compute_ns = round((self.io.perf() - t0) * NS)
-            sent_ns = self._clock_seen_ns = self.io.node_clock_ns()
-            self.compute_times.append(compute_ns * 1e-9)
-            if len(self.compute_times) > 1000:
-                del self.compute_times[:500]
-        else:
-            sent_ns, compute_ns = int(recorded[3]), int(recorded[4])
+        sent_ns, compute_ns = self._send(stamp_ns, decision, recorded, t0)
         self.journal.fill(at, decision.action_index, sent_ns, compute_ns)
         sent = ns_to_seconds(sent_ns)
         learner.command_sent(stamp, sent - compute_ns * 1e-9, sent)
@@ -297,6 +234,23 @@ class LearnerLoop:
         if measured is not None:
             self._identify(stamp, *measured)
         self._updated(learner.process(sent))
+
+    def _send(self, stamp_ns, decision, recorded, t0) -> tuple[int, int]:
+        """Send the decision's command (slew-limited); returns the send time and compute time
+        (ns), read from the clocks or, in a replay, from the record."""
+        limited = self._slew_limited(decision.torque)
+        if recorded is not None:
+            return int(recorded[3]), int(recorded[4])
+        if limited is None:
+            self.io.send(stamp_ns, decision.action_index)
+        else:
+            self.io.send(stamp_ns, decision.action_index, limited)
+        compute_ns = round((self.io.perf() - t0) * NS)
+        sent_ns = self._clock_seen_ns = self.io.node_clock_ns()
+        self.compute_times.append(compute_ns * 1e-9)
+        if len(self.compute_times) > 1000:
+            del self.compute_times[:500]
+        return sent_ns, compute_ns
 
     def _slew_limited(self, torque: np.ndarray) -> np.ndarray | None:
         """``torque`` within ``max_torque_step`` of the last command (None: unchanged)."""
@@ -473,63 +427,3 @@ class LearnerLoop:
         self.out.zero_torque = True
         self._last_torque = np.zeros_like(self._last_torque)
         self.out.errors.append(f"disarmed ({reason}): {detail}; zero torque until re-armed")
-
-
-@dataclass
-class ReplayResult:
-    """What feeding a journal did, and what the loop published on the way."""
-
-    calls: int = 0
-    states: int = 0
-    commands: int = 0
-    missing_states: int = 0       # STATE entries whose joint state the bag lacks
-    missing_commanded: int = 0    # … of which the live learner answered
-    effective: dict[int, np.ndarray] = field(default_factory=dict)  # stamp ns → â_k
-    delays: list[float] = field(default_factory=list)  # each published delay estimate, in order
-    episode_returns: list[float] = field(default_factory=list)
-
-
-def replay(loop: LearnerLoop, entries: np.ndarray,
-           state_of: Callable[[int], tuple[Sequence[str], Sequence[float], Sequence[float],
-                                           Sequence[float]] | None]
-           ) -> ReplayResult:
-    """Feed a journal's entries (``journal.join_messages``) to ``loop`` (built with ``io``
-    None): the same calls with the recorded clock readings. ``state_of(stamp_ns)`` gives the
-    recorded joint state (names, position, velocity, effort), or None if the bag lacks it."""
-    res = ReplayResult()
-    out = loop.out
-    for row in np.asarray(entries, np.int64).tolist():
-        code, fields = row[0], row[1:]
-        res.calls += 1
-        if code == journal.STATE:
-            msg = state_of(fields[0])
-            if msg is None:
-                res.missing_states += 1
-                res.missing_commanded += fields[2] != journal.NO_ACTION
-                continue
-            res.states += 1
-            res.commands += fields[2] >= 0
-            loop.state(fields[0], *msg, recorded=fields)
-        elif code == journal.ECHO:
-            loop.echo(fields[0], fields[1], recorded=fields)
-        elif code == journal.SILENCE:
-            loop._mark()
-            loop.journal.add(journal.SILENCE)
-            loop.silence()
-        elif code == journal.RESET:
-            loop.reset_result(fields[0])
-        elif code == journal.CLOCK_JUMP:
-            loop.clock_jumped(fields[0])
-        elif code == journal.PARAMETER:
-            name = journal.PARAMETER_NAMES[fields[0]]
-            value = journal.bits_float(fields[1])
-            loop.set_parameters({name: bool(value) if name == "train" else value})
-        elif code == journal.ARM:
-            loop.arm(bool(fields[0]), journal.DISARM_REASONS[fields[1]])
-        for stamp_ns, effective in out.effective:
-            res.effective[stamp_ns] = effective
-        if out.delay is not None:
-            res.delays.append(out.delay)
-        res.episode_returns.extend(r for _e, r, _g in out.episodes)
-        out.clear()
-    return res
