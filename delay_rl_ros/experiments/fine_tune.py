@@ -81,12 +81,8 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
     the starts from its start distribution (None: uniform angles) and compare it with the arm
     the checkpoint was trained on (``FineTuneResult.arm_notes``)."""
     p, _ = load_learner_parameters(overrides={"seed": seed} | dict(params or {}))
-    clock = [1_000_000_000 * NS]
-    sent: list[tuple[int, int]] = []
-    loop = build_loop(p, LoopIO(node_clock_ns=lambda: clock[0],
-                                send=lambda stamp, a: sent.append((stamp, a)),
-                                wall=lambda: clock[0] * 1e-9, perf=lambda: clock[0] * 1e-9))
-    learner = loop.learner
+    run = _FineTuneSession(p, engine, delay, jitter, seed, description)
+    learner = run.learner
     if checkpoint is not None:
         resume_learner(learner, checkpoint)
         learner.update_count = learner.agent.updates  # as learner_node does on resume
@@ -94,73 +90,99 @@ def fine_tune(params: dict[str, Any] | None, checkpoint: str | Path | None, seco
         description, engine.name, getattr(engine, "model_path", None))))
     weights_before = learner.agent.q.weights.copy()
     updates_before, episode_before = learner.agent.updates, learner.episode
-    rng = np.random.default_rng(seed + 1)
     sensor = (SensorModel(sensors, np.random.default_rng(seed + 2), engine.continuous)
               if sensors is not None else None)
-    h_ns = round(learner.config.h * NS)
-    names = list(p["joint_names"])
-    n = len(names)
-    t0 = clock[0]
-    end = t0 + round(seconds * NS)
-
-    def start() -> np.ndarray:
-        if description is not None:
-            return description.start_states(1, rng)[0]
-        return np.r_[rng.uniform(-math.pi, math.pi, n), np.zeros(n)]
-
-    plant = EventDrivenPlant(engine, start(), t0, None)
-    events: list = []
-    count = [0]
-
-    def push(t_ns: int, prio: int, kind: str, payload=None) -> None:
-        count[0] += 1
-        heapq.heappush(events, (int(t_ns), prio, count[0], kind, payload))
-
-    returns: list[float] = []
-    goals: list[int] = []
-    ends: list[float] = []
-
-    def publish() -> None:
-        out = loop.out
-        for stamp, action in sent:
-            d = delay + (rng.uniform(-jitter, jitter) if jitter else 0.0)
-            push(max(clock[0], stamp + round(max(d, 0.0) * NS)), 1, "effect",
-                 (stamp, learner.grid[action].copy()))
-        sent.clear()
-        if out.zero_torque:
-            plant.command(clock[0], np.zeros(n))
-        for _episode, ret, goal in out.episodes:
-            returns.append(ret)
-            goals.append(goal)
-            ends.append((clock[0] - t0) / NS)
-        if out.reset:
-            plant.reset(clock[0], start())
-            loop.reset_result(RESET_DONE)
-        out.clear()
-
-    push(t0, 2, "tick")
     wall0 = time.perf_counter()
-    while events:
-        t_ns, _prio, _c, kind, payload = heapq.heappop(events)
-        clock[0] = max(clock[0], t_ns)
-        if kind == "tick":
-            if t_ns > end or (max_episodes and len(returns) >= max_episodes):
-                continue
-            s = plant.advance_to(t_ns)
-            if sensor is None:
-                loop.state(t_ns, names, s.x[:n].tolist(), s.x[n:].tolist())
-            else:
-                loop.state(t_ns, names, *sensor.measure(s.x[:n], s.positions, s.x[n:]))
-            push(t_ns + h_ns, 2, "tick")
-        else:  # the command acts now, and its echo reaches the learner
-            stamp, torque = payload
-            plant.command(t_ns, torque)
-            loop.echo(stamp, t_ns)
-        publish()
+    run.run(seconds, sensor, max_episodes)
     if save_to is not None:
         save_checkpoint(Path(save_to), checkpoint_state(learner))
-    return FineTuneResult(np.array(returns), np.array(goals, dtype=int), np.array(ends),
-                          updates_before,
+    return FineTuneResult(np.array(run.returns), np.array(run.goals, dtype=int),
+                          np.array(run.ends), updates_before,
                           learner.agent.updates, weights_before,
                           learner.agent.q.weights.copy(), episode_before, learner.episode,
                           time.perf_counter() - wall0, seconds, notes)
+
+
+class _FineTuneSession:
+    """The learner node's loop (``build_loop`` of parameters ``p``) and a plant on one
+    simulated clock: an event queue of control ticks and command effects (each effect also
+    the command's echo), the episodes' returns, goal steps and end times as they end."""
+
+    def __init__(self, p, engine, delay: float, jitter: float, seed: int,
+                 description: ArmDescription | None) -> None:
+        self.clock = [1_000_000_000 * NS]
+        self.sent: list[tuple[int, int]] = []
+        clock = self.clock
+        self.loop = build_loop(p, LoopIO(node_clock_ns=lambda: clock[0],
+                                         send=lambda stamp, a: self.sent.append((stamp, a)),
+                                         wall=lambda: clock[0] * 1e-9,
+                                         perf=lambda: clock[0] * 1e-9))
+        self.learner = self.loop.learner
+        self.engine, self.delay, self.jitter = engine, delay, jitter
+        self.description = description
+        self.rng = np.random.default_rng(seed + 1)
+        self.names = list(p["joint_names"])
+        self.n = len(self.names)
+        self.events: list = []
+        self.count = 0
+        self.returns: list[float] = []
+        self.goals: list[int] = []
+        self.ends: list[float] = []
+
+    def start(self) -> np.ndarray:
+        """An episode's start state: the description's distribution, or uniform angles at
+        rest."""
+        if self.description is not None:
+            return self.description.start_states(1, self.rng)[0]
+        return np.r_[self.rng.uniform(-math.pi, math.pi, self.n), np.zeros(self.n)]
+
+    def push(self, t_ns: int, prio: int, kind: str, payload=None) -> None:
+        self.count += 1
+        heapq.heappush(self.events, (int(t_ns), prio, self.count, kind, payload))
+
+    def publish(self) -> None:
+        """What the loop sent: each command's effect scheduled ``delay`` (± ``jitter``) later,
+        zero torque, the episodes that ended, a reset of the plant."""
+        out, clock = self.loop.out, self.clock
+        for stamp, action in self.sent:
+            d = self.delay + (self.rng.uniform(-self.jitter, self.jitter) if self.jitter
+                              else 0.0)
+            self.push(max(clock[0], stamp + round(max(d, 0.0) * NS)), 1, "effect",
+                      (stamp, self.learner.grid[action].copy()))
+        self.sent.clear()
+        if out.zero_torque:
+            self.plant.command(clock[0], np.zeros(self.n))
+        for _episode, ret, goal in out.episodes:
+            self.returns.append(ret)
+            self.goals.append(goal)
+            self.ends.append((clock[0] - self.t0) / NS)
+        if out.reset:
+            self.plant.reset(clock[0], self.start())
+            self.loop.reset_result(RESET_DONE)
+        out.clear()
+
+    def run(self, seconds: float, sensor: SensorModel | None, max_episodes: int) -> None:
+        """Ticks every h until ``seconds`` of plant time (or ``max_episodes`` episodes)."""
+        clock, loop, names, n = self.clock, self.loop, self.names, self.n
+        h_ns = round(self.learner.config.h * NS)
+        self.t0 = clock[0]
+        end = self.t0 + round(seconds * NS)
+        self.plant = EventDrivenPlant(self.engine, self.start(), self.t0, None)
+        self.push(self.t0, 2, "tick")
+        while self.events:
+            t_ns, _prio, _c, kind, payload = heapq.heappop(self.events)
+            clock[0] = max(clock[0], t_ns)
+            if kind == "tick":
+                if t_ns > end or (max_episodes and len(self.returns) >= max_episodes):
+                    continue
+                s = self.plant.advance_to(t_ns)
+                if sensor is None:
+                    loop.state(t_ns, names, s.x[:n].tolist(), s.x[n:].tolist())
+                else:
+                    loop.state(t_ns, names, *sensor.measure(s.x[:n], s.positions, s.x[n:]))
+                self.push(t_ns + h_ns, 2, "tick")
+            else:  # the command acts now, and its echo reaches the learner
+                stamp, torque = payload
+                self.plant.command(t_ns, torque)
+                loop.echo(stamp, t_ns)
+            self.publish()
