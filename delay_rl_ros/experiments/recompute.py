@@ -214,58 +214,14 @@ def recompute_entry(entry: dict, base: Path, out: Path) -> tuple[str, dict]:
     if summary.get("welch"):
         lines.append("  Holm-adjusted over these tests: " + ", ".join(
             f"{w['a']} vs {w['b']}: p = {w['p_holm']:.3g}" for w in summary["welch"]))
-    smooth = DEFAULT_SMOOTH
     if data.figure == "4":
-        reach = float(entry.get("reach", REACH))
-        result["first_at_most"] = {"level": reach, "steps": {
-            labels(groups)[g.key]: first_at_most(g, reach) for g in groups}}
-        lines.append(f"  learning steps until the mean curve first reaches ≤ {reach:g}: "
-                     + ", ".join(f"{k}: {v}" for k, v in result["first_at_most"]["steps"].items()))
+        _reach_section(entry, groups, result, lines)
     if data.kind == "arm":
-        block = int(entry.get("block", DEFAULT_BLOCK))
-        smooth = int(entry.get("smooth", DEFAULT_SMOOTH))
-        comparisons = block_compare(groups, block, smooth)
-        result["comparisons"] = comparisons
-        result["zero_at"] = {labels(groups)[g.key]: zero_at(g, smooth) for g in groups}
-        lines.append(format_comparison(
-            f"block tests ({block} episodes) and crossings (from 100-episode block means; "
-            "crossing episodes are block ends, ±100)", comparisons))
-        lines.append(f"  smoothed ({smooth} episodes) mean curve first ≥ 0 at (block end): "
-                     + ", ".join(f"{k}: {v}" for k, v in result["zero_at"].items()))
-        census = census_table(data, groups)
-        if census:
-            result["census"] = census
-            for c in census:
-                lines.append(f"  census {c['label']}: {c['runs']} runs, distinct weights "
-                             f"{c['distinct_weights_mean']:,.0f}, table fill "
-                             f"{100 * c['table_fill_mean']:.1f} %, collision rate "
-                             f"{100 * c['collision_rate_mean']:.1f} %")
-    if data.figure == "equalize":  # the equalizer study: delays, goal steps, paired tests
-        from delay_rl_ros.experiments.equalize import equalize_report
-
-        text, eq = equalize_report(data)
-        result["equalize"] = eq
-        lines.append(text)
-        if entry.get("equalize_reference"):
-            name, _, key = entry["equalize_reference"].partition("#")
-            committed = json.loads((base / name).read_text())["summary"][key]
-            same = json.dumps(committed, sort_keys=True) == json.dumps(
-                json.loads(json.dumps(eq)), sort_keys=True)
-            result["equalize_check"] = {"reference": entry["equalize_reference"],
-                                        "equal_exactly": same}
-            lines.append(f"  against {entry['equalize_reference']}: "
-                         f"{'equal exactly' if same else 'DIFFERENT'}")
+        _arm_section(entry, data, groups, result, lines)
+    if data.figure == "equalize":
+        _equalize_section(entry, base, data, result, lines)
     if entry.get("summary"):
-        check = check_summary(summary, _reference(base, entry["summary"]))
-        result["check"] = check | {"reference": entry["summary"]}
-        verdict = ("equal exactly" if check["equal_exactly"] else
-                   f"equal to a relative {check['max_relative_difference']:.1e} (not exactly: "
-                   f"{', '.join(check['fields_not_equal_exactly'])})"
-                   if check["equal"] else
-                   f"DIFFERENT (largest relative difference "
-                   f"{check['max_relative_difference']:.3g})")
-        lines.append(f"  against {entry['summary']}: {check['numbers_compared']} numbers, "
-                     f"{verdict}")
+        _summary_check(entry, base, summary, result, lines)
     png = out / f"{entry['id']}.png"
     step = run_data.BLOCK_EPISODES if data.kind == "arm" else 1
     plot_smooth = _steps("plot_smooth", int(entry.get("plot_smooth", step)), step)
@@ -274,6 +230,71 @@ def recompute_entry(entry: dict, base: Path, out: Path) -> tuple[str, dict]:
     result["png"] = png.name
     lines.append(f"  wrote {png}")
     return "\n".join(lines), result
+
+
+def _reach_section(entry: dict, groups, result: dict, lines: list[str]) -> None:
+    """Fig. 4: learning steps until each mean curve first reaches the entry's ``reach``."""
+    reach = float(entry.get("reach", REACH))
+    result["first_at_most"] = {"level": reach, "steps": {
+        labels(groups)[g.key]: first_at_most(g, reach) for g in groups}}
+    lines.append(f"  learning steps until the mean curve first reaches ≤ {reach:g}: "
+                 + ", ".join(f"{k}: {v}" for k, v in result["first_at_most"]["steps"].items()))
+
+
+def _arm_section(entry: dict, data, groups, result: dict, lines: list[str]) -> None:
+    """Arm runs: block tests and crossings, the smoothed curves' first zero, the census."""
+    block = int(entry.get("block", DEFAULT_BLOCK))
+    smooth = int(entry.get("smooth", DEFAULT_SMOOTH))
+    comparisons = block_compare(groups, block, smooth)
+    result["comparisons"] = comparisons
+    result["zero_at"] = {labels(groups)[g.key]: zero_at(g, smooth) for g in groups}
+    lines.append(format_comparison(
+        f"block tests ({block} episodes) and crossings (from 100-episode block means; "
+        "crossing episodes are block ends, ±100)", comparisons))
+    lines.append(f"  smoothed ({smooth} episodes) mean curve first ≥ 0 at (block end): "
+                 + ", ".join(f"{k}: {v}" for k, v in result["zero_at"].items()))
+    census = census_table(data, groups)
+    if census:
+        result["census"] = census
+        for c in census:
+            lines.append(f"  census {c['label']}: {c['runs']} runs, distinct weights "
+                         f"{c['distinct_weights_mean']:,.0f}, table fill "
+                         f"{100 * c['table_fill_mean']:.1f} %, collision rate "
+                         f"{100 * c['collision_rate_mean']:.1f} %")
+
+
+def _equalize_section(entry: dict, base: Path, data, result: dict, lines: list[str]) -> None:
+    """The equalizer study: delays, goal steps, paired tests; against its committed
+    reference if the entry names one."""
+    from delay_rl_ros.experiments.equalize import equalize_report
+
+    text, eq = equalize_report(data)
+    result["equalize"] = eq
+    lines.append(text)
+    if entry.get("equalize_reference"):
+        name, _, key = entry["equalize_reference"].partition("#")
+        committed = json.loads((base / name).read_text())["summary"][key]
+        same = json.dumps(committed, sort_keys=True) == json.dumps(
+            json.loads(json.dumps(eq)), sort_keys=True)
+        result["equalize_check"] = {"reference": entry["equalize_reference"],
+                                    "equal_exactly": same}
+        lines.append(f"  against {entry['equalize_reference']}: "
+                     f"{'equal exactly' if same else 'DIFFERENT'}")
+
+
+def _summary_check(entry: dict, base: Path, summary: dict, result: dict,
+                   lines: list[str]) -> None:
+    """The recomputed summary against the committed one the entry names."""
+    check = check_summary(summary, _reference(base, entry["summary"]))
+    result["check"] = check | {"reference": entry["summary"]}
+    verdict = ("equal exactly" if check["equal_exactly"] else
+               f"equal to a relative {check['max_relative_difference']:.1e} (not exactly: "
+               f"{', '.join(check['fields_not_equal_exactly'])})"
+               if check["equal"] else
+               f"DIFFERENT (largest relative difference "
+               f"{check['max_relative_difference']:.3g})")
+    lines.append(f"  against {entry['summary']}: {check['numbers_compared']} numbers, "
+                 f"{verdict}")
 
 
 def recompute(manifest: Path, out: Path, only: list[str] | None = None) -> tuple[str, dict]:
