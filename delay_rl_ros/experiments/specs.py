@@ -245,53 +245,64 @@ def validate(cfg: ExperimentConfig) -> None:
         if not (math.isfinite(d) and d >= 0):
             raise ConfigError(f"--delay must be >= 0, got {d:g}")
     if cfg.kind == "wmaze":
-        for d in cfg.delays:
-            if float(d) != int(d):
-                raise ConfigError(f"--delay must be an integer number of steps for the W-maze "
-                                  f"(eq. 7), got {d:g}")
-        cfg.delays = tuple(int(d) for d in cfg.delays)
-        if cfg.eval_every < 1:
-            raise ConfigError(f"--eval-every must be >= 1, got {cfg.eval_every}")
-        if cfg.steps < cfg.eval_every:
-            raise ConfigError(f"--steps must be >= --eval-every ({cfg.eval_every}), "
-                              f"got {cfg.steps}")
-        if cfg.figure == "4" and cfg.alphas is None:
-            missing = [m for m in cfg.methods if m not in FIG4_ALPHAS]
-            if missing:
-                raise ConfigError(f"--alphas: Fig. 4 has no paper α for {', '.join(missing)}; "
-                                  "give --alphas (one value, or one per method)")
-        if cfg.figure == "4" and cfg.alphas is not None \
-                and len(cfg.alphas) not in (1, len(cfg.methods)):
-            raise ConfigError(f"--alphas: Fig. 4 takes one α or one per method "
-                              f"({len(cfg.methods)}), got {len(cfg.alphas)}")
-        if cfg.figure == "3" and cfg.alphas is None:
-            raise ConfigError("--alphas: Fig. 3 needs an α sweep")
+        _validate_wmaze(cfg)
     else:
-        cfg.delays = tuple(float(d) for d in cfg.delays)
-        if cfg.episodes < 1:
-            raise ConfigError(f"--episodes must be >= 1, got {cfg.episodes}")
-        if not (math.isfinite(cfg.jitter) and cfg.jitter >= 0):
-            raise ConfigError(f"--jitter must be >= 0 seconds, got {cfg.jitter:g}")
-        if cfg.goal not in GOAL_PROTOCOLS:
-            raise ConfigError(f"--goal must be one of {', '.join(GOAL_PROTOCOLS)}, "
-                              f"got {cfg.goal!r}")
-        if cfg.table_size < 2**10 or cfg.table_size & (cfg.table_size - 1) \
-                or cfg.table_size > 2**30:
-            raise ConfigError(f"--table-size must be a power of two in [2^10, 2^30], "
-                              f"got {cfg.table_size}")
-        if cfg.state_widths not in STATE_WIDTHS:
-            raise ConfigError(f"--state-widths must be one of {', '.join(STATE_WIDTHS)}, "
-                              f"got {cfg.state_widths!r}")
-        bad = [e for e in cfg.effective if e not in ("measured", "constant")]
-        if bad or not cfg.effective:
-            raise ConfigError(f"--effective must be 'measured' or 'constant', got "
-                              f"{' '.join(bad) or 'nothing'}")
-        cfg.effective = tuple(dict.fromkeys(cfg.effective))
-        if cfg.alphas is None:
-            cfg.alphas = (0.4,)
-        _validate_plant(cfg)
-        if cfg.smooth < 0:
-            raise ConfigError(f"--smooth must be >= 0, got {cfg.smooth}")
+        _validate_arm(cfg)
+
+
+def _validate_wmaze(cfg: ExperimentConfig) -> None:
+    """``validate``'s W-maze options: integer delays, evaluation period, Fig. 3/4's α."""
+    for d in cfg.delays:
+        if float(d) != int(d):
+            raise ConfigError(f"--delay must be an integer number of steps for the W-maze "
+                              f"(eq. 7), got {d:g}")
+    cfg.delays = tuple(int(d) for d in cfg.delays)
+    if cfg.eval_every < 1:
+        raise ConfigError(f"--eval-every must be >= 1, got {cfg.eval_every}")
+    if cfg.steps < cfg.eval_every:
+        raise ConfigError(f"--steps must be >= --eval-every ({cfg.eval_every}), "
+                          f"got {cfg.steps}")
+    if cfg.figure == "4" and cfg.alphas is None:
+        missing = [m for m in cfg.methods if m not in FIG4_ALPHAS]
+        if missing:
+            raise ConfigError(f"--alphas: Fig. 4 has no paper α for {', '.join(missing)}; "
+                              "give --alphas (one value, or one per method)")
+    if cfg.figure == "4" and cfg.alphas is not None \
+            and len(cfg.alphas) not in (1, len(cfg.methods)):
+        raise ConfigError(f"--alphas: Fig. 4 takes one α or one per method "
+                          f"({len(cfg.methods)}), got {len(cfg.alphas)}")
+    if cfg.figure == "3" and cfg.alphas is None:
+        raise ConfigError("--alphas: Fig. 3 needs an α sweep")
+
+
+def _validate_arm(cfg: ExperimentConfig) -> None:
+    """``validate``'s arm options: episodes, jitter, goal protocol, table, tiles, effective
+    actions, α, the plant and smoothing."""
+    cfg.delays = tuple(float(d) for d in cfg.delays)
+    if cfg.episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1, got {cfg.episodes}")
+    if not (math.isfinite(cfg.jitter) and cfg.jitter >= 0):
+        raise ConfigError(f"--jitter must be >= 0 seconds, got {cfg.jitter:g}")
+    if cfg.goal not in GOAL_PROTOCOLS:
+        raise ConfigError(f"--goal must be one of {', '.join(GOAL_PROTOCOLS)}, "
+                          f"got {cfg.goal!r}")
+    if cfg.table_size < 2**10 or cfg.table_size & (cfg.table_size - 1) \
+            or cfg.table_size > 2**30:
+        raise ConfigError(f"--table-size must be a power of two in [2^10, 2^30], "
+                          f"got {cfg.table_size}")
+    if cfg.state_widths not in STATE_WIDTHS:
+        raise ConfigError(f"--state-widths must be one of {', '.join(STATE_WIDTHS)}, "
+                          f"got {cfg.state_widths!r}")
+    bad = [e for e in cfg.effective if e not in ("measured", "constant")]
+    if bad or not cfg.effective:
+        raise ConfigError(f"--effective must be 'measured' or 'constant', got "
+                          f"{' '.join(bad) or 'nothing'}")
+    cfg.effective = tuple(dict.fromkeys(cfg.effective))
+    if cfg.alphas is None:
+        cfg.alphas = (0.4,)
+    _validate_plant(cfg)
+    if cfg.smooth < 0:
+        raise ConfigError(f"--smooth must be >= 0, got {cfg.smooth}")
 
 
 def _validate_plant(cfg: ExperimentConfig) -> None:
