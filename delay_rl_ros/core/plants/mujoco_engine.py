@@ -90,10 +90,13 @@ def _load_spec(mj, path: Path):
                          f"{str(exc).splitlines()[0]}") from exc
 
 
-def _actuated_joints(mj, spec, model_name: str,
-                     joints: Sequence[str]) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """(the actuated joints: ``joints`` or all, every joint); hinge and slide joints only."""
+def _actuated_joints(mj, spec, model_name: str, joints: Sequence[str],
+                     hold: HoldSpec | None = None) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(the actuated joints: ``joints`` or all but the held, every joint); hinge and slide
+    joints only; a ``hold`` checked against them (``_checked_hold``)."""
     all_joints = [j.name for j in spec.joints]
+    if hold is not None and not joints:
+        joints = tuple(j for j in all_joints if j not in hold.joints)
     bad = [j.name or "<unnamed>" for j in spec.joints
            if j.type not in (mj.mjtJoint.mjJNT_HINGE, mj.mjtJoint.mjJNT_SLIDE)]
     if bad or not all_joints:
@@ -104,6 +107,8 @@ def _actuated_joints(mj, spec, model_name: str,
     if unknown or len(set(joints)) != len(joints):
         raise ValueError(f"parameter 'joints' must name distinct joints of {model_name} "
                          f"({', '.join(all_joints)}), got {list(joints)!r}")
+    if hold is not None:
+        _checked_hold(spec, model_name, joints, tuple(all_joints), hold)
     return joints, tuple(all_joints)
 
 
@@ -171,18 +176,12 @@ class MujocoEngine(EngineBase):
         path = Path(model)
         spec = _load_spec(mj, path)
         self.model_path = path
-        if hold is not None and not joints:
-            all_names = [j.name for j in spec.joints]
-            joints = tuple(j for j in all_names if j not in hold.joints)
-        joints, all_joints = _actuated_joints(mj, spec, path.name, joints)
+        joints, all_joints = _actuated_joints(mj, spec, path.name, joints, hold)
         self.joint_names = joints
         self.state_joints = all_joints
         self.hold = hold
         authored = _actuator_torque_limits(mj, spec, path.name, joints)
-        hold_limits = None
-        if hold is not None:
-            _checked_hold(spec, path.name, joints, all_joints, hold)
-            hold_limits = _actuator_torque_limits(mj, spec, path.name, hold.joints)
+        hold_limits = hold and _actuator_torque_limits(mj, spec, path.name, hold.joints)
         _motors_on(mj, spec, joints, self.knobs.motor_lag, hold, hold_limits)
         k = self.knobs
         try:
@@ -220,14 +219,20 @@ class MujocoEngine(EngineBase):
         self.goal = self.keyframe("goal")
         """The model's ``goal`` keyframe positions (None: it has none)."""
         self.home = self.keyframe("home")
-        self._hold_dofs = (m.jnt_dofadr[[m.joint(j).id for j in hold.joints]].copy()
-                           if hold is not None else np.zeros(0, dtype=np.int64))
-        """Per held joint: its index in ``qvel`` (``qpos`` of a hinge: ``hold_index``)."""
-        self.hold_index = (m.jnt_qposadr[[m.joint(j).id for j in hold.joints]].copy()
-                           if hold is not None else np.zeros(0, dtype=np.int64))
+        self._init_hold(hold)
+
+    def _init_hold(self, hold: HoldSpec | None) -> None:
+        """The held joints' indices, their servos' setpoints, the gravity scratch data."""
+        m = self.model
+        ids = [m.joint(j).id for j in hold.joints] if hold is not None else []
+        self._hold_dofs = m.jnt_dofadr[ids].copy() if ids else np.zeros(0, dtype=np.int64)
+        """Per held joint: its index in ``qvel``."""
+        self.hold_index = m.jnt_qposadr[ids].copy() if ids else np.zeros(0, dtype=np.int64)
+        """Per held joint: its index in ``qpos``."""
         if hold is not None:
             self.data.ctrl[self.n_joints:] = hold.pose
-        self._gravity = mj.MjData(m) if hold is not None and hold.gravity_compensation else None
+        gravity = hold is not None and hold.gravity_compensation
+        self._gravity = self._mj.MjData(m) if gravity else None
 
     def hold_reset(self) -> None:
         """The held joints at their pose, at rest, their servos' setpoints on it (the start
