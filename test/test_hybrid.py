@@ -441,12 +441,28 @@ def test_the_previous_codings_committed_sweep_recomputes_the_published_numbers()
     spec.loader.exec_module(table)
     rows = {r["tau"]: r for r in table.table()["rows"]}
     new = {tau: r["learners"][PREV] for tau, r in rows.items()}
-    assert new[0.24]["runs"] == new[0.5]["runs"] == new[0.74]["runs"] == 20
-    assert new[1.5]["runs"] == 4  # the pilot
+    assert sorted(new) == [0.0, 0.24, 0.5, 0.74, 1.5]
+    assert all(v["runs"] == 20 for v in new.values())  # 1.5: the 20-run cell, not the pilot
+    assert all(r["learners"][m]["runs"] == 20 for r in rows.values()
+               for m in ("dSARSA(0.92)", "SARSA(0.92)+aug"))  # τ_d 0: seeds 0 and 1
     assert new[0.24]["mean"] == pytest.approx(1858.2, abs=0.05)
     assert new[0.5]["mean"] == pytest.approx(1823.6, abs=0.05)
-    assert rows[1.5]["against_better"]["better"] == "dSARSA(0.92)"
-    assert rows[1.5]["against_better"]["p_worse_holm"] == pytest.approx(0.19, abs=0.005)
+    at15 = rows[1.5]["against_better"]
+    assert at15["better"] == "dSARSA(0.92)"
+    assert new[1.5]["mean"] == pytest.approx(-6.2, abs=0.05)
+    assert new[1.5]["sd"] == pytest.approx(32.3, abs=0.05)
+    assert at15["difference"] == pytest.approx(-31.4, abs=0.05)
+    assert at15["ci95"] == pytest.approx([-47.9, -15.0], abs=0.05)
+    assert at15["p_worse"] == pytest.approx(0.00026, abs=5e-6)
+    assert at15["p_worse_holm"] == pytest.approx(0.0013, abs=5e-5)
+    at0 = rows[0.0]["against_better"]
+    assert new[0.0]["mean"] == pytest.approx(1853.4, abs=0.05)
+    assert new[0.0]["sd"] == pytest.approx(659.8, abs=0.05)
+    assert new[0.0]["unlearned_blocks"] == 25
+    assert at0["better"] == "SARSA(0.92)+aug"
+    assert rows[0.0]["learners"]["SARSA(0.92)+aug"]["mean"] == pytest.approx(949.5, abs=0.05)
+    assert at0["difference"] == pytest.approx(903.9, abs=0.05)
+    assert at0["p_worse_holm"] == 1.0
     assert new[0.74]["mean"] == pytest.approx(1683.1, abs=0.05)
     assert new[0.24]["unlearned_blocks"] == 0
     assert rows[0.24]["learners"][HYB]["unlearned_blocks"] == 192

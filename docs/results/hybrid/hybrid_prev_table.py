@@ -31,8 +31,10 @@ NEW, DS, AUG, HYB = ("dSARSA(0.92)+hyb-prev", "dSARSA(0.92)", "SARSA(0.92)+aug",
                      "dSARSA(0.92)+hyb")
 #: the per-run files of the sweep: the new learner's per τ_d, then the committed baselines
 NEW_FILES = ("hybrid_prev_tau0.24_runs.npz", "hybrid_prev_tau0.74_runs.npz",
-             "hybrid_prev_tau0.5_runs.npz", "hybrid_prev_tau1.5_pilot_runs.npz")
+             "hybrid_prev_tau0.5_runs.npz", "hybrid_prev_tau1.5_runs.npz",
+             "hybrid_prev_tau0_runs.npz")
 BASE_FILES = ("tau_sweep_hold_runs.npz", "tau_sweep_hold_seed1_runs.npz", "tau0_hold_runs.npz",
+              "tau0_hold_seed1_runs.npz",
               "figdelay1.5_runs.npz", "tau_sweep_hold_hybrid_runs.npz",
               "tau_sweep_hold_hybrid_seed1_runs.npz")
 
@@ -124,20 +126,41 @@ def table() -> dict:
     return {"about": __doc__.split("\n\n")[0], "rows": rows}
 
 
+#: the issue's sweep grid of τ_d (1.0 has no committed cells of any learner)
+GRID = (0.0, 0.24, 0.5, 0.74, 1.0, 1.5)
+
+
+def segments(taus: list[float]) -> list[list[float]]:
+    """``taus`` cut into runs of neighbours on :data:`GRID` (a line is drawn within a run)."""
+    out: list[list[float]] = []
+    for t in sorted(taus):
+        if out and GRID.index(t) == GRID.index(out[-1][-1]) + 1:
+            out[-1].append(t)
+        else:
+            out.append([t])
+    return out
+
+
 def plot(result: dict, png: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    for m, mark in ((NEW, "o-"), (DS, "s--"), (AUG, "^--"), (HYB, "x:")):
+    for k, (m, mark, line) in enumerate(((NEW, "o", "-"), (DS, "s", "--"), (AUG, "^", "--"),
+                                         (HYB, "x", ":"))):
+        dodge = 0.012 * (k - 1.5)  # the learners side by side, not hidden behind each other
         pts = [(r["tau"], r["learners"][m]) for r in result["rows"] if m in r["learners"]]
         if not pts:
             continue
-        ax.errorbar([t for t, _ in pts], [v["mean"] for _, v in pts],
-                    yerr=[v["ci95"] for _, v in pts], fmt=mark, capsize=3,
-                    label=f"{m} ({'/'.join(str(v['runs']) for _, v in pts)} runs)")
-    ax.set_xlabel("τ_d (steps)")
+        bars = ax.errorbar([t + dodge for t, _ in pts], [v["mean"] for _, v in pts],
+                           yerr=[v["ci95"] for _, v in pts], fmt=mark, capsize=3,
+                           label=f"{m} ({'/'.join(str(v['runs']) for _, v in pts)} runs)")
+        # lines only between neighbours of the sweep's grid: none across a τ_d not run (1.0)
+        for seg in segments([t for t, _ in pts]):
+            ax.plot([t + dodge for t in seg], [dict(pts)[t]["mean"] for t in seg], line,
+                    color=bars.lines[0].get_color())
+    ax.set_xlabel("τ_d (steps; the learners drawn 0.012 apart; no line across τ_d 1.0, not run)")
     ax.set_ylabel("final return (last 10 %), mean ± 95 % CI")
     ax.set_title("hold, 20,000 episodes, 2^22: the hybrid with (s, a_{k−1})")
     ax.grid(alpha=0.3)
