@@ -23,8 +23,9 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool
 
 from delay_rl_ros.core.live import journal
-from delay_rl_ros.core.live.learner_loop import LearnerLoop, LoopIO, replay
+from delay_rl_ros.core.live.learner_loop import LearnerLoop, LoopIO
 from delay_rl_ros.core.live.learner_parameters import build_loop, load_learner_parameters
+from delay_rl_ros.core.live.replay import replay
 
 SIM = "delay_rl_ros.nodes.sim_node"
 LEARNER = "delay_rl_ros.nodes.learner_node"

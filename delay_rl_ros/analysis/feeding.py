@@ -1,7 +1,7 @@
 """Learning from a bag WITHOUT a journal (older or foreign bags): re-derive the calls.
 
 A bag recorded from ``learner_node`` holds ``learner/journal``, and ``learn-from-bag`` replays
-it through the learner loop itself (``core.live.learner_loop.replay``): exact by construction. For
+it through the learner loop itself (``core.live.replay.replay``): exact by construction. For
 a bag without it the live learner's timing decisions have to be re-derived from the recorder's
 receive times: the experience is fed to a ``LiveLearner`` in the node's call order, settling
 ambiguous echo orders on scratch copies of the learner (``analysis.learn_from_bag`` explains

@@ -59,12 +59,13 @@ from delay_rl_ros.analysis.run import require_messages
 from delay_rl_ros.bag import open_bag
 from delay_rl_ros.core.live import journal
 from delay_rl_ros.core.live.checkpoint import checkpoint_state, resume_learner, save_checkpoint
-from delay_rl_ros.core.live.learner_loop import LearnerLoop, replay
+from delay_rl_ros.core.live.learner_loop import LearnerLoop
 from delay_rl_ros.core.live.learner_parameters import (
     build_learner,
     build_loop,
 )
 from delay_rl_ros.core.live.live_learner import LiveLearner
+from delay_rl_ros.core.live.replay import replay
 
 
 @dataclass

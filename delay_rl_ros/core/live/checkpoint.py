@@ -23,23 +23,30 @@ someone else can run any code when loaded (docs/RELIABILITY.md).
 
 from __future__ import annotations
 
-import io
-import json
-import os
-import pickle
 import threading
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from delay_rl_ros.core.live.checkpoint_file import (  # noqa: F401 (their import path here too)
+    _META,
+    _PICKLE_HINT,
+    _ZIP_MAGIC,
+    CHECKPOINT_KEYS,
+    FORMAT_VERSION,
+    _jsonable,
+    _read_npz,
+    _write,
+    checkpoint_arm,
+    checkpoint_bytes,
+    load_checkpoint,
+    save_checkpoint,
+)
 from delay_rl_ros.core.live.checkpoint_meta import (  # noqa: F401 (their import path here too)
     ARM_KEYS,
     _trained_for,
     arm_metadata,
     arm_notes,
     check_compatible,
-    checkpoint_arm,
     deployment_parameters,
     describe_arm,
     model_identity,
@@ -47,113 +54,7 @@ from delay_rl_ros.core.live.checkpoint_meta import (  # noqa: F401 (their import
     same_layout,
 )
 
-#: What every checkpoint holds (``TDAgent.state_dict``).
-CHECKPOINT_KEYS = ("method", "weights", "updates", "rng")
-FORMAT_VERSION = 1
-_META = "__meta__"
-_ZIP_MAGIC = b"PK\x03\x04"
-_PICKLE_HINT = ("an old pickle checkpoint: it can run code when loaded; if you wrote it "
-                "yourself, load it with --trust-pickle (learner node: trust_pickle:=true) and "
-                "it is saved in the new format next time")
-
-
 # ------------------------------------------------------------------------------ file format
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def _write(f, state: dict) -> None:
-    """``state`` in the checkpoint format to the binary file ``f`` (its ndarray entries as
-    arrays, the rest as JSON)."""
-    arrays = {k: np.ascontiguousarray(v) for k, v in state.items() if isinstance(v, np.ndarray)}
-    meta = {k: _jsonable(v) for k, v in state.items() if k not in arrays}
-    meta["format"] = FORMAT_VERSION
-    for name, a in arrays.items():
-        if a.dtype == object:
-            raise ValueError(f"checkpoint entry {name!r} is an object array")
-    blob = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    np.savez(f, **arrays, **{_META: blob})  # a file object: no ".npz" appended to the name
-
-
-def checkpoint_bytes(state: dict) -> bytes:
-    """``state`` in the checkpoint format, in memory (tests, the fuzzer)."""
-    buf = io.BytesIO()
-    _write(buf, state)
-    return buf.getvalue()
-
-
-def save_checkpoint(path: Path, state: dict) -> None:
-    """Write ``state`` to ``path`` via a temporary file and a rename (never half-written)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "wb") as f:
-            _write(f, state)
-            f.flush()
-            os.fsync(f.fileno())
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.replace(tmp, path)
-
-
-def _read_npz(path: Path) -> dict:
-    with np.load(path, allow_pickle=False) as npz:
-        if _META not in npz.files:
-            raise ValueError("no metadata entry")
-        meta = json.loads(npz[_META].tobytes().decode())
-        if not isinstance(meta, dict):
-            raise ValueError("metadata is not a JSON object")
-        arrays = {k: npz[k] for k in npz.files if k != _META}
-    meta.pop("format", None)
-    return meta | arrays
-
-
-def load_checkpoint(path: Path, trust_pickle: bool = False) -> dict:
-    """Read a checkpoint; a missing, truncated or foreign file raises a one-line ValueError.
-    An old pickle checkpoint is read only with ``trust_pickle``."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            head = f.read(4)
-    except OSError as exc:
-        raise ValueError(f"checkpoint {path} cannot be read: {exc.strerror or exc}") from None
-    try:
-        if head == _ZIP_MAGIC:
-            state = _read_npz(path)
-        elif head[:1] == b"\x80" and not trust_pickle:
-            raise ValueError(f"checkpoint {path} is {_PICKLE_HINT}")
-        elif trust_pickle:
-            with open(path, "rb") as f:
-                state = pickle.load(f)  # noqa: S301 - only on the user's explicit trust
-        else:
-            raise ValueError(f"checkpoint {path} is not a delay_rl_ros checkpoint "
-                             "(not an .npz archive)")
-    except ValueError as exc:
-        if str(exc).startswith(f"checkpoint {path}"):
-            raise
-        raise ValueError(f"checkpoint {path} cannot be read: {' '.join(str(exc).split())}") \
-            from None
-    except Exception as exc:  # noqa: BLE001 - zip, zlib, pickle, JSON: any junk is one line
-        why = " ".join(str(exc).split()) or type(exc).__name__
-        raise ValueError(f"checkpoint {path} cannot be read ({type(exc).__name__}: {why})") \
-            from None
-    missing = [k for k in CHECKPOINT_KEYS if k not in state] if isinstance(state, dict) else []
-    if not isinstance(state, dict) or missing:
-        why = f" (no {', '.join(missing)})" if missing else ""
-        raise ValueError(f"checkpoint {path} is not a delay_rl_ros checkpoint{why}")
-    return state
 
 
 def load_agent_checkpoint(path: Path, agent, trust_pickle: bool = False) -> dict:

@@ -11,17 +11,18 @@ the record's meaning, not its storage; ``checkpoint`` re-exports these names.
 from __future__ import annotations
 
 import hashlib
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
+from delay_rl_ros.core.live.checkpoint_file import (  # noqa: F401 (their import path here too)
+    _REL_TOL,
+    _same,
+    _short,
+    checkpoint_arm,
+)
 
 if TYPE_CHECKING:
     from delay_rl_ros.core.arm.arm_description import ArmDescription
-
-#: relative tolerance of the float comparisons of ``check_compatible``
-_REL_TOL = 1e-9
 
 
 def policy_metadata(params) -> dict[str, Any]:
@@ -127,31 +128,6 @@ def describe_arm(meta: dict[str, Any] | None) -> str:
             f"randomize {'on' if on else 'off'}")
 
 
-def checkpoint_arm(state: dict) -> ArmDescription | None:
-    """The ``ArmDescription`` a checkpoint records (``trained_for``'s ``arm_description``, or
-    ``trained_offline``'s) whose tiles are the ones its weights were learned on; None when it
-    records none, or not the tiles (a checkpoint from before they were recorded learned the
-    parameters' tiles, whatever its description says). A malformed record is a ValueError."""
-    from delay_rl_ros.core.arm.arm_description import ArmDescription
-
-    meta = _trained_for(state)
-    if not isinstance(meta, dict) or not isinstance(meta.get("tiles"), dict) \
-            or "trained_for" not in state:
-        return None
-    desc = meta.get("arm_description")
-    offline = state.get("trained_offline")
-    if not isinstance(desc, dict) and isinstance(offline, dict):
-        desc = offline.get("arm_description")
-    if not isinstance(desc, dict):
-        return None
-    arm = ArmDescription.from_dict(desc)
-    tiles = {"widths": list(arm.state_widths()), "wrapped": list(arm.continuous)}
-    if not _same(tiles, meta["tiles"]):
-        raise ValueError(f"its arm description's tiles {_short(tiles)} are not those it "
-                         f"records {_short(meta['tiles'])}")
-    return arm
-
-
 def deployment_parameters(state: dict, path: str | Path | None = None
                           ) -> tuple[dict[str, Any], dict[str, Any]]:
     """What a checkpoint written by ``train arm`` needs where it is deployed: the learner
@@ -189,35 +165,6 @@ def same_layout(a: ArmDescription, b: ArmDescription) -> bool:
     return (a.joints == b.joints and _same(a.state_widths(), b.state_widths())
             and a.continuous == b.continuous
             and _same(a.torque_grid().tolist(), b.torque_grid().tolist()))
-
-
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
-    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
-    if isinstance(a, float) or isinstance(b, float):
-        try:
-            return math.isclose(float(a), float(b), rel_tol=_REL_TOL, abs_tol=1e-12)
-        except (TypeError, ValueError):
-            return False
-    return a == b
-
-
-def _short(value: Any) -> str:
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} {_short(v)}" for k, v in value.items()) + "}"
-    if isinstance(value, list) and value and isinstance(value[0], list):  # the torque grid
-        arr = np.asarray(value, dtype=float)
-        if arr.ndim == 2:
-            lim = "/".join(f"{v:g}" for v in np.abs(arr).max(axis=0))
-            steps = "x".join(str(len(np.unique(arr[:, j]))) for j in range(arr.shape[1]))
-            return f"±{lim} Nm, {steps}"
-    if isinstance(value, list):
-        return "[" + ", ".join(_short(v) for v in value) + "]"
-    if isinstance(value, float):
-        return f"{value:g}"
-    return str(value)
 
 
 def check_compatible(meta: dict[str, Any] | None, params: dict[str, Any],

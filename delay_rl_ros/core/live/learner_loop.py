@@ -59,7 +59,6 @@ from delay_rl_ros.core.live.loop_io import (  # noqa: F401 (their import path he
     Outbox,
     ns_to_seconds,
 )
-from delay_rl_ros.core.live.replay import ReplayResult, replay  # noqa: F401 (as above)
 
 
 class LearnerLoop:

@@ -354,7 +354,7 @@ def read_arm_description(source: str, params: LearnerParameters | None = None
         if path.suffix in (".yaml", ".yml"):
             return ArmDescription.from_yaml(path)
         if path.is_file() and path.read_bytes()[:4] == b"PK\x03\x04":
-            from delay_rl_ros.core.live.checkpoint import checkpoint_arm, load_checkpoint
+            from delay_rl_ros.core.live.checkpoint_file import checkpoint_arm, load_checkpoint
 
             desc = checkpoint_arm(load_checkpoint(path))
             if desc is None:
