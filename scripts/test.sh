@@ -10,6 +10,16 @@ ruff check delay_rl_ros test launch setup.py
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
 # Two workers (pytest-xdist): most tests wait on node processes, so a second runs in the wait.
-# test/conftest.py keeps the tests with wall-clock bounds in one group, one after another.
-# DELAY_RL_TEST_WORKERS=0 runs everything in this one process.
-exec python -m pytest -q -n "${DELAY_RL_TEST_WORKERS:-2}" --dist loadgroup "$@"
+# test/conftest.py keeps the tests with wall-clock bounds in one group, one after another; the
+# few whose bound is a few milliseconds (marker "serial") run afterwards, alone on the machine.
+# DELAY_RL_TEST_WORKERS=0 runs the first part in this one process. Exit 5 (no test selected,
+# e.g. a file with no serial test) is not a failure.
+status=0
+python -m pytest -q -n "${DELAY_RL_TEST_WORKERS:-2}" --dist loadgroup \
+  -m "not slow and not serial" "$@" || status=$?
+[ "$status" -eq 5 ] && status=0
+serial=0
+python -m pytest -q -m "serial and not slow" "$@" || serial=$?
+[ "$serial" -eq 5 ] && serial=0
+[ "$status" -ne 0 ] && exit "$status"
+exit "$serial"

@@ -59,6 +59,7 @@ def _start_loop(ros, **kwargs):
     return procs
 
 
+@pytest.mark.serial  # a bound of a few ms: alone, after the parallel run
 def test_learner_measures_the_injected_delay_within_2ms(ros):
     rec = Recorder(ros)
     _start_loop(ros, delay=0.037)

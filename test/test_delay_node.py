@@ -101,6 +101,7 @@ def set_parameters(ros, node_name: str, **values) -> list:
 
 # -- over DDS --------------------------------------------------------------------------------------
 @pytest.mark.dds
+@pytest.mark.serial  # a bound of a few ms: alone, after the parallel run
 def test_joint_state_delay_median_within_2ms(ros):
     start_delay(ros, f"delay:={TARGET}")
     diag = DiagnosticsProbe(ros)
