@@ -10,8 +10,8 @@ ruff check delay_rl_ros test launch setup.py
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
 # Two workers (pytest-xdist): most tests wait on node processes, so a second runs in the wait.
-# test/conftest.py keeps the tests with wall-clock bounds in one group, one after another; the
-# few whose bound is a few milliseconds (marker "serial") run afterwards, alone on the machine.
+# The tests with wall-clock bounds of milliseconds (marker "serial", test/conftest.py) run
+# afterwards, alone on the machine.
 # DELAY_RL_TEST_WORKERS=0 runs the first part in this one process. Exit 5 (no test selected,
 # e.g. a file with no serial test) is not a failure.
 status=0

@@ -46,12 +46,13 @@ def live_run(tmp_path_factory):
         harness.close()
 
 
-# Under ``pytest -n N --dist loadgroup`` the tests of one group run one after another on one
-# worker. "timed": the files whose bounds are milliseconds of wall-clock time (the measured
-# delay within 2 ms, identify's torque steps and tracking, the replay's timing, the sim's 1 ms
-# period) and the two that keep cores busy on purpose: none of them runs beside another of
-# them. Tests of the shared recorded live run (a session fixture) join them, so that one worker
-# records it. Per file: those sharing a module fixture (a local Ray instance).
+# ``scripts/test.sh`` runs the suite in two parts: ``-n 2 --dist loadgroup -m "not serial"``,
+# then ``-m serial`` alone. "serial" here: the files whose bounds are milliseconds of wall-clock
+# time (the measured delay within 2 ms, identify's torque steps and tracking, the replay's
+# timing, the sim's 1 ms period, the equalizer), the two tests that keep cores busy on purpose,
+# and the tests of the shared recorded live run (a session fixture, recorded once). Beside a
+# second worker they failed in clean-clone runs (a different few each time); alone they are the
+# suite as it always ran. The Ray tests of one file share their instance (one xdist group).
 TIMED = {"test_closed_loop", "test_delay_node", "test_delay_node_equalize", "test_identify_cli",
          "test_identify_deploy", "test_identify_tracking", "test_replay", "test_replay_delivery",
          "test_sim_node"}
@@ -59,17 +60,15 @@ BUSY = {"test_bringup.py::test_a_recorded_run_is_complete_from_the_first_state[b
 BY_FILE = {"test_ray_backend"}
 
 
+@pytest.hookimpl(tryfirst=True)  # before "-m" deselects by marker
 def pytest_collection_modifyitems(config, items) -> None:
     for item in items:
         module = item.path.stem
         if (module in TIMED or "live_run" in getattr(item, "fixturenames", ())
                 or item.nodeid.split("/")[-1] in BUSY):
-            group = "timed"
+            item.add_marker(pytest.mark.serial)
         elif module in BY_FILE:
-            group = module
-        else:
-            continue
-        item.add_marker(pytest.mark.xdist_group(group))
+            item.add_marker(pytest.mark.xdist_group(module))
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
