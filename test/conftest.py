@@ -49,13 +49,14 @@ def live_run(tmp_path_factory):
 # ``scripts/test.sh`` runs the suite in two parts: ``-n 2 --dist loadgroup -m "not serial"``,
 # then ``-m serial`` alone. "serial" here: the files whose bounds are milliseconds of wall-clock
 # time (the measured delay within 2 ms, identify's torque steps and tracking, the replay's
-# timing, the sim's 1 ms period, the equalizer), the two tests that keep cores busy on purpose,
+# timing, the sim's 1 ms period, the equalizer, restarts at real-time factor 5), the two tests
+# that keep cores busy on purpose,
 # and the tests of the shared recorded live run (a session fixture, recorded once). Beside a
 # second worker they failed in clean-clone runs (a different few each time); alone they are the
 # suite as it always ran. The Ray tests of one file share their instance (one xdist group).
-TIMED = {"test_closed_loop", "test_delay_node", "test_delay_node_equalize", "test_identify_cli",
-         "test_identify_deploy", "test_identify_tracking", "test_replay", "test_replay_delivery",
-         "test_sim_node"}
+TIMED = {"test_closed_loop", "test_crash_restart", "test_delay_node", "test_delay_node_equalize",
+         "test_identify_cli", "test_identify_deploy", "test_identify_tracking", "test_replay",
+         "test_replay_delivery", "test_sim_node"}
 BUSY = {"test_bringup.py::test_a_recorded_run_is_complete_from_the_first_state[busy cores]"}
 BY_FILE = {"test_ray_backend"}
 

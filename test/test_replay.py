@@ -359,7 +359,10 @@ def layout_replays(tmp_path_factory) -> dict[str, tuple[int | None, str, int, in
             topic, out = ("/joint_states" if kind.startswith("rosbags") else "/a"), f"/out_{kind}"
             proc = ros.start(CLI, args=["replay", str(bag), "--topics", topic, "--remap",
                                         f"{topic}:={out}", "--rate", "4",
-                                        "--wait-for-subscribers", "1", "--wait-timeout", "90"])
+                                        "--wait-for-subscribers", "1", "--wait-timeout", "90",
+                                        # every message counted: wait for the acknowledgements
+                                        # (auto would not: /out_* feeds no learner)
+                                        "--wait-for-acked", "always"])
             runs[kind] = (proc, out, n)
         ros.wait_for(lambda: all(ros.node.get_publishers_info_by_topic(out)
                                  for _, out, _ in runs.values()), 60, "every replay's publisher")
